@@ -1,0 +1,77 @@
+"""Law benchmark: steps per second (one channel, 1e6 channels) and the chattering table.
+
+Run:  .venv/bin/python benchmarks/laws.py [--smoke]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+
+import numpy as np
+
+import psta
+from psta._jax import jax, jnp
+from psta.analysis.law_study import GAINS, chattering_markdown, chattering_table
+from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
+
+
+def _best(fn, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def scan_rate(scheme: str, channels: int, n_steps: int) -> float:
+    """Channel-steps per second of ``psta_step`` inside one ``lax.scan``."""
+    p = psta_params(h=1e-3, **GAINS)
+    step = functools.partial(psta_step, scheme=scheme)
+    sig = jnp.sin(jnp.linspace(0.0, 6.0, channels))
+
+    @jax.jit
+    def run(p):
+        def body(state, k):
+            state, u = step(p, state, sig * jnp.cos(1e-3 * k))
+            return state, None
+
+        return jax.lax.scan(body, psta_init(p, (channels,)), jnp.arange(n_steps))[0].u
+
+    run(p).block_until_ready()
+    return channels * n_steps / _best(lambda: run(p))
+
+
+def wrapper_rate(n: int) -> float:
+    """Calls per second of the stateful wrapper ``psta.PSTA.step`` from Python."""
+    law = psta.PSTA(h=1e-3, **GAINS)
+    law.step(0.0)
+    t0 = time.perf_counter()
+    for k in range(n):
+        law.step(np.sin(1e-3 * k))
+    return n / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
+    args = ap.parse_args(argv)
+    n1, nb, steps_b, calls = (1000, 1000, 2, 100) if args.smoke else (200_000, 1_000_000, 20, 5000)
+    print(f"jax {jax.__version__}, {jax.devices()[0].platform}, float64\n")
+    print("| scheme | 1 channel, steps/s (scan) | "
+          f"{nb:.0e} channels, channel-steps/s | wall per batched step |")
+    print("|---|---:|---:|---:|")
+    for s in SCHEMES:
+        r1 = scan_rate(s, 1, n1)
+        rb = scan_rate(s, nb, steps_b)
+        print(f"| {s} | {r1:.3g} | {rb:.3g} | {nb / rb * 1e3:.1f} ms |")
+    print(f"\nstateful wrapper psta.PSTA.step from Python: {wrapper_rate(calls):.3g} calls/s\n")
+    steps = (1e-3, 2e-2) if args.smoke else (1e-3, 5e-3, 1e-2, 2e-2)
+    print("Steady-state peak-to-peak of u on p'' = u + 2 (20 s, last 5 s):\n")
+    print(chattering_markdown(chattering_table(steps)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,16 @@
+#!/bin/sh
+# Installs the Debian packages psta needs (offscreen OpenGL for MuJoCo rendering)
+# when they are missing. Needs root or password-less sudo; otherwise it says what to install.
+set -eu
+PKGS="libegl1 libgl1-mesa-dri libosmesa6"
+missing=""
+for p in $PKGS; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+[ -z "$missing" ] && exit 0
+if [ "$(id -u)" = 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo -n"; else
+    echo "setup-system: please install:$missing" >&2; exit 0
+fi
+echo "setup-system: installing$missing"
+$SUDO apt-get update -qq || true
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends $missing

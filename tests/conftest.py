@@ -1,0 +1,13 @@
+"""Shared test configuration: float64 JAX, hypothesis profile."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import psta  # noqa: E402,F401  (enables float64)
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+settings.register_profile(
+    "psta", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("psta")
