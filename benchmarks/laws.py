@@ -35,7 +35,7 @@ def scan_rate(scheme: str, channels: int, n_steps: int) -> float:
     @jax.jit
     def run(p):
         def body(state, k):
-            state, u = step(p, state, sig * jnp.cos(1e-3 * k))
+            state, _u = step(p, state, sig * jnp.cos(1e-3 * k))
             return state, None
 
         return jax.lax.scan(body, psta_init(p, (channels,)), jnp.arange(n_steps))[0].u

@@ -4,8 +4,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import psta  # noqa: E402,F401  (enables float64)
-from hypothesis import HealthCheck, settings  # noqa: E402
+from hypothesis import HealthCheck, settings
+
+import psta  # noqa: F401  (enables float64)
 
 settings.register_profile(
     "psta", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]

@@ -1,6 +1,7 @@
 """Analytic and numerical oracles of the PSTA family on the double integrator."""
 
 import functools
+import itertools
 import math
 
 import numpy as np
@@ -85,7 +86,7 @@ def test_explicit_chatters_more_with_larger_h():
     p2p = [steady_p2p(run_psta(h, "explicit", 20.0, Disturbance1D(2.0))) for h in
            (1e-3, 5e-3, 1e-2, 2e-2)]
     assert p2p[0] > 1e-6
-    assert all(b > 1.5 * a for a, b in zip(p2p, p2p[1:], strict=False)), p2p
+    assert all(b > 1.5 * a for a, b in itertools.pairwise(p2p)), p2p
 
 
 @pytest.mark.parametrize("scheme", ["implicit", "printed", "explicit"])

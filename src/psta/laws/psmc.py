@@ -5,7 +5,8 @@ Continuous law (paper ``PSMC_Continuous_Time``):
 .. math::
 
     \\sigma_1 &= p_d - p + H(\\dot p_d - \\dot p), \\\\
-    0 &= L a_1 + K \\dot a_1 + B \\ddot a_1 - F\\,\\mathrm{sgn}(\\sigma_1 - \\dot a_1 - H \\ddot a_1), \\\\
+    0 &= L a_1 + K \\dot a_1 + B \\ddot a_1
+         - F\\,\\mathrm{sgn}(\\sigma_1 - \\dot a_1 - H \\ddot a_1), \\\\
     u &= L a_1 + K \\dot a_1 + B \\ddot a_1,
 
 with ``a_1' = a_2 = q - p`` (proxy minus plant) and ``a_1`` its integral.

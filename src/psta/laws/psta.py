@@ -230,5 +230,7 @@ def psta_options(scheme: str, saturated_proxy: str) -> dict:
     """Validate the static options of :func:`psta_step`."""
     return {
         "scheme": check_choice("PSTA", "scheme", scheme, SCHEMES),
-        "saturated_proxy": check_choice("PSTA", "saturated_proxy", saturated_proxy, SATURATED_PROXY),
+        "saturated_proxy": check_choice(
+            "PSTA", "saturated_proxy", saturated_proxy, SATURATED_PROXY
+        ),
     }

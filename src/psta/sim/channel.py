@@ -33,7 +33,7 @@ def simulate_channel(
     n_steps: int,
     target: float,
     H: float,
-    dist: Disturbance1D = Disturbance1D(),
+    dist: Disturbance1D | None = None,
     release_s: float = 0.0,
 ) -> ChannelLog:
     """Run ``n_steps`` of ``step(params, state, sigma) -> (state, u)`` in closed loop.
@@ -41,6 +41,7 @@ def simulate_channel(
     All inputs broadcast, so ``params`` with a leading batch axis runs a
     batch of independent channels.
     """
+    dist = Disturbance1D() if dist is None else dist
     shape = jnp.broadcast_shapes(*(jnp.shape(x) for x in jax.tree_util.tree_leaves(params)))
     zero = jnp.zeros(shape)
 

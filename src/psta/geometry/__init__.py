@@ -1,0 +1,1 @@
+"""SO(3) helpers (see :mod:`psta.geometry.so3`)."""

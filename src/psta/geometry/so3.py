@@ -1,0 +1,157 @@
+"""SO(3) helpers: hat/vee, exponential and logarithm maps, attitude errors, Euler angles.
+
+Conventions: ``R`` maps body to world (columns are the body axes in world
+coordinates); world z up, body FLU (x forward, y left, z up).  Euler angles
+are ZYX (yaw, pitch, roll applied as ``R = Rz(yaw) Ry(pitch) Rx(roll)``) and
+returned in the order ``(roll, pitch, yaw)``.  All functions broadcast over
+leading batch axes.
+"""
+
+from __future__ import annotations
+
+from psta._jax import jnp
+
+
+def hat(w):
+    """Skew-symmetric matrix ``w^`` with ``hat(w) @ x = w × x``."""
+    w = jnp.asarray(w)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    o = jnp.zeros_like(x)
+    return jnp.stack(
+        [jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1), jnp.stack([-y, x, o], -1)], -2
+    )
+
+
+def vee(S):
+    """Inverse of :func:`hat` (uses the antisymmetric part of ``S``)."""
+    S = jnp.asarray(S)
+    return 0.5 * jnp.stack(
+        [S[..., 2, 1] - S[..., 1, 2], S[..., 0, 2] - S[..., 2, 0], S[..., 1, 0] - S[..., 0, 1]], -1
+    )
+
+
+def _sinc_terms(theta2):
+    """``sin(t)/t`` and ``(1 - cos t)/t^2`` as functions of ``t^2``, series near 0."""
+    small = theta2 < 1e-8
+    t2 = jnp.where(small, 1.0, theta2)
+    t = jnp.sqrt(t2)
+    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(t)) / t2)
+    return a, b
+
+
+def exp(phi):
+    """Rodrigues' formula: ``exp(phi^) = I + a phi^ + b phi^2``."""
+    phi = jnp.asarray(phi)
+    th2 = jnp.sum(phi * phi, -1)
+    a, b = _sinc_terms(th2)
+    K = hat(phi)
+    eye = jnp.broadcast_to(jnp.eye(3), K.shape)
+    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def log(R):
+    """Rotation vector ``phi`` with ``exp(phi^) = R`` (angle in ``[0, pi]``).
+
+    Accurate near the identity; near ``pi`` it uses the symmetric part of
+    ``R`` to recover the axis.
+    """
+    R = jnp.asarray(R)
+    cos = jnp.clip(0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
+    theta = jnp.arccos(cos)
+    v = vee(R)  # = sin(theta) * axis
+    sin = jnp.sin(theta)
+    near0 = theta < 1e-6
+    near_pi = theta > jnp.pi - 1e-3
+    scale = jnp.where(near0, 1.0 + theta**2 / 6.0, theta / jnp.where(near0, 1.0, sin))
+    generic = scale[..., None] * v
+    # near pi: axis from the diagonal of (R + I)/2 = a a^T (sign fixed by v)
+    B = 0.5 * (R + jnp.eye(3))
+    diag = jnp.sqrt(jnp.clip(jnp.diagonal(B, axis1=-2, axis2=-1), 0.0, None))
+    i = jnp.argmax(diag, -1)
+    idx = jnp.broadcast_to(i[..., None, None], (*B.shape[:-1], 1))
+    col = jnp.take_along_axis(B, idx, axis=-1)[..., 0]
+    axis = col / jnp.linalg.norm(col, axis=-1, keepdims=True)
+    sgn = jnp.where(jnp.sum(axis * v, -1) < 0.0, -1.0, 1.0)
+    return jnp.where(near_pi[..., None], (theta * sgn)[..., None] * axis, generic)
+
+
+def right_jacobian_inv(phi):
+    """Inverse right Jacobian of SO(3), ``theta_dot = Jr^{-1}(theta) omega``.
+
+    .. math:: J_r^{-1}(\\phi) = I + \\tfrac12 \\phi^\\wedge
+        + \\Big(\\frac{1}{\\theta^2} - \\frac{1 + \\cos\\theta}{2\\theta\\sin\\theta}\\Big)
+          (\\phi^\\wedge)^2
+
+    Used by the Runge-Kutta-Munthe-Kaas integrator (series below 1e-4 rad).
+    """
+    phi = jnp.asarray(phi)
+    th2 = jnp.sum(phi * phi, -1)
+    small = th2 < 1e-8
+    t2 = jnp.where(small, 1.0, th2)
+    t = jnp.sqrt(t2)
+    c = jnp.where(small, 1.0 / 12.0 + th2 / 720.0,
+                  1.0 / t2 - (1.0 + jnp.cos(t)) / (2.0 * t * jnp.sin(t)))
+    K = hat(phi)
+    eye = jnp.broadcast_to(jnp.eye(3), K.shape)
+    return eye + 0.5 * K + c[..., None, None] * (K @ K)
+
+
+def attitude_error(R, R_d):
+    """Lee et al. 2010 attitude error ``e_R = 1/2 (R_d^T R - R^T R_d)^vee`` (actual - desired)."""
+    E = jnp.swapaxes(R_d, -1, -2) @ R
+    return vee(E - jnp.swapaxes(E, -1, -2))
+
+
+def orthonormality_error(R):
+    """``max |R^T R - I|``: distance of ``R`` from SO(3)'s constraint."""
+    return jnp.max(jnp.abs(jnp.swapaxes(R, -1, -2) @ R - jnp.eye(3)), axis=(-2, -1))
+
+
+def from_euler_zyx(rpy):
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` from ``rpy = (roll, pitch, yaw)``, rad."""
+    rpy = jnp.asarray(rpy)
+    r, p, y = rpy[..., 0], rpy[..., 1], rpy[..., 2]
+    cr, sr, cp, sp, cy, sy = jnp.cos(r), jnp.sin(r), jnp.cos(p), jnp.sin(p), jnp.cos(y), jnp.sin(y)
+    return jnp.stack(
+        [
+            jnp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            jnp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            jnp.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )
+
+
+def to_euler_zyx(R):
+    """``(roll, pitch, yaw)`` of ``R = Rz Ry Rx``; pitch in ``[-pi/2, pi/2]``."""
+    R = jnp.asarray(R)
+    roll = jnp.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = jnp.arcsin(jnp.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = jnp.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return jnp.stack([roll, pitch, yaw], -1)
+
+
+def to_quaternion(R):
+    """Unit quaternion ``(w, x, y, z)`` of ``R`` (Shepperd's method, ``w >= 0``)."""
+    R = jnp.asarray(R)
+    tr = jnp.trace(R, axis1=-2, axis2=-1)
+    d = jnp.diagonal(R, axis1=-2, axis2=-1)
+    cand = jnp.stack([tr, d[..., 0], d[..., 1], d[..., 2]], -1)
+    i = jnp.argmax(cand, -1)
+    w0 = jnp.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 1, 0] - R[..., 0, 1]], -1)
+    x0 = jnp.stack([R[..., 2, 1] - R[..., 1, 2], 1 + 2 * d[..., 0] - tr,
+                    R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1)
+    y0 = jnp.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
+                    1 + 2 * d[..., 1] - tr, R[..., 1, 2] + R[..., 2, 1]], -1)
+    z0 = jnp.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 1, 2] + R[..., 2, 1], 1 + 2 * d[..., 2] - tr], -1)
+    q = jnp.choose(i[..., None], [w0, x0, y0, z0], mode="clip")
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    return jnp.where(q[..., :1] < 0.0, -q, q)
+
+
+def wrap_angle(a):
+    """Wrap to ``(-pi, pi]``."""
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))

@@ -1,0 +1,104 @@
+"""Vehicle parameter sets and the validated constructor of :class:`QuadParams`.
+
+Presets (facts: ``../shared/docs/reference-systems.md``):
+
+``paper``
+    the paper's numerical vehicle, m = 3.81 kg, J = 0.1 I kg m^2 (Section IV;
+    this J is the value nonlinearquad's SMC *models*), with the platform's
+    drag 0.85 N s/m and clamps ``|T| <= 40 N`` (symmetric, as on the
+    platform) and ``|M_i| <= 2 N m``; wrench actuator (the platform has no
+    mixer).
+``platform``
+    nonlinearquad's true plant: as ``paper`` with
+    J = diag(0.060224, 0.122198, 0.132166) kg m^2.
+``hummingbird``
+    RotorS's hummingbird: 0.68 kg body + 4 x 0.009 kg rotors + 0.015 kg IMU
+    = 0.731 kg, J = diag(0.007, 0.007, 0.012), "+" layout with 0.17 m arms,
+    kf = 8.54858e-06 N/(rad/s)^2, km = 0.016 m, spin (-1, +1, -1, +1),
+    838 rad/s, motor lag 0.0125 s up / 0.025 s down; no drag.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jnp
+from psta.laws.validation import check, check_choice
+from psta.vehicles.quadrotor import QuadParams
+from psta.vehicles.rotors import allocation_matrix, plus_layout
+
+
+class RotorSpec(NamedTuple):
+    """Rotor geometry and motor model of a "+" quadrotor."""
+
+    arm_m: float  #: arm length, m
+    directions: tuple  #: spin directions, RotorS order (+x, +y, -x, -y)
+    kf: float  #: thrust coefficient, N/(rad/s)^2
+    km: float  #: moment-to-thrust ratio, m
+    speed_max: float  #: rad/s
+    tau_up: float  #: s
+    tau_down: float  #: s
+
+
+HUMMINGBIRD_ROTORS = RotorSpec(0.17, (-1.0, 1.0, -1.0, 1.0), 8.54858e-06, 0.016, 838.0,
+                               0.0125, 0.025)
+
+
+def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
+                moment_max=np.inf, actuator="wrench", rotors: RotorSpec | None = None
+                ) -> QuadParams:
+    """Validated :class:`QuadParams`; ``ValueError`` names the bad field.
+
+    ``J`` may be a 3-vector (principal moments) or a 3 x 3 matrix.
+    """
+    law = "vehicle"
+    m = check(law, "mass", mass, low=0.0, strict=True)
+    J = np.asarray(J, dtype=float)
+    J = np.diag(J) if J.shape == (3,) else J
+    if J.shape != (3, 3) or not np.all(np.isfinite(J)) or np.any(np.linalg.eigvalsh(
+            0.5 * (J + J.T)) <= 0) or not np.allclose(J, J.T):
+        raise ValueError(f"vehicle parameter 'J' must be a symmetric positive-definite 3x3 "
+                         f"matrix or 3 positive moments, got {J.tolist()}")
+    check_choice(law, "actuator", actuator, ("wrench", "rotors"))
+    if actuator == "rotors" and rotors is None:
+        raise ValueError("vehicle parameter 'rotors' is required with actuator = 'rotors'")
+    tmin = check(law, "thrust_min", thrust_min, low=-np.inf, strict=False, allow_inf=True)
+    tmax = check(law, "thrust_max", thrust_max, low=float(tmin), strict=True, allow_inf=True)
+    mmax = np.broadcast_to(check(law, "moment_max", moment_max, low=0.0, strict=True,
+                                 allow_inf=True), (3,))
+    spec = rotors or HUMMINGBIRD_ROTORS
+    A = allocation_matrix(plus_layout(spec.arm_m), spec.directions, spec.kf, spec.km)
+    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
+    return QuadParams(
+        mass=f(m), J=f(J), g=f(check(law, "g", g, low=0.0, strict=True)),
+        drag=f(np.broadcast_to(check(law, "drag", drag, low=0.0, strict=False), (3,))),
+        thrust_min=f(tmin), thrust_max=f(tmax), moment_max=f(mmax),
+        rotors=f(1.0 if actuator == "rotors" else 0.0),
+        allocation=f(A), allocation_inv=f(np.linalg.inv(A)),
+        rotor_speed_max=f(check(law, "rotor_speed_max", spec.speed_max, low=0.0, strict=True)),
+        tau_up=f(check(law, "tau_up", spec.tau_up, low=0.0, strict=False)),
+        tau_down=f(check(law, "tau_down", spec.tau_down, low=0.0, strict=False)),
+    )
+
+
+PLATFORM_J = (0.060224, 0.122198, 0.132166)
+
+
+def preset(name: str, **overrides) -> QuadParams:
+    """A named parameter set (module docstring), with keyword overrides."""
+    base = {
+        "paper": dict(mass=3.81, J=(0.1, 0.1, 0.1), drag=0.85, thrust_min=-40.0,
+                      thrust_max=40.0, moment_max=2.0),
+        "platform": dict(mass=3.81, J=PLATFORM_J, drag=0.85, thrust_min=-40.0,
+                         thrust_max=40.0, moment_max=2.0),
+        "hummingbird": dict(mass=0.731, J=(0.007, 0.007, 0.012), actuator="rotors",
+                            rotors=HUMMINGBIRD_ROTORS, thrust_min=0.0),
+    }
+    if name not in base:
+        raise ValueError(f"vehicle 'preset' must be one of {sorted(base)}, got {name!r}")
+    return quad_params(**{**base[name], **overrides})
+
+
+PRESETS = ("paper", "platform", "hummingbird")

@@ -1,0 +1,184 @@
+"""Rigid-body quadrotor on SE(3), paper Eq. (1), with rotors and actuator clamps.
+
+.. math::
+
+    \\dot p = v, \\quad \\dot R = R \\hat\\omega, \\quad
+    m \\dot v = -m g e_3 + f_u R e_3 + f_{ext} - D v, \\quad
+    J \\dot\\omega = -\\omega \\times J \\omega + M_u + M_{ext}
+
+World z up, body FLU, ``f_ext`` in the world frame, ``M_ext`` in the body
+frame; ``D`` is a linear drag (the platform's ``mu = 0.85 N s/m``), zero in
+the paper's Eq. (1).
+
+Integration: Runge-Kutta-Munthe-Kaas of order 4 (RKMK4).  Over one
+sub-step ``R = R_0 exp(theta^)`` and the classic RK4 runs on
+``(p, v, theta, omega)`` with ``theta' = Jr^{-1}(theta) omega``; the new
+attitude is ``R_0 exp(theta_1^)``, which stays on SO(3) to round-off.  The
+command is held over the control period; the plant takes ``substeps``
+sub-steps per control step, and the motor lag advances every sub-step.
+
+Actuators (``actuator`` in :func:`quad_params`):
+
+``"wrench"``
+    the commanded wrench is applied, clamped to ``thrust in [T_min, T_max]``
+    and ``|M_i| <= M_max,i`` (the platform nonlinearquad's model: no mixer).
+``"rotors"``
+    Eq. (2): inverse allocation with rotor-speed limits, asymmetric
+    first-order motor lag, forward allocation, then the same clamps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.geometry import so3
+from psta.vehicles.rotors import motor_lag, rotor_speed_command
+from psta.vehicles.types import Measurement, Wrench
+
+E3 = jnp.array([0.0, 0.0, 1.0])
+
+
+class QuadParams(NamedTuple):
+    """Physical parameters of the rigid-body plant (all arrays; batchable)."""
+
+    mass: jnp.ndarray  #: kg
+    J: jnp.ndarray  #: (3, 3) inertia about the CoM, body frame, kg m^2
+    g: jnp.ndarray  #: gravity, m/s^2
+    drag: jnp.ndarray  #: (3,) linear drag, N s/m, world axes
+    thrust_min: jnp.ndarray  #: N
+    thrust_max: jnp.ndarray  #: N
+    moment_max: jnp.ndarray  #: (3,) N m
+    rotors: jnp.ndarray  #: 1.0 = rotor model (Eq. 2), 0.0 = wrench actuator
+    allocation: jnp.ndarray  #: (4, 4) [T, Mx, My, Mz] = A Omega^2
+    allocation_inv: jnp.ndarray  #: (4, 4)
+    rotor_speed_max: jnp.ndarray  #: rad/s
+    tau_up: jnp.ndarray  #: s, motor time constant when speeding up (0 = ideal)
+    tau_down: jnp.ndarray  #: s, when slowing down
+
+
+class QuadState(NamedTuple):
+    """Plant state."""
+
+    p: jnp.ndarray  #: (3,) m, world
+    v: jnp.ndarray  #: (3,) m/s, world
+    R: jnp.ndarray  #: (3, 3) body -> world
+    w: jnp.ndarray  #: (3,) rad/s, body
+    rotor_speed: jnp.ndarray  #: (4,) rad/s (unused by the wrench actuator)
+
+
+ExternalWrench = Callable[[jnp.ndarray], tuple[jnp.ndarray, jnp.ndarray]]
+
+
+def no_external(t):
+    """No external wrench: ``(0 N, 0 N m)``."""
+    return jnp.zeros(3), jnp.zeros(3)
+
+
+def quad_state(p=(0, 0, 0), v=(0, 0, 0), rpy=(0, 0, 0), w=(0, 0, 0), rotor_speed=(0, 0, 0, 0)):
+    """Plant state from position, velocity, ZYX Euler angles ``(roll, pitch, yaw)`` and rates."""
+    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
+    return QuadState(p=f(p), v=f(v), R=so3.from_euler_zyx(f(rpy)), w=f(w),
+                     rotor_speed=f(rotor_speed))
+
+
+def _derivs(params: QuadParams, R0, x, wrench: Wrench, f_ext, M_ext):
+    """Time derivative of ``(p, v, theta, omega)`` at ``R = R0 exp(theta^)``."""
+    _p, v, theta, w = x
+    R = R0 @ so3.exp(theta)
+    force = wrench.thrust * (R @ E3) + f_ext - params.drag * v
+    dv = force / params.mass - params.g * E3
+    Jw = params.J @ w
+    dw = jnp.linalg.solve(params.J, wrench.moment + M_ext - jnp.cross(w, Jw))
+    return (v, dv, so3.right_jacobian_inv(theta) @ w, dw)
+
+
+def rkmk4_substep(params: QuadParams, state: QuadState, wrench: Wrench, t, dt,
+                  external: ExternalWrench = no_external) -> QuadState:
+    """One RKMK4 sub-step of Eq. (1) with the wrench held and ``external(t)`` sampled."""
+    R0 = state.R
+    x0 = (state.p, state.v, jnp.zeros(3), state.w)
+
+    def f(tt, x):
+        fe, me = external(tt)
+        return _derivs(params, R0, x, wrench, fe, me)
+
+    def add(x, k, c):
+        return tuple(a + c * b for a, b in zip(x, k, strict=True))
+
+    k1 = f(t, x0)
+    k2 = f(t + 0.5 * dt, add(x0, k1, 0.5 * dt))
+    k3 = f(t + 0.5 * dt, add(x0, k2, 0.5 * dt))
+    k4 = f(t + dt, add(x0, k3, dt))
+    x1 = tuple(
+        a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4, strict=True)
+    )
+    return state._replace(p=x1[0], v=x1[1], R=R0 @ so3.exp(x1[2]), w=x1[3])
+
+
+def clamp_wrench(params: QuadParams, wrench: Wrench) -> Wrench:
+    """The actuator clamps: thrust in ``[T_min, T_max]``, ``|M_i| <= M_max,i``."""
+    return Wrench(
+        thrust=jnp.clip(wrench.thrust, params.thrust_min, params.thrust_max),
+        moment=jnp.clip(wrench.moment, -params.moment_max, params.moment_max),
+    )
+
+
+def actuate(params: QuadParams, rotor_speed, cmd: Wrench, dt):
+    """Advance the actuators one sub-step: ``(rotor_speed, applied wrench)``.
+
+    With ``rotors = 1`` the command goes through inverse allocation, the speed
+    limit and the motor lag, and the applied wrench is ``A Omega^2``; with
+    ``rotors = 0`` it is the command itself.  Both are then clamped.
+    """
+    vec = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
+    target = rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max)
+    speed = motor_lag(rotor_speed, target, dt, params.tau_up, params.tau_down)
+    out = params.allocation @ (speed * speed)
+    use = params.rotors > 0.5
+    applied = Wrench(thrust=jnp.where(use, out[0], cmd.thrust),
+                     moment=jnp.where(use, out[1:], cmd.moment))
+    return jnp.where(use, speed, rotor_speed), clamp_wrench(params, applied)
+
+
+def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps: int = 1,
+              external: ExternalWrench = no_external):
+    """Advance the plant over one control period ``dt`` with ``cmd`` held.
+
+    Returns
+    -------
+    state : QuadState
+        State at ``t + dt``.
+    applied : Wrench
+        Mean wrench the actuators produced over the period.
+    """
+    h = dt / substeps
+
+    def body(i, carry):
+        st, thrust_sum, moment_sum = carry
+        speed, applied = actuate(params, st.rotor_speed, cmd, h)
+        st = rkmk4_substep(params, st._replace(rotor_speed=speed), applied, t + i * h, h, external)
+        return st, thrust_sum + applied.thrust, moment_sum + applied.moment
+
+    state, ts, ms = jax.lax.fori_loop(0, substeps, body, (state, 0.0, jnp.zeros(3)))
+    return state, Wrench(thrust=ts / substeps, moment=ms / substeps)
+
+
+def measure(state: QuadState) -> Measurement:
+    """Noise-free measurement of the base: pose and velocities."""
+    return Measurement(p=state.p, v=state.v, R=state.R, w=state.w)
+
+
+def hover_rotor_speed(params: QuadParams):
+    """Rotor speeds that produce ``m g`` with zero moment (rad/s)."""
+    vec = jnp.concatenate([jnp.atleast_1d(params.mass * params.g), jnp.zeros(3)])
+    return rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max)
+
+
+def as_numpy(params: QuadParams) -> dict:
+    """Parameters as plain floats/lists (for reports and ``metrics.json``)."""
+    return {k: np.asarray(v).tolist() for k, v in params._asdict().items()}

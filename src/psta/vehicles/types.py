@@ -1,0 +1,38 @@
+"""Typed records exchanged between plants, controllers and the runner.
+
+Frames: world z up (ENU-like: x, y horizontal, z up); body FLU (x forward,
+y left, z up); ``R`` maps body to world.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from psta._jax import jnp
+
+
+class Wrench(NamedTuple):
+    """Collective thrust along body z and moment in the body frame."""
+
+    thrust: jnp.ndarray  #: N, along +z body
+    moment: jnp.ndarray  #: (3,) N m, body frame
+
+
+class Measurement(NamedTuple):
+    """What a real vehicle measures: pose and velocities of the base."""
+
+    p: jnp.ndarray  #: (3,) position of the centre of mass, m, world
+    v: jnp.ndarray  #: (3,) velocity, m/s, world
+    R: jnp.ndarray  #: (3, 3) attitude, body -> world
+    w: jnp.ndarray  #: (3,) angular velocity, rad/s, body
+
+
+class Reference(NamedTuple):
+    """Desired flat outputs and their derivatives at one instant (world frame)."""
+
+    p: jnp.ndarray  #: (3,) m
+    v: jnp.ndarray  #: (3,) m/s
+    a: jnp.ndarray  #: (3,) m/s^2
+    j: jnp.ndarray  #: (3,) m/s^3
+    yaw: jnp.ndarray  #: rad
+    yaw_rate: jnp.ndarray  #: rad/s
