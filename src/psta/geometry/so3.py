@@ -98,9 +98,12 @@ def right_jacobian_inv(phi):
 
 
 def attitude_error(R, R_d):
-    """Lee et al. 2010 attitude error ``e_R = 1/2 (R_d^T R - R^T R_d)^vee`` (actual - desired)."""
-    E = jnp.swapaxes(R_d, -1, -2) @ R
-    return vee(E - jnp.swapaxes(E, -1, -2))
+    """Lee et al. 2010 attitude error ``e_R = 1/2 (R_d^T R - R^T R_d)^vee`` (actual - desired).
+
+    For ``R = R_d exp(theta a^)`` it is ``sin(theta) a``.  (:func:`vee` takes
+    the antisymmetric part, so ``1/2 (E - E^T)^vee = vee(E)``.)
+    """
+    return vee(jnp.swapaxes(R_d, -1, -2) @ R)
 
 
 def orthonormality_error(R):

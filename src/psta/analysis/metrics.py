@@ -1,0 +1,68 @@
+"""Tracking and control-effort metrics over a time window.
+
+Definitions (window ``[t0, t1]``, samples ``t_k`` inside it, ``T = t1 - t0``):
+
+``pos_rmse_m``, ``pos_max_m``
+    RMS and maximum of ``|p - p_d|`` (the paper's Fig. 11 quantity).
+``pos_rmse_xyz_m``
+    RMS error per world axis.
+``yaw_rmse_rad``
+    RMS of the wrapped yaw error.
+``tv_thrust_N_per_s``
+    total variation of the commanded thrust, ``sum |f_k - f_{k-1}| / T``.
+``tv_moment_Nm_per_s``
+    total variation of the commanded moment, ``sum ||M_k - M_{k-1}||_1 / T``.
+``thrust_saturated_fraction``
+    fraction of steps whose commanded thrust lies outside the vehicle's
+    thrust range (the actuator clamps it).
+``moment_saturated_fraction``
+    fraction of steps with any commanded moment component beyond its clamp.
+``tilt_max_deg``
+    largest tilt of body z from world z.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from psta.sim.runner import RunLog
+from psta.vehicles.quadrotor import QuadParams
+
+
+def _wrap(a):
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def yaw_of(R) -> np.ndarray:
+    """ZYX yaw of body -> world rotations."""
+    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+
+
+def window_mask(t, window) -> np.ndarray:
+    return (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+
+
+def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
+    """The metrics of the module docstring, as plain floats."""
+    m = window_mask(log.t, window)
+    if m.sum() < 2:
+        raise ValueError(f"metrics window {window} holds fewer than two samples")
+    T = float(window[1] - window[0])
+    err = log.p[m] - log.ref_p[m]
+    enorm = np.linalg.norm(err, axis=1)
+    yaw_err = _wrap(yaw_of(log.R[m]) - log.ref_yaw[m])
+    thrust, moment = log.cmd_thrust[m], log.cmd_moment[m]
+    tmin, tmax = float(vehicle.thrust_min), float(vehicle.thrust_max)
+    mmax = np.asarray(vehicle.moment_max)
+    tilt = np.degrees(np.arccos(np.clip(log.R[m][:, 2, 2], -1.0, 1.0)))
+    return {
+        "pos_rmse_m": float(np.sqrt(np.mean(enorm**2))),
+        "pos_max_m": float(enorm.max()),
+        "pos_rmse_xyz_m": np.sqrt(np.mean(err**2, axis=0)).tolist(),
+        "yaw_rmse_rad": float(np.sqrt(np.mean(yaw_err**2))),
+        "tv_thrust_N_per_s": float(np.abs(np.diff(thrust)).sum() / T),
+        "tv_moment_Nm_per_s": float(np.abs(np.diff(moment, axis=0)).sum() / T),
+        "thrust_saturated_fraction": float(np.mean((thrust > tmax) | (thrust < tmin))),
+        "moment_saturated_fraction": float(np.mean(np.any(np.abs(moment) > mmax, axis=1))),
+        "tilt_max_deg": float(tilt.max()),
+    }

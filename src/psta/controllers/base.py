@@ -1,0 +1,102 @@
+"""Controller interface and registry.
+
+A controller is a record of pure pieces: its gains ``params`` (a pytree),
+an initial ``state`` and ``step(params, state, meas, ref) -> (state, cmd)``.
+``step`` sees only the :class:`~psta.vehicles.types.Measurement` of the base
+and the :class:`~psta.vehicles.types.Reference` (never the disturbance),
+and returns the commanded :class:`~psta.vehicles.types.Wrench`.
+
+``jittable`` controllers are pure JAX; others (an OSQP-based MPC) run from
+the runner's Python loop with the same calls.
+
+Factories are registered by name and build a controller from a
+:class:`ControllerContext` (what the controller may know of the vehicle)
+and a dict of gain overrides, validated with :mod:`psta.schema`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+from psta.schema import merge, validate
+from psta.vehicles.quadrotor import QuadParams
+
+
+class ControllerContext(NamedTuple):
+    """What a controller may know: the nominal model and the control period."""
+
+    model: QuadParams  #: nominal vehicle: total mass, nominal inertia, actuator limits
+    dt: float  #: control period, s
+    vehicle: str  #: preset name, for vehicle-specific default gains
+
+
+class Controller(NamedTuple):
+    """A built controller (see module docstring)."""
+
+    name: str
+    params: Any
+    state: Any
+    step: Callable
+    jittable: bool
+    gains: dict  #: the resolved gains, for reports
+
+
+class Entry(NamedTuple):
+    factory: Callable[[ControllerContext, dict], Controller]
+    summary: str
+    schema: dict
+    defaults: Callable[[ControllerContext], dict]
+
+
+REGISTRY: dict[str, Entry] = {}
+
+
+def register(name: str, summary: str, schema: dict, defaults: Callable[[ControllerContext], dict]):
+    """Decorator registering ``factory(ctx, gains) -> Controller`` under ``name``.
+
+    ``schema`` validates the gains (``psta.schema``); ``defaults(ctx)`` gives
+    the default gains for a vehicle, which user overrides are merged onto.
+    """
+
+    def deco(factory):
+        REGISTRY[name] = Entry(factory, summary, schema, defaults)
+        return factory
+
+    return deco
+
+
+def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = None) -> dict:
+    """Default gains for ``ctx`` merged with ``overrides`` and validated."""
+    entry = _entry(name)
+    return validate(entry.schema, merge(entry.defaults(ctx), overrides or {}),
+                    f"controller '{name}' gains", "")
+
+
+def make_controller(name: str, ctx: ControllerContext, overrides: dict | None = None) -> Controller:
+    """Build the registered controller ``name``."""
+    return _entry(name).factory(ctx, resolve_gains(name, ctx, overrides))
+
+
+def controller_names() -> list[str]:
+    """Registered controller names, sorted."""
+    _load_all()
+    return sorted(REGISTRY)
+
+
+def _entry(name: str) -> Entry:
+    _load_all()
+    if name not in REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; registered: {sorted(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def _load_all() -> None:
+    """Import every module of :mod:`psta.controllers` (each registers its controllers)."""
+    import importlib
+    import pkgutil
+
+    import psta.controllers as pkg
+
+    for info in pkgutil.iter_modules(pkg.__path__):
+        importlib.import_module(f"{pkg.__name__}.{info.name}")

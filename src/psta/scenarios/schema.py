@@ -1,0 +1,104 @@
+"""The scenario file format (TOML), as :mod:`psta.schema` schemas.
+
+Units are in the key names (``_s``, ``_m``, ``_hz``, ``_rad``, ``_N``...).
+Frames: world z up; forces in the world frame, torques in the body frame.
+See ``src/psta/scenarios/data/paper-circle.toml`` for a commented example.
+"""
+
+from __future__ import annotations
+
+from psta.schema import Field
+from psta.vehicles.presets import PRESETS
+
+def vec3(default=(0.0, 0.0, 0.0), **kw) -> Field:
+    """A 3-vector field (``None`` default: optional)."""
+    default = None if default is None else list(default)
+    return Field("floats", default, size=3, broadcast=kw.pop("broadcast", False), **kw)
+
+
+TOP = {
+    "name": Field("str"),
+    "description": Field("str", ""),
+    "duration_s": Field("float", low=0.0, strict=True, high=86400.0),
+    "control_rate_hz": Field("float", 100.0, low=1.0, high=100000.0),
+    "plant_substeps": Field("int", 10, low=1, high=10000),
+    "metrics_window_s": Field("floats", None, size=2, low=0.0),
+    "seed": Field("int", 0, low=0, high=2**32 - 1),
+    "plant": Field("str", "rigid", choices=("rigid", "manipulator")),
+}
+
+VEHICLE = {
+    "preset": Field("str", choices=PRESETS),
+    "mass_kg": Field("float", None, low=0.0, strict=True),
+    "inertia_kgm2": vec3(None, low=0.0, strict=True),
+    "drag_Ns_per_m": Field("float", None, low=0.0),
+    "thrust_min_N": Field("float", None),
+    "thrust_max_N": Field("float", None, low=0.0, strict=True),
+    "moment_max_Nm": Field("float", None, low=0.0, strict=True),
+    "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True),
+}
+
+INITIAL = {
+    "position_m": vec3(),
+    "velocity_m_s": vec3(),
+    "rpy_rad": vec3(),
+    "angular_velocity_rad_s": vec3(),
+}
+
+START = {
+    "hover_s": Field("float", 0.0, low=0.0),
+    "ramp_s": Field("float", 0.0, low=0.0),
+}
+
+TRAJECTORY_KINDS = {
+    "hover": {"point_m": vec3(), "yaw_rad": Field("float", 0.0)},
+    "circle": {
+        "center_m": vec3(), "radius_m": Field("float", low=0.0, strict=True),
+        "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
+        "yaw_rad": Field("float", 0.0),
+    },
+    "ellipse": {
+        "center_m": vec3(), "cos_axis_m": vec3(), "sin_axis_m": vec3(),
+        "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
+        "yaw_rad": Field("float", 0.0),
+    },
+    "lemniscate": {
+        "center_m": vec3(), "size_m": Field("float", low=0.0, strict=True),
+        "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
+        "yaw_rad": Field("float", 0.0),
+    },
+    "waypoints": {
+        "points_m": Field("any"),
+        "durations_s": Field("floats", min_size=1, low=0.0, strict=True),
+        "yaw_rad": Field("float", 0.0),
+    },
+}
+
+TARGET = Field("str", "force", choices=("force", "torque"))
+DISTURBANCE_KINDS = {
+    "sinusoid": {
+        "target": TARGET, "amplitude": vec3(broadcast=True),
+        "frequency_hz": vec3(broadcast=True, low=0.0), "phase_rad": vec3((0, 0, 0), broadcast=True),
+    },
+    "constant": {"target": TARGET, "value": vec3(broadcast=True)},
+    "step": {"target": TARGET, "value": vec3(broadcast=True), "time_s": Field("float", low=0.0)},
+    "gusts": {
+        "amplitude_N": Field("float", low=0.0), "mean_interval_s": Field("float", low=0.0,
+                                                                          strict=True),
+        "duration_s": Field("floats", [0.5, 2.0], size=2, low=0.0, strict=True),
+        "seed": Field("int", 0, low=0),
+    },
+}
+
+
+MANIPULATOR = {
+    "timestep_s": Field("float", 0.001, low=0.0, strict=True, high=0.001,
+                        doc="MuJoCo time step (<= 1 ms)"),
+    "joint": Field("int", 2, low=1, high=6, doc="arm joint that moves (1 = base yaw)"),
+    "amplitude_rad": Field("float", 0.5, low=0.0, high=1.5),
+    "frequency_hz": Field("float", 0.5, low=0.0, high=20.0),
+    "start_s": Field("float", 5.0, low=0.0, doc="when the joint starts moving"),
+    "fade_s": Field("float", 1.0, low=0.0, doc="smooth fade-in of the amplitude"),
+    "rotor_drag": Field("bool", False, doc="RotorS rotor drag and rolling moment"),
+    "lock_arm": Field("bool", False, doc="hold every joint at its home angle"),
+}

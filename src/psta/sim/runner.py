@@ -1,0 +1,89 @@
+"""Closed-loop runner: reference -> controller -> plant, one control period per step.
+
+The loop body is the same for every controller and plant::
+
+    t_k = k dt;  ref = trajectory(t_k);  meas = plant.measure(x_k)
+    c_{k+1}, cmd = controller.step(params, c_k, meas, ref)
+    x_{k+1}, applied = plant.step(x_k, cmd, t_k)        # held over [t_k, t_k + dt]
+
+When both are pure JAX it is compiled end to end with ``jax.jit`` +
+``lax.scan``; otherwise it runs from Python with the same calls.  The log
+holds the samples at ``t_k`` (before the step) and the command of step k.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.controllers.base import Controller
+from psta.scenarios import disturbances
+from psta.scenarios.loader import Scenario
+from psta.vehicles.plant import Plant, RigidBodyPlant
+
+
+class RunLog(NamedTuple):
+    """Samples of one run (leading axis: time step)."""
+
+    t: np.ndarray  #: (n,) s
+    p: np.ndarray  #: (n, 3) m, world
+    v: np.ndarray  #: (n, 3) m/s, world
+    R: np.ndarray  #: (n, 3, 3) body -> world
+    w: np.ndarray  #: (n, 3) rad/s, body
+    ref_p: np.ndarray  #: (n, 3) m
+    ref_v: np.ndarray  #: (n, 3) m/s
+    ref_yaw: np.ndarray  #: (n,) rad
+    cmd_thrust: np.ndarray  #: (n,) N, commanded
+    cmd_moment: np.ndarray  #: (n, 3) N m, commanded
+    thrust: np.ndarray  #: (n,) N, applied (mean over the period)
+    moment: np.ndarray  #: (n, 3) N m, applied
+
+
+def rigid_plant(scenario: Scenario) -> RigidBodyPlant:
+    """The scenario's Eq. (1) plant with its disturbance."""
+    d = scenario.disturbance
+    return RigidBodyPlant(scenario.vehicle, scenario.dt, scenario.substeps,
+                          lambda t: disturbances.evaluate(d, t))
+
+
+def _body(plant: Plant, controller: Controller, trajectory, dt):
+    def body(carry, k):
+        xs, cs = carry
+        t = k * dt
+        ref = trajectory(t)
+        meas = plant.measure(xs)
+        cs, cmd = controller.step(controller.params, cs, meas, ref)
+        xs1, applied = plant.step(xs, cmd, t)
+        log = RunLog(t=t, p=meas.p, v=meas.v, R=meas.R, w=meas.w, ref_p=ref.p, ref_v=ref.v,
+                     ref_yaw=ref.yaw, cmd_thrust=cmd.thrust, cmd_moment=cmd.moment,
+                     thrust=applied.thrust, moment=applied.moment)
+        return (xs1, cs), log
+
+    return body
+
+
+def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
+            initial=None, progress=None) -> RunLog:
+    """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
+
+    ``progress`` (optional) is called with the number of steps done, from
+    the Python loop only.
+    """
+    plant = plant or rigid_plant(scenario)
+    x0 = scenario.initial if initial is None else initial
+    body = _body(plant, controller, scenario.trajectory, scenario.dt)
+    if plant.jittable and controller.jittable:
+        run = jax.jit(lambda carry: jax.lax.scan(body, carry, jnp.arange(scenario.n_steps))[1])
+        log = run((x0, controller.state))
+        if progress:
+            progress(scenario.n_steps)
+        return RunLog(*(np.asarray(x) for x in log))
+    carry, logs = (x0, controller.state), []
+    for k in range(scenario.n_steps):
+        carry, log = body(carry, k)
+        logs.append(log)
+        if progress and (k + 1) % 100 == 0:
+            progress(100)
+    return RunLog(*(np.stack([np.asarray(getattr(lg, f)) for lg in logs]) for f in RunLog._fields))
