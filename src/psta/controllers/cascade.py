@@ -78,7 +78,7 @@ class CascadeParams(NamedTuple):
     moment_max: jnp.ndarray  #: (3,) N m
     tan_tilt_max: jnp.ndarray  #: tangent of the largest commanded tilt
     omega_d_max: jnp.ndarray  #: rad/s, clip of the finite-difference omega_d
-    braking_fraction: jnp.ndarray  #: share of the actuator range the error shaping may brake with
+    braking: jnp.ndarray  #: (4,) braking share of the range for x, y, z, attitude
     horizontal_reserve: jnp.ndarray  #: share of the hover tilt budget z may not take from xy
     dt: jnp.ndarray  #: control period, s
 
@@ -99,7 +99,7 @@ def _join(xy, z):
 
 
 def braking_shape(e, e0):
-    """Square-root shaping of a tracking error, linear for ``|e| <= e0``.
+    r"""Square-root shaping of a tracking error, linear for ``|e| <= e0``.
 
     .. math::
 
@@ -126,8 +126,9 @@ def position_loop(law: Law1D, params: CascadeParams, state, meas: Measurement, r
     e = ref.p - meas.p
     # braking capability per axis: up/down from the thrust range, sideways from the tilt budget
     a_side = jnp.minimum(jnp.sqrt(jnp.maximum(a_top**2 - p.g**2, 0.0)), p.g * p.tan_tilt_max)
-    a_brake_z = jnp.where(e[2] < 0.0, a_top - p.g, p.g - p.thrust_min / p.mass)
-    a_brake = p.braking_fraction * jnp.stack([a_side, a_side, a_brake_z])
+    a_up = jnp.sqrt(jnp.maximum(a_top**2 - (p.horizontal_reserve * a_side) ** 2, 0.0)) - p.g
+    a_brake_z = jnp.where(e[2] < 0.0, jnp.maximum(a_up, 0.0), p.g - p.thrust_min / p.mass)
+    a_brake = p.braking[:3] * jnp.stack([a_side, a_side, a_brake_z])
     sigma = braking_shape(e, a_brake * H * H) + H * (ref.v - meas.v)
     ff = ref.a + p.g * E3
     xy, z = slice(0, 2), slice(2, 3)
@@ -172,7 +173,7 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     e_w = meas.w - meas.R.T @ R_d @ w_d
     H = jnp.broadcast_to(p.att.H, (3,))
     Jd = jnp.diagonal(p.J)
-    e0 = p.braking_fraction * p.moment_max / Jd * H * H
+    e0 = p.braking[3] * p.moment_max / Jd * H * H
     sigma_rot = -(braking_shape(e_R, e0) + H * e_w)  # erratum 7 (sign)
     gyro = jnp.cross(meas.w, p.J @ meas.w)
     att, alpha = law.step(p.att, state.att, sigma_rot, (-p.moment_max - gyro) / Jd,
@@ -205,14 +206,18 @@ COMMON_SCHEMA = {
     "horizontal_reserve": Field("float", 0.7, low=0.0, high=1.0,
                                 doc="share of the horizontal acceleration available at hover "
                                     "that the vertical loop may not take when xy needs it"),
-    "braking_fraction": Field("float", 0.5, low=0.0, high=1.0, strict=True,
-                              doc="share of the thrust/tilt/moment range the square-root "
-                                  "error shaping plans to brake with"),
+    "braking": {
+        "horizontal": Field("float", 0.25, low=0.0, high=1.0, strict=True,
+                            doc="share of the hover tilt budget the square-root error shaping "
+                                "plans to brake with (the rest rejects disturbances)"),
+        "vertical": Field("float", 0.5, low=0.0, high=1.0, strict=True),
+        "attitude": Field("float", 0.5, low=0.0, high=1.0, strict=True),
+    },
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
 }
 
-PSTA_POS = dict(K=64.0, B=16.0, H=0.25, F1=40.0, F2=40.0, F=20.0)
-PSTA_ATT = dict(K=400.0, B=40.0, H=0.1, F1=100.0, F2=100.0, F=400.0)
+PSTA_POS = dict(K=36.0, B=12.0, H=1.0 / 3.0, F1=200.0, F2=200.0, F=20.0)
+PSTA_ATT = dict(K=900.0, B=60.0, H=1.0 / 15.0, F1=1000.0, F2=1000.0, F=400.0)
 
 
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
@@ -224,7 +229,9 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         pos=pos, att=att, mass=f(mass), J=m.J, g=m.g,
         thrust_min=f(max(float(m.thrust_min), floor)), thrust_max=m.thrust_max,
         moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(g["tilt_max_deg"]))),
-        omega_d_max=f(g["omega_d_max_rad_s"]), braking_fraction=f(g["braking_fraction"]),
+        omega_d_max=f(g["omega_d_max_rad_s"]),
+        braking=f([g["braking"]["horizontal"]] * 2
+                  + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),
         dt=f(ctx.dt),
     )
@@ -264,3 +271,20 @@ def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
     pos, att = (psta_params(h=ctx.dt, **{k: gains[loop][k] for k in (*LOOP_KEYS, "F1", "F2")})
                 for loop in ("position", "attitude"))
     return _build("psta", law, ctx, gains, pos, att)
+
+
+PSMC_SCHEMA = {
+    "position": {**_loop_schema(PSTA_POS, ()), "L": _vec(0.0, doc="integral gain, 1/s^3")},
+    "attitude": {**_loop_schema(PSTA_ATT, ()), "L": _vec(0.0)},
+    **COMMON_SCHEMA,
+}
+
+
+@register("psmc", "PSMC cascade (Kikuuwe 2010 law in the Section III-C cascade)", PSMC_SCHEMA,
+          _psta_defaults)
+def make_psmc(ctx: ControllerContext, gains: dict) -> Controller:
+    """The paper's predecessor: the same cascade with Kikuuwe's PSMC as the 1-D law."""
+    law = Law1D(step=psmc_step, init=psmc_init)
+    pos, att = (psmc_params(h=ctx.dt, **{k: gains[loop][k] for k in (*LOOP_KEYS, "L")})
+                for loop in ("position", "attitude"))
+    return _build("psmc", law, ctx, gains, pos, att)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from psta.schema import Field
 from psta.vehicles.presets import PRESETS
 
+
 def vec3(default=(0.0, 0.0, 0.0), **kw) -> Field:
     """A 3-vector field (``None`` default: optional)."""
     default = None if default is None else list(default)

@@ -48,14 +48,21 @@ def rigid_plant(scenario: Scenario) -> RigidBodyPlant:
                           lambda t: disturbances.evaluate(d, t))
 
 
-def _body(plant: Plant, controller: Controller, trajectory, dt):
+def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: bool = False):
+    """The loop body; with ``compile_parts`` each jittable piece is jitted on its own."""
+    jit = jax.jit if compile_parts else (lambda f: f)
+    ref_fn = jit(trajectory)
+    measure = jit(plant.measure) if plant.jittable else plant.measure
+    plant_step = jit(plant.step) if plant.jittable else plant.step
+    ctrl_step = jit(controller.step) if controller.jittable else controller.step
+
     def body(carry, k):
         xs, cs = carry
         t = k * dt
-        ref = trajectory(t)
-        meas = plant.measure(xs)
-        cs, cmd = controller.step(controller.params, cs, meas, ref)
-        xs1, applied = plant.step(xs, cmd, t)
+        ref = ref_fn(t)
+        meas = measure(xs)
+        cs, cmd = ctrl_step(controller.params, cs, meas, ref)
+        xs1, applied = plant_step(xs, cmd, t)
         log = RunLog(t=t, p=meas.p, v=meas.v, R=meas.R, w=meas.w, ref_p=ref.p, ref_v=ref.v,
                      ref_yaw=ref.yaw, cmd_thrust=cmd.thrust, cmd_moment=cmd.moment,
                      thrust=applied.thrust, moment=applied.moment)
@@ -68,13 +75,14 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
             initial=None, progress=None) -> RunLog:
     """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
 
-    ``progress`` (optional) is called with the number of steps done, from
-    the Python loop only.
+    ``progress`` (optional) is called with the number of steps done since its
+    last call.
     """
     plant = plant or rigid_plant(scenario)
     x0 = scenario.initial if initial is None else initial
-    body = _body(plant, controller, scenario.trajectory, scenario.dt)
-    if plant.jittable and controller.jittable:
+    fused = plant.jittable and controller.jittable
+    body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=not fused)
+    if fused:
         run = jax.jit(lambda carry: jax.lax.scan(body, carry, jnp.arange(scenario.n_steps))[1])
         log = run((x0, controller.state))
         if progress:
@@ -82,8 +90,10 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
         return RunLog(*(np.asarray(x) for x in log))
     carry, logs = (x0, controller.state), []
     for k in range(scenario.n_steps):
-        carry, log = body(carry, k)
-        logs.append(log)
+        carry, log = body(carry, float(k))
+        logs.append(jax.tree_util.tree_map(np.asarray, log))
         if progress and (k + 1) % 100 == 0:
             progress(100)
-    return RunLog(*(np.stack([np.asarray(getattr(lg, f)) for lg in logs]) for f in RunLog._fields))
+    if progress:
+        progress(scenario.n_steps % 100)
+    return RunLog(*(np.stack([getattr(lg, f) for lg in logs]) for f in RunLog._fields))
