@@ -1,10 +1,60 @@
-"""The ``psta`` command line."""
+"""The ``psta`` command line.
+
+``psta list``                                   scenarios and controllers
+``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
+``psta demo [--out results]``                    the paper's experiments (the main job)
+
+Exit codes: 0 success, 2 bad input (the message names the field, the value
+and what is allowed), 1 any other failure.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+DEFAULT_CONTROLLERS = ("psta", "smc")
+
+
+def _list(args) -> int:
+    from psta.controllers.base import REGISTRY, controller_names
+    from psta.scenarios.loader import builtin_names, load_scenario
+
+    print("scenarios:")
+    for name in builtin_names():
+        print(f"  {name:28s} {load_scenario(name).config['description']}")
+    print("controllers:")
+    for name in controller_names():
+        print(f"  {name:28s} {REGISTRY[name].summary}")
+    return 0
+
+
+def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False) -> dict:
+    from psta.analysis.report import run_controllers, write_outputs
+    from psta.controllers.base import controller_names
+    from psta.scenarios.loader import load_scenario
+
+    scenario = load_scenario(source, overrides)
+    names = list(controllers or DEFAULT_CONTROLLERS)
+    known = controller_names()
+    for n in names:
+        if n not in known:
+            raise ValueError(f"--controller {n!r}: unknown; registered: {known}")
+    logs, metrics = run_controllers(scenario, names, show_progress=not quiet)
+    write_outputs(scenario, logs, metrics, out)
+    if not quiet:
+        for n, m in metrics.items():
+            print(f"{scenario.name:24s} {n:10s} pos_rmse {m['pos_rmse_m'] * 1e3:8.1f} mm   "
+                  f"pos_max {m['pos_max_m'] * 1e3:8.1f} mm   tv_moment "
+                  f"{m['tv_moment_Nm_per_s']:.3f} N m/s")
+        print(f"wrote {out}")
+    return metrics
+
+
+def _run(args) -> int:
+    _run_one(args.scenario, args.controller, args.set, Path(args.out))
+    return 0
 
 
 def _demo(args) -> int:
@@ -18,22 +68,43 @@ def _demo(args) -> int:
     table = chattering_markdown(chattering_table())
     write_text(laws / "chattering.md", table + "\n")
     print(table)
-    print(f"wrote {laws}/schemes.png and {laws}/chattering.md")
+    for scenario in DEMO_SCENARIOS:
+        _run_one(scenario, DEFAULT_CONTROLLERS, [], out / scenario)
+    print(f"wrote {out}")
     return 0
+
+
+DEMO_SCENARIOS = ("paper-circle", "paper-circle-platform")
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="psta", description="Proxy-based super-twisting control")
     sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="scenarios and controllers").set_defaults(func=_list)
+    run = sub.add_parser("run", help="run a scenario with one or more controllers")
+    run.add_argument("scenario", help="built-in scenario name or TOML path")
+    run.add_argument("--controller", action="append", help="controller name (repeatable); "
+                     f"default: {' '.join(DEFAULT_CONTROLLERS)}")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario field, e.g. control_rate_hz=1000")
+    run.add_argument("--out", required=True, help="output directory")
+    run.set_defaults(func=_run)
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")
     demo.set_defaults(func=_demo)
     return ap
 
 
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"psta: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psta._jax import jnp
 from psta.scenarios import disturbances, trajectories
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
@@ -127,6 +128,7 @@ class Scenario:
 
     config: dict  #: the validated scenario tree (defaults filled in)
     vehicle: QuadParams  #: true plant parameters
+    model: QuadParams  #: what the controllers know (nominal mass and inertia, same limits)
     trajectory: trajectories.Trajectory
     disturbance: disturbances.DisturbanceParams
     initial: QuadState
@@ -194,8 +196,9 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         raise SchemaError(where, "metrics_window_s", window,
                           f"[t0, t1] with 0 <= t0 < t1 <= duration_s = {T:g}")
     cfg["metrics_window_s"] = list(window)
+    vehicle = _vehicle(cfg["vehicle"], where)
     return Scenario(
-        config=cfg, vehicle=_vehicle(cfg["vehicle"], where),
+        config=cfg, vehicle=vehicle, model=_model(vehicle, cfg["vehicle"]),
         trajectory=_trajectory(cfg["trajectory"], where),
         disturbance=disturbances.build(cfg["disturbance"], T),
         initial=quad_state(p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
@@ -217,6 +220,7 @@ def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None 
 
 
 def _vehicle(v: dict, where: str) -> QuadParams:
+    v = {k: val for k, val in v.items() if not k.startswith("model_")}
     keys = {"mass_kg": "mass", "inertia_kgm2": "J", "drag_Ns_per_m": "drag",
             "thrust_min_N": "thrust_min", "thrust_max_N": "thrust_max",
             "moment_max_Nm": "moment_max", "gravity_m_s2": "g"}
@@ -226,6 +230,16 @@ def _vehicle(v: dict, where: str) -> QuadParams:
     except ValueError as exc:
         raise SchemaError(where, "vehicle", {k: v[k] for k in v if v[k] is not None},
                           str(exc)) from exc
+
+
+def _model(vehicle: QuadParams, v: dict) -> QuadParams:
+    """The nominal model: the plant with ``model_mass_kg`` / ``model_inertia_kgm2`` if given."""
+    out = vehicle
+    if v["model_mass_kg"] is not None:
+        out = out._replace(mass=jnp.asarray(v["model_mass_kg"]))
+    if v["model_inertia_kgm2"] is not None:
+        out = out._replace(J=jnp.diag(jnp.asarray(v["model_inertia_kgm2"])))
+    return out
 
 
 def _trajectory(t: dict, where: str) -> trajectories.Trajectory:

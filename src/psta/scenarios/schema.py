@@ -37,6 +37,10 @@ VEHICLE = {
     "thrust_max_N": Field("float", None, low=0.0, strict=True),
     "moment_max_Nm": Field("float", None, low=0.0, strict=True),
     "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True),
+    "model_mass_kg": Field("float", None, low=0.0, strict=True,
+                           doc="mass the controllers assume (default: the plant's)"),
+    "model_inertia_kgm2": vec3(None, low=0.0, strict=True,
+                               doc="principal inertia the controllers assume (default: plant's)"),
 }
 
 INITIAL = {

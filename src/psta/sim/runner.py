@@ -19,9 +19,9 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.controllers.base import Controller
-from psta.scenarios import disturbances
 from psta.scenarios.loader import Scenario
-from psta.vehicles.plant import Plant, RigidBodyPlant
+from psta.sim.plants import make_plant
+from psta.vehicles.plant import Plant
 
 
 class RunLog(NamedTuple):
@@ -39,13 +39,6 @@ class RunLog(NamedTuple):
     cmd_moment: np.ndarray  #: (n, 3) N m, commanded
     thrust: np.ndarray  #: (n,) N, applied (mean over the period)
     moment: np.ndarray  #: (n, 3) N m, applied
-
-
-def rigid_plant(scenario: Scenario) -> RigidBodyPlant:
-    """The scenario's Eq. (1) plant with its disturbance."""
-    d = scenario.disturbance
-    return RigidBodyPlant(scenario.vehicle, scenario.dt, scenario.substeps,
-                          lambda t: disturbances.evaluate(d, t))
 
 
 def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: bool = False):
@@ -78,8 +71,11 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
     ``progress`` (optional) is called with the number of steps done since its
     last call.
     """
-    plant = plant or rigid_plant(scenario)
-    x0 = scenario.initial if initial is None else initial
+    if plant is None:
+        plant, default_x0 = make_plant(scenario)
+    else:
+        default_x0 = scenario.initial
+    x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
     body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=not fused)
     if fused:

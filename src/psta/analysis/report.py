@@ -1,0 +1,80 @@
+"""Run a scenario for several controllers and write every output of a run.
+
+Layout of ``OUT``::
+
+    metrics.json                 {"scenario", "window_s", "controllers": {NAME: {...}}}
+    reference.tum                the reference poses (yaw-only attitude)
+    NAME/trajectory.csv          every logged signal (see psta.analysis.export)
+    NAME/trajectory.tum          the base's poses for evo
+    fig4_tracking.png, fig5_3d.png, fig6_inputs.png          (rigid-body scenarios)
+    fig8_3d.png, fig9_position.png, fig10_attitude.png, fig11_error.png   (manipulator)
+
+Every file is written atomically; ``metrics.json`` last, so its presence
+means the run completed.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from psta.analysis import export, figures
+from psta.analysis.atomic import write_json
+from psta.analysis.metrics import tracking_metrics
+from psta.controllers.base import ControllerContext, make_controller
+from psta.scenarios.loader import Scenario
+from psta.sim.plants import make_plant
+from psta.sim.runner import RunLog, rollout
+
+
+def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = True
+                    ) -> tuple[dict[str, RunLog], dict[str, dict]]:
+    """Roll out each named controller on ``scenario``: ``(logs, metrics)``."""
+    logs, metrics = {}, {}
+    bar = tqdm(total=scenario.n_steps * len(names), unit="step", disable=not show_progress,
+               desc=scenario.name, leave=False)
+    for name in names:
+        plant, x0 = make_plant(scenario)
+        model = plant.params if scenario.config["plant"] == "manipulator" else scenario.model
+        ctx = ControllerContext(model=model, dt=scenario.dt, vehicle=scenario.vehicle_name)
+        ctrl = make_controller(name, ctx, scenario.gains(name))
+        t0 = time.perf_counter()
+        log = rollout(scenario, ctrl, plant=plant, initial=x0, progress=bar.update)
+        wall = time.perf_counter() - t0
+        m = tracking_metrics(log, scenario.vehicle, scenario.window_s)
+        m["wall_s"] = wall
+        m["gains"] = ctrl.gains
+        logs[name], metrics[name] = log, m
+    bar.close()
+    return logs, metrics
+
+
+def write_outputs(scenario: Scenario, logs: dict[str, RunLog], metrics: dict, out) -> Path:
+    """Write trajectories, figures and ``metrics.json`` under ``out``."""
+    out = Path(out)
+    first = next(iter(logs.values()))
+    export.write_tum(out / "reference.tum", first.t, first.ref_p,
+                     export.reference_rotations(first.ref_yaw))
+    for name, log in logs.items():
+        export.write_csv(out / name / "trajectory.csv", log)
+        export.write_tum(out / name / "trajectory.tum", log.t, log.p, log.R)
+    title = f"{scenario.name}: {', '.join(logs)}"
+    if scenario.config["plant"] == "manipulator":
+        figures.fig_3d(logs, out / "fig8_3d.png", title)
+        figures.fig_position(logs, out / "fig9_position.png", title)
+        figures.fig_attitude(logs, out / "fig10_attitude.png", title)
+        figures.fig_error(logs, out / "fig11_error.png", title,
+                          marks=(scenario.config["manipulator"]["start_s"],))
+    else:
+        figures.fig_tracking(logs, out / "fig4_tracking.png", title)
+        figures.fig_3d(logs, out / "fig5_3d.png", title)
+        figures.fig_inputs(logs, out / "fig6_inputs.png", title)
+    write_json(out / "metrics.json", {
+        "scenario": scenario.name,
+        "window_s": list(scenario.window_s),
+        "control_rate_hz": scenario.config["control_rate_hz"],
+        "controllers": metrics,
+    })
+    return out

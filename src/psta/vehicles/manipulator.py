@@ -1,0 +1,510 @@
+"""MuJoCo plant: the RotorS hummingbird with a 6-DOF arm (paper Section V).
+
+The model is ``models/hummingbird_arm.xml`` (its header documents masses,
+inertias, geometry, servos and numerics).  :class:`ManipulatorPlant` has the
+:class:`~psta.vehicles.plant.Plant` interface of the rigid-body plant, so every
+controller runs on both unchanged: the collective thrust and body moment go
+in (:class:`~psta.vehicles.types.Wrench`), the base's pose and velocities come
+out (:class:`~psta.vehicles.types.Measurement`).  The arm's motion reaches the
+base only through MuJoCo's multibody dynamics (reaction forces and moments,
+moving centre of mass); controllers know the total mass and the base's
+nominal inertia (:attr:`ManipulatorPlant.params`), not the arm.
+
+One control period ``dt`` with the command held (the rigid plant's Eq. (2)
+pipeline, RotorS's motor model):
+
+1. inverse allocation with the speed limit,
+   ``Omega_cmd = sqrt(clip(A^{-1} [f_u, M_u], 0, Omega_max^2))``
+   (:func:`psta.vehicles.rotors.rotor_speed_command`, "+" layout
+   :func:`~psta.vehicles.rotors.plus_layout`, RotorS order and spin
+   directions, ``Omega_max = 838 rad/s``);
+2. every MuJoCo step ``h``: the asymmetric first-order motor lag
+   ``Omega += (1 - exp(-h/tau)) (Omega_cmd - Omega)``, ``tau = 0.0125 s`` up,
+   ``0.025 s`` down (:func:`~psta.vehicles.rotors.motor_lag`), then rotor
+   thrusts ``kf Omega_i^2`` (N) to the rotor actuators (thrust along the
+   rotor's z axis and the yaw reaction ``-d_i km kf Omega_i^2``), the arm
+   servo set points, the optional rotor drag and external wrench, then
+   ``mj_step``; ``n = round(dt / h)`` steps.
+
+   Because ``Omega_cmd`` is held over the period, the lag never changes
+   direction inside it, so the speed after ``i`` steps is exactly
+   ``motor_lag(Omega_0, Omega_cmd, i h)``; the plant evaluates all ``n``
+   steps' speeds in one vectorised call (same values as iterating, to
+   round-off).
+
+Reported point.  ``p`` and ``v`` are the position and world-frame velocity
+of the *base body origin*, which is the centre of mass of the 0.68 kg base
+link (RotorS's ``base_link``, the point its odometry reports).  The rotors
+sit 0.01 m above it and the arm hangs below, so the centre of mass of the
+whole vehicle is about 0.031 m below this point at the home pose and moves
+with the arm; the controllers' model ("position of the centre of mass") is
+therefore approximate here, as on the real system.  ``R`` is base body ->
+world, ``w`` the base's angular velocity in the body frame (MuJoCo's free
+joint: ``qvel[0:3]`` is the world-frame velocity of the body origin,
+``qvel[3:6]`` the body-frame angular velocity).
+
+Rotor drag (optional, RotorS's ``gazebo_motor_model``): per rotor ``i`` with
+speed ``Omega_i`` and velocity ``v_i`` of the rotor centre (world),
+``v_perp = v_i - (v_i . z_b) z_b`` and the force ``-|Omega_i| c_d v_perp``
+(``c_d = 8.06428e-5 N s/m per rad/s``) acts at the rotor centre, and the
+rolling moment ``-|Omega_i| c_r v_perp`` (``c_r = 1e-6 N m s/m per rad/s``,
+world frame, RotorS's form) on the base.  Both are sampled at the start of
+each MuJoCo step and held over it.
+
+External wrench (optional): ``external(t) -> (f_ext, M_ext)``, ``f_ext`` in N
+(world) at the base origin, ``M_ext`` in N m (body frame, as in Eq. (1));
+MuJoCo's ``xfrc_applied`` takes the torque in the world frame, so it is
+rotated by ``R``.  Sampled at the start of each MuJoCo step.
+
+State.  :class:`ManipulatorState` holds everything a step depends on (time,
+``qpos``, ``qvel``, ``act``, rotor speeds); the model disables the solver
+warm start, so :meth:`ManipulatorPlant.step` is a function of
+``(state, cmd, t)`` and reruns are bit-identical.  A non-finite command or
+state, or a MuJoCo instability warning, yields an all-NaN state (never a
+silently reset one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.geometry import so3
+from psta.vehicles.presets import HUMMINGBIRD_ROTORS, RotorSpec, quad_params
+from psta.vehicles.quadrotor import QuadParams, QuadState
+from psta.vehicles.render import select_gl_backend
+from psta.vehicles.rotors import allocation_matrix, motor_lag, plus_layout, rotor_speed_command
+from psta.vehicles.types import Measurement, Wrench
+
+select_gl_backend()
+
+import mujoco  # noqa: E402  (after the GL back-end choice on purpose)
+
+MODEL_PATH = Path(__file__).with_name("models") / "hummingbird_arm.xml"
+#: the base's nominal inertia about its CoM, body frame, kg m^2 (RotorS, section B)
+NOMINAL_INERTIA = (0.007, 0.007, 0.012)
+ROTOR_DRAG_COEFFICIENT = 8.06428e-05  #: N s/m per rad/s (RotorS rotor_drag_coefficient)
+ROLLING_MOMENT_COEFFICIENT = 1e-6  #: N m s/m per rad/s (RotorS rolling_moment_coefficient)
+BASE_BODY = "base"
+ROTOR_NAMES = ("rotor0", "rotor1", "rotor2", "rotor3")  #: RotorS order: +x, +y, -x, -y
+ARM_JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
+SERVO_NAMES = ("servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
+
+ExternalWrench = Callable[[float], tuple]
+#: MuJoCo warnings after which the step's result is not trusted (see ``_failed``)
+_BAD_WARNINGS = tuple(int(getattr(mujoco.mjtWarning, name)) for name in
+                      ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL"))
+
+
+class ManipulatorState(NamedTuple):
+    """Complete, restorable state of the MuJoCo plant (numpy arrays)."""
+
+    t: np.ndarray  #: () time, s
+    qpos: np.ndarray  #: (13,) base position m (world), quaternion (w,x,y,z) body->world, arm rad
+    qvel: np.ndarray  #: (12,) base velocity m/s (world), angular velocity rad/s (body), arm rad/s
+    act: np.ndarray  #: (na,) actuator activations (empty for this model)
+    rotor_speed: np.ndarray  #: (4,) rad/s, RotorS order (+x, +y, -x, -y)
+
+
+class ArmMotion(NamedTuple):
+    """Set-point schedule of the arm (one joint moves sinusoidally, the others hold home)."""
+
+    joint: int  #: 1..6, the joint that moves (2 = shoulder pitch)
+    amplitude_rad: float  #: rad
+    frequency_hz: float  #: Hz
+    start_s: float  #: s, when the motion starts
+    fade_s: float  #: s, duration of the smooth amplitude fade-in (0 = none)
+    lock_arm: bool  #: True: every joint holds home, whatever the above
+
+
+def smooth_fade(x):
+    """Quintic smooth step ``10 x^3 - 15 x^4 + 6 x^5`` on ``[0, 1]`` (0 below, 1 above).
+
+    Continuous up to the second derivative, so the faded-in set point has a
+    continuous acceleration.
+    """
+    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
+def arm_setpoints(motion: ArmMotion, home: np.ndarray, t) -> np.ndarray:
+    """Joint set points at times ``t``.
+
+    ``q_j(t) = home_j + a s(t) sin(2 pi f (t - t_0))`` for ``t >= t_0`` with
+    ``s`` the fade-in :func:`smooth_fade` over ``fade_s``; every other joint
+    (all of them with ``lock_arm``) holds ``home``.
+
+    Parameters
+    ----------
+    motion : ArmMotion
+        The schedule.
+    home : (6,) array_like
+        Home angles, rad.
+    t : float or (n,) array_like
+        Times, s.
+
+    Returns
+    -------
+    (6,) or (n, 6) ndarray
+        Set points, rad.
+    """
+    t = np.asarray(t, dtype=float)
+    tau = t - motion.start_s
+    fade = max(motion.fade_s, 1e-12)  # fade_s = 0: a step at start_s (sin(0) = 0, continuous)
+    scale = smooth_fade(tau / fade)
+    offset = motion.amplitude_rad * scale * np.sin(2.0 * np.pi * motion.frequency_hz * tau)
+    offset = np.where(tau >= 0.0, offset, 0.0) * (0.0 if motion.lock_arm else 1.0)
+    q = np.broadcast_to(np.asarray(home, dtype=float), (*t.shape, 6)).copy()
+    q[..., motion.joint - 1] += offset
+    return q
+
+
+def rotor_limits(spec: RotorSpec) -> tuple[float, np.ndarray]:
+    """Largest collective thrust (N) and per-axis moments (N m) the rotors can produce.
+
+    ``T_max = 4 kf Omega_max^2``; ``M_x,max = M_y,max = l kf Omega_max^2`` (one
+    rotor at full speed, its opposite stopped); ``M_z,max = 2 km kf Omega_max^2``
+    (both rotors of one spin direction at full speed).
+    """
+    f_max = spec.kf * spec.speed_max**2
+    return 4.0 * f_max, np.array([spec.arm_m * f_max, spec.arm_m * f_max, 2.0 * spec.km * f_max])
+
+
+def hover_rotor_speed(params: QuadParams) -> np.ndarray:
+    """Rotor speeds (rad/s, RotorS order) giving ``m g`` with zero moment.
+
+    For :attr:`ManipulatorPlant.params` (true total mass, home pose with the
+    arm's centre of mass on the body z axis) this is the exact hover of the
+    MuJoCo model, about 517 rad/s per rotor.
+    """
+    vec = np.concatenate([[float(params.mass) * float(params.g)], np.zeros(3)])
+    return np.asarray(rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max))
+
+
+class ManipulatorPlant:
+    """The hummingbird-with-arm MuJoCo model as a :class:`~psta.vehicles.plant.Plant`.
+
+    Parameters
+    ----------
+    dt : float
+        Control period, s (a multiple of ``timestep_s``).
+    timestep_s : float
+        MuJoCo time step, s (``<= 0.001``; the model's default is 0.001).
+    joint : int
+        Arm joint that moves, 1..6 (2 = shoulder pitch).
+    amplitude_rad : float
+        Amplitude of its sinusoidal set point, rad.
+    frequency_hz : float
+        Its frequency, Hz.
+    start_s : float
+        When it starts moving, s.
+    fade_s : float
+        Duration of the smooth (quintic) amplitude fade-in, s.
+    rotor_drag : bool
+        Apply RotorS's rotor drag and rolling moment (module docstring).
+    lock_arm : bool
+        Hold every joint at home.
+    external : callable, optional
+        ``t -> (f_ext N world, M_ext N m body)`` applied to the base.
+    home : (6,) array_like, optional
+        Home joint angles, rad (default 0: arm hanging straight down).
+    rotors : RotorSpec
+        Rotor geometry and motor model (default: the hummingbird's).
+    nominal_inertia : (3,) array_like
+        The base's nominal inertia the controllers know, kg m^2.
+    model_path : path
+        MJCF file.
+
+    Attributes
+    ----------
+    params : QuadParams
+        Nominal model for the controllers: total mass of base, rotors, IMU
+        and arm (kg, read from the model), ``nominal_inertia``, ``g`` from the
+        model, thrust in ``[0, 4 kf Omega_max^2]`` and moment limits from
+        :func:`rotor_limits`, the rotor allocation and motor constants.
+    model : mujoco.MjModel
+    n_substeps : int
+        MuJoCo steps per control period.
+    """
+
+    jittable = False
+
+    def __init__(self, dt: float = 0.01, timestep_s: float = 0.001, joint: int = 2,
+                 amplitude_rad: float = 0.5, frequency_hz: float = 0.5, start_s: float = 5.0,
+                 fade_s: float = 1.0, rotor_drag: bool = False, lock_arm: bool = False,
+                 external: ExternalWrench | None = None, home=None,
+                 rotors: RotorSpec = HUMMINGBIRD_ROTORS, nominal_inertia=NOMINAL_INERTIA,
+                 model_path=MODEL_PATH):
+        self.dt = float(dt)
+        h = float(timestep_s)
+        if not 0.0 < h <= 0.001:
+            raise ValueError(f"manipulator 'timestep_s' must be in (0, 0.001] s, got {h}")
+        n = int(round(self.dt / h))
+        if n < 1 or abs(n * h - self.dt) > 1e-9 * self.dt:
+            raise ValueError(f"manipulator: control period dt = {self.dt} s must be a multiple "
+                             f"of 'timestep_s' = {h} s")
+        if not 1 <= int(joint) <= 6:
+            raise ValueError(f"manipulator 'joint' must be 1..6, got {joint}")
+        self.n_substeps, self.timestep = n, h
+        self.model = mujoco.MjModel.from_xml_path(str(model_path))
+        self.model.opt.timestep = h
+        self._data = mujoco.MjData(self.model)
+        m = self.model
+        self.motion = ArmMotion(int(joint), float(amplitude_rad), float(frequency_hz),
+                                float(start_s), float(fade_s), bool(lock_arm))
+        self.home = np.zeros(6) if home is None else np.asarray(home, dtype=float).reshape(6)
+        self.rotor_drag, self.external, self.spec = bool(rotor_drag), external, rotors
+
+        self._base = m.body(BASE_BODY).id
+        self._rotor_act = np.array([m.actuator(a).id for a in ROTOR_NAMES])
+        self._servo_act = np.array([m.actuator(a).id for a in SERVO_NAMES])
+        self._arm_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in ARM_JOINTS])
+        self._arm_dof = np.array([m.jnt_dofadr[m.joint(j).id] for j in ARM_JOINTS])
+        # rotor centres in the base frame, m (children of the base: body_pos is body-frame)
+        self.rotor_positions = np.array([m.body_pos[m.body(r).id] for r in ROTOR_NAMES])
+        for i, name in enumerate(ROTOR_NAMES):
+            gear = m.actuator_gear[m.actuator(name).id]
+            expect = -rotors.directions[i] * rotors.km
+            if not (np.allclose(gear[:5], [0, 0, 1, 0, 0]) and np.isclose(gear[5], expect)):
+                raise ValueError(f"model actuator {name!r} gear {gear.tolist()} does not match "
+                                 f"the rotor spec (0 0 1 0 0 {expect})")
+
+        self.total_mass = float(np.sum(m.body_mass))
+        t_max, m_max = rotor_limits(rotors)
+        self.params = quad_params(mass=self.total_mass, J=nominal_inertia,
+                                  g=float(-m.opt.gravity[2]), thrust_min=0.0, thrust_max=t_max,
+                                  moment_max=m_max, actuator="rotors", rotors=rotors)
+        A = allocation_matrix(plus_layout(rotors.arm_m), rotors.directions, rotors.kf, rotors.km)
+        self._A, self._A_inv = A, np.linalg.inv(A)
+        A_inv, lag_dt = jnp.asarray(self._A_inv), jnp.asarray(h * np.arange(1.0, n + 1.0))
+
+        def rotor_speeds(speed0, wrench_vec):
+            """Speeds (n, 4) rad/s after each of the period's MuJoCo steps (module docstring)."""
+            target = rotor_speed_command(A_inv, wrench_vec, rotors.speed_max)
+            return motor_lag(speed0[None, :], target[None, :], lag_dt[:, None], rotors.tau_up,
+                             rotors.tau_down)
+
+        # one compiled call per control period (eager JAX would cost ~3 ms per period)
+        self._rotor_speeds = jax.jit(rotor_speeds)
+
+    # --- states -----------------------------------------------------------------------------
+
+    def initial_state(self, initial: QuadState | None = None, *, p=(0.0, 0.0, 0.0),
+                      v=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0),
+                      rotor_speed=None, t: float = 0.0) -> ManipulatorState:
+        """State with the base at a pose and velocity, the arm at home and at rest.
+
+        Parameters
+        ----------
+        initial : QuadState, optional
+            Base position (m, world), velocity (m/s, world), attitude (body ->
+            world) and angular velocity (rad/s, body); its ``rotor_speed`` is
+            ignored.  Overrides ``p, v, rpy, w``.
+        p, v : (3,) array_like
+            Base origin position, m, and velocity, m/s, world.
+        rpy : (3,) array_like
+            ZYX Euler angles (roll, pitch, yaw), rad.
+        w : (3,) array_like
+            Angular velocity, rad/s, body.
+        rotor_speed : (4,) array_like, optional
+            Rad/s; default :func:`hover_rotor_speed` (no motor transient).
+        t : float
+            Time, s.
+        """
+        if initial is not None:
+            p, v, R, w = (np.asarray(x, dtype=float) for x in
+                          (initial.p, initial.v, initial.R, initial.w))
+        else:
+            R = np.asarray(so3.from_euler_zyx(jnp.asarray(rpy, dtype=jnp.float64)))
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).reshape(9))
+        qpos = np.array(self.model.qpos0, dtype=float)
+        qpos[0:3], qpos[3:7] = np.asarray(p, dtype=float), quat
+        qpos[self._arm_qpos] = self.home
+        qvel = np.zeros(self.model.nv)
+        qvel[0:3], qvel[3:6] = np.asarray(v, dtype=float), np.asarray(w, dtype=float)
+        speed = (hover_rotor_speed(self.params) if rotor_speed is None
+                 else np.asarray(rotor_speed, dtype=float).reshape(4))
+        return ManipulatorState(t=np.asarray(float(t)), qpos=qpos, qvel=qvel,
+                                act=np.zeros(self.model.na), rotor_speed=speed)
+
+    def arm_setpoint(self, t) -> np.ndarray:
+        """Servo set points at ``t`` (s): (6,) or (n, 6) rad (:func:`arm_setpoints`)."""
+        return arm_setpoints(self.motion, self.home, t)
+
+    def arm_angles(self, state: ManipulatorState) -> np.ndarray:
+        """Arm joint angles j1..j6, rad."""
+        return np.asarray(state.qpos)[self._arm_qpos]
+
+    def replay_qpos(self, p, R, q_arm=None, t=None) -> np.ndarray:
+        """Model configurations ``(n, nq)`` from logged base poses and joint angles.
+
+        ``p`` (n, 3) m world, ``R`` (n, 3, 3) body -> world, ``q_arm`` (n, 6)
+        rad (default: the set points at ``t``, s).
+        """
+        p, R = np.atleast_2d(np.asarray(p, dtype=float)), np.asarray(R, dtype=float)
+        R = R.reshape(-1, 3, 3)
+        if q_arm is None:
+            if t is None:
+                raise ValueError("replay_qpos needs q_arm or t")
+            q_arm = self.arm_setpoint(np.atleast_1d(np.asarray(t, dtype=float)))
+        q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
+        out = np.tile(np.asarray(self.model.qpos0, dtype=float), (len(p), 1))
+        quat = np.zeros(4)
+        for k in range(len(p)):
+            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R[k]).reshape(9))
+            out[k, 0:3], out[k, 3:7] = p[k], quat
+            out[k, self._arm_qpos] = q_arm[k]
+        return out
+
+    # --- Plant interface --------------------------------------------------------------------
+
+    def measure(self, state: ManipulatorState) -> Measurement:
+        """The base's pose and velocities (module docstring, "Reported point").
+
+        Returns ``p`` m world (base origin), ``v`` m/s world, ``R`` body ->
+        world, ``w`` rad/s body.
+        """
+        qpos, qvel = np.asarray(state.qpos), np.asarray(state.qvel)
+        return Measurement(p=qpos[0:3].copy(), v=qvel[0:3].copy(), R=_quat_to_R(qpos[3:7]),
+                           w=qvel[3:6].copy())
+
+    def step(self, state: ManipulatorState, cmd: Wrench, t) -> tuple[ManipulatorState, Wrench]:
+        """Advance one control period ``dt`` with ``cmd`` held from time ``t`` (s).
+
+        Returns
+        -------
+        state : ManipulatorState
+            State at ``t + dt``.
+        applied : Wrench
+            Mean rotor wrench over the period, ``A mean(Omega^2)``: thrust N
+            along body z, moment N m body (about the base origin).
+        """
+        m, d, n, h, spec = self.model, self._data, self.n_substeps, self.timestep, self.spec
+        t = float(t)
+        vec = np.concatenate([np.atleast_1d(np.asarray(cmd.thrust, dtype=float)),
+                              np.asarray(cmd.moment, dtype=float).reshape(3)])
+        speeds = np.asarray(self._rotor_speeds(np.asarray(state.rotor_speed, dtype=float),
+                                               vec))  # (n, 4) rad/s after each MuJoCo step
+        thrusts = spec.kf * speeds * speeds  # (n, 4) N
+        times = t + h * np.arange(n)
+        setpoints = self.arm_setpoint(times)  # (n, 6) rad
+        forcing = self.external is not None or self.rotor_drag
+
+        if not (np.all(np.isfinite(speeds)) and np.all(np.isfinite(state.qpos))
+                and np.all(np.isfinite(state.qvel))):
+            return self._failed(state, t), Wrench(thrust=np.asarray(np.nan),
+                                                  moment=np.full(3, np.nan))
+        for w in _BAD_WARNINGS:
+            d.warning[w].number = 0
+        d.time = t
+        d.qpos[:], d.qvel[:] = state.qpos, state.qvel
+        if m.na:
+            d.act[:] = state.act
+        d.ctrl[:] = 0.0
+        d.qfrc_applied[:] = 0.0
+        d.xfrc_applied[:] = 0.0
+        for i in range(n):
+            d.ctrl[self._rotor_act] = thrusts[i]
+            d.ctrl[self._servo_act] = setpoints[i]
+            if forcing:
+                d.xfrc_applied[self._base] = self._base_forcing(times[i], speeds[i])
+            mujoco.mj_step(m, d)
+        new = ManipulatorState(t=np.asarray(t + n * h), qpos=d.qpos.copy(), qvel=d.qvel.copy(),
+                               act=d.act.copy(), rotor_speed=speeds[-1].copy())
+        if any(d.warning[w].number for w in _BAD_WARNINGS):
+            new = self._failed(state, t)  # MuJoCo reset or ignored something: do not hide it
+        out = self._A @ np.mean(speeds * speeds, axis=0)
+        return new, Wrench(thrust=np.asarray(out[0]), moment=out[1:].copy())
+
+    def _failed(self, state: ManipulatorState, t: float) -> ManipulatorState:
+        """The state after a non-finite command or a MuJoCo instability: all NaN.
+
+        MuJoCo would otherwise zero a bad ``ctrl`` or reset the data to the
+        model's reference pose, and the run would continue from a plausible
+        but wrong state; NaN propagates like a diverged rigid-body run.
+        """
+        return ManipulatorState(t=np.asarray(t + self.dt), qpos=np.full_like(state.qpos, np.nan),
+                                qvel=np.full_like(state.qvel, np.nan),
+                                act=np.full_like(state.act, np.nan),
+                                rotor_speed=np.full(4, np.nan))
+
+    # --- forcing ----------------------------------------------------------------------------
+
+    def _base_forcing(self, t: float, speed: np.ndarray) -> np.ndarray:
+        """``xfrc_applied`` row of the base at the current MuJoCo state: (force, torque) world.
+
+        Force N and torque N m about the base's centre of mass (its origin),
+        both in world axes, as MuJoCo expects.
+        """
+        d = self._data
+        R = _quat_to_R(d.qpos[3:7])
+        force, torque = np.zeros(3), np.zeros(3)
+        if self.external is not None:
+            f_ext, m_ext = self.external(t)
+            force += np.asarray(f_ext, dtype=float).reshape(3)
+            torque += R @ np.asarray(m_ext, dtype=float).reshape(3)
+        if self.rotor_drag:
+            f_drag, m_drag = rotor_drag_wrench(R, d.qvel[0:3], d.qvel[3:6], speed,
+                                               self.rotor_positions)
+            force += f_drag
+            torque += m_drag
+        return np.concatenate([force, torque])
+
+
+def rotor_drag_wrench(R, v, w, speed, rotor_positions) -> tuple[np.ndarray, np.ndarray]:
+    """RotorS's rotor drag and rolling moment summed over the rotors (module docstring).
+
+    Parameters
+    ----------
+    R : (3, 3) array_like
+        Base attitude, body -> world.
+    v : (3,) array_like
+        Velocity of the base origin, m/s, world.
+    w : (3,) array_like
+        Angular velocity, rad/s, body.
+    speed : (4,) array_like
+        Rotor speeds, rad/s.
+    rotor_positions : (4, 3) array_like
+        Rotor centres relative to the base origin, m, body.
+
+    Returns
+    -------
+    force : (3,) ndarray
+        Sum of ``-|Omega_i| c_d v_perp,i``, N, world.
+    torque : (3,) ndarray
+        About the base origin: the drag forces' moments plus the rolling
+        moments ``-|Omega_i| c_r v_perp,i``, N m, world.
+
+    Notes
+    -----
+    Computed in the body frame, where the rotor axis is ``e_3`` and
+    ``v_perp`` is the (x, y) part of ``R^T v + w x r_i``; then rotated to
+    the world frame.
+    """
+    R = np.asarray(R, dtype=float)
+    vb = R.T @ np.asarray(v, dtype=float)
+    wx, wy, wz = np.asarray(w, dtype=float)
+    r = np.asarray(rotor_positions, dtype=float)
+    rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
+    mag = np.abs(np.asarray(speed, dtype=float))
+    px = vb[0] + wy * rz - wz * ry  # (4,) m/s, body x of each rotor centre's velocity
+    py = vb[1] + wz * rx - wx * rz
+    fx, fy = -ROTOR_DRAG_COEFFICIENT * mag * px, -ROTOR_DRAG_COEFFICIENT * mag * py  # N
+    cx, cy = -ROLLING_MOMENT_COEFFICIENT * mag * px, -ROLLING_MOMENT_COEFFICIENT * mag * py
+    force_b = np.array([fx.sum(), fy.sum(), 0.0])
+    torque_b = np.array([(-rz * fy).sum() + cx.sum(), (rz * fx).sum() + cy.sum(),
+                         (rx * fy - ry * fx).sum()])
+    return R @ force_b, R @ torque_b
+
+
+def _quat_to_R(quat) -> np.ndarray:
+    """Rotation matrix (body -> world) of a MuJoCo quaternion ``(w, x, y, z)``."""
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat, dtype=float))
+    return R.reshape(3, 3)
+

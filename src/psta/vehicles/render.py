@@ -1,0 +1,267 @@
+"""Offscreen rendering of MuJoCo runs: frames, an MP4 video and a PNG still.
+
+A run is replayed from its logged configurations: each frame sets ``qpos``
+(base position and attitude, arm joint angles), runs the kinematics and
+renders the model's tracking camera ``"track"`` (a ``trackcom`` camera that
+keeps a fixed offset from the vehicle's centre of mass and a fixed world
+orientation) or any other named camera.  No physics is stepped here.
+
+OpenGL back end.  MuJoCo chooses its back end from ``MUJOCO_GL`` when the
+``mujoco`` package is first imported, so :func:`select_gl_backend` runs before
+that import in every psta module that imports ``mujoco``: a ``MUJOCO_GL``
+set by the user is kept; otherwise ``egl`` is used when an EGL device display
+can be initialised (probed with :mod:`ctypes`, without PyOpenGL), else
+``osmesa`` when ``libOSMesa`` is present, else ``egl`` (rendering then fails
+with MuJoCo's error).  The Debian packages ``libegl1``, ``libgl1-mesa-dri``
+and ``libosmesa6`` (``scripts/setup-system.sh``) provide both back ends.
+
+Videos are written with ``imageio`` + ``imageio-ffmpeg`` (H.264, yuv420p);
+every output is written to a temporary sibling and renamed (atomic).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+_EGL_PLATFORM_DEVICE_EXT = 0x313F
+
+
+def _egl_device_display_works() -> bool:
+    """Whether an EGL device display can be initialised (what MuJoCo's EGL back end needs)."""
+    try:
+        lib = ctypes.CDLL("libEGL.so.1")
+    except OSError:
+        return False
+    try:
+        get_proc = lib.eglGetProcAddress
+        get_proc.restype, get_proc.argtypes = ctypes.c_void_p, [ctypes.c_char_p]
+        query_ptr = get_proc(b"eglQueryDevicesEXT")
+        display_ptr = get_proc(b"eglGetPlatformDisplayEXT")
+        if not query_ptr or not display_ptr:
+            return False
+        query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
+                                 ctypes.POINTER(ctypes.c_int))(query_ptr)
+        get_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p,
+                                       ctypes.c_void_p)(display_ptr)
+        initialize, terminate = lib.eglInitialize, lib.eglTerminate
+        initialize.restype = ctypes.c_uint
+        initialize.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int),
+                               ctypes.POINTER(ctypes.c_int)]
+        terminate.restype, terminate.argtypes = ctypes.c_uint, [ctypes.c_void_p]
+        devices, count = (ctypes.c_void_p * 8)(), ctypes.c_int(0)
+        if not query(8, devices, ctypes.byref(count)):
+            return False
+        major, minor = ctypes.c_int(0), ctypes.c_int(0)
+        for i in range(count.value):
+            display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[i], None)
+            if display and initialize(display, ctypes.byref(major), ctypes.byref(minor)):
+                terminate(display)
+                return True
+    except (AttributeError, OSError, TypeError):
+        return False
+    return False
+
+
+def _osmesa_present() -> bool:
+    if ctypes.util.find_library("OSMesa"):
+        return True
+    for name in ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so"):
+        try:
+            ctypes.CDLL(name)
+            return True
+        except OSError:
+            continue
+    return False
+
+
+def select_gl_backend() -> str:
+    """Set ``MUJOCO_GL`` before ``mujoco`` is imported (module docstring) and return it.
+
+    Returns
+    -------
+    str
+        The back end in effect: the user's ``MUJOCO_GL``, else ``"egl"`` or
+        ``"osmesa"``; ``""`` when ``mujoco`` was imported before any choice
+        was made (its back end is then whatever it picked and cannot change).
+    """
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen is not None:
+        return chosen
+    if "mujoco" in sys.modules:
+        return ""
+    backend = "egl" if _egl_device_display_works() else (
+        "osmesa" if _osmesa_present() else "egl")
+    os.environ["MUJOCO_GL"] = backend
+    return backend
+
+
+GL_BACKEND = select_gl_backend()
+
+import mujoco  # noqa: E402  (after the back-end choice on purpose)
+
+
+@contextlib.contextmanager
+def _atomic(path) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` (same suffix); rename it onto ``path`` on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> the usual mode of a new file
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
+def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 480,
+                  camera: str = "track") -> list[np.ndarray]:
+    """Render one frame per configuration.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        The model (e.g. ``ManipulatorPlant.model``).
+    qpos : (n, nq) array_like
+        Configurations to show: for the manipulator, base position (m, world),
+        attitude quaternion ``(w, x, y, z)`` (body -> world) and the six arm
+        joint angles (rad); see ``ManipulatorPlant.replay_qpos``.
+    width, height : int
+        Frame size, pixels; at most the model's offscreen buffer
+        (``visual/global offwidth x offheight``).
+    camera : str
+        Name of a camera of the model (``"track"`` follows the vehicle,
+        ``"overview"`` is fixed in the world and turns towards it).
+
+    Returns
+    -------
+    list of (height, width, 3) uint8 arrays
+        RGB frames.
+    """
+    qpos = np.atleast_2d(np.asarray(qpos, dtype=float))
+    if qpos.shape[1] != model.nq:
+        raise ValueError(f"render: qpos must have {model.nq} columns, got shape {qpos.shape}")
+    if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+        raise ValueError(f"render: {width}x{height} exceeds the model's offscreen buffer "
+                         f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    frames = []
+    try:
+        for q in qpos:
+            data.qpos[:] = q
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_camlight(model, data)
+            renderer.update_scene(data, camera=camera)
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return frames
+
+
+def frame_times(t: np.ndarray, fps: float) -> np.ndarray:
+    """Indices into the log times ``t`` (s) nearest to a ``fps`` frame clock from ``t[0]``."""
+    t = np.asarray(t, dtype=float)
+    clock = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
+    idx = np.clip(np.searchsorted(t, clock), 0, len(t) - 1)
+    prev = np.clip(idx - 1, 0, len(t) - 1)
+    return np.where(np.abs(t[prev] - clock) <= np.abs(t[idx] - clock), prev, idx)
+
+
+def write_video(path, frames: Sequence[np.ndarray], fps: float = 30.0) -> Path:
+    """Write RGB ``frames`` as an H.264 MP4 at ``fps`` frames per second (atomic).
+
+    Frame sizes should be multiples of 16 pixels (else ffmpeg resizes them).
+    """
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    with _atomic(path) as tmp:
+        writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=float(fps),
+                                    codec="libx264", pixelformat="yuv420p", quality=7,
+                                    macro_block_size=16, ffmpeg_log_level="error")
+        try:
+            for frame in frames:
+                writer.append_data(np.asarray(frame, dtype=np.uint8))
+        finally:
+            writer.close()
+    return path
+
+
+def write_still(path, frame: np.ndarray) -> Path:
+    """Write one RGB frame as a PNG (atomic)."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    with _atomic(path) as tmp:
+        iio.imwrite(tmp, np.asarray(frame, dtype=np.uint8), extension=".png")
+    return path
+
+
+def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
+               fps: float = 30.0, width: int = 640, height: int = 480, camera: str = "track",
+               still_time: float | None = None) -> dict:
+    """Replay a logged run of a ``ManipulatorPlant`` as an MP4 and/or a PNG still.
+
+    Parameters
+    ----------
+    plant : ManipulatorPlant
+        The plant the run used (its model and arm schedule).
+    t : (n,) array_like
+        Log times, s.
+    p : (n, 3) array_like
+        Base position (the base body origin), m, world.
+    R : (n, 3, 3) array_like
+        Base attitude, body -> world.
+    q_arm : (n, 6) array_like, optional
+        Arm joint angles, rad; default: the plant's commanded set points at
+        ``t`` (the servo errors, about 0.01 rad, are not visible).
+    video_path, still_path : path, optional
+        Outputs to write (MP4, PNG).
+    fps : float
+        Video frame rate, frames/s; frames are the log samples nearest to it.
+    width, height : int
+        Frame size, pixels.
+    camera : str
+        Camera name.
+    still_time : float, optional
+        Time of the still, s (default: the middle of the run).
+
+    Returns
+    -------
+    dict
+        ``{"video": Path | None, "still": Path | None, "frames": int}``.
+    """
+    t = np.asarray(t, dtype=float)
+    out = {"video": None, "still": None, "frames": 0}
+    if video_path is not None:
+        idx = frame_times(t, fps)
+        qpos = plant.replay_qpos(np.asarray(p)[idx], np.asarray(R)[idx],
+                                 None if q_arm is None else np.asarray(q_arm)[idx], t[idx])
+        frames = render_frames(plant.model, qpos, width=width, height=height, camera=camera)
+        out["video"], out["frames"] = write_video(video_path, frames, fps), len(frames)
+    if still_path is not None:
+        ts = 0.5 * (t[0] + t[-1]) if still_time is None else float(still_time)
+        k = int(np.argmin(np.abs(t - ts)))
+        qpos = plant.replay_qpos(np.asarray(p)[k:k + 1], np.asarray(R)[k:k + 1],
+                                 None if q_arm is None else np.asarray(q_arm)[k:k + 1],
+                                 t[k:k + 1])
+        frame = render_frames(plant.model, qpos, width=width, height=height, camera=camera)[0]
+        out["still"] = write_still(still_path, frame)
+    return out
