@@ -15,7 +15,9 @@ Presets (facts: ``../shared/docs/reference-systems.md``):
     RotorS's hummingbird: 0.68 kg body + 4 x 0.009 kg rotors + 0.015 kg IMU
     = 0.731 kg, J = diag(0.007, 0.007, 0.012), "+" layout with 0.17 m arms,
     kf = 8.54858e-06 N/(rad/s)^2, km = 0.016 m, spin (-1, +1, -1, +1),
-    838 rad/s, motor lag 0.0125 s up / 0.025 s down; no drag.
+    838 rad/s, motor lag 0.0125 s up / 0.025 s down; no drag.  With rotors the thrust
+    and moment limits default to the rotors' authority: ``4 kf Omega_max^2 = 24.0 N``,
+    ``kf l Omega_max^2 = 1.02 N m`` (roll, pitch), ``2 kf km Omega_max^2 = 0.19 N m`` (yaw).
 """
 
 from __future__ import annotations
@@ -70,6 +72,10 @@ def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.
                                  allow_inf=True), (3,))
     spec = rotors or HUMMINGBIRD_ROTORS
     A = allocation_matrix(plus_layout(spec.arm_m), spec.directions, spec.kf, spec.km)
+    if actuator == "rotors":  # the rotors' own authority bounds what a clamp may allow
+        full = spec.kf * spec.speed_max**2
+        tmax = min(float(tmax), 4.0 * full)
+        mmax = np.minimum(mmax, [full * spec.arm_m, full * spec.arm_m, 2.0 * full * spec.km])
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return QuadParams(
         mass=f(m), J=f(J), g=f(check(law, "g", g, low=0.0, strict=True)),

@@ -1,0 +1,255 @@
+"""Geometric tracking control on SE(3) (Lee, Leok, McClamroch, CDC 2010).
+
+World z up, body FLU, ``R`` body -> world (:mod:`psta.vehicles.types`).  The
+paper writes the law for world z *down* (``f = -(-k_x e_x - k_v e_v - m g e_3
++ m \\ddot x_d) . R e_3``); with z up the gravity term changes sign and the
+leading minus goes away.  Position loop (paper Eqs. (15)-(16), (11)-(12),
+z up):
+
+.. math::
+
+    e_x = p - p_d, \\qquad e_v = v - \\dot p_d, \\qquad
+    A = -k_x e_x - k_v e_v + m g e_3 + m \\ddot p_d, \\qquad
+    f = A \\cdot R e_3, \\qquad b_{3d} = A / \\lVert A \\rVert
+
+and ``R_d = [b_2d x b_3d, b_2d, b_3d]`` with ``b_2d = b_3d x b_1d / |.|`` and
+``b_1d = (cos psi_d, sin psi_d, 0)``
+(:func:`psta.controllers.cascade.desired_attitude`, shared, not copied).
+Attitude loop (paper Eqs. (10), (13), (17)):
+
+.. math::
+
+    e_R = \\tfrac12 (R_d^T R - R^T R_d)^\\vee, \\qquad
+    e_\\omega = \\omega - R^T R_d \\omega_d,
+
+    M = -k_R e_R - k_\\omega e_\\omega + \\omega \\times J \\omega
+        - J \\big(\\hat\\omega R^T R_d \\omega_d - R^T R_d \\dot\\omega_d\\big).
+
+The gains are diagonal matrices (a 3-vector each, world axes for ``k_x``,
+``k_v``; body axes for ``k_R``, ``k_omega``); Lee et al. use scalars, RotorS
+per-axis values.
+
+Desired angular velocity and acceleration (``desired_rates``):
+
+``"difference"`` (default)
+    ``omega_d = log(R_{d,k-1}^T R_{d,k}) / dt`` (desired body frame) and
+    ``\\dot omega_d`` its backward difference, as the cascade does.
+``"analytic"``
+    ``omega_d = (R_d^T \\dot R_d)^vee`` with ``\\dot R_d`` the exact
+    directional derivative of :func:`desired_attitude` (``jax.jvp``) along
+    ``(\\dot A, \\dot psi_d)``,
+    ``\\dot A = -k_x e_v - k_v \\dot e_v + m \\dddot p_d``, where the
+    reference jerk comes from :class:`~psta.vehicles.types.Reference` and the
+    vehicle acceleration from the model, ``\\dot e_v = (f/m) R e_3 - g e_3 -
+    \\ddot p_d`` (no accelerometer; drag and disturbances are unknown to the
+    law).  ``\\dot omega_d`` is the backward difference of ``omega_d``
+    between control steps (the reference has no snap, so the second
+    derivative of ``R_d`` is not available in closed form).
+``"difference"``
+    ``omega_d = log(R_{d,k-1}^T R_{d,k}) / dt`` and ``\\dot omega_d`` its
+    backward difference (the cascade's choice).
+
+Both start from ``omega_d = 0`` / ``\\dot omega_d = 0`` on the first step(s)
+(no history yet).  The commanded thrust is clipped to the model's
+``[T_min, T_max]`` and the moment to ``|M_i| <= M_max,i`` (the plant applies
+the same clamps; clipping here only keeps the log honest).
+``position_error_max_m`` (default: none) optionally limits ``|e_x|``
+radially before it enters ``A``, a common safeguard outside the paper: far
+from the reference (the ``paper-circle`` start 10 m above the circle, with
+thrust/weight 1.07) the unlimited law asks for ``A_z < 0`` and turns the
+vehicle over.  Without clamps
+and with the exact model, Lee et al. prove exponential stability of the
+tracking errors (Proposition 3) for attitude errors below 90 deg.
+
+Default gains
+-------------
+``hummingbird``: RotorS's Lee position controller for the hummingbird
+(``lee_controller_hummingbird.yaml``: position gain 4, velocity gain 2.2,
+attitude gain (0.7, 0.7, 0.035), angular-rate gain (0.1, 0.1, 0.025)).
+RotorS divides the position and velocity terms by the mass to form an
+acceleration and multiplies the projected acceleration by the same mass for
+the thrust, so its gains *are* Lee's force gains: ``k_x = 4 N/m``,
+``k_v = 2.2 N s/m``.  It divides the attitude and rate gains by ``J``
+("normalised" gains, ``gain^T J^{-1}``) and multiplies the resulting angular
+acceleration by ``J`` in the allocation, so for the diagonal inertia they
+cancel and ``k_R = (0.7, 0.7, 0.035) N m/rad``,
+``k_omega = (0.1, 0.1, 0.025) N m s/rad`` exactly.  (RotorS itself keeps
+only ``omega_d = (0, 0, psi_d')``, writes ``R_d^T R`` where Lee has
+``R^T R_d`` in ``e_omega``, and its gyroscopic term is ``omega x omega = 0``;
+this module is the full Lee law with RotorS's gains.)
+
+Other vehicles (``paper``, ``platform``, or any overridden model): the same
+closed-loop dynamics per unit mass and per unit inertia as RotorS's
+hummingbird, i.e. ``k_x = 4 m / 0.716``, ``k_v = 2.2 m / 0.716`` (0.716 kg
+is the mass RotorS's controller assumes) and
+``k_R,i = k_R,i^RotorS J_i / J_i^hb``, ``k_omega,i = k_omega,i^RotorS J_i /
+J_i^hb`` with ``J^hb = (0.007, 0.007, 0.012) kg m^2``.  That keeps the
+translational poles at ``omega_n = 2.36 rad/s``, ``zeta = 0.65`` and the
+roll/pitch poles at ``omega_n = 10 rad/s``, ``zeta = 0.71`` (yaw
+``1.71 rad/s``, ``0.61``).  For m = 3.81 kg, J = 0.1 I this gives
+``k_x = 21.3 N/m``, ``k_v = 11.7 N s/m``, ``k_R = (10, 10, 0.29) N m/rad``,
+``k_omega = (1.43, 1.43, 0.21) N m s/rad``, the same order as the
+platform's own attitude PD on this airframe (7.63 N m/rad, 0.95-1.55
+N m s/rad, reference-systems.md A), so the 2 N m moment clamp binds only in
+large transients.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.cascade import desired_attitude
+from psta.geometry import so3
+from psta.schema import Field
+from psta.vehicles.types import Measurement, Reference, Wrench
+
+E3 = jnp.array([0.0, 0.0, 1.0])
+
+#: RotorS hummingbird Lee gains (lee_controller_hummingbird.yaml) and the model they were tuned on
+ROTORS_GAINS = dict(position=(4.0, 4.0, 4.0), velocity=(2.2, 2.2, 2.2),
+                    attitude=(0.7, 0.7, 0.035), rate=(0.1, 0.1, 0.025))
+ROTORS_MASS_KG = 0.716  #: mass RotorS's controller assumes for the hummingbird
+ROTORS_J = (0.007, 0.007, 0.012)  #: hummingbird principal inertia, kg m^2
+
+RATES = ("difference", "analytic")
+
+
+class GeometricParams(NamedTuple):
+    """Gains and nominal model of the geometric controller (arrays; batchable)."""
+
+    k_x: jnp.ndarray  #: (3,) position gain, N/m, world axes
+    k_v: jnp.ndarray  #: (3,) velocity gain, N s/m, world axes
+    k_att: jnp.ndarray  #: (3,) attitude gain k_R, N m/rad, body axes
+    k_rate: jnp.ndarray  #: (3,) angular-rate gain k_omega, N m s/rad, body axes
+    mass: jnp.ndarray  #: nominal total mass, kg
+    J: jnp.ndarray  #: (3, 3) nominal inertia, kg m^2, body frame
+    g: jnp.ndarray  #: gravity, m/s^2
+    thrust_min: jnp.ndarray  #: N, command clip
+    thrust_max: jnp.ndarray  #: N, command clip
+    moment_max: jnp.ndarray  #: (3,) N m, command clip
+    analytic: jnp.ndarray  #: 1.0: analytic omega_d; 0.0: finite difference of R_d
+    e_max: jnp.ndarray  #: m, radial limit of the position error (inf: none)
+    dt: jnp.ndarray  #: control period, s
+
+
+class GeometricState(NamedTuple):
+    """Memory of the finite differences."""
+
+    R_d: jnp.ndarray  #: (3, 3) previous desired attitude, body_d -> world
+    w_d: jnp.ndarray  #: (3,) previous desired angular velocity, rad/s, desired body frame
+    steps: jnp.ndarray  #: control steps taken, saturating at 2.0
+
+
+def thrust_vector(p: GeometricParams, e_x, e_v, a_d):
+    """``A`` (N, world) of the position loop, Eq. (16) for z up.
+
+    ``e_x`` is first limited to ``|e_x| <= e_max`` (radially; ``e_max = inf``
+    is the paper's law); a vanishing ``A`` falls back to ``m g e_3``.
+    """
+    n2 = jnp.sum(e_x * e_x)
+    n = jnp.sqrt(jnp.where(n2 > 0.0, n2, 1.0))  # no NaN tangent at e_x = 0
+    over = (n2 > 0.0) & (n > p.e_max)
+    e_x = e_x * jnp.where(over, p.e_max / jnp.where(over, n, 1.0), 1.0)
+    A = -p.k_x * e_x - p.k_v * e_v + p.mass * (p.g * E3 + a_d)
+    small = jnp.linalg.norm(A) < 1e-6 * p.mass * p.g
+    return jnp.where(small, p.mass * p.g * E3, A)
+
+
+def _desired(p: GeometricParams, e_x, e_v, a_d, yaw):
+    A = thrust_vector(p, e_x, e_v, a_d)
+    return desired_attitude(A, yaw), A
+
+
+def geometric_step(params: GeometricParams, state: GeometricState, meas: Measurement,
+                   ref: Reference):
+    """One control step: ``(state, Wrench)`` (module docstring)."""
+    p = params
+    e_x = meas.p - ref.p
+    e_v = meas.v - ref.v
+    b3 = meas.R @ E3
+    # model acceleration error from the thrust of this step (needs A first)
+    A = thrust_vector(p, e_x, e_v, ref.a)
+    thrust = jnp.clip(A @ b3, p.thrust_min, p.thrust_max)
+    e_a = thrust / p.mass * b3 - p.g * E3 - ref.a
+    # desired attitude and its exact time derivative along (e_x', e_v', a_d', psi_d')
+    yaw = jnp.asarray(ref.yaw, A.dtype)
+    (R_d, _), (R_d_dot, _) = jax.jvp(
+        lambda ex, ev, ad, y: _desired(p, ex, ev, ad, y), (e_x, e_v, ref.a, yaw),
+        (e_v, e_a, ref.j, jnp.asarray(ref.yaw_rate, A.dtype)))
+    w_an = so3.vee(R_d.T @ R_d_dot)
+    have_prev = state.steps >= 1.0
+    w_fd = jnp.where(have_prev, so3.log(state.R_d.T @ R_d) / p.dt, jnp.zeros(3))
+    analytic = p.analytic > 0.5
+    w_d = jnp.where(analytic, w_an, w_fd)
+    have_w_prev = jnp.where(analytic, have_prev, state.steps >= 2.0)
+    wdot_d = jnp.where(have_w_prev, (w_d - state.w_d) / p.dt, jnp.zeros(3))
+    # attitude loop
+    RtRd = meas.R.T @ R_d
+    e_R = so3.attitude_error(meas.R, R_d)
+    e_w = meas.w - RtRd @ w_d
+    Jw = p.J @ meas.w
+    moment = (-p.k_att * e_R - p.k_rate * e_w + jnp.cross(meas.w, Jw)
+              - p.J @ (so3.hat(meas.w) @ RtRd @ w_d - RtRd @ wdot_d))
+    moment = jnp.clip(moment, -p.moment_max, p.moment_max)
+    new = GeometricState(R_d=R_d, w_d=w_d, steps=jnp.minimum(state.steps + 1.0, 2.0))
+    return new, Wrench(thrust=thrust, moment=moment)
+
+
+# --- gains, registration --------------------------------------------------------------------
+
+def _vec(default, doc):
+    return Field("floats", list(default), low=0.0, size=3, broadcast=True, doc=doc)
+
+
+GEOMETRIC_SCHEMA = {
+    "position_gain_N_per_m": _vec(ROTORS_GAINS["position"], "k_x, world axes"),
+    "velocity_gain_Ns_per_m": _vec(ROTORS_GAINS["velocity"], "k_v, world axes"),
+    "attitude_gain_Nm_per_rad": _vec(ROTORS_GAINS["attitude"], "k_R, body axes"),
+    "rate_gain_Nms_per_rad": _vec(ROTORS_GAINS["rate"], "k_omega, body axes"),
+    "desired_rates": Field("str", "difference", choices=RATES,
+                           doc="omega_d from the reference's derivatives or finite differences"),
+    "position_error_max_m": Field("float", None, low=0.0, strict=True,
+                                  doc="radial limit of e_x (default: none, the paper's law)"),
+    "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
+}
+
+
+def geometric_defaults(ctx: ControllerContext) -> dict:
+    """RotorS's gains for the hummingbird; the same closed loop per unit mass/inertia otherwise."""
+    if ctx.vehicle == "hummingbird":
+        return {}
+    m = float(ctx.model.mass)
+    Jd = np.diagonal(np.asarray(ctx.model.J))
+    scale_J = Jd / np.asarray(ROTORS_J)
+    s = m / ROTORS_MASS_KG
+    return {
+        "position_gain_N_per_m": [s * k for k in ROTORS_GAINS["position"]],
+        "velocity_gain_Ns_per_m": [s * k for k in ROTORS_GAINS["velocity"]],
+        "attitude_gain_Nm_per_rad": (np.asarray(ROTORS_GAINS["attitude"]) * scale_J).tolist(),
+        "rate_gain_Nms_per_rad": (np.asarray(ROTORS_GAINS["rate"]) * scale_J).tolist(),
+    }
+
+
+@register("geometric", "Lee-Leok-McClamroch 2010 SE(3) tracking control (RotorS gains)",
+          GEOMETRIC_SCHEMA, geometric_defaults)
+def make_geometric(ctx: ControllerContext, gains: dict) -> Controller:
+    """The geometric tracking controller of Lee et al. 2010."""
+    m = ctx.model
+    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
+    mass = gains["mass_kg"] if gains["mass_kg"] is not None else float(m.mass)
+    params = GeometricParams(
+        k_x=f(gains["position_gain_N_per_m"]), k_v=f(gains["velocity_gain_Ns_per_m"]),
+        k_att=f(gains["attitude_gain_Nm_per_rad"]), k_rate=f(gains["rate_gain_Nms_per_rad"]),
+        mass=f(mass), J=f(m.J), g=f(m.g), thrust_min=f(m.thrust_min),
+        thrust_max=f(m.thrust_max), moment_max=f(m.moment_max),
+        analytic=f(1.0 if gains["desired_rates"] == "analytic" else 0.0),
+        e_max=f(np.inf if gains["position_error_max_m"] is None else gains["position_error_max_m"]),
+        dt=f(ctx.dt),
+    )
+    state = GeometricState(R_d=jnp.eye(3), w_d=jnp.zeros(3), steps=f(0.0))
+    return Controller(name="geometric", params=params, state=state, step=geometric_step,
+                      jittable=True, gains=gains)

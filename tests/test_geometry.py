@@ -1,0 +1,53 @@
+"""SO(3) helpers: round trips and the attitude error."""
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from psta._jax import jnp
+from psta.geometry import so3
+
+vec = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3)
+
+
+@given(phi=vec)
+def test_exp_log_round_trip(phi):
+    phi = np.asarray(phi)
+    if np.linalg.norm(phi) < np.pi - 1e-3:
+        assert np.allclose(so3.log(so3.exp(phi)), phi, atol=1e-9)
+    assert float(so3.orthonormality_error(so3.exp(phi))) < 1e-14
+
+
+@given(rpy=st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
+def test_euler_round_trip(rpy):
+    assert np.allclose(so3.to_euler_zyx(so3.from_euler_zyx(jnp.asarray(rpy))), rpy, atol=1e-9)
+
+
+@given(phi=vec)
+def test_quaternion_matches_rotation(phi):
+    R = np.asarray(so3.exp(jnp.asarray(phi)))
+    w, x, y, z = np.asarray(so3.to_quaternion(R))
+    Rq = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    assert np.allclose(Rq, R, atol=1e-12) and w >= 0
+
+
+@given(axis=vec, angle=st.floats(-1.5, 1.5))
+def test_attitude_error_is_sin_theta_axis(axis, angle):
+    a = np.asarray(axis)
+    if np.linalg.norm(a) < 1e-3:
+        return
+    a = a / np.linalg.norm(a)
+    Rd = so3.exp(jnp.array([0.3, -0.2, 1.0]))
+    R = Rd @ so3.exp(jnp.asarray(angle * a))
+    assert np.allclose(so3.attitude_error(R, Rd), np.sin(angle) * a, atol=1e-12)
+
+
+def test_hat_vee():
+    w = jnp.array([1.0, -2.0, 3.0])
+    x = jnp.array([0.5, 0.1, -0.7])
+    assert np.allclose(so3.hat(w) @ x, np.cross(w, x))
+    assert np.allclose(so3.vee(so3.hat(w)), w)
