@@ -216,8 +216,8 @@ COMMON_SCHEMA = {
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
 }
 
-PSTA_POS = dict(K=36.0, B=12.0, H=1.0 / 3.0, F1=200.0, F2=200.0, F=20.0)
-PSTA_ATT = dict(K=900.0, B=60.0, H=1.0 / 15.0, F1=1000.0, F2=1000.0, F=400.0)
+PSTA_POS = dict(K=25.0, B=10.0, H=0.4, F1=200.0, F2=200.0, F=20.0)
+PSTA_ATT = dict(K=400.0, B=40.0, H=0.1, F1=1000.0, F2=1000.0, F=400.0)
 
 
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
