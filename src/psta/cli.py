@@ -30,7 +30,20 @@ def _list(args) -> int:
     return 0
 
 
-def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False) -> dict:
+def _render(scenario, logs, out: Path) -> None:
+    """MP4 and PNG still of each controller's flight (manipulator scenarios)."""
+    from psta.sim.plants import make_plant
+    from psta.vehicles.render import render_run
+
+    plant, _ = make_plant(scenario)
+    for name, log in logs.items():
+        render_run(plant, log.t, log.p, log.R, video_path=out / name / "flight.mp4",
+                   still_path=out / name / "still.png",
+                   still_time=scenario.config["manipulator"]["start_s"] + 1.5)
+
+
+def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False,
+             render: bool = False) -> dict:
     from psta.analysis.report import run_controllers, write_outputs
     from psta.controllers.base import controller_names
     from psta.scenarios.loader import load_scenario
@@ -41,8 +54,12 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
     for n in names:
         if n not in known:
             raise ValueError(f"--controller {n!r}: unknown; registered: {known}")
+    if render and scenario.config["plant"] != "manipulator":
+        raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D model")
     logs, metrics = run_controllers(scenario, names, show_progress=not quiet)
     write_outputs(scenario, logs, metrics, out)
+    if render:
+        _render(scenario, logs, out)
     if not quiet:
         for n, m in metrics.items():
             print(f"{scenario.name:24s} {n:10s} pos_rmse {m['pos_rmse_m'] * 1e3:8.1f} mm   "
@@ -53,7 +70,7 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
 
 
 def _run(args) -> int:
-    _run_one(args.scenario, args.controller, args.set, Path(args.out))
+    _run_one(args.scenario, args.controller, args.set, Path(args.out), render=args.render)
     return 0
 
 
@@ -88,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field, e.g. control_rate_hz=1000")
     run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--render", action="store_true",
+                     help="also write NAME/flight.mp4 and NAME/still.png (offscreen MuJoCo)")
     run.set_defaults(func=_run)
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")

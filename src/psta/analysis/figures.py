@@ -144,6 +144,7 @@ def fig_error(logs: dict[str, RunLog], path, title: str = "", marks=()) -> None:
     for m in marks:
         ax.axvline(m, color="k", lw=0.7, ls=":")
     ax.set(xlabel="t [s]", ylabel="|p - p_d| [m]", yscale="log")
+    ax.set_ylim(bottom=1e-5)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title or "Position error")

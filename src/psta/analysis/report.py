@@ -23,6 +23,7 @@ from tqdm import tqdm
 from psta.analysis import export, figures
 from psta.analysis.atomic import write_json
 from psta.analysis.metrics import tracking_metrics
+from psta.analysis.rpe import translation_rpe
 from psta.controllers.base import ControllerContext, make_controller
 from psta.scenarios.loader import Scenario
 from psta.sim.plants import make_plant
@@ -44,6 +45,10 @@ def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = 
         log = rollout(scenario, ctrl, plant=plant, initial=x0, progress=bar.update)
         wall = time.perf_counter() - t0
         m = tracking_metrics(log, scenario.vehicle, scenario.window_s)
+        periods = scenario.config["metrics_periods_s"]
+        if periods:
+            m["periods"] = {k: tracking_metrics(log, scenario.vehicle, w)
+                            for k, w in periods.items()}
         m["wall_s"] = wall
         m["gains"] = ctrl.gains
         logs[name], metrics[name] = log, m
@@ -60,6 +65,12 @@ def write_outputs(scenario: Scenario, logs: dict[str, RunLog], metrics: dict, ou
     for name, log in logs.items():
         export.write_csv(out / name / "trajectory.csv", log)
         export.write_tum(out / name / "trajectory.tum", log.t, log.p, log.R)
+        m = metrics[name]
+        m.update(translation_rpe(out / "reference.tum", out / name / "trajectory.tum",
+                                 window=scenario.window_s))
+        for period, w in scenario.config["metrics_periods_s"].items():
+            m["periods"][period].update(translation_rpe(
+                out / "reference.tum", out / name / "trajectory.tum", window=w))
     title = f"{scenario.name}: {', '.join(logs)}"
     if scenario.config["plant"] == "manipulator":
         figures.fig_3d(logs, out / "fig8_3d.png", title)

@@ -254,8 +254,26 @@ PSTA_SCHEMA = {
 }
 
 
+HUMMINGBIRD_GAINS = {
+    "position": dict(K=49.0, B=14.0, H=14.0 / 49.0),
+    "attitude": dict(K=625.0, B=50.0, H=0.08),
+}
+
+
 def _psta_defaults(ctx: ControllerContext) -> dict:
-    return {}
+    """Per-vehicle defaults (continuous-time, so the same at 100 Hz and 1 kHz).
+
+    ``paper``/``platform`` (thrust/weight 1.07, 20 rad/s^2 of roll authority):
+    position K = 25, B = 10, H = B/K; attitude K = 400, B = 40, H = 0.1 -- the
+    stiffest pair that converged from the paper's 10 m offset on both
+    inertias, with and without the paper's disturbance, at 100 Hz and 1 kHz
+    (a grid over K in 16..400, attitude K in 400..2500; K = 36 diverged on the
+    platform's true inertia).  ``hummingbird`` (thrust/weight 2.6, rotor lag
+    12.5 ms): position K = 49, B = 14; attitude K = 625, B = 50, H = 0.08 --
+    the middle of the region where the manipulator ellipse tracks without
+    attitude chattering (attitude K = 1600 with position K >= 49 chatters).
+    """
+    return HUMMINGBIRD_GAINS if ctx.vehicle == "hummingbird" else {}
 
 
 @register("psta", "PSTA cascade (paper Section III-C, errata 6-8 fixed)", PSTA_SCHEMA,

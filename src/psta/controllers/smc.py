@@ -320,14 +320,22 @@ SMC_SCHEMA = {
 def _smc_defaults(ctx: ControllerContext) -> dict:
     """The platform's model values on its vehicles; the nominal model on the others.
 
-    The switching gains stay the platform's (they are forces and moments
-    tuned for its 3.81 kg vehicle).
+    On other vehicles the switching gains (forces and moments tuned for the
+    3.81 kg, J = 0.1 I platform) are scaled so that the design is the same per
+    unit mass and inertia: ``beta_z, beta_xy`` by ``m / 3.81`` and the attitude
+    ``beta`` by ``J_i / 0.1``.  Unscaled, the 15 N / 5 N m switching terms flip
+    the 0.93 kg hummingbird, whose rotors give at most 1.02 N m.
     """
     if ctx.vehicle in ("paper", "platform"):
         return dict(PLATFORM_MODEL)
     m = ctx.model
-    return {"mass_kg": float(m.mass), "inertia_kgm2": np.diag(np.asarray(m.J)).tolist(),
-            "gravity_m_s2": float(m.g)}
+    J = np.diag(np.asarray(m.J))
+    rm = float(m.mass) / PLATFORM_MODEL["mass_kg"]
+    rj = J / np.asarray(PLATFORM_MODEL["inertia_kgm2"])
+    base_in, base_out = SMC_SCHEMA["inner"]["beta"].default, SMC_SCHEMA["outer"]["beta"].default
+    return {"mass_kg": float(m.mass), "inertia_kgm2": J.tolist(), "gravity_m_s2": float(m.g),
+            "inner": {"beta": [base_in[0] * rm, *(np.asarray(base_in[1:]) * rj).tolist()]},
+            "outer": {"beta": [b * rm for b in base_out]}}
 
 
 def smc_params(ctx: ControllerContext, gains: dict) -> SMCParams:

@@ -156,7 +156,7 @@ class Scenario:
 SECTION_KEYS = {**{k: Field("any", None) for k in TOP}, "vehicle": Field("any"),
                 "initial": Field("any", {}), "trajectory": Field("any"),
                 "disturbance": Field("any", []), "controllers": Field("any", {}),
-                "manipulator": Field("any", {})}
+                "manipulator": Field("any", {}), "metrics_periods_s": Field("any", {})}
 
 
 def load_scenario(source: str, overrides=()) -> Scenario:
@@ -196,6 +196,16 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         raise SchemaError(where, "metrics_window_s", window,
                           f"[t0, t1] with 0 <= t0 < t1 <= duration_s = {T:g}")
     cfg["metrics_window_s"] = list(window)
+    periods = sections["metrics_periods_s"]
+    if not isinstance(periods, dict):
+        raise SchemaError(where, "metrics_periods_s", periods, "a table of name = [t0, t1]")
+    period_field = Field("floats", size=2, low=0.0, high=T)
+    cfg["metrics_periods_s"] = {}
+    for key, val in periods.items():
+        t01 = period_field.convert(where, f"metrics_periods_s.{key}", val)
+        if not t01[0] < t01[1]:
+            raise SchemaError(where, f"metrics_periods_s.{key}", val, "[t0, t1] with t0 < t1")
+        cfg["metrics_periods_s"][key] = t01
     vehicle = _vehicle(cfg["vehicle"], where)
     return Scenario(
         config=cfg, vehicle=vehicle, model=_model(vehicle, cfg["vehicle"]),
