@@ -56,7 +56,7 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
             raise ValueError(f"--controller {n!r}: unknown; registered: {known}")
     if render and scenario.config["plant"] != "manipulator":
         raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D model")
-    logs, metrics = run_controllers(scenario, names, show_progress=not quiet)
+    logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=out)
     write_outputs(scenario, logs, metrics, out)
     if render:
         _render(scenario, logs, out)
@@ -85,13 +85,17 @@ def _demo(args) -> int:
     table = chattering_markdown(chattering_table())
     write_text(laws / "chattering.md", table + "\n")
     print(table)
-    for scenario in DEMO_SCENARIOS:
-        _run_one(scenario, DEFAULT_CONTROLLERS, [], out / scenario)
+    for scenario, names in DEMO_RUNS.items():
+        _run_one(scenario, names, [], out / scenario)
     print(f"wrote {out}")
     return 0
 
 
-DEMO_SCENARIOS = ("paper-circle", "paper-circle-platform")
+DEMO_RUNS = {
+    "paper-circle": ("psta", "smc"),
+    "paper-circle-platform": ("psta", "smc"),
+    "manipulator-ellipse": ("psta", "smc", "mpc"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

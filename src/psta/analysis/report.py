@@ -15,6 +15,7 @@ means the run completed.
 
 from __future__ import annotations
 
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,9 +31,18 @@ from psta.sim.plants import make_plant
 from psta.sim.runner import RunLog, rollout
 
 
-def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = True
-                    ) -> tuple[dict[str, RunLog], dict[str, dict]]:
-    """Roll out each named controller on ``scenario``: ``(logs, metrics)``."""
+def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = True,
+                    out=None) -> tuple[dict[str, RunLog], dict[str, dict]]:
+    """Roll out each named controller on ``scenario``: ``(logs, metrics)``.
+
+    The TUM files are exported to ``out`` (a temporary directory when None)
+    and evo's RPE is computed on them.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        return _run_controllers(scenario, names, show_progress, Path(out or tmp))
+
+
+def _run_controllers(scenario, names, show_progress, out: Path):
     logs, metrics = {}, {}
     bar = tqdm(total=scenario.n_steps * len(names), unit="step", disable=not show_progress,
                desc=scenario.name, leave=False)
@@ -51,26 +61,34 @@ def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = 
                             for k, w in periods.items()}
         m["wall_s"] = wall
         m["gains"] = ctrl.gains
+        _add_rpe(scenario, log, m, out, name)
         logs[name], metrics[name] = log, m
     bar.close()
     return logs, metrics
 
 
+def _add_rpe(scenario: Scenario, log: RunLog, m: dict, out: Path, name: str) -> None:
+    """Export the TUM files of one run and add evo's position RPE (whole window, periods)."""
+    ref_tum, est_tum = _write_tums(out, name, log)
+    m.update(translation_rpe(ref_tum, est_tum, window=scenario.window_s))
+    for period, w in scenario.config["metrics_periods_s"].items():
+        m["periods"][period].update(translation_rpe(ref_tum, est_tum, window=w))
+
+
+def _write_tums(out: Path, name: str, log: RunLog) -> tuple[Path, Path]:
+    """``reference.tum`` and ``NAME/trajectory.tum`` of one run."""
+    ref_tum, est_tum = out / "reference.tum", out / name / "trajectory.tum"
+    export.write_tum(ref_tum, log.t, log.ref_p, export.reference_rotations(log.ref_yaw))
+    export.write_tum(est_tum, log.t, log.p, log.R)
+    return ref_tum, est_tum
+
+
 def write_outputs(scenario: Scenario, logs: dict[str, RunLog], metrics: dict, out) -> Path:
     """Write trajectories, figures and ``metrics.json`` under ``out``."""
     out = Path(out)
-    first = next(iter(logs.values()))
-    export.write_tum(out / "reference.tum", first.t, first.ref_p,
-                     export.reference_rotations(first.ref_yaw))
     for name, log in logs.items():
         export.write_csv(out / name / "trajectory.csv", log)
-        export.write_tum(out / name / "trajectory.tum", log.t, log.p, log.R)
-        m = metrics[name]
-        m.update(translation_rpe(out / "reference.tum", out / name / "trajectory.tum",
-                                 window=scenario.window_s))
-        for period, w in scenario.config["metrics_periods_s"].items():
-            m["periods"][period].update(translation_rpe(
-                out / "reference.tum", out / name / "trajectory.tum", window=w))
+        _write_tums(out, name, log)
     title = f"{scenario.name}: {', '.join(logs)}"
     if scenario.config["plant"] == "manipulator":
         figures.fig_3d(logs, out / "fig8_3d.png", title)

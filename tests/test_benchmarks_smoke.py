@@ -1,0 +1,21 @@
+"""Short smoke runs of the benchmark scripts (no timing assertion, only that they run)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.mark.parametrize("script,marker", [
+    ("laws.py", "| implicit |"),
+    ("paper_numerical.py", "| paper-circle | 100 Hz | psta |"),
+    ("paper_manipulator.py", "| manipulator-ellipse | 100 Hz | psta |"),
+])
+def test_benchmark_smoke(script, marker):
+    res = subprocess.run([sys.executable, str(BENCH / script), "--smoke"], capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert marker in res.stdout
