@@ -44,9 +44,10 @@ steps = {
     scheme=st.sampled_from(sorted(steps)),
     K=gain, B=pos, H=st.floats(0.0, 10.0), F1=gain, F2=gain, F=pos,
     h=st.floats(1e-5, 0.1), sigmas=st.lists(wide, min_size=1, max_size=12),
+    L=st.sampled_from([0.0, 1.0, 1e3]),
 )
-def test_psta_output_bounded_and_state_finite(scheme, K, B, H, F1, F2, F, h, sigmas):
-    p = psta_params(K, B, H, F1, F2, F, h)
+def test_psta_output_bounded_and_state_finite(scheme, K, B, H, F1, F2, F, h, sigmas, L):
+    p = psta_params(K, B, H, F1, F2, F, h, L)
     state = psta_init(p)
     for s in sigmas:
         state, u = steps[scheme](p, state, s)

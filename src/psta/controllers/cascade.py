@@ -118,8 +118,13 @@ def braking_shape(e, e0):
     return jnp.where(big, jnp.sign(e) * root, e)
 
 
-def position_loop(law: Law1D, params: CascadeParams, state, meas: Measurement, ref: Reference):
-    """Outer loop: law states and the total desired acceleration ``a_des`` (world, m/s^2)."""
+def position_loop(law: Law1D, params: CascadeParams, state, meas: Measurement, ref: Reference,
+                  accel_ff=0.0):
+    """Outer loop: law states and the total desired acceleration ``a_des`` (world, m/s^2).
+
+    ``accel_ff`` (world, m/s^2) is added to the feed-forward, e.g. ``-f_ext_hat / m``
+    from a disturbance observer.
+    """
     p = params
     H = jnp.broadcast_to(p.pos.H, (3,))
     a_top = p.thrust_max / p.mass
@@ -130,7 +135,7 @@ def position_loop(law: Law1D, params: CascadeParams, state, meas: Measurement, r
     a_brake_z = jnp.where(e[2] < 0.0, jnp.maximum(a_up, 0.0), p.g - p.thrust_min / p.mass)
     a_brake = p.braking[:3] * jnp.stack([a_side, a_side, a_brake_z])
     sigma = braking_shape(e, a_brake * H * H) + H * (ref.v - meas.v)
-    ff = ref.a + p.g * E3
+    ff = ref.a + p.g * E3 + accel_ff
     xy, z = slice(0, 2), slice(2, 3)
     pxy, sxy = _take(p.pos, xy), _take(state, xy)
     # dry run of the horizontal law: its demand decides how much thrust z may take
@@ -161,10 +166,16 @@ def desired_attitude(a_des, yaw):
 
 
 def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: Measurement,
-                 ref: Reference):
-    """One control step of the cascade: ``(state, Wrench)`` (module docstring)."""
+                 ref: Reference, wrench_ff: tuple | None = None):
+    """One control step of the cascade: ``(state, Wrench)`` (module docstring).
+
+    ``wrench_ff = (f world N, M body N m)`` is a wrench to cancel (e.g. an
+    observer's estimate of the external wrench): ``-f/m`` joins the
+    acceleration feed-forward and ``-M`` the moment.
+    """
     p = params
-    pos, a_des = position_loop(law, p, state.pos, meas, ref)
+    f_ff, m_ff = (jnp.zeros(3), jnp.zeros(3)) if wrench_ff is None else wrench_ff
+    pos, a_des = position_loop(law, p, state.pos, meas, ref, -f_ff / p.mass)
     thrust = jnp.clip(p.mass * a_des @ (meas.R @ E3), p.thrust_min, p.thrust_max)
     R_d = desired_attitude(a_des, ref.yaw)
     w_d = so3.log(state.R_d.T @ R_d) / p.dt * state.started
@@ -175,7 +186,7 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     Jd = jnp.diagonal(p.J)
     e0 = p.braking[3] * p.moment_max / Jd * H * H
     sigma_rot = -(braking_shape(e_R, e0) + H * e_w)  # erratum 7 (sign)
-    gyro = jnp.cross(meas.w, p.J @ meas.w)
+    gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff
     att, alpha = law.step(p.att, state.att, sigma_rot, (-p.moment_max - gyro) / Jd,
                           (p.moment_max - gyro) / Jd)
     moment = p.J @ alpha + gyro
@@ -247,8 +258,9 @@ def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att)
 
 
 PSTA_SCHEMA = {
-    "position": _loop_schema(PSTA_POS, ("F1", "F2")),
-    "attitude": _loop_schema(PSTA_ATT, ("F1", "F2")),
+    "position": {**_loop_schema(PSTA_POS, ("F1", "F2")),
+                 "L": _vec(0.0, doc="integral gain on the proxy (beyond the paper), 1/s^3")},
+    "attitude": {**_loop_schema(PSTA_ATT, ("F1", "F2")), "L": _vec(0.0)},
     "scheme": Field("str", "implicit", choices=SCHEMES),
     **COMMON_SCHEMA,
 }
@@ -286,7 +298,8 @@ def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
         return psta_step(params, state, sigma, lo, hi, scheme=scheme)
 
     law = Law1D(step=step, init=psta_init)
-    pos, att = (psta_params(h=ctx.dt, **{k: gains[loop][k] for k in (*LOOP_KEYS, "F1", "F2")})
+    pos, att = (psta_params(h=ctx.dt,
+                            **{k: gains[loop][k] for k in (*LOOP_KEYS, "F1", "F2", "L")})
                 for loop in ("position", "attitude"))
     return _build("psta", law, ctx, gains, pos, att)
 

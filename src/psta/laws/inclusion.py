@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from psta._jax import jnp
 
+TINY = 1e-300  #: floor of divisors (XLA's CPU backend flushes subnormals to zero)
+
 
 def solve_sta_inclusion(r, beta, gamma):
     """Solve ``w + beta |w|^(1/2) sgn(w) + gamma Sgn(w) ∋ r`` element-wise.
@@ -49,7 +51,9 @@ def solve_sta_inclusion(r, beta, gamma):
     q = jnp.where(den > 0.0, 2.0 * excess / jnp.where(den > 0.0, den, 1.0), 0.0)
     w = jnp.sign(r) * q * q
     inside = jnp.abs(r) <= gamma
-    selection = jnp.where(inside, r / jnp.where(gamma > 0.0, gamma, 1.0), jnp.sign(r))
+    # XLA flushes subnormals to zero, so guard the division with a normal floor
+    ratio = jnp.clip(r / jnp.maximum(gamma, TINY), -1.0, 1.0)
+    selection = jnp.where(inside, ratio, jnp.sign(r))
     return w, selection
 
 

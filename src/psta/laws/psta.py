@@ -43,6 +43,13 @@ up.  What the proxy does while saturated is the option ``saturated_proxy``:
     to unwind.
 ``"kept"``
     the paper's text: ``a_2`` keeps the value of the unsaturated step.
+
+Integral gain ``L`` (beyond the paper, which sets ``L = 0``; its
+``PSMC_Continuous_Time`` has it): with ``a_1' = a_2`` the model part of the
+proxy becomes ``-(K a_2 + L a_1)/B`` and the output ``u = L a_1 + K a_2 + B
+a_2'``, so a constant disturbance no longer leaves the ``-d/K`` error.  In
+the implicit step ``a_1 = a_1^- + h a_2`` is substituted, which only shifts
+``c -> c + h L / B`` and ``a_2^- -> a_2^- - (h L / B) a_1^-``.
 """
 
 from __future__ import annotations
@@ -50,7 +57,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from psta._jax import jnp
-from psta.laws.inclusion import solve_sta_inclusion, spow
+from psta.laws.inclusion import TINY, solve_sta_inclusion, spow
 from psta.laws.saturation import conditioned_integrator, guard, project
 from psta.laws.validation import check, check_choice
 
@@ -73,6 +80,7 @@ class PSTAParams(NamedTuple):
     F2: jnp.ndarray  #: super-twisting integral gain (>= 0)
     F: jnp.ndarray  #: saturation level of the output (> 0)
     h: jnp.ndarray  #: control step, s (> 0)
+    L: jnp.ndarray  #: integral gain on the proxy (>= 0; the paper: 0), unit of u / (sigma s)
 
 
 class PSTAState(NamedTuple):
@@ -81,9 +89,10 @@ class PSTAState(NamedTuple):
     a: jnp.ndarray  #: proxy offset ``a_2 = q - p``, unit of sigma
     v: jnp.ndarray  #: super-twisting integrator ``v``, unit of u / B
     u: jnp.ndarray  #: last output ``u*``, unit of u
+    a1: jnp.ndarray  #: integral of the proxy offset ``a_1``, unit of sigma x s
 
 
-def psta_params(K, B, H, F1, F2, F, h) -> PSTAParams:
+def psta_params(K, B, H, F1, F2, F, h, L=0.0) -> PSTAParams:
     """Validate and pack PSTA gains; raises ``ValueError`` naming a bad one."""
     return PSTAParams(
         K=jnp.asarray(check("PSTA", "K", K, low=0.0, strict=False)),
@@ -93,16 +102,23 @@ def psta_params(K, B, H, F1, F2, F, h) -> PSTAParams:
         F2=jnp.asarray(check("PSTA", "F2", F2, low=0.0, strict=False)),
         F=jnp.asarray(check("PSTA", "F", F, low=0.0, strict=True)),
         h=jnp.asarray(check("PSTA", "h", h, low=0.0, strict=True)),
+        L=jnp.asarray(check("PSTA", "L", L, low=0.0, strict=False)),
     )
 
 
 def psta_init(params: PSTAParams, shape=()) -> PSTAState:
     """Zero proxy state (proxy on the plant, integrator empty) for ``shape`` channels."""
     z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(params.K), tuple(shape)))
-    return PSTAState(a=z, v=z, u=z)
+    return PSTAState(a=z, v=z, u=z, a1=z)
 
 
-def _implicit_free(p: PSTAParams, a0, v0, sigma):
+def _shifted(p: PSTAParams, a0, a1_0):
+    """``(lambda_1, a0 - (h L/B) a1_0)``: the integral gain folded into the step."""
+    lam1 = (p.H + p.h) / (1.0 + p.h * (p.K + p.h * p.L) / p.B)
+    return lam1, a0 - p.h * p.L / p.B * a1_0
+
+
+def _implicit_free(p: PSTAParams, a0, v0, sigma, a1_0):
     """Unsaturated implicit-Euler step (docs/psta-discretization section 2).
 
     .. math::
@@ -116,14 +132,15 @@ def _implicit_free(p: PSTAParams, a0, v0, sigma):
     ``v = v0 + h kappa_2 Sgn(w)``.
     """
     h, H = p.h, p.H
-    k1, k2, lam1 = p.F1 / p.B, p.F2 / p.B, (H + h) / (1.0 + h * p.K / p.B)
+    k1, k2 = p.F1 / p.B, p.F2 / p.B
+    lam1, a0s = _shifted(p, a0, a1_0)
     base = h * sigma + H * a0
-    r = base - lam1 * (a0 + h * v0)
+    r = base - lam1 * (a0s + h * v0)
     w, sel = solve_sta_inclusion(r, lam1 * jnp.sqrt(h) * k1, lam1 * h * h * k2)
     return (base - w) / (H + h), v0 + h * k2 * sel
 
 
-def _printed_free(p: PSTAParams, a0, v0, sigma):
+def _printed_free(p: PSTAParams, a0, v0, sigma, a1_0):
     """The paper's ``nominal_imp_lemma`` with errata 1-3 fixed, approximation kept.
 
     .. math::
@@ -137,22 +154,25 @@ def _printed_free(p: PSTAParams, a0, v0, sigma):
         v_k &= v_{k-1} - h\\kappa_2\\, \\mathrm{Proj}(\\rho_{k-1}) / \\kappa_3
     """
     h, H = p.h, p.H
-    k1, k2, lam1 = p.F1 / p.B, p.F2 / p.B, (H + h) / (1.0 + h * p.K / p.B)
+    k1, k2 = p.F1 / p.B, p.F2 / p.B
+    lam1, a0s = _shifted(p, a0, a1_0)
     base = h * sigma + H * a0
-    rho = lam1 * (a0 + h * v0) - base
+    rho = lam1 * (a0s + h * v0) - base
     kappa3 = lam1 * (jnp.sqrt(h) * k1 * jnp.sqrt(jnp.abs(rho)) + h * h * k2)
     proj = jnp.clip(rho, -kappa3, kappa3)
-    sel = jnp.where(kappa3 > 0.0, proj / jnp.where(kappa3 > 0.0, kappa3, 1.0), 0.0)
+    sel = jnp.clip(proj / jnp.maximum(kappa3, TINY), -1.0, 1.0)
     return (base + rho - proj) / (H + h), v0 - h * k2 * sel
 
 
-def _saturated(p, a0, v0, a, v, u, lo, hi, saturated_proxy):
+def _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy):
     """Conditioned-STA tail shared by the implicit and printed schemes."""
     u_star = project(u, p.F, lo, hi)
     sat = u_star != u
     v_sat = conditioned_integrator(v0, u_star / p.B, p.h * p.F2 / p.B)
-    if saturated_proxy == "coupled":
-        a = jnp.where(sat, (p.h * u_star + p.B * a0) / (p.h * p.K + p.B), a)
+    if saturated_proxy == "coupled":  # L (a1_0 + h a) + K a + B (a - a0)/h = u*
+        h = p.h
+        a_sat = (h * u_star - h * p.L * a1_0 + p.B * a0) / (h * h * p.L + h * p.K + p.B)
+        a = jnp.where(sat, a_sat, a)
     return a, jnp.where(sat, v_sat, v), u_star
 
 
@@ -193,37 +213,40 @@ def psta_step(
         ``sigma`` (or a non-finite result) leaves the state unchanged and
         repeats the previous output in that channel.
     """
-    a0, v0 = state.a, state.v
+    p, a0, v0, a1_0 = params, state.a, state.v, state.a1
     sigma = jnp.asarray(sigma, dtype=jnp.float64)
     if scheme == "explicit":
-        a, v, u = _explicit(params, a0, v0, sigma, lo, hi, saturated_proxy)
+        a, v, u, a1 = _explicit(p, a0, v0, a1_0, sigma, lo, hi, saturated_proxy)
     else:
         free = _implicit_free if scheme == "implicit" else _printed_free
-        a, v = free(params, a0, v0, sigma)
-        u = params.K * a + params.B * (a - a0) / params.h  # erratum 3
-        a, v, u = _saturated(params, a0, v0, a, v, u, lo, hi, saturated_proxy)
-    new = guard(PSTAState(a=a, v=v, u=u), state, sigma)
+        a, v = free(p, a0, v0, sigma, a1_0)
+        u = p.L * (a1_0 + p.h * a) + p.K * a + p.B * (a - a0) / p.h  # erratum 3
+        a, v, u = _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy)
+        a1 = a1_0 + p.h * a
+    new = guard(PSTAState(a=a, v=v, u=u, a1=a1), state, sigma)
     return new, new.u
 
 
-def _explicit(p: PSTAParams, a0, v0, sigma, lo, hi, saturated_proxy):
+def _explicit(p: PSTAParams, a0, v0, a1_0, sigma, lo, hi, saturated_proxy):
     """Forward-Euler step: rates from the state at the start of the step.
 
-    ``a_dot`` solves ``a_dot = -c a0 + kappa_1 ⌊sigma - a0 - H a_dot⌉^{1/2} + v0``,
-    i.e. ``s + H kappa_1 ⌊s⌉^{1/2} = sigma - a0 - H (v0 - c a0)`` in
-    ``s``; the output is ``u = K a0 + B a_dot``; ``v`` steps by
-    ``h kappa_2 sgn(s)``, or by ``h kappa_2 sgn(u*/B - v0)`` while saturated.
+    ``a_dot`` solves ``a_dot = -m0 + kappa_1 ⌊sigma - a0 - H a_dot⌉^{1/2} + v0``
+    with the model part ``m0 = (K a0 + L a1)/B``, i.e.
+    ``s + H kappa_1 ⌊s⌉^{1/2} = sigma - a0 - H (v0 - m0)`` in ``s``; the output
+    is ``u = L a1 + K a0 + B a_dot``; ``v`` steps by ``h kappa_2 sgn(s)``, or by
+    ``h kappa_2 sgn(u*/B - v0)`` while saturated.
     """
     k1, k2 = p.F1 / p.B, p.F2 / p.B
-    s, _ = solve_sta_inclusion(sigma - a0 - p.H * (v0 - p.K / p.B * a0), p.H * k1, 0.0)
-    a_dot = -p.K / p.B * a0 + k1 * spow(s, 0.5) + v0
-    u = p.K * a0 + p.B * a_dot
+    model = (p.K * a0 + p.L * a1_0) / p.B
+    s, _ = solve_sta_inclusion(sigma - a0 - p.H * (v0 - model), p.H * k1, 0.0)
+    a_dot = -model + k1 * spow(s, 0.5) + v0
+    u = p.B * (model + a_dot)
     u_star = project(u, p.F, lo, hi)
     sat = u_star != u
     if saturated_proxy == "coupled":
-        a_dot = jnp.where(sat, (u_star - p.K * a0) / p.B, a_dot)
+        a_dot = jnp.where(sat, u_star / p.B - model, a_dot)
     v = v0 + p.h * k2 * jnp.sign(jnp.where(sat, u_star / p.B - v0, s))
-    return a0 + p.h * a_dot, v, u_star
+    return a0 + p.h * a_dot, v, u_star, a1_0 + p.h * a0
 
 
 def psta_options(scheme: str, saturated_proxy: str) -> dict:

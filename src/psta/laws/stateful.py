@@ -60,11 +60,14 @@ class PSTA(_StatefulLaw):
         Control step, s.
     scheme : {"implicit", "printed", "explicit"}
     saturated_proxy : {"coupled", "kept"}
+    L : float or array_like
+        Integral gain on the proxy (beyond the paper, which uses 0).
     """
 
-    def __init__(self, K, B, H, F1, F2, F, h, scheme="implicit", saturated_proxy="coupled"):
+    def __init__(self, K, B, H, F1, F2, F, h, scheme="implicit", saturated_proxy="coupled",
+                 L=0.0):
         super().__init__(
-            psta_params(K, B, H, F1, F2, F, h),
+            psta_params(K, B, H, F1, F2, F, h, L),
             psta_init,
             psta_step,
             **psta_options(scheme, saturated_proxy),

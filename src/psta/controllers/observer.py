@@ -1,0 +1,133 @@
+r"""PSTA with a momentum-based external wrench observer (``psta-obs``), beyond the paper.
+
+The paper's future work names disturbance estimation.  This is the
+generalised-momentum observer of Ruggiero et al. (ICRA 2014), in discrete
+time, feeding its estimate forward into the PSTA cascade:
+
+.. math::
+
+    \hat f_k &= K_f \Big( m v_k - m v_0 - \sum_{j<k} h\,
+        (f_{u,j} R_j e_3 - m g e_3 + \hat f_j) \Big) \quad\text{(world, N)} \\
+    \hat M_k &= K_M \Big( J\omega_k - J\omega_0 - \sum_{j<k} h\,
+        (M_{u,j} - \omega_j \times J\omega_j + \hat M_j) \Big) \quad\text{(body, N m)}
+
+so that ``f_hat_k = (1 - K_f h) f_hat_{k-1} + K_f h f_ext``: a first-order
+filter of the true external wrench with time constant ``1/K_f`` (and
+``1/K_M``), stable for ``K h < 2``.  The "known" wrench is the controller's
+own previous command clipped to the model's limits, so anything the model
+does not know -- drag, a wrong mass, rotor lag, an arm's reaction -- is
+estimated with the disturbance.  The cascade cancels the estimate:
+``a_des += -f_hat/m`` and ``M_u += -M_hat`` (:func:`cascade_step`'s
+``wrench_ff``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from psta._jax import jnp
+from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
+from psta.schema import Field
+from psta.vehicles.types import Measurement, Reference, Wrench
+
+E3 = jnp.array([0.0, 0.0, 1.0])
+
+
+class ObserverParams(NamedTuple):
+    cascade: Any  #: CascadeParams of the inner PSTA cascade
+    K_f: jnp.ndarray  #: force observer gain, 1/s
+    K_M: jnp.ndarray  #: moment observer gain, 1/s
+
+
+class ObserverState(NamedTuple):
+    cascade: Any  #: CascadeState
+    f_hat: jnp.ndarray  #: (3,) estimated external force, N, world
+    M_hat: jnp.ndarray  #: (3,) estimated external moment, N m, body
+    sum_f: jnp.ndarray  #: (3,) running integral of the known force + f_hat, N s
+    sum_m: jnp.ndarray  #: (3,) running integral of the known moment + M_hat, N m s
+    p0: jnp.ndarray  #: (3,) initial linear momentum, kg m/s
+    q0: jnp.ndarray  #: (3,) initial angular momentum, body, kg m^2/s
+    prev: Wrench  #: previous command as applied by the model (clipped)
+    R_prev: jnp.ndarray  #: (3, 3) previous attitude
+    w_prev: jnp.ndarray  #: (3,) previous body rate, rad/s
+    started: jnp.ndarray  #: 0.0 before the first step
+
+
+def observer_update(params: ObserverParams, state: ObserverState, meas: Measurement):
+    """The wrench estimate at this step (module docstring)."""
+    c = params.cascade
+    h, m, J = c.dt, c.mass, c.J
+    go = state.started
+    known_f = state.prev.thrust * (state.R_prev @ E3) - m * c.g * E3
+    known_M = state.prev.moment - jnp.cross(state.w_prev, J @ state.w_prev)
+    sum_f = go * (state.sum_f + h * (known_f + state.f_hat))
+    sum_m = go * (state.sum_m + h * (known_M + state.M_hat))
+    p_now, q_now = m * meas.v, J @ meas.w
+    p0 = jnp.where(go > 0.5, state.p0, p_now)
+    q0 = jnp.where(go > 0.5, state.q0, q_now)
+    f_hat = params.K_f * (p_now - p0 - sum_f)
+    M_hat = params.K_M * (q_now - q0 - sum_m)
+    return state._replace(f_hat=f_hat, M_hat=M_hat, sum_f=sum_f, sum_m=sum_m, p0=p0, q0=q0)
+
+
+def psta_obs_step(cascade_step, params: ObserverParams, state: ObserverState,
+                  meas: Measurement, ref: Reference):
+    """Observer update, then the PSTA cascade with the estimate cancelled."""
+    st = observer_update(params, state, meas)
+    inner, cmd = cascade_step(params.cascade, st.cascade, meas, ref, (st.f_hat, st.M_hat))
+    c = params.cascade
+    applied = Wrench(thrust=jnp.clip(cmd.thrust, c.thrust_min, c.thrust_max),
+                     moment=jnp.clip(cmd.moment, -c.moment_max, c.moment_max))
+    st = st._replace(cascade=inner, prev=applied, R_prev=meas.R, w_prev=meas.w,
+                     started=jnp.asarray(1.0))
+    return st, cmd
+
+
+OBS_SCHEMA = {
+    **PSTA_SCHEMA,
+    "observer": {
+        "force_gain_per_s": Field("float", 20.0, low=0.0, strict=True,
+                                  doc="K_f: the force estimate's time constant is 1/K_f"),
+        "moment_gain_per_s": Field("float", 20.0, low=0.0, strict=True,
+                                   doc="K_M: the moment estimate's time constant is 1/K_M"),
+    },
+}
+
+
+def _obs_defaults(ctx: ControllerContext) -> dict:
+    """PSTA's defaults; observer gains 20/s, or 5/s with rotors.
+
+    With the hummingbird's 12.5 ms motor lag the commanded thrust is not yet
+    the applied one; at 20/s (0.2 per 100 Hz step) the force estimate chases
+    that difference and the moments chatter (measured on manipulator-ellipse:
+    48 N m/s of moment total variation against 0.09 at 5/s).
+    """
+    k = 5.0 if float(ctx.model.rotors) > 0.5 else 20.0
+    return {**_psta_defaults(ctx), "observer": {"force_gain_per_s": k, "moment_gain_per_s": k}}
+
+
+@register("psta-obs", "PSTA cascade + momentum-based external wrench observer (Ruggiero 2014)",
+          OBS_SCHEMA, _obs_defaults)
+def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
+    """The PSTA cascade with the observer's estimate fed forward."""
+    import functools
+
+    obs = gains["observer"]
+    for name, k in (("force_gain_per_s", obs["force_gain_per_s"]),
+                    ("moment_gain_per_s", obs["moment_gain_per_s"])):
+        if k * ctx.dt >= 2.0:
+            raise ValueError(f"controller 'psta-obs' gains field 'observer.{name}': {k}; "
+                             f"allowed: < 2 / dt = {2.0 / ctx.dt:g} (stability of the filter)")
+    inner = make_psta(ctx, {k: v for k, v in gains.items() if k != "observer"})
+    c = inner.params
+    z = jnp.zeros(3)
+    state = ObserverState(cascade=inner.state, f_hat=z, M_hat=z, sum_f=z, sum_m=z, p0=z, q0=z,
+                          prev=Wrench(thrust=c.mass * c.g, moment=z), R_prev=jnp.eye(3),
+                          w_prev=z, started=jnp.asarray(0.0))
+    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
+    params = ObserverParams(cascade=c, K_f=f(obs["force_gain_per_s"]),
+                            K_M=f(obs["moment_gain_per_s"]))
+    return Controller(name="psta-obs", params=params, state=state,
+                      step=functools.partial(psta_obs_step, inner.step), jittable=True,
+                      gains=gains)
