@@ -91,7 +91,7 @@ TRAJS = {
 
 @given(kind=st.sampled_from(sorted(TRAJS)), t=st.floats(0.05, 9.0))
 def test_trajectory_derivatives_are_analytic(kind, t):
-    tr, e = TRAJS[kind], 1e-5
+    tr, e = TRAJS[kind], 1e-6
     r, rp, rm = tr(t), tr(t + e), tr(t - e)
     assert np.allclose((rp.p - rm.p) / (2 * e), r.v, atol=1e-7)
     assert np.allclose((rp.v - rm.v) / (2 * e), r.a, atol=1e-6)

@@ -75,8 +75,8 @@ def _run(args) -> int:
 
 
 def _demo(args) -> int:
-    from psta.analysis.atomic import atomic_path, write_text
     from psta.analysis.law_study import chattering_markdown, chattering_table, law_demo_figure
+    from psta.atomic import atomic_path, write_text
 
     out = Path(args.out)
     laws = out / "laws"

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from psta.analysis.atomic import atomic_path
+from psta.atomic import atomic_path
 from psta.geometry import so3
 from psta.sim.runner import RunLog
 

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from psta.analysis.atomic import atomic_path
+from psta.atomic import atomic_path
 from psta.geometry import so3
 from psta.sim.runner import RunLog
 

@@ -22,9 +22,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from psta.analysis import export, figures
-from psta.analysis.atomic import write_json
 from psta.analysis.metrics import tracking_metrics
 from psta.analysis.rpe import translation_rpe
+from psta.atomic import write_json
 from psta.controllers.base import ControllerContext, make_controller
 from psta.scenarios.loader import Scenario
 from psta.sim.plants import make_plant

@@ -32,6 +32,7 @@ from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import QuadParams, QuadState, quad_state
 
 DATA = "psta.scenarios.data"
+MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
 
 
 def builtin_names() -> list[str]:
@@ -179,6 +180,10 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         raise SchemaError(where, "disturbance", dist, "an array of tables [[disturbance]]")
     cfg["disturbance"] = [_validate_kind(DISTURBANCE_KINDS, d, where, f"disturbance.{i}")
                           for i, d in enumerate(dist)]
+    for i, d in enumerate(cfg["disturbance"]):
+        if d["kind"] == "gusts" and cfg["duration_s"] / d["mean_interval_s"] > MAX_GUSTS:
+            raise SchemaError(where, f"disturbance.{i}.mean_interval_s", d["mean_interval_s"],
+                              f">= duration_s / {MAX_GUSTS} (at most {MAX_GUSTS} gusts)")
     ctrl = sections["controllers"]
     if not isinstance(ctrl, dict) or not all(isinstance(v, dict) for v in ctrl.values()):
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")

@@ -88,8 +88,8 @@ DISTURBANCE_KINDS = {
     "constant": {"target": TARGET, "value": vec3(broadcast=True)},
     "step": {"target": TARGET, "value": vec3(broadcast=True), "time_s": Field("float", low=0.0)},
     "gusts": {
-        "amplitude_N": Field("float", low=0.0), "mean_interval_s": Field("float", low=0.0,
-                                                                          strict=True),
+        "amplitude_N": Field("float", low=0.0),
+        "mean_interval_s": Field("float", low=0.01, doc="mean time between gusts"),
         "duration_s": Field("floats", [0.5, 2.0], size=2, low=0.0, strict=True),
         "seed": Field("int", 0, low=0),
     },

@@ -21,13 +21,11 @@ every output is written to a temporary sibling and renamed (atomic).
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import ctypes.util
 import os
 import sys
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -108,25 +106,7 @@ GL_BACKEND = select_gl_backend()
 
 import mujoco  # noqa: E402  (after the back-end choice on purpose)
 
-
-@contextlib.contextmanager
-def _atomic(path) -> Iterator[Path]:
-    """Yield a temporary sibling of ``path`` (same suffix); rename it onto ``path`` on success."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> the usual mode of a new file
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+from psta.atomic import atomic_path  # noqa: E402
 
 
 def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 480,
@@ -192,7 +172,7 @@ def write_video(path, frames: Sequence[np.ndarray], fps: float = 30.0) -> Path:
     import imageio.v2 as imageio
 
     path = Path(path)
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=float(fps),
                                     codec="libx264", pixelformat="yuv420p", quality=7,
                                     macro_block_size=16, ffmpeg_log_level="error")
@@ -209,7 +189,7 @@ def write_still(path, frame: np.ndarray) -> Path:
     import imageio.v3 as iio
 
     path = Path(path)
-    with _atomic(path) as tmp:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, np.asarray(frame, dtype=np.uint8), extension=".png")
     return path
 

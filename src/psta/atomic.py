@@ -1,5 +1,7 @@
 """Atomic output files: write to a temporary sibling, fsync, then rename.
 
+A utility of every layer (like :mod:`psta.schema`).
+
 A reader (or a run killed with SIGKILL) sees either the previous file or the
 complete new one, never a truncated file.
 """
@@ -24,6 +26,9 @@ def atomic_path(path):
         yield Path(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> the usual mode of a new file
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):

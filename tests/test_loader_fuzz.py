@@ -1,0 +1,75 @@
+"""Fuzzing the scenario loader: any file content gives a scenario or a SchemaError."""
+
+import contextlib
+import tomllib
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from psta.scenarios.loader import apply_overrides, build_scenario, load_scenario, read_source
+from psta.schema import SchemaError
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
+                                                   st.dictionaries(st.text(max_size=6), c,
+                                                                   max_size=4)), max_leaves=12)
+KEYS = ["name", "duration_s", "control_rate_hz", "plant_substeps", "metrics_window_s", "seed",
+        "plant", "vehicle", "initial", "trajectory", "disturbance", "controllers", "manipulator",
+        "metrics_periods_s", "description"]
+
+
+def _loads_or_schema_error(fn):
+    with contextlib.suppress(SchemaError):
+        fn()
+
+
+@settings(max_examples=150)
+@given(data=st.dictionaries(st.sampled_from(KEYS), values, max_size=8))
+def test_any_structure_is_a_scenario_or_a_schema_error(data):
+    base, _ = read_source("paper-circle")
+    _loads_or_schema_error(lambda: build_scenario({**base, **data}))
+    _loads_or_schema_error(lambda: build_scenario(data))
+
+
+@settings(max_examples=150)
+@given(text=st.text(max_size=300))
+def test_any_file_text_is_a_scenario_or_a_schema_error(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "s.toml"
+    path.write_text(text)
+    _loads_or_schema_error(lambda: load_scenario(str(path)))
+
+
+@settings(max_examples=100)
+@given(raw=st.binary(max_size=200))
+def test_binary_files_are_refused_cleanly(tmp_path_factory, raw):
+    path = tmp_path_factory.mktemp("fuzz") / "b.toml"
+    path.write_bytes(raw)
+    _loads_or_schema_error(lambda: load_scenario(str(path)))
+
+
+@settings(max_examples=150)
+@given(key=st.text(max_size=20), value=st.text(max_size=20))
+def test_any_set_override_is_accepted_or_named(key, value):
+    _loads_or_schema_error(lambda: load_scenario("paper-circle", [f"{key}={value}"]))
+
+
+@given(toml=st.sampled_from([
+    'extends = "paper-circle"\nextends = 1', 'extends = 5', 'extends = "nope.toml"',
+    "extends = 'paper-circle'\n[trajectory]\nkind = 'waypoints'\npoints_m = 'x'\n"
+    "durations_s = [1]",
+    "extends = 'paper-circle'\n[[disturbance]]\nkind = 'gusts'\namplitude_N = 1\n"
+    "mean_interval_s = 1e-300",
+    "extends = 'paper-circle'\nduration_s = 86400\n[[disturbance]]\nkind = 'gusts'\n"
+    "amplitude_N = 1\nmean_interval_s = 0.01",
+]))
+def test_tricky_files(tmp_path_factory, toml):
+    path = tmp_path_factory.mktemp("fuzz") / "t.toml"
+    path.write_text(toml)
+    _loads_or_schema_error(lambda: load_scenario(str(path)))
+
+
+def test_overrides_never_crash_on_nested_paths():
+    base = tomllib.loads("a = 1\n[b]\nc = [1, 2]")
+    for item in ("a.x=1", "b.c.5=1", "b.c.x=1", "=1", "b..c=1"):
+        _loads_or_schema_error(lambda item=item: apply_overrides(base, [item]))
