@@ -20,6 +20,7 @@ from psta._jax import jnp
 from psta.scenarios import disturbances, trajectories
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
+    FAULTS,
     INITIAL,
     MANIPULATOR,
     START,
@@ -29,7 +30,7 @@ from psta.scenarios.schema import (
 )
 from psta.schema import Field, SchemaError, merge, validate
 from psta.vehicles.presets import preset
-from psta.vehicles.quadrotor import QuadParams, QuadState, quad_state
+from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
 
 DATA = "psta.scenarios.data"
 MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
@@ -157,7 +158,8 @@ class Scenario:
 SECTION_KEYS = {**{k: Field("any", None) for k in TOP}, "vehicle": Field("any"),
                 "initial": Field("any", {}), "trajectory": Field("any"),
                 "disturbance": Field("any", []), "controllers": Field("any", {}),
-                "manipulator": Field("any", {}), "metrics_periods_s": Field("any", {})}
+                "manipulator": Field("any", {}), "metrics_periods_s": Field("any", {}),
+                "faults": Field("any", {})}
 
 
 def load_scenario(source: str, overrides=()) -> Scenario:
@@ -189,6 +191,8 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")
     cfg["controllers"] = ctrl
     cfg["manipulator"] = validate(MANIPULATOR, sections["manipulator"], where, "manipulator.")
+    cfg["faults"] = validate(FAULTS, sections["faults"], where, "faults.")
+    _check_faults(cfg, where)
 
     T = cfg["duration_s"]
     dt = 1.0 / cfg["control_rate_hz"]
@@ -218,9 +222,23 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         disturbance=disturbances.build(cfg["disturbance"], T),
         initial=quad_state(p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
                            rpy=cfg["initial"]["rpy_rad"],
-                           w=cfg["initial"]["angular_velocity_rad_s"]),
+                           w=cfg["initial"]["angular_velocity_rad_s"],
+                           rotor_speed=hover_rotor_speed(vehicle)),  # no spin-up transient
         dt=dt, n_steps=n, window_s=(float(window[0]), float(window[1])),
     )
+
+
+def _check_faults(cfg: dict, where: str) -> None:
+    """Faults that need the rigid-body plant (and its rotors) say so when misplaced."""
+    f = cfg["faults"]
+    for name in ("rotor_loss", "payload"):
+        if f[name]["time_s"] is not None and cfg["plant"] != "rigid":
+            raise SchemaError(where, f"faults.{name}.time_s", f[name]["time_s"],
+                              "only with plant = 'rigid' (the MuJoCo plant has its own model)")
+    if f["rotor_loss"]["time_s"] is not None and cfg["vehicle"]["preset"] != "hummingbird":
+        raise SchemaError(where, "faults.rotor_loss.time_s", f["rotor_loss"]["time_s"],
+                          "only on a vehicle with rotors (preset = 'hummingbird'); "
+                          f"'{cfg['vehicle']['preset']}' has a wrench actuator")
 
 
 def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None = None) -> dict:

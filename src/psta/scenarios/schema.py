@@ -26,6 +26,8 @@ TOP = {
     "metrics_window_s": Field("floats", None, size=2, low=0.0),
     "seed": Field("int", 0, low=0, high=2**32 - 1),
     "plant": Field("str", "rigid", choices=("rigid", "manipulator")),
+    "abort_position_error_m": Field("float", 100.0, low=0.0, strict=True, allow_inf=True,
+                                    doc="a run stops (status 'diverged') beyond this |p - p_d|"),
 }
 
 VEHICLE = {
@@ -106,4 +108,21 @@ MANIPULATOR = {
     "fade_s": Field("float", 1.0, low=0.0, doc="smooth fade-in of the amplitude"),
     "rotor_drag": Field("bool", False, doc="RotorS rotor drag and rolling moment"),
     "lock_arm": Field("bool", False, doc="hold every joint at its home angle"),
+}
+
+FAULTS = {
+    "position_noise_m": Field("float", 0.0, low=0.0, high=10.0, doc="std dev per axis"),
+    "velocity_noise_m_s": Field("float", 0.0, low=0.0, high=10.0),
+    "attitude_noise_rad": Field("float", 0.0, low=0.0, high=1.0, doc="rotation vector std dev"),
+    "rate_noise_rad_s": Field("float", 0.0, low=0.0, high=10.0),
+    "latency_steps": Field("int", 0, low=0, high=1000, doc="measurement delay, control steps"),
+    "rotor_loss": {
+        "time_s": Field("float", None, low=0.0),
+        "rotor": Field("int", 0, low=0, high=3, doc="RotorS order: +x, +y, -x, -y"),
+        "effectiveness": Field("float", 0.7, low=0.0, high=1.0),
+    },
+    "payload": {
+        "time_s": Field("float", None, low=0.0),
+        "mass_fraction": Field("float", 0.2, low=0.0, high=5.0),
+    },
 }

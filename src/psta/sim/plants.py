@@ -7,6 +7,9 @@ import numpy as np
 from psta._jax import jax
 from psta.scenarios import disturbances
 from psta.scenarios.loader import Scenario
+from psta.scenarios.schema import FAULTS
+from psta.schema import validate
+from psta.sim.faults import FaultyPlant
 from psta.vehicles.plant import Plant, RigidBodyPlant
 
 
@@ -15,8 +18,21 @@ def make_plant(scenario: Scenario) -> tuple[Plant, object]:
 
     The rigid body integrates Eq. (1) with the scenario's disturbance; the
     manipulator is the MuJoCo hummingbird with its arm, the same disturbance
-    applied to its base, and rotors starting at hover speed.
+    applied to its base, and rotors starting at hover speed.  A ``[faults]``
+    table wraps the plant in :class:`~psta.sim.faults.FaultyPlant`.
     """
+    plant, x0 = _bare_plant(scenario)
+    faults = scenario.config["faults"]
+    if faults == NO_FAULTS:
+        return plant, x0
+    faulty = FaultyPlant(plant, faults, scenario.config["seed"])
+    return faulty, faulty.initial_state(x0)
+
+
+NO_FAULTS = validate(FAULTS, {}, "faults")
+
+
+def _bare_plant(scenario: Scenario):
     d = scenario.disturbance
     if scenario.config["plant"] == "rigid":
         plant = RigidBodyPlant(scenario.vehicle, scenario.dt, scenario.substeps,

@@ -1,0 +1,103 @@
+"""Faults in flight as a plant wrapper: sensor noise, latency, rotor loss, payload step.
+
+:class:`FaultyPlant` wraps any :class:`~psta.vehicles.plant.Plant`:
+
+* **measurement noise**: zero-mean Gaussian, seeded, added to the position
+  (m), velocity (m/s), attitude (rotation vector, rad: ``R exp(n^)``) and
+  body rates (rad/s); drawn with JAX's counter-based PRNG from the
+  scenario's ``seed``, so a seed gives the same noise on every machine;
+* **latency**: the controller sees the (noisy) measurement of ``k`` control
+  steps ago (a ring buffer in the state; before ``k`` steps have passed it
+  sees the initial measurement);
+* **rotor loss** (rigid plant with rotors): from ``time_s`` on, rotor
+  ``rotor`` produces ``effectiveness`` times its thrust and reaction moment
+  (its column of the allocation matrix is scaled);
+* **payload step** (rigid plant): from ``time_s`` on, the mass is
+  ``(1 + mass_fraction)`` times the nominal (a payload at the centre of mass).
+
+Gusts are disturbances (``[[disturbance]] kind = "gusts"``).  The wrapper's
+:meth:`truth` is the noise-free, undelayed state the metrics use.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.geometry import so3
+from psta.vehicles.plant import Plant
+from psta.vehicles.quadrotor import quad_step
+from psta.vehicles.types import Measurement, Wrench
+
+
+class FaultyState(NamedTuple):
+    inner: Any  #: the wrapped plant's state
+    key: jnp.ndarray  #: PRNG key of the measurement noise
+    buffer: Measurement  #: the last ``latency + 1`` measurements, oldest first
+
+
+def _stack(meas: Measurement, n: int) -> Measurement:
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), meas)
+
+
+class FaultyPlant:
+    """A plant with the faults of a scenario's ``[faults]`` table (module docstring)."""
+
+    def __init__(self, inner: Plant, faults: dict, seed: int):
+        self.inner, self.faults = inner, faults
+        self.jittable, self.dt, self.params = inner.jittable, inner.dt, inner.params
+        self.latency = int(faults["latency_steps"])
+        self.noise = jnp.asarray([faults["position_noise_m"], faults["velocity_noise_m_s"],
+                                  faults["attitude_noise_rad"], faults["rate_noise_rad_s"]])
+        self.seed = int(seed)
+        rl, pl = faults["rotor_loss"], faults["payload"]
+        self._varies = rl["time_s"] is not None or pl["time_s"] is not None
+        if self._varies:
+            p = inner.params
+            A = np.asarray(p.allocation).copy()
+            if rl["time_s"] is not None:
+                A[:, rl["rotor"]] *= rl["effectiveness"]
+            self._faulty = p._replace(
+                allocation=jnp.asarray(A),
+                mass=p.mass * (1.0 + (pl["mass_fraction"] if pl["time_s"] is not None else 0.0)))
+            self._t_rotor = jnp.inf if rl["time_s"] is None else rl["time_s"]
+            self._t_payload = jnp.inf if pl["time_s"] is None else pl["time_s"]
+
+    def initial_state(self, x0) -> FaultyState:
+        key = jax.random.key(self.seed)
+        key, sub = jax.random.split(key)
+        first = self._noisy(self.inner.measure(x0), sub)
+        return FaultyState(inner=x0, key=key, buffer=_stack(first, self.latency + 1))
+
+    def _params_at(self, t):
+        p, f = self.inner.params, self._faulty
+        rotor, payload = t >= self._t_rotor, t >= self._t_payload
+        return p._replace(allocation=jnp.where(rotor, f.allocation, p.allocation),
+                          mass=jnp.where(payload, f.mass, p.mass))
+
+    def step(self, state: FaultyState, cmd: Wrench, t):
+        if self._varies:
+            inner = self.inner
+            x1, applied = quad_step(self._params_at(t), state.inner, cmd, t, inner.dt,
+                                    inner.substeps, inner.external)
+        else:
+            x1, applied = self.inner.step(state.inner, cmd, t)
+        key, sub = jax.random.split(state.key)
+        new = self._noisy(self.inner.measure(x1), sub)
+        buffer = jax.tree_util.tree_map(lambda b, m: jnp.concatenate([b[1:], m[None]]),
+                                        state.buffer, new)
+        return FaultyState(inner=x1, key=key, buffer=buffer), applied
+
+    def _noisy(self, m: Measurement, key) -> Measurement:
+        n = jax.random.normal(key, (4, 3)) * self.noise[:, None]
+        return Measurement(p=m.p + n[0], v=m.v + n[1], R=m.R @ so3.exp(n[2]), w=m.w + n[3])
+
+    def measure(self, state: FaultyState) -> Measurement:
+        """What the controller sees: the measurement of ``latency`` steps ago, with noise."""
+        return jax.tree_util.tree_map(lambda b: b[0], state.buffer)
+
+    def truth(self, state: FaultyState) -> Measurement:
+        """The true state of the base (for metrics and logs)."""
+        return self.inner.measure(state.inner)
