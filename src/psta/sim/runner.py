@@ -13,6 +13,7 @@ holds the samples at ``t_k`` (before the step) and the command of step k.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -41,6 +42,49 @@ class RunLog(NamedTuple):
     moment: np.ndarray  #: (n, 3) N m, applied
 
 
+def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry, k):
+    """One control period of the closed loop (module docstring), the single source of truth.
+
+    Shared by :func:`rollout` and :mod:`psta.sim.batch`.
+
+    Parameters
+    ----------
+    trajectory : callable
+        ``t -> Reference`` (s -> world-frame reference).
+    measure : callable
+        ``plant state -> Measurement``.
+    ctrl_step : callable
+        ``(params, state, meas, ref) -> (state, Wrench)``.
+    ctrl_params : pytree
+        The controller's ``params``.
+    plant_step : callable
+        ``(plant state, Wrench, t) -> (plant state, applied Wrench)`` over ``dt``.
+    dt : float
+        Control period, s.
+    carry : tuple
+        ``(plant state x_k, controller state c_k)``.
+    k : int or float
+        Step index; ``t_k = k dt``.
+
+    Returns
+    -------
+    carry : tuple
+        ``(x_{k+1}, c_{k+1})``.
+    sample : RunLog
+        The samples at ``t_k`` (one row of the log).
+    """
+    xs, cs = carry
+    t = k * dt
+    ref = trajectory(t)
+    meas = measure(xs)
+    cs, cmd = ctrl_step(ctrl_params, cs, meas, ref)
+    xs1, applied = plant_step(xs, cmd, t)
+    sample = RunLog(t=t, p=meas.p, v=meas.v, R=meas.R, w=meas.w, ref_p=ref.p, ref_v=ref.v,
+                    ref_yaw=ref.yaw, cmd_thrust=cmd.thrust, cmd_moment=cmd.moment,
+                    thrust=applied.thrust, moment=applied.moment)
+    return (xs1, cs), sample
+
+
 def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: bool = False):
     """The loop body; with ``compile_parts`` each jittable piece is jitted on its own."""
     jit = jax.jit if compile_parts else (lambda f: f)
@@ -48,20 +92,8 @@ def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: b
     measure = jit(plant.measure) if plant.jittable else plant.measure
     plant_step = jit(plant.step) if plant.jittable else plant.step
     ctrl_step = jit(controller.step) if controller.jittable else controller.step
-
-    def body(carry, k):
-        xs, cs = carry
-        t = k * dt
-        ref = ref_fn(t)
-        meas = measure(xs)
-        cs, cmd = ctrl_step(controller.params, cs, meas, ref)
-        xs1, applied = plant_step(xs, cmd, t)
-        log = RunLog(t=t, p=meas.p, v=meas.v, R=meas.R, w=meas.w, ref_p=ref.p, ref_v=ref.v,
-                     ref_yaw=ref.yaw, cmd_thrust=cmd.thrust, cmd_moment=cmd.moment,
-                     thrust=applied.thrust, moment=applied.moment)
-        return (xs1, cs), log
-
-    return body
+    return functools.partial(loop_step, ref_fn, measure, ctrl_step, controller.params,
+                             plant_step, dt)
 
 
 def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,

@@ -85,26 +85,74 @@ def quad_state(p=(0, 0, 0), v=(0, 0, 0), rpy=(0, 0, 0), w=(0, 0, 0), rotor_speed
                      rotor_speed=f(rotor_speed))
 
 
-def _derivs(params: QuadParams, R0, x, wrench: Wrench, f_ext, M_ext):
-    """Time derivative of ``(p, v, theta, omega)`` at ``R = R0 exp(theta^)``."""
+def inertia_inverse(J):
+    """Inverse of a symmetric positive-definite 3 x 3 inertia, branch-free (1/(kg m^2)).
+
+    LU without pivoting (safe for SPD matrices) with reciprocal pivots:
+    ``J = L U``, ``J^{-1} = U^{-1} L^{-1}``.  For a diagonal ``J`` the result
+    is exactly ``diag(1/J_ii)``, so ``J^{-1} @ x`` rounds as the LAPACK
+    solve it replaces (OpenBLAS's triangular solve multiplies by the
+    reciprocal pivots).  Pure element-wise JAX: no LAPACK call, so XLA fuses
+    it and batches it under ``vmap``.
+    """
+    a = jnp.asarray(J)
+    r0 = 1.0 / a[..., 0, 0]
+    l10, l20 = a[..., 1, 0] * r0, a[..., 2, 0] * r0
+    u11 = a[..., 1, 1] - l10 * a[..., 0, 1]
+    u12 = a[..., 1, 2] - l10 * a[..., 0, 2]
+    r1 = 1.0 / u11
+    l21 = (a[..., 2, 1] - l20 * a[..., 0, 1]) * r1
+    r2 = 1.0 / (a[..., 2, 2] - l20 * a[..., 0, 2] - l21 * u12)
+    # U^{-1} (upper) and L^{-1} (unit lower)
+    ui01 = -a[..., 0, 1] * r0 * r1
+    ui12 = -u12 * r1 * r2
+    ui02 = -(a[..., 0, 1] * ui12 + a[..., 0, 2] * r2) * r0
+    li10, li21 = -l10, -l21
+    li20 = l10 * l21 - l20
+    z = jnp.zeros_like(r0)
+    Ui = jnp.stack([jnp.stack([r0, ui01, ui02], -1), jnp.stack([z, r1, ui12], -1),
+                    jnp.stack([z, z, r2], -1)], -2)
+    one = jnp.ones_like(r0)
+    Li = jnp.stack([jnp.stack([one, z, z], -1), jnp.stack([li10, one, z], -1),
+                    jnp.stack([li20, li21, one], -1)], -2)
+    return Ui @ Li
+
+
+def _exp_e3(theta):
+    """``exp(theta^) e3``, the third column of :func:`psta.geometry.so3.exp`, rounded alike."""
+    a, b = so3._sinc_terms(jnp.sum(theta * theta, -1))
+    K = so3.hat(theta)
+    return E3 + a * K[:, 2] + b * (K @ K[:, 2])
+
+
+def _derivs(params: QuadParams, R0, x, wrench: Wrench, f_ext, M_ext, J_inv):
+    """Time derivative of ``(p, v, theta, omega)`` at ``R = R0 exp(theta^)``.
+
+    Only the body z axis ``R e3 = R0 (exp(theta^) e3)`` is needed; computing that
+    column alone gives the same sums, in the same order, as ``(R0 exp(theta^)) e3``.
+    """
     _p, v, theta, w = x
-    R = R0 @ so3.exp(theta)
-    force = wrench.thrust * (R @ E3) + f_ext - params.drag * v
+    force = wrench.thrust * (R0 @ _exp_e3(theta)) + f_ext - params.drag * v
     dv = force / params.mass - params.g * E3
     Jw = params.J @ w
-    dw = jnp.linalg.solve(params.J, wrench.moment + M_ext - jnp.cross(w, Jw))
+    dw = J_inv @ (wrench.moment + M_ext - jnp.cross(w, Jw))
     return (v, dv, so3.right_jacobian_inv(theta) @ w, dw)
 
 
 def rkmk4_substep(params: QuadParams, state: QuadState, wrench: Wrench, t, dt,
-                  external: ExternalWrench = no_external) -> QuadState:
-    """One RKMK4 sub-step of Eq. (1) with the wrench held and ``external(t)`` sampled."""
+                  external: ExternalWrench = no_external, J_inv=None) -> QuadState:
+    """One RKMK4 sub-step of Eq. (1) with the wrench held and ``external(t)`` sampled.
+
+    ``J_inv`` is :func:`inertia_inverse` of ``params.J`` (computed here when
+    not given; :func:`quad_step` computes it once per control period).
+    """
     R0 = state.R
     x0 = (state.p, state.v, jnp.zeros(3), state.w)
+    J_inv = inertia_inverse(params.J) if J_inv is None else J_inv
 
     def f(tt, x):
         fe, me = external(tt)
-        return _derivs(params, R0, x, wrench, fe, me)
+        return _derivs(params, R0, x, wrench, fe, me, J_inv)
 
     def add(x, k, c):
         return tuple(a + c * b for a, b in zip(x, k, strict=True))
@@ -157,11 +205,13 @@ def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps
         Mean wrench the actuators produced over the period.
     """
     h = dt / substeps
+    J_inv = inertia_inverse(params.J)
 
     def body(i, carry):
         st, thrust_sum, moment_sum = carry
         speed, applied = actuate(params, st.rotor_speed, cmd, h)
-        st = rkmk4_substep(params, st._replace(rotor_speed=speed), applied, t + i * h, h, external)
+        st = rkmk4_substep(params, st._replace(rotor_speed=speed), applied, t + i * h, h, external,
+                           J_inv)
         return st, thrust_sum + applied.thrust, moment_sum + applied.moment
 
     state, ts, ms = jax.lax.fori_loop(0, substeps, body, (state, 0.0, jnp.zeros(3)))

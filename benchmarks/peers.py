@@ -1,0 +1,193 @@
+"""psta's compiled closed loop against two peers, each at its own default step size.
+
+* **rotorpy** (``Environment`` with its ``SE3Control`` on rotorpy's
+  Crazyflie, 100 Hz default ``sim_rate``) on the same 1 m / 0.1 Hz circle
+  for 20 s, one vehicle: real-time factor (simulated s per wall s).
+* **crazyflow** (``Sim`` with its defaults: first-principles dynamics,
+  Euler, 500 Hz, onboard state controller at 100 Hz) flying the same
+  circle in one jitted ``lax.scan`` over ``N`` worlds: vehicle-steps per
+  second and real-time factor.
+* **psta**: the PSTA cascade on ``paper-circle`` at 1 kHz (``psta.sim.speed``).
+
+Each measurement runs in a fresh subprocess of this interpreter (psta sets
+XLA flags at import that must not reach the peers; the peers' own first
+calls are compiled and excluded from the timings).  A peer that is not
+installed is reported and skipped::
+
+    pip install '.[peers]'     # rotorpy, crazyflow (crazyflow wants jax != 0.10.2)
+    python benchmarks/peers.py [--quick] [--json FILE]
+
+Prints the ratios psta / peer of real-time factors (single vehicle vs
+rotorpy) and of vehicle-steps per second (batched, vs crazyflow).
+Benchmarks never assert timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+DURATION_S = 20.0
+RADIUS_M, FREQ_HZ = 1.0, 0.1
+BATCH = 4096
+
+
+def _worker_psta(quick: bool) -> dict:
+    import numpy as np
+
+    from psta.sim import batch, speed
+
+    sc, ctrl = speed._scenario(2000 if quick else None)
+    prog = batch.prepare(sc, ctrl)
+    compiled = prog.lower().compile()
+    wall = speed._best(lambda: prog.run(compiled), 3)
+    n_b = 200 if quick else 1000
+    sc_b, ctrl_b = speed._scenario(n_b)
+    prog_b = batch.prepare(sc_b, ctrl_b, **speed.batch_inputs(sc_b, BATCH))
+    cb = prog_b.lower().compile()
+    wall_b = speed._best(lambda: prog_b.run(cb), 2)
+    res = prog.result(prog.run(compiled))
+    return {"dt_s": sc.dt, "sim_s": sc.n_steps * sc.dt, "wall_s": wall,
+            "rtf_single": sc.n_steps * sc.dt / wall,
+            "pos_rmse_m": float(np.asarray(res.metrics["pos_rmse_m"])),
+            "batch": BATCH, "batch_vehicle_steps_per_s": BATCH * n_b / wall_b,
+            "rtf_batch": BATCH * n_b * sc.dt / wall_b}
+
+
+def _worker_rotorpy(quick: bool) -> dict:
+    import numpy as np
+    from rotorpy.controllers.quadrotor_control import SE3Control
+    from rotorpy.environments import Environment
+    from rotorpy.trajectories.circular_traj import ThreeDCircularTraj
+    from rotorpy.vehicles.crazyflie_params import quad_params
+    from rotorpy.vehicles.multirotor import Multirotor
+
+    T = 2.0 if quick else DURATION_S
+    x0 = {"x": np.array([RADIUS_M, 0.0, 0.0]), "v": np.zeros(3), "q": np.array([0, 0, 0, 1.0]),
+          "w": np.zeros(3), "wind": np.zeros(3), "rotor_speeds": np.full(4, 1788.53)}
+    traj = ThreeDCircularTraj(center=np.zeros(3), radius=np.array([RADIUS_M, RADIUS_M, 0.0]),
+                              freq=np.array([FREQ_HZ, FREQ_HZ, 0.0]))
+    env = Environment(vehicle=Multirotor(quad_params, initial_state=x0),
+                      controller=SE3Control(quad_params), trajectory=traj)
+    t0 = time.perf_counter()
+    out = env.run(t_final=T, plot=False, animate_bool=False, verbose=False)
+    wall = time.perf_counter() - t0
+    err = out["state"]["x"] - out["flat"]["x"]
+    return {"dt_s": 1.0 / env.sim_rate, "sim_s": T, "wall_s": wall, "rtf_single": T / wall,
+            "pos_rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1))))}
+
+
+def _worker_crazyflow(quick: bool) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from crazyflow.control import Control
+    from crazyflow.sim import Sim
+    from crazyflow.sim import functional as cf
+
+    jax.config.update("jax_enable_x64", False)  # crazyflow's default precision
+    out = {"sizes": {}}
+    w = 2 * np.pi * FREQ_HZ
+    for N in ((1, 64) if quick else (1, 64, 1024, BATCH)):
+        sim = Sim(n_worlds=N, n_drones=1, control=Control.state, device="cpu")
+        sub = sim.freq // sim.control_freq
+        n_ctrl = int((0.5 if quick else 2.0) * sim.control_freq)
+        step = sim.build_step_fn()
+
+        def rollout(data, step=step, sub=sub, n_ctrl=n_ctrl, sim=sim, N=N):
+            def ctrl(data, k):
+                t = k / sim.control_freq
+                c, s = jnp.cos(w * t), jnp.sin(w * t)
+                pos = jnp.stack([RADIUS_M * c, RADIUS_M * s, 1.0 + 0.0 * t])
+                vel = jnp.stack([-RADIUS_M * w * s, RADIUS_M * w * c, 0.0 * t])
+                acc = jnp.stack([-RADIUS_M * w * w * c, -RADIUS_M * w * w * s, 0.0 * t])
+                cmd = jnp.concatenate([pos, vel, acc, jnp.array([0.0, 0.0, 0.0, 1.0]),
+                                       jnp.zeros(3)])
+                data = cf.state_control(data, jnp.broadcast_to(cmd, (N, 1, 16)))
+                return step(data, n_steps=sub), None
+
+            return jax.lax.scan(ctrl, data, jnp.arange(n_ctrl))[0]
+
+        run = jax.jit(rollout)
+        jax.block_until_ready(run(sim.data))  # compile
+        best = np.inf
+        for _ in range(2):
+            t0 = time.perf_counter()
+            jax.block_until_ready(run(sim.data))
+            best = min(best, time.perf_counter() - t0)
+        steps = n_ctrl * sub
+        out["sizes"][str(N)] = {"vehicle_steps_per_s": N * steps / best,
+                                "rtf": N * steps / sim.freq / best}
+        out["dt_s"] = 1.0 / sim.freq
+        sim.close()
+    return out
+
+
+WORKERS = {"psta": _worker_psta, "rotorpy": _worker_rotorpy, "crazyflow": _worker_crazyflow}
+MODULES = {"rotorpy": "rotorpy", "crazyflow": "crazyflow", "psta": "psta"}
+
+
+def _run(name: str, quick: bool) -> dict:
+    probe = subprocess.run([sys.executable, "-c", f"import {MODULES[name]}"],
+                           capture_output=True, text=True)
+    if probe.returncode:
+        last = (probe.stderr.strip().splitlines() or ["import failed"])[-1]
+        return {"skipped": f"{name} cannot be imported here ({last}); install it with "
+                           "pip install '.[peers]', best in a separate environment "
+                           "(crazyflow excludes jax 0.10.2, pip then takes jax 0.10.1)"}
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", name] + (["--quick"] * quick)
+    # in a scratch directory: MuJoCo (under crazyflow) writes MUJOCO_LOG.TXT into the cwd
+    with tempfile.TemporaryDirectory() as scratch:
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=scratch)
+    if proc.returncode:
+        tail = "\n".join(proc.stderr.strip().splitlines()[-5:])
+        return {"skipped": f"{name} failed:\n{tail}"}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (smoke)")
+    ap.add_argument("--json", help="write all results here")
+    ap.add_argument("--worker", choices=sorted(WORKERS), help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        print(json.dumps(WORKERS[args.worker](args.quick)))
+        return 0
+    res = {name: _run(name, args.quick) for name in ("psta", "rotorpy", "crazyflow")}
+    p, r, c = res["psta"], res["rotorpy"], res["crazyflow"]
+    for name, val in res.items():
+        if "skipped" in val:
+            print(f"{name}: SKIPPED -- {val['skipped']}")
+        else:
+            print(f"{name}: {json.dumps(val)}")
+    if "skipped" in p:
+        return 1
+    print(f"\npsta single: real-time factor {p['rtf_single']:.0f} at dt = {p['dt_s'] * 1e3:g} ms")
+    if "skipped" not in r:
+        ratio = p["rtf_single"] / r["rtf_single"]
+        print(f"rotorpy single: real-time factor {r['rtf_single']:.1f} at dt = "
+              f"{r['dt_s'] * 1e3:g} ms -> psta / rotorpy = {ratio:.0f}x")
+    if "skipped" not in c:
+        size = str(p["batch"]) if str(p["batch"]) in c["sizes"] else max(c["sizes"], key=int)
+        cv = c["sizes"][size]
+        print(f"psta batched ({p['batch']}): {p['batch_vehicle_steps_per_s']:.3g} vehicle-steps/s "
+              f"(real-time factor {p['rtf_batch']:.3g}); crazyflow ({size} worlds, dt = "
+              f"{c['dt_s'] * 1e3:g} ms): {cv['vehicle_steps_per_s']:.3g} vehicle-steps/s "
+              f"(real-time factor {cv['rtf']:.3g}) -> psta / crazyflow = "
+              f"{p['batch_vehicle_steps_per_s'] / cv['vehicle_steps_per_s']:.2f}x in steps, "
+              f"{p['rtf_batch'] / cv['rtf']:.2f}x in real-time factor")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,542 @@
+"""Compiled, batched closed-loop rollouts with streaming metrics and decimated logs.
+
+One control period is :func:`psta.sim.runner.loop_step` (the same function
+:func:`~psta.sim.runner.rollout` runs), with the rigid-body plant of Eq. (1)
+and the scenario's disturbance.  :func:`batch_rollout` compiles the whole
+loop (reference, disturbance, controller, plant, metrics) with ``jax.jit`` +
+``lax.scan`` and maps it with ``jax.vmap`` over any of
+
+* ``controller_params``: the controller's ``params`` pytree (gains, nominal model);
+* ``vehicle``: the true plant's :class:`~psta.vehicles.quadrotor.QuadParams`;
+* ``disturbance``: :class:`~psta.scenarios.disturbances.DisturbanceParams`
+  (:func:`seeded_disturbances` draws one per gust seed);
+* ``initial``: the plant's :class:`~psta.vehicles.quadrotor.QuadState`;
+
+each a pytree whose leaves all carry a leading batch axis (``None``: the
+scenario's own, shared by every run).  The reference trajectory is the
+scenario's, shared.  The controller only ever sees its own nominal model, so
+batching ``vehicle`` alone is a robustness study (true plant != model).
+
+Memory does not grow with steps x batch: the metrics are running sums in the
+scan carry, and the trajectory is stored every ``log_every``-th sample
+(samples ``0, k, 2k, ...``, exactly those of the full log) or not at all.
+Decimation is a nested scan: an outer scan over ``n // k`` blocks of ``k``
+steps, each block keeping the sample of its first step, then a tail of
+``n mod k`` steps that keeps its first one.
+
+Streaming metrics (window ``[t0, t1]`` of the scenario unless given; the
+definitions of :func:`psta.analysis.metrics.tracking_metrics`, which the
+tests check equal on the same run; ``T = t1 - t0``):
+
+``pos_rmse_m``, ``pos_max_m``, ``pos_rmse_xyz_m``, ``yaw_rmse_rad``
+    RMS and max of ``|p - p_d|`` (m), per-axis RMS (m), RMS wrapped yaw error (rad).
+``tv_thrust_N_per_s``, ``tv_moment_Nm_per_s``
+    total variation of the commanded thrust (N/s) and moment (1-norm, N m/s) over ``T``.
+``thrust_saturated_fraction``, ``moment_saturated_fraction``
+    share of window steps whose command lies outside the *true* vehicle's clamps.
+``tilt_max_deg``
+    largest tilt of body z from world z in the window, degrees.
+``window_samples``
+    number of samples in the window.
+``finite``
+    1.0 when every logged signal (state, commands, applied wrench) stayed
+    finite over the *whole* run, else 0.0.
+``orthonormality_error_max``
+    ``max_k max |R_k^T R_k - I|`` over the whole run (SO(3) drift of the integrator).
+
+Exactness: the arguments that are not batched are closed over as
+compile-time constants, exactly as in ``rollout``, so an unbatched program
+is bit-for-bit ``rollout``; decimation, metrics and ``threads`` never change
+a bit (:mod:`psta._jax` turns FMA contraction off for that).  A batched
+program has run-time parameters where ``rollout`` has constants (XLA
+rewrites ``x / constant`` as ``x * (1 / constant)`` and folds differently),
+so it is one rounding apart, amplified by the closed loop like any 1-ulp
+perturbation (tests: <= 1e-12 over 0.5-1 s).
+
+Only jittable controllers and the rigid-body plant without ``[faults]`` run
+here (the others need :func:`~psta.sim.runner.rollout`).  The batch runs as
+one XLA CPU kernel per call; ``threads > 1`` splits it into shards called
+from that many Python threads (same results; on this shared 2-core machine
+it measured no gain, the CPU client appearing to run them one at a time).
+"""
+
+from __future__ import annotations
+
+import functools
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.controllers.base import Controller
+from psta.scenarios import disturbances
+from psta.scenarios.disturbances import DisturbanceParams
+from psta.scenarios.loader import Scenario
+from psta.sim.runner import RunLog, loop_step
+from psta.vehicles.quadrotor import QuadParams, QuadState, measure, quad_step
+
+#: XLA CPU options of the batch programs: no YNNPACK library fusions for the
+#: small batched 3x3 dots, so the whole scan stays one hoisted kernel
+#: (see :mod:`psta._jax`).
+COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+BATCHED = ("controller_params", "vehicle", "disturbance", "initial")
+
+
+class BatchResult(NamedTuple):
+    """Output of :func:`batch_rollout` (leading axis: batch, absent when nothing is batched)."""
+
+    metrics: dict | None  #: name -> np.ndarray (B,) ((B, 3) for ``pos_rmse_xyz_m``); see module
+    log: RunLog | None  #: decimated log, arrays (B, ceil(n / log_every), ...)
+    final: tuple  #: ``(QuadState, controller state)`` after the last step
+    batch_size: int | None  #: B, or None for an unbatched run
+    log_every: int | None  #: decimation factor of ``log``
+
+
+class _Acc(NamedTuple):
+    """Running sums of the streaming metrics (one vehicle)."""
+
+    count: jnp.ndarray  #: window samples
+    e2: jnp.ndarray  #: sum |p - p_d|^2, m^2
+    emax: jnp.ndarray  #: max |p - p_d|, m
+    e2_xyz: jnp.ndarray  #: (3,) per-axis sum of squares, m^2
+    yaw2: jnp.ndarray  #: sum of squared wrapped yaw errors, rad^2
+    tv_thrust: jnp.ndarray  #: sum |f_k - f_{k-1}|, N
+    tv_moment: jnp.ndarray  #: sum ||M_k - M_{k-1}||_1, N m
+    thrust_sat: jnp.ndarray  #: steps with commanded thrust outside the clamps
+    moment_sat: jnp.ndarray  #: steps with a commanded moment beyond its clamp
+    cos_tilt_min: jnp.ndarray  #: min of clip(R_33, -1, 1)
+    prev_thrust: jnp.ndarray  #: N
+    prev_moment: jnp.ndarray  #: (3,) N m
+    prev_in: jnp.ndarray  #: previous sample was in the window
+    finite: jnp.ndarray  #: every signal finite so far
+    ortho: jnp.ndarray  #: max orthonormality error of R so far
+
+
+def _acc_init() -> _Acc:
+    z = jnp.zeros(())
+    return _Acc(count=z, e2=z, emax=jnp.asarray(-jnp.inf), e2_xyz=jnp.zeros(3), yaw2=z,
+                tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z,
+                cos_tilt_min=jnp.asarray(jnp.inf), prev_thrust=z, prev_moment=jnp.zeros(3),
+                prev_in=jnp.asarray(False), finite=jnp.asarray(True), ortho=z)
+
+
+def _acc_update(acc: _Acc, s: RunLog, vehicle: QuadParams, window) -> _Acc:
+    """Fold one sample into the running sums (definitions: module docstring)."""
+    m = (s.t >= window[0] - 1e-9) & (s.t <= window[1] + 1e-9)  # analysis.metrics.window_mask
+    both = m & acc.prev_in
+
+    def add(total, x):
+        return total + jnp.where(m, x, 0.0)
+
+    err = s.p - s.ref_p
+    enorm = jnp.linalg.norm(err)
+    yaw = jnp.arctan2(s.R[1, 0], s.R[0, 0]) - s.ref_yaw
+    yaw_err = jnp.arctan2(jnp.sin(yaw), jnp.cos(yaw))
+    f, M = s.cmd_thrust, s.cmd_moment
+    f_sat = (f > vehicle.thrust_max) | (f < vehicle.thrust_min)
+    m_sat = jnp.any(jnp.abs(M) > vehicle.moment_max)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(s)]))
+    return _Acc(
+        count=add(acc.count, 1.0),
+        e2=add(acc.e2, enorm * enorm),
+        emax=jnp.where(m, jnp.maximum(acc.emax, enorm), acc.emax),
+        e2_xyz=acc.e2_xyz + jnp.where(m, err * err, 0.0),
+        yaw2=add(acc.yaw2, yaw_err * yaw_err),
+        tv_thrust=acc.tv_thrust + jnp.where(both, jnp.abs(f - acc.prev_thrust), 0.0),
+        tv_moment=acc.tv_moment + jnp.where(both, jnp.sum(jnp.abs(M - acc.prev_moment)), 0.0),
+        thrust_sat=add(acc.thrust_sat, f_sat.astype(jnp.float64)),
+        moment_sat=add(acc.moment_sat, m_sat.astype(jnp.float64)),
+        cos_tilt_min=jnp.where(m, jnp.minimum(acc.cos_tilt_min, jnp.clip(s.R[2, 2], -1.0, 1.0)),
+                               acc.cos_tilt_min),
+        prev_thrust=f, prev_moment=M, prev_in=m,
+        finite=acc.finite & finite,
+        ortho=jnp.maximum(acc.ortho, _orthonormality_error(s.R)),
+    )
+
+
+def _orthonormality_error(R):
+    """``max |R^T R - I|`` (as :func:`psta.geometry.so3.orthonormality_error`) without a dot.
+
+    A ``dot`` here would let XLA change the layout of ``R`` inside the fused
+    loop and with it the rounding of the controller's own products; the
+    element-wise form leaves the loop bit-identical to the runner's.
+    """
+    RtR = jnp.sum(R[:, :, None] * R[:, None, :], axis=0)
+    return jnp.max(jnp.abs(RtR - jnp.eye(3)))
+
+
+def _finish(acc, window) -> dict:
+    """Metrics (numpy, on the host) from the accumulated sums; batch axis kept."""
+    a = jax.tree_util.tree_map(np.asarray, acc)
+    T = float(window[1] - window[0])
+    n = a.count
+    return {
+        "pos_rmse_m": np.sqrt(a.e2 / n),
+        "pos_max_m": a.emax,
+        "pos_rmse_xyz_m": np.sqrt(a.e2_xyz / n[..., None]),
+        "yaw_rmse_rad": np.sqrt(a.yaw2 / n),
+        "tv_thrust_N_per_s": a.tv_thrust / T,
+        "tv_moment_Nm_per_s": a.tv_moment / T,
+        "thrust_saturated_fraction": a.thrust_sat / n,
+        "moment_saturated_fraction": a.moment_sat / n,
+        "tilt_max_deg": np.degrees(np.arccos(a.cos_tilt_min)),
+        "window_samples": n,
+        "finite": a.finite.astype(float),
+        "orthonormality_error_max": a.ortho,
+    }
+
+
+class _Spec(NamedTuple):
+    """Static description of a compiled loop (hashable: the cache key)."""
+
+    trajectory: Any
+    ctrl_step: Any
+    dt: float
+    substeps: int
+    n_steps: int
+    window: tuple
+    log_every: int | None
+    metrics: bool
+    axes: tuple  #: vmap in_axes of (controller_params, vehicle, disturbance, initial)
+
+
+def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams,
+              x0: QuadState, cstate):
+    """One vehicle's closed loop: ``(final carry, accumulators or None, log or None)``."""
+
+    def plant_step(xs, cmd, t):  # = RigidBodyPlant.step with make_plant's disturbance
+        return quad_step(vehicle, xs, cmd, t, spec.dt, spec.substeps,
+                         lambda tt: disturbances.evaluate(dist, tt))
+
+    step = functools.partial(loop_step, spec.trajectory, measure, spec.ctrl_step, cparams,
+                             plant_step, spec.dt)
+
+    def advance(carry, k):
+        loop, acc = carry
+        loop, sample = step(loop, k)
+        if spec.metrics:
+            acc = _acc_update(acc, sample, vehicle, spec.window)
+        return (loop, acc), sample
+
+    carry = ((x0, cstate), _acc_init() if spec.metrics else None)
+    n, k = spec.n_steps, spec.log_every
+    if k is None:
+        carry, _ = jax.lax.scan(lambda c, i: (advance(c, i)[0], None), carry, jnp.arange(n))
+        log = None
+    elif k == 1:
+        carry, log = jax.lax.scan(advance, carry, jnp.arange(n))
+    else:
+        carry, log = _decimated(advance, carry, n, k)
+    return carry[0], carry[1], log
+
+
+def _decimated(advance, carry, n: int, k: int):
+    """Nested scan keeping samples ``0, k, 2k, ...`` (module docstring)."""
+    blank = jax.eval_shape(lambda c: advance(c, 0)[1], carry)
+    blank = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), blank)
+
+    def block(c, start, length):
+        def inner(ci, i):
+            c1, kept = ci
+            c1, sample = advance(c1, start + i)
+            kept = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a), kept, sample)
+            return (c1, kept), None
+
+        (c, kept), _ = jax.lax.scan(inner, (c, blank), jnp.arange(length))
+        return c, kept
+
+    q, r = divmod(n, k)
+    logs = []
+    if q:
+        carry, full = jax.lax.scan(lambda c, s: block(c, s, k), carry, jnp.arange(q) * k)
+        logs.append(full)
+    if r:
+        carry, tail = block(carry, q * k, r)
+        logs.append(jax.tree_util.tree_map(lambda x: x[None], tail))
+    log = logs[0] if len(logs) == 1 else jax.tree_util.tree_map(
+        lambda a, b: jnp.concatenate([a, b]), *logs)
+    return carry, log
+
+
+class _Const:
+    """An argument closed over as a compile-time constant, keyed by identity."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value):
+        self.value = value
+
+    def __hash__(self):
+        return id(self.value)
+
+    def __eq__(self, other):
+        return isinstance(other, _Const) and other.value is self.value
+
+
+@functools.lru_cache(maxsize=32)
+def _program(spec: _Spec, consts: tuple):
+    """The jitted (and, when something is batched, vmapped) loop for ``spec``.
+
+    ``consts`` holds, per argument of :func:`_simulate`, a :class:`_Const`
+    (closed over, folded into the program as :func:`~psta.sim.runner.rollout`
+    does) or ``None`` (a run-time argument, batched when ``spec.axes`` says so).
+    """
+
+    def fn(*dynamic):
+        it = iter(dynamic)
+        args = [next(it) if c is None else c.value for c in consts]
+        return _simulate(spec, *args)
+
+    axes = tuple(ax for ax, c in zip((*spec.axes, None), consts, strict=True) if c is None)
+    if any(a is not None for a in axes):
+        fn = jax.vmap(fn, in_axes=axes)
+    return jax.jit(fn, compiler_options=COMPILER_OPTIONS)
+
+
+def _batch_size(trees: dict) -> int | None:
+    sizes = {}
+    for name, tree in trees.items():
+        if tree is None:
+            continue
+        leaves = jax.tree_util.tree_leaves(tree)
+        shapes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+        if len(shapes) != 1 or None in shapes:
+            raise ValueError(f"batch_rollout: every leaf of '{name}' needs the same leading "
+                             f"batch axis, got leading sizes {sorted(map(str, shapes))}")
+        sizes[name] = shapes.pop()
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"batch_rollout: batch sizes disagree: {sizes}")
+    return next(iter(sizes.values()), None)
+
+
+class BatchProgram(NamedTuple):
+    """A compiled-on-demand loop and its arguments (see :func:`prepare`)."""
+
+    fn: Any  #: jitted function of ``args``
+    args: tuple  #: the batched arguments, in the order of ``BATCHED``
+    spec: _Spec
+    batch_size: int | None
+    consts: tuple  #: per argument of the loop: its constant value, or None when in ``args``
+
+    def lower(self):
+        """``jax.jit(...).lower(*args)`` (for ``.compile()``, ``.cost_analysis()``)."""
+        return self.fn.lower(*self.args)
+
+    def run(self, compiled=None, args=None):
+        """Execute (``compiled``: a ``Compiled`` of :meth:`lower`) and block; raw outputs."""
+        out = (compiled or self.fn)(*(args or self.args))
+        return jax.block_until_ready(out)
+
+    def result(self, raw) -> BatchResult:
+        """Package raw outputs as a :class:`BatchResult` (metrics finished on the host)."""
+        final, acc, log = raw
+        metrics = _finish(acc, self.spec.window) if acc is not None else None
+        if log is not None:
+            log = RunLog(*(np.asarray(x) for x in log))
+        return BatchResult(metrics=metrics, log=log, final=final, batch_size=self.batch_size,
+                           log_every=self.spec.log_every)
+
+
+def _has_faults(scenario: Scenario) -> bool:
+    """Whether the scenario asks for injected faults (a table other than its defaults)."""
+    faults = scenario.config.get("faults")
+    if not faults:
+        return False
+    try:
+        from psta.scenarios.schema import FAULTS
+        from psta.schema import validate
+    except ImportError:  # pragma: no cover - a scenario schema without faults
+        return True
+    return faults != validate(FAULTS, {}, "faults")
+
+
+def prepare(scenario: Scenario, controller: Controller, *, controller_params=None,
+            vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
+            initial: QuadState | None = None, log_every: int | None = None,
+            metrics: bool = True, window=None) -> BatchProgram:
+    """Build the program of :func:`batch_rollout` without running it (same arguments)."""
+    if not controller.jittable:
+        raise ValueError(f"batch_rollout needs a jittable controller; '{controller.name}' "
+                         "runs from Python (use psta.sim.runner.rollout)")
+    if scenario.config["plant"] != "rigid":
+        raise ValueError("batch_rollout runs the rigid-body plant only (scenario plant = "
+                         f"{scenario.config['plant']!r})")
+    if _has_faults(scenario):
+        raise ValueError("batch_rollout does not model the scenario's [faults] (use rollout)")
+    if log_every is not None and (int(log_every) != log_every or log_every < 1):
+        raise ValueError(f"log_every must be a positive integer or None, got {log_every!r}")
+    given = dict(zip(BATCHED, (controller_params, vehicle, disturbance, initial), strict=True))
+    B = _batch_size(given)
+    window = tuple(float(w) for w in (scenario.window_s if window is None else window))
+    if metrics:
+        t = np.arange(scenario.n_steps) * scenario.dt
+        if np.sum((t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)) < 2:
+            raise ValueError(f"metrics window {list(window)} holds fewer than two samples")
+    defaults = (controller.params, scenario.vehicle, scenario.disturbance, scenario.initial,
+                controller.state)
+    # batched arguments are run-time arrays; the shared ones are closed over as constants,
+    # exactly as in rollout, so that XLA folds them the same way (an unbatched program is
+    # then bit-identical to rollout).
+    consts = tuple(_Const(d) if g is None else None
+                   for g, d in zip((*given.values(), None), defaults, strict=True))
+    args = tuple(jax.tree_util.tree_map(jnp.asarray, g) for g in given.values() if g is not None)
+    spec = _Spec(trajectory=scenario.trajectory, ctrl_step=controller.step, dt=scenario.dt,
+                 substeps=scenario.substeps, n_steps=scenario.n_steps, window=window,
+                 log_every=None if log_every is None else int(log_every), metrics=bool(metrics),
+                 axes=tuple(None if g is None else 0 for g in given.values()))
+    return BatchProgram(fn=_program(spec, consts), args=args, spec=spec, batch_size=B,
+                        consts=consts)
+
+
+def batch_rollout(scenario: Scenario, controller: Controller, *, controller_params=None,
+                  vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
+                  initial: QuadState | None = None, log_every: int | None = None,
+                  metrics: bool = True, window=None, threads: int = 1) -> BatchResult:
+    """Run ``controller`` on ``scenario`` for a batch of parameters, compiled end to end.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Trajectory, duration, control period, plant sub-steps and defaults.
+    controller : Controller
+        A jittable controller; its ``step`` and initial ``state`` are used for every run.
+    controller_params, vehicle, disturbance, initial : pytree, optional
+        Batched replacements of ``controller.params``, ``scenario.vehicle``,
+        ``scenario.disturbance`` and ``scenario.initial``: every leaf has the
+        same leading batch axis (see :func:`stack`).  ``None``: the default,
+        shared.  Controller params must come from a controller of the same
+        kind and static options as ``controller`` (same ``step``).
+    log_every : int, optional
+        Keep every ``log_every``-th sample of the log (``1``: all); ``None``: no log.
+    metrics : bool
+        Stream the metrics of the module docstring.
+    window : (float, float), optional
+        Metrics window, s (default: the scenario's ``metrics_window_s``).
+    threads : int
+        Split the batch into this many shards run concurrently (CPU cores).
+
+    Returns
+    -------
+    BatchResult
+        Metrics, decimated log and final states; without any batched
+        argument, one run without the batch axis.
+    """
+    prog = prepare(scenario, controller, controller_params=controller_params, vehicle=vehicle,
+                   disturbance=disturbance, initial=initial, log_every=log_every,
+                   metrics=metrics, window=window)
+    B = prog.batch_size
+    if threads <= 1 or B is None or 2 * threads > B:
+        return prog.result(prog.run())
+    return prog.result(run_sharded(prog, threads))
+
+
+def run_sharded(prog: BatchProgram, threads: int):
+    """Run ``prog`` as ``threads`` equal shards in parallel threads; raw outputs, concatenated.
+
+    The batch is padded to a multiple of ``threads`` by repeating its last
+    element (the padding is dropped from the outputs).
+    """
+    B = prog.batch_size
+    size = -(-B // threads)
+
+    def shard(i):
+        lo = i * size
+
+        def take(x):
+            idx = np.minimum(np.arange(lo, lo + size), B - 1)
+            return jnp.asarray(x)[idx]
+
+        return tuple(jax.tree_util.tree_map(take, a) for a in prog.args)
+
+    shards = [shard(i) for i in range(threads)]
+    with ThreadPoolExecutor(threads) as pool:
+        outs = list(pool.map(lambda a: prog.run(args=a), shards))
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:B], *outs)
+
+
+def stack(trees) -> Any:
+    """Stack same-structure pytrees along a new leading batch axis.
+
+    Leaves of different but broadcast-compatible shapes (a gain given as a
+    scalar in one tree and per axis in another) are broadcast first.
+    """
+    trees = list(trees)
+
+    def leaf(*xs):
+        xs = [jnp.asarray(x) for x in xs]
+        shape = jnp.broadcast_shapes(*(x.shape for x in xs))
+        return jnp.stack([jnp.broadcast_to(x, shape) for x in xs])
+
+    return jax.tree_util.tree_map(leaf, *trees)
+
+
+def broadcast(tree, batch_size: int) -> Any:
+    """Repeat every leaf of ``tree`` along a new leading axis of ``batch_size``."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (batch_size, *jnp.shape(x))), tree)
+
+
+def vehicle_variants(vehicle: QuadParams, mass_scale=None, inertia_scale=None) -> QuadParams:
+    """A batch of ``vehicle`` with mass and inertia scaled per element.
+
+    Parameters
+    ----------
+    vehicle : QuadParams
+        The nominal plant.
+    mass_scale, inertia_scale : array_like (B,), optional
+        Factors on ``mass`` (kg) and on the whole inertia ``J`` (kg m^2); the
+        other fields are repeated.  At least one is required.
+    """
+    scales = [np.asarray(s, float) for s in (mass_scale, inertia_scale) if s is not None]
+    if not scales:
+        raise ValueError("vehicle_variants needs mass_scale or inertia_scale")
+    B = len(scales[0])
+    ms = np.ones(B) if mass_scale is None else np.asarray(mass_scale, float)
+    js = np.ones(B) if inertia_scale is None else np.asarray(inertia_scale, float)
+    if ms.shape != (B,) or js.shape != (B,) or np.any(ms <= 0) or np.any(js <= 0):
+        raise ValueError("mass_scale and inertia_scale must be positive 1-D arrays of one length")
+    out = broadcast(vehicle, B)
+    return out._replace(mass=jnp.asarray(ms) * vehicle.mass,
+                        J=jnp.asarray(js)[:, None, None] * vehicle.J)
+
+
+def seeded_disturbances(scenario: Scenario, seeds) -> DisturbanceParams:
+    """The scenario's disturbance redrawn for each gust seed (batch axis: seeds).
+
+    The ``j``-th ``gusts`` term gets seed ``seed + j``; the gust arrays are
+    padded to a common length with zero-amplitude gusts (which add exactly 0).
+    Raises ``ValueError`` when the scenario has no seeded term.
+    """
+    terms = scenario.config["disturbance"]
+    if not any(t["kind"] == "gusts" for t in terms):
+        raise ValueError(f"scenario '{scenario.name}' has no seeded disturbance term (gusts)")
+    T = scenario.config["duration_s"]
+    built = []
+    for seed in seeds:
+        j, redrawn = 0, []
+        for term in terms:
+            if term["kind"] == "gusts":
+                term = {**term, "seed": int(seed) + j}
+                j += 1
+            redrawn.append(term)
+        built.append(disturbances.build(redrawn, T))
+    n = max(d.gust_t0.shape[0] for d in built)
+
+    def pad(d: DisturbanceParams) -> DisturbanceParams:
+        extra = n - d.gust_t0.shape[0]
+        return d._replace(gust_t0=jnp.concatenate([d.gust_t0, jnp.zeros(extra)]),
+                          gust_len=jnp.concatenate([d.gust_len, jnp.ones(extra)]),
+                          gust_amp=jnp.concatenate([d.gust_amp, jnp.zeros((extra, 6))]))
+
+    return stack(pad(d) for d in built)
+
+
+def metrics_row(result: BatchResult, i: int | None = None) -> dict:
+    """Metrics of element ``i`` as floats (lists for vectors), as ``tracking_metrics`` gives."""
+    out = {}
+    for key, val in result.metrics.items():
+        v = np.asarray(val if i is None else val[i])
+        out[key] = v.tolist() if v.ndim else float(v)
+    return out
