@@ -16,17 +16,22 @@ CSV_COLUMNS = (
     "t_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "qw", "qx", "qy", "qz",
     "roll_rad", "pitch_rad", "yaw_rad", "wx_rad_s", "wy_rad_s", "wz_rad_s",
     "x_ref_m", "y_ref_m", "z_ref_m", "yaw_ref_rad", "thrust_cmd_N", "mx_cmd_Nm", "my_cmd_Nm",
-    "mz_cmd_Nm", "thrust_N", "mx_Nm", "my_Nm", "mz_Nm",
+    "mz_cmd_Nm", "thrust_N", "mx_Nm", "my_Nm", "mz_Nm", "flags",
 )
 
 
 def log_table(log: RunLog) -> np.ndarray:
-    """The CSV columns of :data:`CSV_COLUMNS` as one ``(n, 29)`` array."""
+    """The CSV columns of :data:`CSV_COLUMNS` as one ``(n, 30)`` array.
+
+    ``flags`` is :data:`psta.sim.runner.FLAG_HELD` (1: the controller repeated
+    its last command), ``FLAG_NONFINITE`` (2) or ``FLAG_ERROR`` (4: the run
+    stopped here), summed.
+    """
     q = np.asarray(so3.to_quaternion(log.R))
     rpy = np.asarray(so3.to_euler_zyx(log.R))
     return np.column_stack([
         log.t, log.p, log.v, q, rpy, log.w, log.ref_p, log.ref_yaw, log.cmd_thrust,
-        log.cmd_moment, log.thrust, log.moment,
+        log.cmd_moment, log.thrust, log.moment, log.flags,
     ])
 
 

@@ -10,7 +10,11 @@ Layout of ``OUT``::
     fig8_3d.png, fig9_position.png, fig10_attitude.png, fig11_error.png   (manipulator)
 
 Every file is written atomically; ``metrics.json`` last, so its presence
-means the run completed.
+means the run completed.  Each controller runs behind
+:func:`psta.controllers.safety.guarded`; a run that diverges stops there
+(:func:`psta.sim.runner.run_status`): its metrics say ``"status":
+"diverged"`` and why, its NaN metrics are written as ``null``, and its data
+up to that point is kept in the CSV and TUM files.
 """
 
 from __future__ import annotations
@@ -26,9 +30,10 @@ from psta.analysis.metrics import tracking_metrics
 from psta.analysis.rpe import translation_rpe
 from psta.atomic import write_json
 from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.safety import guarded
 from psta.scenarios.loader import Scenario
 from psta.sim.plants import make_plant
-from psta.sim.runner import RunLog, rollout
+from psta.sim.runner import RunLog, rollout, run_status
 
 
 def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = True,
@@ -51,16 +56,24 @@ def _run_controllers(scenario, names, show_progress, out: Path):
         model = plant.params if scenario.config["plant"] == "manipulator" else scenario.model
         ctx = ControllerContext(model=model, dt=scenario.dt, vehicle=scenario.vehicle_name)
         ctrl = make_controller(name, ctx, scenario.gains(name))
+        gains = ctrl.gains
         t0 = time.perf_counter()
-        log = rollout(scenario, ctrl, plant=plant, initial=x0, progress=bar.update)
+        log = rollout(scenario, guarded(ctrl, ctx), plant=plant, initial=x0,
+                      progress=bar.update)
         wall = time.perf_counter() - t0
-        m = tracking_metrics(log, scenario.vehicle, scenario.window_s)
+        status = run_status(log)
+        if status["status"] != "ok" or log.t[-1] < scenario.window_s[0]:
+            m = {"pos_rmse_m": float("nan"), "pos_max_m": float("nan"), **status}
+            m["wall_s"], m["gains"] = wall, gains
+            logs[name], metrics[name] = log, m
+            continue
+        m = {**tracking_metrics(log, scenario.vehicle, scenario.window_s), **status}
         periods = scenario.config["metrics_periods_s"]
         if periods:
             m["periods"] = {k: tracking_metrics(log, scenario.vehicle, w)
                             for k, w in periods.items()}
         m["wall_s"] = wall
-        m["gains"] = ctrl.gains
+        m["gains"] = gains
         _add_rpe(scenario, log, m, out, name)
         logs[name], metrics[name] = log, m
     bar.close()

@@ -23,7 +23,7 @@ run-time saturation, so their conditioned integrators see it (no wind-up).
 Desired attitude (Lee et al. 2010): ``b_3d = a_des/|a_des|``,
 ``b_1d = (cos psi_d, sin psi_d, 0)``, ``b_2d = b_3d x b_1d / |.|``,
 ``R_d = [b_2d x b_3d, b_2d, b_3d]``; ``omega_d`` from the finite difference
-of ``R_d`` between control steps.
+of ``R_d`` between control steps, clipped and low-passed (``omega_d_filter_s``).
 
 Inner loop (attitude, body frame), per body axis:
 
@@ -78,6 +78,8 @@ class CascadeParams(NamedTuple):
     moment_max: jnp.ndarray  #: (3,) N m
     tan_tilt_max: jnp.ndarray  #: tangent of the largest commanded tilt
     omega_d_max: jnp.ndarray  #: rad/s, clip of the finite-difference omega_d
+    omega_d_alpha: jnp.ndarray  #: smoothing factor of omega_d, dt / (tau + dt)
+    omega_d_from_reference: jnp.ndarray  #: 1.0: omega_d from the reference's attitude
     braking: jnp.ndarray  #: (4,) braking share of the range for x, y, z, attitude
     horizontal_reserve: jnp.ndarray  #: share of the hover tilt budget z may not take from xy
     dt: jnp.ndarray  #: control period, s
@@ -86,8 +88,9 @@ class CascadeParams(NamedTuple):
 class CascadeState(NamedTuple):
     pos: Any  #: position law state, 3 channels
     att: Any  #: attitude law state, 3 channels
-    R_d: jnp.ndarray  #: (3, 3) previous desired attitude
+    R_d: jnp.ndarray  #: (3, 3) previous attitude omega_d is differenced from
     started: jnp.ndarray  #: 0.0 before the first step, then 1.0
+    w_d: jnp.ndarray  #: (3,) filtered desired angular velocity, rad/s, desired body frame
 
 
 def _take(tree, idx):
@@ -178,8 +181,13 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     pos, a_des = position_loop(law, p, state.pos, meas, ref, -f_ff / p.mass)
     thrust = jnp.clip(p.mass * a_des @ (meas.R @ E3), p.thrust_min, p.thrust_max)
     R_d = desired_attitude(a_des, ref.yaw)
-    w_d = so3.log(state.R_d.T @ R_d) / p.dt * state.started
-    w_d = w_d * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(w_d), 1e-12))
+    # omega_d: finite difference of the commanded R_d, or of the reference's own
+    # attitude (flatness feed-forward: noise-free, misses the feedback's rotation)
+    R_ff = jnp.where(p.omega_d_from_reference > 0.5,
+                     desired_attitude(ref.a + p.g * E3, ref.yaw), R_d)
+    raw = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
+    raw = raw * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(raw), 1e-12))
+    w_d = state.w_d + p.omega_d_alpha * (raw - state.w_d)  # first-order low-pass
     e_R = so3.attitude_error(meas.R, R_d)
     e_w = meas.w - meas.R.T @ R_d @ w_d
     H = jnp.broadcast_to(p.att.H, (3,))
@@ -190,7 +198,7 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     att, alpha = law.step(p.att, state.att, sigma_rot, (-p.moment_max - gyro) / Jd,
                           (p.moment_max - gyro) / Jd)
     moment = p.J @ alpha + gyro
-    new = CascadeState(pos=pos, att=att, R_d=R_d, started=jnp.asarray(1.0))
+    new = CascadeState(pos=pos, att=att, R_d=R_ff, started=jnp.asarray(1.0), w_d=w_d)
     return new, Wrench(thrust=thrust, moment=moment)
 
 
@@ -214,6 +222,13 @@ COMMON_SCHEMA = {
     "thrust_floor_fraction": Field("float", 0.2, low=0.0, high=1.0, strict=True,
                                    doc="lowest commanded thrust as a fraction of m g"),
     "omega_d_max_rad_s": Field("float", 3.0, low=0.0, strict=True),
+    "omega_d_source": Field("str", "reference", choices=("command", "reference"),
+                            doc="difference the commanded R_d (tracks the disturbance's "
+                                "rotation too) or the reference's own attitude (noise-free)"),
+    "omega_d_filter_s": Field("float", 0.0, low=0.0,
+                              doc="time constant of the low-pass on the finite-difference "
+                                  "omega_d (sensor noise on p would otherwise reach the "
+                                  "moments through a 1/dt derivative)"),
     "horizontal_reserve": Field("float", 0.7, low=0.0, high=1.0,
                                 doc="share of the horizontal acceleration available at hover "
                                     "that the vertical loop may not take when xy needs it"),
@@ -241,6 +256,8 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         thrust_min=f(max(float(m.thrust_min), floor)), thrust_max=m.thrust_max,
         moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(g["tilt_max_deg"]))),
         omega_d_max=f(g["omega_d_max_rad_s"]),
+        omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
+        omega_d_from_reference=f(1.0 if g["omega_d_source"] == "reference" else 0.0),
         braking=f([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),
@@ -251,7 +268,7 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
 def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att) -> Controller:
     params = _common_params(ctx, gains, pos, att)
     state = CascadeState(pos=law.init(pos, (3,)), att=law.init(att, (3,)), R_d=jnp.eye(3),
-                         started=jnp.asarray(0.0))
+                         started=jnp.asarray(0.0), w_d=jnp.zeros(3))
     step = functools.partial(cascade_step, law)
     return Controller(name=name, params=params, state=state, step=step, jittable=True,
                       gains=gains)

@@ -14,7 +14,8 @@ time, feeding its estimate forward into the PSTA cascade:
 so that ``f_hat_k = (1 - K_f h) f_hat_{k-1} + K_f h f_ext``: a first-order
 filter of the true external wrench with time constant ``1/K_f`` (and
 ``1/K_M``), stable for ``K h < 2``.  The "known" wrench is the controller's
-own previous command clipped to the model's limits, so anything the model
+own previous command as the nominal actuators can produce it
+(:func:`achievable`: rotor-speed limits, then the clamps), so anything the model
 does not know -- drag, a wrong mass, rotor lag, an arm's reaction -- is
 estimated with the disturbance.  The cascade cancels the estimate:
 ``a_des += -f_hat/m`` and ``M_u += -M_hat`` (:func:`cascade_step`'s
@@ -29,6 +30,7 @@ from psta._jax import jnp
 from psta.controllers.base import Controller, ControllerContext, register
 from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
 from psta.schema import Field
+from psta.vehicles.quadrotor import clamp_wrench
 from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = jnp.array([0.0, 0.0, 1.0])
@@ -38,6 +40,7 @@ class ObserverParams(NamedTuple):
     cascade: Any  #: CascadeParams of the inner PSTA cascade
     K_f: jnp.ndarray  #: force observer gain, 1/s
     K_M: jnp.ndarray  #: moment observer gain, 1/s
+    model: Any  #: the nominal QuadParams (rotor allocation and limits)
 
 
 class ObserverState(NamedTuple):
@@ -71,14 +74,29 @@ def observer_update(params: ObserverParams, state: ObserverState, meas: Measurem
     return state._replace(f_hat=f_hat, M_hat=M_hat, sum_f=sum_f, sum_m=sum_m, p0=p0, q0=q0)
 
 
+def achievable(model, cmd: Wrench) -> Wrench:
+    """The wrench the nominal actuators can produce for ``cmd`` (no lag).
+
+    With rotors: ``A clip(A^{-1} [f; M], 0, Omega_max^2)``; then the clamps.
+    Feeding the observer the *commanded* wrench instead would make it read
+    every rotor saturation as an external wrench and wind up (measured: the
+    hummingbird under sensor noise diverged, 2.5 m).
+    """
+    vec = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
+    sq = jnp.clip(model.allocation_inv @ vec, 0.0, model.rotor_speed_max**2)
+    out = model.allocation @ sq
+    rotors = model.rotors > 0.5
+    w = Wrench(thrust=jnp.where(rotors, out[0], cmd.thrust),
+               moment=jnp.where(rotors, out[1:], cmd.moment))
+    return clamp_wrench(model, w)
+
+
 def psta_obs_step(cascade_step, params: ObserverParams, state: ObserverState,
                   meas: Measurement, ref: Reference):
     """Observer update, then the PSTA cascade with the estimate cancelled."""
     st = observer_update(params, state, meas)
     inner, cmd = cascade_step(params.cascade, st.cascade, meas, ref, (st.f_hat, st.M_hat))
-    c = params.cascade
-    applied = Wrench(thrust=jnp.clip(cmd.thrust, c.thrust_min, c.thrust_max),
-                     moment=jnp.clip(cmd.moment, -c.moment_max, c.moment_max))
+    applied = achievable(params.model, cmd)
     st = st._replace(cascade=inner, prev=applied, R_prev=meas.R, w_prev=meas.w,
                      started=jnp.asarray(1.0))
     return st, cmd
@@ -127,7 +145,7 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
                           w_prev=z, started=jnp.asarray(0.0))
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     params = ObserverParams(cascade=c, K_f=f(obs["force_gain_per_s"]),
-                            K_M=f(obs["moment_gain_per_s"]))
+                            K_M=f(obs["moment_gain_per_s"]), model=ctx.model)
     return Controller(name="psta-obs", params=params, state=state,
                       step=functools.partial(psta_obs_step, inner.step), jittable=True,
                       gains=gains)

@@ -8,7 +8,14 @@ The loop body is the same for every controller and plant::
 
 When both are pure JAX it is compiled end to end with ``jax.jit`` +
 ``lax.scan``; otherwise it runs from Python with the same calls.  The log
-holds the samples at ``t_k`` (before the step) and the command of step k.
+holds the samples at ``t_k`` (before the step) and the command of step k;
+its pose is the plant's *true* state (``plant.truth`` when the plant has
+one, e.g. with sensor faults), while the controller sees ``plant.measure``.
+
+Divergence: a run whose true state becomes non-finite, or whose
+``|p - p_d|`` exceeds the scenario's ``abort_position_error_m``, stops
+there; the log keeps every sample up to and including the first bad one,
+whose ``flags`` say why (:func:`run_status`).
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.controllers.base import Controller
+from psta.controllers.safety import GuardState
 from psta.scenarios.loader import Scenario
 from psta.sim.plants import make_plant
 from psta.vehicles.plant import Plant
@@ -40,9 +48,16 @@ class RunLog(NamedTuple):
     cmd_moment: np.ndarray  #: (n, 3) N m, commanded
     thrust: np.ndarray  #: (n,) N, applied (mean over the period)
     moment: np.ndarray  #: (n, 3) N m, applied
+    flags: np.ndarray  #: (n,) bit field: FLAG_HELD | FLAG_NONFINITE | FLAG_ERROR
 
 
-def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry, k):
+FLAG_HELD = 1  #: the controller's guard repeated its last command (non-finite input)
+FLAG_NONFINITE = 2  #: the true state became non-finite: the run stopped here
+FLAG_ERROR = 4  #: |p - p_d| exceeded the abort bound: the run stopped here
+
+
+def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry, k,
+              truth=None):
     """One control period of the closed loop (module docstring), the single source of truth.
 
     Shared by :func:`rollout` and :mod:`psta.sim.batch`.
@@ -65,6 +80,8 @@ def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry
         ``(plant state x_k, controller state c_k)``.
     k : int or float
         Step index; ``t_k = k dt``.
+    truth : callable, optional
+        ``plant state -> Measurement`` of the true state, logged (default: ``measure``).
 
     Returns
     -------
@@ -79,9 +96,11 @@ def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry
     meas = measure(xs)
     cs, cmd = ctrl_step(ctrl_params, cs, meas, ref)
     xs1, applied = plant_step(xs, cmd, t)
-    sample = RunLog(t=t, p=meas.p, v=meas.v, R=meas.R, w=meas.w, ref_p=ref.p, ref_v=ref.v,
+    true = meas if truth is None else truth(xs)
+    held = cs.held * FLAG_HELD if isinstance(cs, GuardState) else 0.0 * t
+    sample = RunLog(t=t, p=true.p, v=true.v, R=true.R, w=true.w, ref_p=ref.p, ref_v=ref.v,
                     ref_yaw=ref.yaw, cmd_thrust=cmd.thrust, cmd_moment=cmd.moment,
-                    thrust=applied.thrust, moment=applied.moment)
+                    thrust=applied.thrust, moment=applied.moment, flags=held)
     return (xs1, cs), sample
 
 
@@ -90,10 +109,49 @@ def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: b
     jit = jax.jit if compile_parts else (lambda f: f)
     ref_fn = jit(trajectory)
     measure = jit(plant.measure) if plant.jittable else plant.measure
+    truth = getattr(plant, "truth", None)
+    if truth is not None and plant.jittable:
+        truth = jit(truth)
     plant_step = jit(plant.step) if plant.jittable else plant.step
     ctrl_step = jit(controller.step) if controller.jittable else controller.step
     return functools.partial(loop_step, ref_fn, measure, ctrl_step, controller.params,
-                             plant_step, dt)
+                             plant_step, dt, truth=truth)
+
+
+def _with_stop(body, abort_m):
+    """Wrap the loop body: flag divergence and freeze everything after it."""
+
+    def step(carry, k):
+        inner, stopped = carry
+        new, s = body(inner, k)
+        leaves = (s.p, s.v, s.R, s.w)
+        bad = ~jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+        far = jnp.linalg.norm(s.p - s.ref_p) > abort_m
+        flags = s.flags + FLAG_NONFINITE * bad + FLAG_ERROR * (far & ~bad)
+        stop = stopped | bad | far
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(stopped, b, a), new, inner)
+        return (new, stop), s._replace(flags=flags)
+
+    return step
+
+
+def run_status(log: RunLog) -> dict:
+    """``{"status": "ok" | "diverged", "reason", "stopped_at_s", "held_steps"}`` of a log."""
+    f = log.flags.astype(int)
+    held = int(np.count_nonzero(f & FLAG_HELD))
+    stop = np.flatnonzero(f & (FLAG_NONFINITE | FLAG_ERROR))
+    if not len(stop):
+        return {"status": "ok", "reason": "", "stopped_at_s": None, "held_steps": held}
+    i = int(stop[0])
+    why = ("non-finite state" if f[i] & FLAG_NONFINITE else
+           f"|p - p_d| = {np.linalg.norm(log.p[i] - log.ref_p[i]):.3g} m beyond the abort bound")
+    return {"status": "diverged", "reason": why, "stopped_at_s": float(log.t[i]),
+            "held_steps": held}
+
+
+def _truncate(log: RunLog) -> RunLog:
+    stop = np.flatnonzero(log.flags.astype(int) & (FLAG_NONFINITE | FLAG_ERROR))
+    return log if not len(stop) else RunLog(*(x[: stop[0] + 1] for x in log))
 
 
 def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
@@ -110,18 +168,26 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
     x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
     body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=not fused)
+    abort = scenario.config["abort_position_error_m"]
     if fused:
-        run = jax.jit(lambda carry: jax.lax.scan(body, carry, jnp.arange(scenario.n_steps))[1])
-        log = run((x0, controller.state))
+        step = _with_stop(body, abort)
+        run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(scenario.n_steps))[1])
+        log = run(((x0, controller.state), jnp.asarray(False)))
         if progress:
             progress(scenario.n_steps)
-        return RunLog(*(np.asarray(x) for x in log))
+        return _truncate(RunLog(*(np.asarray(x) for x in log)))
     carry, logs = (x0, controller.state), []
     for k in range(scenario.n_steps):
         carry, log = body(carry, float(k))
-        logs.append(jax.tree_util.tree_map(np.asarray, log))
+        log = jax.tree_util.tree_map(np.asarray, log)
+        bad = not all(np.all(np.isfinite(x)) for x in (log.p, log.v, log.R, log.w))
+        far = not bad and float(np.linalg.norm(log.p - log.ref_p)) > abort
+        log = log._replace(flags=log.flags + FLAG_NONFINITE * bad + FLAG_ERROR * far)
+        logs.append(log)
         if progress and (k + 1) % 100 == 0:
             progress(100)
+        if bad or far:
+            break
     if progress:
-        progress(scenario.n_steps % 100)
+        progress(len(logs) % 100)
     return RunLog(*(np.stack([getattr(lg, f) for lg in logs]) for f in RunLog._fields))
