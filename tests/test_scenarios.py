@@ -32,6 +32,9 @@ def test_builtins_load():
     ("seed=-3", "seed"),
     ("unknown_key=1", "unknown_key"),
     ("vehicle.mass_kg='heavy'", "vehicle.mass_kg"),
+    ("faults.latency_steps=-1", "faults.latency_steps"),
+    ("faults.rotor_loss.effectiveness=1.5", "faults.rotor_loss.effectiveness"),
+    ("abort_position_error_m=0", "abort_position_error_m"),
 ])
 def test_bad_fields_are_named(override, field):
     with pytest.raises(SchemaError) as info:
@@ -123,3 +126,9 @@ def test_gusts_are_seeded_and_bounded():
     ts = np.linspace(0, 20, 2001)
     f = np.array([np.asarray(disturbances.evaluate(a, t)[0]) for t in ts[::10]])
     assert np.abs(f).max() <= 3.0 * 3 + 1e-9 and np.abs(f).max() > 0.1
+
+
+def test_mujoco_step_must_divide_the_control_period():
+    with pytest.raises(SchemaError) as info:
+        load_scenario("manipulator-ellipse", ["manipulator.timestep_s=0.0003"])
+    assert info.value.field == "manipulator.timestep_s"

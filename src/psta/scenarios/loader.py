@@ -191,6 +191,11 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")
     cfg["controllers"] = ctrl
     cfg["manipulator"] = validate(MANIPULATOR, sections["manipulator"], where, "manipulator.")
+    h = cfg["manipulator"]["timestep_s"]
+    dt_ctrl = 1.0 / cfg["control_rate_hz"]
+    if cfg["plant"] == "manipulator" and abs(round(dt_ctrl / h) * h - dt_ctrl) > 1e-9 * dt_ctrl:
+        raise SchemaError(where, "manipulator.timestep_s", h,
+                          f"a divisor of the control period 1/control_rate_hz = {dt_ctrl:g} s")
     cfg["faults"] = validate(FAULTS, sections["faults"], where, "faults.")
     _check_faults(cfg, where)
 
