@@ -5,7 +5,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from psta.scenarios import disturbances, trajectories
@@ -92,8 +92,12 @@ TRAJS = {
 }
 
 
+KNOTS = {"waypoints": (2.0, 5.0), "warped": (1.0, 3.0)}  # jerk is discontinuous there
+
+
 @given(kind=st.sampled_from(sorted(TRAJS)), t=st.floats(0.05, 9.0))
 def test_trajectory_derivatives_are_analytic(kind, t):
+    assume(all(abs(t - k) > 1e-4 for k in KNOTS.get(kind, ())))
     tr, e = TRAJS[kind], 1e-6
     r, rp, rm = tr(t), tr(t + e), tr(t - e)
     assert np.allclose((rp.p - rm.p) / (2 * e), r.v, atol=1e-7)
