@@ -34,9 +34,10 @@ FAULTS = {
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="short runs (CI)")
-    ap.add_argument("--controllers", default=",".join(controller_names()))
+    ap.add_argument("--controllers", default=None, help="default: all (smoke: psta, smc)")
     args = ap.parse_args(argv)
-    names = args.controllers.split(",")
+    default = "psta,smc" if args.smoke else ",".join(controller_names())
+    names = (args.controllers or default).split(",")
     short = ["duration_s=6", "metrics_window_s=[5, 6]"] if args.smoke else []
     print(f"Keeps tracking = no divergence and max |p - p_d| < {BOUND_M * 100:.0f} cm over "
           "the window.\n")

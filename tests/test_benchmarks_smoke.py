@@ -13,6 +13,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("laws.py", "| implicit |"),
     ("paper_numerical.py", "| paper-circle | 100 Hz | psta |"),
     ("paper_manipulator.py", "| manipulator-ellipse | 100 Hz | psta |"),
+    ("faults.py", "| latency 2 steps (20 ms) | psta |"),
+    ("soak.py", "soak: PASS"),
 ])
 def test_benchmark_smoke(script, marker):
     res = subprocess.run([sys.executable, str(BENCH / script), "--smoke"], capture_output=True,
