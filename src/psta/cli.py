@@ -3,6 +3,8 @@
 ``psta list``                                   scenarios and controllers
 ``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
 ``psta demo [--out results]``                    the paper's experiments (the main job)
+``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N]``   Monte Carlo
+``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N]``  gain tuning
 
 Exit codes: 0 success, 2 bad input (the message names the field, the value
 and what is allowed), 1 any other failure.
@@ -62,9 +64,14 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
         _render(scenario, logs, out)
     if not quiet:
         for n, m in metrics.items():
+            if m["status"] != "ok":
+                print(f"{scenario.name:24s} {n:10s} DIVERGED at t = {m['stopped_at_s']} s: "
+                      f"{m['reason']}")
+                continue
             print(f"{scenario.name:24s} {n:10s} pos_rmse {m['pos_rmse_m'] * 1e3:8.1f} mm   "
                   f"pos_max {m['pos_max_m'] * 1e3:8.1f} mm   tv_moment "
-                  f"{m['tv_moment_Nm_per_s']:.3f} N m/s")
+                  f"{m['tv_moment_Nm_per_s']:.3f} N m/s"
+                  + (f"   held {m['held_steps']} steps" if m["held_steps"] else ""))
         print(f"wrote {out}")
     return metrics
 
@@ -88,6 +95,64 @@ def _demo(args) -> int:
     for scenario, names in DEMO_RUNS.items():
         _run_one(scenario, names, [], out / scenario)
     print(f"wrote {out}")
+    return 0
+
+
+def _sweep(args) -> int:
+    from psta.sweep.engine import run_sweep
+    from psta.sweep.spec import load_sweep_spec
+
+    spec = load_sweep_spec(args.spec)
+    out = Path(args.out)
+    try:
+        report = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                           resume=args.resume, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"psta: sweep interrupted; finished chunks are kept in {out}, continue with "
+              "--resume", file=sys.stderr)
+        return 130
+    except ValueError:
+        raise
+    except Exception as exc:
+        print(f"psta: sweep failed: {exc.__class__.__name__}: {exc}; finished chunks are kept "
+              f"in {out}, continue with --resume", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        print((out / "summary.md").read_text())
+        rate = report["samples_per_s"]
+        print(f"{report['chunks_computed']} chunks computed, {report['chunks_skipped']} kept, "
+              f"{report['rollouts']} rollouts, {report['wall_s']:.1f} s"
+              + (f" ({rate:.2f} samples/s)" if rate else ""))
+        print(f"wrote {out}")
+    return 0
+
+
+def _tune(args) -> int:
+    from psta.sweep.spec import load_tune_spec
+    from psta.sweep.tune import run_tune
+
+    spec = load_tune_spec(args.spec)
+    out = Path(args.out)
+    try:
+        report = run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
+                          storage=args.storage, trials=args.trials, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("psta: tune interrupted; the study is kept, run the same command to continue",
+              file=sys.stderr)
+        return 130
+    except ValueError:
+        raise
+    except Exception as exc:
+        print(f"psta: tune failed: {exc.__class__.__name__}: {exc}", file=sys.stderr)
+        return 1
+    if not args.quiet:
+        best = report.get("best")
+        print(f"study {report['study']}: {report['trials']['complete']} complete trials, "
+              f"{report['told_this_run']} this run in {report['wall_s']:.1f} s")
+        if best:
+            print(f"best trial {best['number']}: objective {best['value']:.6g}, "
+                  f"params {best['params']}")
+        print(f"wrote {out / 'best_gains.toml'}")
     return 0
 
 
@@ -115,6 +180,31 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")
     demo.set_defaults(func=_demo)
+    sweep = sub.add_parser("sweep", help="Monte Carlo sweep on a Dask cluster (Parquet per chunk)")
+    sweep.add_argument("spec", help="sweep spec TOML (see examples/sweep-small.toml)")
+    sweep.add_argument("--out", required=True, help="output directory")
+    sweep.add_argument("--scheduler", metavar="URL",
+                       help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: an "
+                            "embedded LocalCluster)")
+    sweep.add_argument("--resume", action="store_true",
+                       help="continue the sweep in --out, keeping its finished chunks")
+    sweep.add_argument("--workers", type=int, metavar="N",
+                       help="worker processes of the embedded cluster (default: CPU count)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    sweep.set_defaults(func=_sweep)
+    tune = sub.add_parser("tune", help="Optuna gain tuning on a Dask cluster")
+    tune.add_argument("spec", help="tuning spec TOML (see examples/tune-small.toml)")
+    tune.add_argument("--out", required=True, help="output directory")
+    tune.add_argument("--scheduler", metavar="URL", help="existing Dask scheduler (default: "
+                      "an embedded LocalCluster)")
+    tune.add_argument("--storage", metavar="URL",
+                      help="Optuna storage URL (default: sqlite:///OUT/study.db)")
+    tune.add_argument("--trials", type=int, metavar="N",
+                      help="COMPLETE trials the study should reach (default: the spec's)")
+    tune.add_argument("--workers", type=int, metavar="N",
+                      help="worker processes of the embedded cluster (default: CPU count)")
+    tune.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    tune.set_defaults(func=_tune)
     return ap
 
 
@@ -128,6 +218,9 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `psta list | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -95,7 +95,10 @@ class Field:
     def _number(self, err, v):
         if not _is_number(v) or (self.kind == "int" and not isinstance(v, int)):
             raise err
-        x = int(v) if self.kind == "int" else float(v)
+        try:
+            x = int(v) if self.kind == "int" else float(v)
+        except OverflowError:  # an integer beyond the float range
+            raise err from None
         if math.isnan(x) or (math.isinf(x) and not self.allow_inf):
             raise err
         if self.low is not None and (x <= self.low if self.strict else x < self.low):

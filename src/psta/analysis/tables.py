@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Callable, Iterable
 
 from psta.analysis.report import run_controllers
 from psta.scenarios.loader import load_scenario
 
 RATES = {"100 Hz": [], "1 kHz": ["control_rate_hz=1000", "plant_substeps=1"]}
+
+#: a run whose ``|p - p_d|`` exceeds this anywhere in the metrics window (or is not finite)
+#: has diverged (:func:`diverged`), m
+DIVERGED_ERROR_M = 5.0
 
 #: (header, function of one controller's metrics) -- the columns of :func:`comparison_table`
 COLUMNS = {
@@ -30,27 +36,108 @@ def period_columns(period: str) -> dict:
     }
 
 
+def diverged(m: dict, limit_m: float = DIVERGED_ERROR_M) -> bool:
+    """Whether a run was stopped by the runner (``status`` not ``"ok"``) or its window
+    maximum of ``|p - p_d|`` is not finite or above ``limit_m``."""
+    if m.get("status", "ok") != "ok":
+        return True
+    return not (math.isfinite(m["pos_max_m"]) and m["pos_max_m"] <= limit_m)
+
+
+def toml_value(x) -> str:
+    """``x`` (number, bool, string, list of them) written as a TOML value."""
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        if math.isnan(x):
+            return "nan"
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return repr(x)
+    if isinstance(x, str):
+        return json.dumps(x)
+    if isinstance(x, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in x) + "]"
+    raise TypeError(f"no TOML value for {x!r}")
+
+
+def gain_overrides(controller: str, gains: dict) -> list[str]:
+    """``--set`` strings ``controllers.NAME.a.b=value`` for a nested dict of gain overrides.
+
+    ``None`` values are left out (they mean "the default" in every schema).
+    """
+    out = []
+
+    def walk(prefix, node):
+        for k, v in node.items():
+            if isinstance(v, dict):
+                walk(f"{prefix}.{k}", v)
+            elif v is not None:
+                out.append(f"{prefix}.{k}={toml_value(v)}")
+
+    walk(f"controllers.{controller}", gains)
+    return out
+
+
+GainSets = Callable[[str, str], Iterable[tuple[str, list[str]]]]
+
+
 def comparison_table(scenarios, controllers, columns=None, extra=(), rates=RATES,
-                     reference="smc") -> tuple[str, dict]:
+                     reference="smc", gain_sets: GainSets | None = None,
+                     augment=None) -> tuple[str, dict]:
     """Run every controller on every scenario and rate; ``(markdown, gains per controller)``.
 
     The last column is each controller's position RMSE divided by
-    ``reference``'s on the same row group (when ``reference`` ran).
+    ``reference``'s on the same row group (when ``reference`` ran; no such
+    column when ``reference`` is None).
+
+    ``gain_sets(scenario, controller)`` (optional) yields ``(label, overrides)``
+    pairs, ``overrides`` being ``--set`` strings (e.g. :func:`gain_overrides`)
+    applied after the rate's and ``extra``; each pair is one row, and a
+    "gain set" column follows "controller".  The ratio then uses
+    ``reference``'s first gain set, and the gains are keyed
+    ``"NAME [label] on SCENARIO"``.  ``augment(scenario, name, log, metrics)``
+    (optional) is called for every run before its row is written, e.g. to
+    add entries that ``columns`` read.
     """
     columns = columns or COLUMNS
-    head = "| scenario | rate | controller | " + " | ".join(columns) + f" | RMSE / {reference} |"
-    lines = [head, "|---|---|---|" + "---:|" * (len(columns) + 1)]
+    label_head = "gain set | " if gain_sets else ""
+    ratio_head = f" RMSE / {reference} |" if reference else ""
+    head = f"| scenario | rate | controller | {label_head}" + " | ".join(columns) + \
+        f" |{ratio_head}"
+    n_left = 4 if gain_sets else 3
+    lines = [head, "|" + "---|" * n_left + "---:|" * (len(columns) + bool(reference))]
     gains = {}
     for scenario in scenarios:
         for rate, over in rates.items():
-            sc = load_scenario(scenario, [*over, *extra])
-            _, metrics = run_controllers(sc, list(controllers), show_progress=False)
-            ref = metrics.get(reference, {}).get("pos_rmse_m")
-            for n, m in metrics.items():
-                ratio = f"{m['pos_rmse_m'] / ref:.2f}" if ref else "-"
+            rows = []  # (controller, label, metrics)
+            if gain_sets is None:
+                sc = load_scenario(scenario, [*over, *extra])
+                logs, metrics = run_controllers(sc, list(controllers), show_progress=False)
+                for n, m in metrics.items():
+                    if augment:
+                        augment(sc, n, logs[n], m)
+                    rows.append((n, None, m))
+                    gains[n] = m["gains"]
+            else:
+                for n in controllers:
+                    for label, sets in gain_sets(scenario, n):
+                        sc = load_scenario(scenario, [*over, *extra, *sets])
+                        logs, metrics = run_controllers(sc, [n], show_progress=False)
+                        if augment:
+                            augment(sc, n, logs[n], metrics[n])
+                        rows.append((n, label, metrics[n]))
+                        gains[f"{n} [{label}] on {scenario}"] = metrics[n]["gains"]
+            ref = next((m["pos_rmse_m"] for n, _, m in rows if n == reference), None)
+            for n, label, m in rows:
                 cells = " | ".join(f(m) for f in columns.values())
-                lines.append(f"| {scenario} | {rate} | {n} | {cells} | {ratio} |")
-                gains[n] = m["gains"]
+                lab = f" {label} |" if gain_sets else ""
+                ratio = ""
+                if reference:
+                    ratio = f" {m['pos_rmse_m'] / ref:.2f} |" if ref else " - |"
+                lines.append(f"| {scenario} | {rate} | {n} |{lab} {cells} |{ratio}")
     return "\n".join(lines), gains
 
 

@@ -79,7 +79,7 @@ class CascadeParams(NamedTuple):
     tan_tilt_max: jnp.ndarray  #: tangent of the largest commanded tilt
     omega_d_max: jnp.ndarray  #: rad/s, clip of the finite-difference omega_d
     omega_d_alpha: jnp.ndarray  #: smoothing factor of omega_d, dt / (tau + dt)
-    omega_d_from_reference: jnp.ndarray  #: 1.0: omega_d from the reference's attitude
+    omega_d_source: jnp.ndarray  #: (2,) [from a feed-forward attitude, include the estimate]
     braking: jnp.ndarray  #: (4,) braking share of the range for x, y, z, attitude
     horizontal_reserve: jnp.ndarray  #: share of the hover tilt budget z may not take from xy
     dt: jnp.ndarray  #: control period, s
@@ -181,10 +181,11 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     pos, a_des = position_loop(law, p, state.pos, meas, ref, -f_ff / p.mass)
     thrust = jnp.clip(p.mass * a_des @ (meas.R @ E3), p.thrust_min, p.thrust_max)
     R_d = desired_attitude(a_des, ref.yaw)
-    # omega_d: finite difference of the commanded R_d, or of the reference's own
-    # attitude (flatness feed-forward: noise-free, misses the feedback's rotation)
-    R_ff = jnp.where(p.omega_d_from_reference > 0.5,
-                     desired_attitude(ref.a + p.g * E3, ref.yaw), R_d)
+    # omega_d: finite difference of the commanded R_d ("command"), of the reference's
+    # own attitude ("reference": smooth, no sensor noise is differentiated), or of the
+    # reference plus a cancelled wrench estimate ("feedforward")
+    a_ff = ref.a + p.g * E3 - p.omega_d_source[1] * f_ff / p.mass
+    R_ff = jnp.where(p.omega_d_source[0] > 0.5, desired_attitude(a_ff, ref.yaw), R_d)
     raw = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
     raw = raw * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(raw), 1e-12))
     w_d = state.w_d + p.omega_d_alpha * (raw - state.w_d)  # first-order low-pass
@@ -222,9 +223,11 @@ COMMON_SCHEMA = {
     "thrust_floor_fraction": Field("float", 0.2, low=0.0, high=1.0, strict=True,
                                    doc="lowest commanded thrust as a fraction of m g"),
     "omega_d_max_rad_s": Field("float", 3.0, low=0.0, strict=True),
-    "omega_d_source": Field("str", "reference", choices=("command", "reference"),
+    "omega_d_source": Field("str", "reference", choices=("command", "reference", "feedforward"),
                             doc="difference the commanded R_d (tracks the disturbance's "
-                                "rotation too) or the reference's own attitude (noise-free)"),
+                                "rotation too, amplifies sensor noise), the reference's own "
+                                "attitude (noise-free), or the reference plus a cancelled "
+                                "wrench estimate (psta-obs; passes the estimate's noise)"),
     "omega_d_filter_s": Field("float", 0.0, low=0.0,
                               doc="time constant of the low-pass on the finite-difference "
                                   "omega_d (sensor noise on p would otherwise reach the "
@@ -257,7 +260,8 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(g["tilt_max_deg"]))),
         omega_d_max=f(g["omega_d_max_rad_s"]),
         omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
-        omega_d_from_reference=f(1.0 if g["omega_d_source"] == "reference" else 0.0),
+        omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
+                          "feedforward": [1.0, 1.0]}[g["omega_d_source"]]),
         braking=f([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),

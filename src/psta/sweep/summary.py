@@ -1,0 +1,142 @@
+"""Summary of a sweep: per-controller statistics, a markdown table and a figure.
+
+Statistics are over the rollouts that finished (``ok`` and ``diverged``)
+with a finite value of the metric; ``failed`` rollouts have no metrics and
+are counted.  ``failures`` = diverged + failed.  Percentiles: numpy's
+linear interpolation.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from psta.atomic import atomic_path, write_json, write_text
+
+#: (column, label, unit, scale) of the summary
+SUMMARY_METRICS = (
+    ("pos_rmse_m", "pos RMSE", "mm", 1e3),
+    ("pos_max_m", "pos max", "mm", 1e3),
+    ("yaw_rmse_rad", "yaw RMSE", "rad", 1.0),
+    ("tv_thrust_N_per_s", "TV thrust", "N/s", 1.0),
+    ("tv_moment_Nm_per_s", "TV moment", "N m/s", 1.0),
+    ("tilt_max_deg", "tilt max", "deg", 1.0),
+)
+
+
+def _columns(table) -> dict:
+    return {name: table.column(name).to_pylist() for name in table.column_names}
+
+
+def statistics(table, controllers: list[str]) -> dict:
+    """``{controller: {"runs", "ok", "diverged", "failed", "failures", metric: {...}}}``."""
+    cols = _columns(table)
+    out = {}
+    for name in controllers:
+        idx = [i for i, c in enumerate(cols.get("controller", [])) if c == name]
+        status = [cols["status"][i] for i in idx]
+        entry = {"runs": len(idx), **{s: status.count(s) for s in ("ok", "diverged", "failed")}}
+        entry["failures"] = entry["diverged"] + entry["failed"]
+        for metric, *_ in SUMMARY_METRICS:
+            vals = np.asarray([cols[metric][i] for i in idx if cols["status"][i] != "failed"],
+                              float)
+            vals = vals[np.isfinite(vals)]
+            entry[metric] = ({"n": int(vals.size), "median": float(np.median(vals)),
+                              "p90": float(np.percentile(vals, 90)), "max": float(vals.max())}
+                             if vals.size else {"n": 0, "median": None, "p90": None,
+                                                "max": None})
+        out[name] = entry
+    return out
+
+
+def _fmt(x, scale: float) -> str:
+    if x is None or not math.isfinite(x):
+        return "-"
+    v = x * scale
+    return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+
+
+def markdown(stats: dict, title: str = "") -> str:
+    """Two tables: run counts per controller; median, p90 and max of each metric."""
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| controller | runs | ok | diverged | failed | failures |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for name, e in stats.items():
+        lines.append(f"| {name} | {e['runs']} | {e['ok']} | {e['diverged']} | {e['failed']} "
+                     f"| {e['failures']} |")
+    lines += ["", "| controller | metric | median | p90 | max |", "|---|---|---:|---:|---:|"]
+    for name, e in stats.items():
+        for metric, label, unit, scale in SUMMARY_METRICS:
+            s = e[metric]
+            lines.append(f"| {name} | {label} [{unit}] | {_fmt(s['median'], scale)} | "
+                         f"{_fmt(s['p90'], scale)} | {_fmt(s['max'], scale)} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(table, controllers: list[str], path, title: str = "") -> None:
+    """Violin plots (box plots below 5 values) of each summary metric per controller."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from psta.analysis.figures import COLORS
+
+    def _color(name, i):
+        return COLORS.get(name, f"C{i}")
+
+    cols = _columns(table)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 7))
+    for ax, (metric, label, unit, scale) in zip(axes.ravel(), SUMMARY_METRICS, strict=True):
+        data, names = [], []
+        for name in controllers:
+            vals = np.asarray([v for c, s, v in zip(cols["controller"], cols["status"],
+                                                    cols[metric], strict=True)
+                               if c == name and s != "failed"], float) * scale
+            vals = vals[np.isfinite(vals)]
+            if vals.size:
+                data.append(vals)
+                names.append(name)
+        if not data:
+            ax.set_title(f"{label} (no finite values)")
+            continue
+        pos = np.arange(1, len(data) + 1)
+        if min(d.size for d in data) >= 5:
+            parts = ax.violinplot(data, positions=pos, showmedians=True, showextrema=True)
+            for i, body in enumerate(parts["bodies"]):
+                body.set_facecolor(_color(names[i], i))
+                body.set_alpha(0.45)
+        else:
+            ax.boxplot(data, positions=pos)
+        for i, d in enumerate(data):
+            jitter = (np.arange(d.size) % 7 - 3) * 0.02
+            ax.plot(pos[i] + jitter, d, ".", ms=2.5, color=_color(names[i], i), alpha=0.6)
+        ax.set_xticks(pos, names)
+        lo, hi = min(d.min() for d in data), max(d.max() for d in data)
+        if lo > 0 and hi / lo > 100:
+            ax.set_yscale("log")
+        ax.set_title(f"{label} [{unit}]")
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_summary(spec, table, out, report: dict) -> dict:
+    """``results.parquet``, ``summary.md``, ``summary.png``, ``summary.json`` under ``out``."""
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    with atomic_path(out / "results.parquet") as tmp:
+        pq.write_table(table, tmp)
+    stats = statistics(table, spec.controllers)
+    title = f"{spec.name}: {spec.scenario_label}, {spec.samples} samples, seed {spec.seed}"
+    write_text(out / "summary.md", markdown(stats, title))
+    figure(table, spec.controllers, out / "summary.png", title)
+    write_json(out / "summary.json", {**report, "statistics": stats})
+    return stats

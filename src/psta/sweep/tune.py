@@ -1,0 +1,307 @@
+"""Gain tuning with Optuna, trials evaluated as batched rollouts on the Dask cluster.
+
+Objective of a trial (minimised).  For scenario ``s`` (weight ``w_s``) and
+its ``samples`` sampled disturbances ``i`` (the same for every trial, drawn
+from ``(seed, s, i)``), one rollout each with the trial's gains:
+
+.. math::
+
+    c_{s,i} = \\begin{cases}
+        w_p \\, \\mathrm{RMSE}_{s,i} + w_{tv} \\, \\mathrm{TV}_{M,s,i}
+            & \\text{status ok} \\\\
+        P & \\text{failed or diverged}
+    \\end{cases}, \\qquad
+    J = \\frac{\\sum_s w_s \\, \\mathrm{mean}_i \\, c_{s,i}}{\\sum_s w_s}
+
+with ``RMSE`` the position RMSE over the scenario's metrics window (m),
+``TV_M`` the total variation of the commanded moment per second (N m/s,
+``tv_moment_Nm_per_s``), ``w_p = position_rmse_weight`` (1/m), ``w_tv =
+moment_tv_weight`` (s/(N m)) and ``P = penalty``: a failed run (an
+exception) or a diverged one (non-finite, or window max ``|p - p_d|`` above
+``diverged_error_m``) costs ``P``, a large finite number, so such trials
+rank last but stay in the study (Optuna's sampler learns from them).
+
+Driver (:func:`run_tune`): ask-and-tell.  It keeps ``parallel`` trials in
+flight, each a Dask task (:func:`psta.sweep.worker.evaluate_trial`) on the
+cluster the sweeps use, and tells each result as it arrives.  ``trials`` is
+the number of COMPLETE trials the study should reach, so a restarted tuning
+continues where it stopped: the study lives in ``sqlite:///OUT/study.db``
+(or any Optuna storage URL, e.g. a PostgreSQL server shared by several
+drivers).  Trials in flight when a driver stops are marked FAIL and their
+parameters queued again (also on restart, for trials left RUNNING by a
+dead driver process of this host).  After every improvement the best gains
+are written to ``OUT/best_gains.toml`` as ``[controllers.NAME]`` tables
+(a scenario file accepts them as they are; the header lists the same as
+``psta run --set`` options).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+import time
+import uuid
+from pathlib import Path
+
+from psta.analysis.tables import toml_value
+from psta.atomic import write_json, write_text
+from psta.schema import merge
+from psta.sweep.engine import _client_or, check_scheduler, jax_cache_dir
+from psta.sweep.spec import TuneSpec, nested
+from psta.sweep.worker import evaluate_trial
+
+DIGEST_ATTR = "psta_digest"
+
+
+def distributions(spec: TuneSpec) -> dict:
+    """Optuna distributions of the spec's ``[search]`` space (gain path -> distribution)."""
+    from optuna.distributions import (
+        CategoricalDistribution,
+        FloatDistribution,
+        IntDistribution,
+    )
+
+    out = {}
+    for path, d in spec.search.items():
+        if "choices" in d:
+            out[path] = CategoricalDistribution(d["choices"])
+        elif d["int"]:
+            out[path] = IntDistribution(d["low"], d["high"], log=d["log"], step=d["step"] or 1)
+        else:
+            out[path] = FloatDistribution(d["low"], d["high"], log=d["log"], step=d["step"])
+    return out
+
+
+def trial_gains(spec: TuneSpec, params: dict) -> dict:
+    """The fixed ``[gains]`` of the spec with a trial's values (nested gain dict)."""
+    gains = dict(spec.gains)
+    for path, val in params.items():
+        gains = merge(gains, nested(path, val))
+    return gains
+
+
+def _leaves(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _tables(prefix: str, d: dict) -> list[str]:
+    values = [f"{k} = {toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    subs = {k: v for k, v in d.items() if isinstance(v, dict)}
+    lines = [f"[{prefix}]", *values] if values or not subs else []
+    for k, v in subs.items():
+        lines += ["", *_tables(f"{prefix}.{k}", v)] if lines else _tables(f"{prefix}.{k}", v)
+    return lines
+
+
+def gains_toml(controller: str, gains: dict, header: str = "") -> str:
+    """A ``[controllers.NAME]`` TOML fragment of ``gains`` (scenario-file form)."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    sets = " ".join(f"--set controllers.{controller}.{p}={toml_value(v)}"
+                    for p, v in _leaves(gains))
+    lines += [f"# as psta run options: {sets}", ""]
+    return "\n".join([*lines, *_tables(f"controllers.{controller}", gains)]) + "\n"
+
+
+def export_best(study, spec: TuneSpec, out) -> Path | None:
+    """Write ``OUT/best_gains.toml`` from the study's best trial (None without one)."""
+    try:
+        best = study.best_trial
+    except ValueError:
+        return None
+    n = len(study.trials)
+    header = (f"psta tune: study '{spec.name}', best trial {best.number} of {n}, "
+              f"objective {best.value:.6g}\n(weighted position RMSE and moment total "
+              "variation, failed or diverged runs penalised; see psta.sweep.tune)")
+    path = Path(out) / "best_gains.toml"
+    write_text(path, gains_toml(spec.controller, trial_gains(spec, best.params), header))
+    return path
+
+
+def _open_study(spec: TuneSpec, storage: str):
+    import optuna
+
+    sampler = (optuna.samplers.RandomSampler(seed=spec.seed) if spec.sampler == "random" else
+               optuna.samplers.TPESampler(seed=spec.seed, n_startup_trials=spec.startup_trials,
+                                          constant_liar=True))
+    try:
+        study = optuna.create_study(study_name=spec.name, storage=storage, sampler=sampler,
+                                    direction="minimize", load_if_exists=True)
+    except Exception as exc:
+        raise ValueError(f"--storage {storage!r}: cannot open the study "
+                         f"({exc.__class__.__name__}: {exc})") from exc
+    known = study.user_attrs.get(DIGEST_ATTR)
+    if known is None:
+        study.set_user_attr(DIGEST_ATTR, spec.digest)
+    elif known != spec.digest:
+        raise ValueError(f"study '{spec.name}' in {storage} was made from another spec "
+                         f"(digest {known[:12]} != {spec.digest[:12]}); allowed: the same "
+                         "spec, another name or another --storage")
+    return study
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _requeue(study, number: int, params: dict, reason: str) -> None:
+    """Mark trial ``number`` FAIL and queue its parameters again."""
+    from optuna.trial import TrialState
+
+    study.tell(number, state=TrialState.FAIL, skip_if_finished=True)
+    study.enqueue_trial(dict(params), user_attrs={"requeued_from": number,
+                                                  "requeue_reason": reason})
+
+
+def recover_stale(study) -> int:
+    """Requeue trials left RUNNING by a dead driver process of this host; their count."""
+    from optuna.trial import TrialState
+
+    host = socket.gethostname()
+    n = 0
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        driver = t.user_attrs.get("driver", "")
+        h, _, pid = driver.rpartition(":")
+        if h == host and pid.isdigit() and not _alive(int(pid)):
+            _requeue(study, t.number, t.params, "driver died")
+            n += 1
+    return n
+
+
+def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int | None = None,
+             storage: str | None = None, trials: int | None = None, progress: bool = True,
+             client=None, jax_cache: str | None = None, on_trial=None) -> dict:
+    """Tune the spec's controller until the study holds ``trials`` COMPLETE trials.
+
+    Parameters
+    ----------
+    spec : TuneSpec
+        The validated spec (:func:`psta.sweep.spec.load_tune_spec`).
+    out : path
+        Output directory (``study.db``, ``best_gains.toml``, ``tune.json``).
+    scheduler, workers, client
+        The cluster (:func:`psta.sweep.engine.dask_client`).
+    storage : str, optional
+        Optuna storage URL (default ``sqlite:///OUT/study.db``).
+    trials : int, optional
+        COMPLETE trials to reach (default: the spec's ``trials``).
+    progress : bool
+        Progress bar on stderr.
+    jax_cache : str, optional
+        Persistent compilation cache of the workers.
+    on_trial : callable, optional
+        ``on_trial(frozen_trial)`` after each trial is told.
+
+    Returns
+    -------
+    dict
+        The report also written to ``OUT/tune.json``: trial counts, the best
+        trial, wall time and throughput of this run.
+    """
+    import optuna
+    from distributed import wait
+    from optuna.trial import TrialState
+    from tqdm import tqdm
+
+    optuna.logging.set_verbosity(logging.WARNING)
+    check_scheduler(scheduler)
+    target = spec.trials if trials is None else int(trials)
+    if target < 1:
+        raise ValueError(f"--trials {trials!r}: allowed: an integer >= 1")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    study = _open_study(spec, storage)
+    requeued = recover_stale(study)
+    dists = distributions(spec)
+    cache = jax_cache_dir() if jax_cache is None else jax_cache
+    driver = f"{socket.gethostname()}:{os.getpid()}"
+    run_id = uuid.uuid4().hex[:8]
+
+    def complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+
+    told = failed = 0
+    t0 = time.perf_counter()
+    start = complete()
+    bar = tqdm(total=target, initial=min(start, target), unit="trial", desc=spec.name,
+               disable=not progress, leave=False)
+    best_value = None
+    in_flight: dict = {}
+    try:
+        with _client_or(client, scheduler, workers) as cl:
+            parallel = spec.parallel or max(2, sum(cl.nthreads().values()))
+            try:
+                while True:
+                    n_done = complete()
+                    while n_done + len(in_flight) < target and len(in_flight) < parallel:
+                        trial = study.ask(dists)
+                        trial.set_user_attr("driver", driver)
+                        fut = cl.submit(evaluate_trial, spec.plan, dict(trial.params), cache,
+                                        pure=False, retries=1,
+                                        key=f"psta-tune-{run_id}-{trial.number:06d}")
+                        in_flight[fut] = trial
+                    if not in_flight:
+                        break
+                    finished = wait(list(in_flight), return_when="FIRST_COMPLETED").done
+                    for fut in finished:
+                        trial = in_flight.pop(fut)
+                        if fut.status == "finished":
+                            res = fut.result()
+                            for k in ("scenarios", "worker", "wall_s"):
+                                trial.set_user_attr(k, res[k])
+                            frozen = study.tell(trial, res["value"])
+                            bar.update(1)
+                        else:
+                            trial.set_user_attr("error", repr(fut.exception())[:500])
+                            frozen = study.tell(trial, state=TrialState.FAIL)
+                            failed += 1
+                            if failed > target:
+                                raise RuntimeError(f"tune: {failed} trials failed on the "
+                                                   f"cluster; last: {fut.exception()!r}")
+                        told += 1
+                        if frozen.state == TrialState.COMPLETE and (
+                                best_value is None or frozen.value < best_value):
+                            best_value = frozen.value
+                            export_best(study, spec, out)
+                        if on_trial is not None:
+                            on_trial(frozen)
+            finally:
+                for fut, trial in in_flight.items():
+                    fut.cancel()
+                    _requeue(study, trial.number, trial.params, "driver stopped")
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    export_best(study, spec, out)
+    report = _report(study, spec, storage, wall, told, requeued)
+    write_json(out / "tune.json", report)
+    return report
+
+
+def _report(study, spec: TuneSpec, storage: str, wall: float, told: int, requeued: int) -> dict:
+    from optuna.trial import TrialState
+
+    states = {s.name.lower(): len(study.get_trials(deepcopy=False, states=(s,)))
+              for s in (TrialState.COMPLETE, TrialState.FAIL, TrialState.RUNNING,
+                        TrialState.WAITING)}
+    report = {"study": spec.name, "storage": storage, "controller": spec.controller,
+              "trials": states, "told_this_run": told, "requeued_at_start": requeued,
+              "wall_s": wall, "trials_per_s": told / wall if wall > 0 else None}
+    with contextlib.suppress(ValueError):
+        best = study.best_trial
+        report["best"] = {"number": best.number, "value": best.value, "params": best.params,
+                          "gains": trial_gains(spec, best.params),
+                          "scenarios": best.user_attrs.get("scenarios")}
+    return report

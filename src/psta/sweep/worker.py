@@ -1,0 +1,550 @@
+"""What a Dask worker runs: one chunk of a sweep, or one tuning trial.
+
+A sample is a dict ``{parameter path: value}`` (:mod:`psta.sweep.spec`).
+:func:`run_samples` runs a list of samples for each controller and returns
+one row per rollout:
+
+* samples the compiled batch can express (jittable controller, rigid-body
+  plant, no ``[faults]`` after the sample's values) run together as one
+  :func:`psta.sim.batch.batch_rollout` per controller, with the sample's
+  vehicle (mass and inertia scaled), disturbance (rebuilt from the modified
+  terms; gust arrays zero-padded to a common length), initial state and
+  controller params batched.  The batch is padded to ``pad_to`` elements by
+  repeating its last one, so every chunk of a sweep runs the same compiled
+  program (one compilation per worker process and controller);
+* the others (sensor noise, latency or other faults, the non-jittable
+  ``mpc``, the MuJoCo plant) run one by one through
+  :func:`psta.sim.runner.rollout` on the same variant of the scenario, and
+  their metrics come from :func:`psta.analysis.metrics.tracking_metrics`
+  (plus ``window_samples``, ``finite`` and ``orthonormality_error_max`` as
+  the batch defines them).  With a :class:`~psta.sim.faults.FaultyPlant` the
+  controller sees the noisy, delayed measurement and the metrics the true
+  state (the runner logs ``plant.truth``).
+
+A row: ``sample`` (index), ``chunk``, ``controller``, ``path`` (``batch``,
+``rollout``, or ``none`` when the run could not be built), ``status``,
+``error``, ``param.PATH`` (the sample's values), the metrics of
+:data:`METRICS` (as :mod:`psta.sim.batch` defines them, over the scenario's
+metrics window: m, rad, N/s, N m/s, deg, fractions) and ``wall_s`` (s, a
+batch's wall time shared by its elements).  ``status``: ``ok``;
+``diverged`` (a non-finite signal, or the window maximum of ``|p - p_d|``
+above ``diverged_error_m``); ``failed`` (an exception while building or
+running it: metrics NaN, ``error`` says why).
+
+Compiled programs are cached per worker process (scenario and base
+controller objects are kept, so the batch's compile cache hits), and JAX's
+persistent compilation cache (``jax_cache`` directory, ``~`` expanded on the
+worker) lets a new worker process load them instead of compiling again.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import socket
+import time
+from collections import OrderedDict
+from typing import NamedTuple
+
+import numpy as np
+
+from psta._jax import jax, jnp
+from psta.analysis.metrics import tracking_metrics
+from psta.controllers.base import Controller, ControllerContext, make_controller
+from psta.scenarios import disturbances
+from psta.scenarios.disturbances import DisturbanceParams
+from psta.scenarios.loader import Scenario, build_scenario
+from psta.schema import merge
+from psta.sim import batch
+from psta.sim.plants import NO_FAULTS, make_plant
+from psta.sim.runner import rollout
+from psta.sweep.samples import chunk_bounds, draw_sample
+from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
+
+#: metric columns of a row, in order (``pos_rmse_xyz_m`` is split per axis)
+METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_z_m",
+           "yaw_rmse_rad", "tv_thrust_N_per_s", "tv_moment_Nm_per_s",
+           "thrust_saturated_fraction", "moment_saturated_fraction", "tilt_max_deg",
+           "window_samples", "finite", "orthonormality_error_max")
+GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct shapes)
+
+_CACHE_SET: dict = {}
+_SCENARIOS: OrderedDict = OrderedDict()
+_BASES: dict = {}
+
+
+# --- worker set-up and caches --------------------------------------------------------------
+
+def setup(jax_cache: str | None) -> None:
+    """Turn on JAX's persistent compilation cache once per process (``""``/None: off)."""
+    if _CACHE_SET or not jax_cache:
+        return
+    path = os.path.expanduser(jax_cache)
+    try:
+        os.makedirs(path, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except OSError:  # pragma: no cover - an unwritable cache only costs compile time
+        pass
+    _CACHE_SET["dir"] = path
+
+
+def _digest(obj) -> str:
+    text = json.dumps(obj, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def controller_context(scenario: Scenario) -> ControllerContext:
+    """What the controllers of ``scenario`` know (as ``psta run``: the plant's model)."""
+    model = scenario.model
+    if scenario.config["plant"] == "manipulator":
+        model = make_plant(scenario)[0].params
+    return ControllerContext(model=model, dt=scenario.dt, vehicle=scenario.vehicle_name)
+
+
+def scenario_of(raw: dict) -> tuple[str, Scenario, ControllerContext]:
+    """``(key, Scenario, context)`` of a raw scenario dict, kept per process (8 at most)."""
+    key = _digest(raw)
+    if key in _SCENARIOS:
+        _SCENARIOS.move_to_end(key)
+        return (key, *_SCENARIOS[key])
+    sc = build_scenario(copy.deepcopy(raw), f"scenario {raw.get('name', '?')}")
+    _SCENARIOS[key] = (sc, controller_context(sc))
+    while len(_SCENARIOS) > 8:
+        old, _ = _SCENARIOS.popitem(last=False)
+        for k in [k for k in _BASES if k[0] == old]:
+            del _BASES[k]
+    return (key, *_SCENARIOS[key])
+
+
+def _numbers_blanked(x):
+    if isinstance(x, dict):
+        return {k: _numbers_blanked(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_numbers_blanked(v) for v in x]
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return "#"
+    return x
+
+
+def static_key(ctrl: Controller) -> str:
+    """What must agree for two controllers to share one compiled batch program.
+
+    The non-numeric gains (options such as ``scheme``), the structure and
+    leaf shapes of ``params`` and the initial ``state`` (which the batch
+    does not vary).
+    """
+    leaves, tree = jax.tree_util.tree_flatten(ctrl.params)
+    state = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(ctrl.state):
+        a = np.asarray(leaf)
+        state.update(str((a.shape, a.dtype)).encode() + a.tobytes())
+    return json.dumps([ctrl.name, _numbers_blanked(ctrl.gains), str(tree),
+                       [list(np.shape(x)) for x in leaves], state.hexdigest()],
+                      sort_keys=True, default=str)
+
+
+def _base(scenario_key: str, ctrl: Controller) -> Controller:
+    key = (scenario_key, ctrl.name, static_key(ctrl))
+    return _BASES.setdefault(key, ctrl)
+
+
+# --- sample variants -----------------------------------------------------------------------
+
+class Variant(NamedTuple):
+    """The scenario as one sample changes it."""
+
+    vehicle: QuadParams  #: true plant
+    disturbance: DisturbanceParams
+    initial: QuadState
+    faults: dict  #: the scenario's [faults] with the sample's values
+    seed: int  #: the scenario seed (noise stream)
+
+
+def _axis(name: str) -> int:
+    return {"x": 0, "y": 1, "z": 2, "roll": 0, "pitch": 1, "yaw": 2}[name]
+
+
+def make_variant(sc: Scenario, values: dict) -> Variant:
+    """Apply a sample's values to ``sc`` (the controllers' nominal model is untouched).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario of the sweep.
+    values : dict
+        ``{path: value}`` with the paths of :mod:`psta.sweep.spec`: scales
+        multiply the true mass (kg) and inertia (kg m^2) and a term's
+        amplitude (N or N m); ``frequency_hz`` (Hz) and ``time_s`` (s)
+        replace, ``phase_offset_rad`` (rad) and the ``initial.*_offset_*``
+        (m, m/s, rad, rad/s) add; noise values (m, m/s, rad, rad/s) replace
+        the ``[faults]`` ones.
+
+    Returns
+    -------
+    Variant
+        True vehicle, disturbance arrays, initial state (rotors at the
+        nominal hover speed, as the loader starts them), faults, seed.
+    """
+    cfg = sc.config
+    v = sc.vehicle
+    ms = float(values.get("vehicle.mass_scale", 1.0))
+    js = float(values.get("vehicle.inertia_scale", 1.0))
+    vehicle = v._replace(mass=jnp.asarray(ms) * v.mass, J=jnp.asarray(js) * v.J)
+    terms = copy.deepcopy(cfg["disturbance"])
+    faults = copy.deepcopy(cfg["faults"])
+    seed = int(cfg["seed"])
+    init = {k: list(cfg["initial"][k]) for k in ("position_m", "velocity_m_s", "rpy_rad",
+                                                  "angular_velocity_rad_s")}
+    offsets = {"position_offset_m": "position_m", "velocity_offset_m_s": "velocity_m_s",
+               "rpy_offset_rad": "rpy_rad", "angular_velocity_offset_rad_s":
+               "angular_velocity_rad_s"}
+    for path, val in values.items():
+        parts = path.split(".")
+        if parts[0] == "disturbance":
+            term, what = terms[int(parts[1])], parts[2]
+            if what == "amplitude_scale":
+                key = {"sinusoid": "amplitude", "gusts": "amplitude_N"}.get(term["kind"], "value")
+                term[key] = ([a * val for a in term[key]] if isinstance(term[key], list)
+                             else term[key] * val)
+            elif what == "frequency_hz":
+                term["frequency_hz"] = [float(val)] * 3
+            elif what == "phase_offset_rad":
+                term["phase_rad"] = [p + val for p in term["phase_rad"]]
+            elif what == "time_s":
+                term["time_s"] = float(val)
+            elif what == "seed":
+                term["seed"] = int(val)
+        elif parts[0] == "faults":
+            if parts[1] == "noise_seed":
+                seed = int(val)
+            else:
+                faults[parts[1]] = val
+        elif parts[0] == "initial":
+            init[offsets[parts[1]]][_axis(parts[2])] += float(val)
+    dist = disturbances.build(terms, float(cfg["duration_s"]))
+    x0 = quad_state(p=init["position_m"], v=init["velocity_m_s"], rpy=init["rpy_rad"],
+                    w=init["angular_velocity_rad_s"], rotor_speed=hover_rotor_speed(v))
+    return Variant(vehicle=vehicle, disturbance=dist, initial=x0, faults=faults, seed=seed)
+
+
+def gust_capacity(sc: Scenario) -> int:
+    """Gust slots every batch of ``sc`` is padded to (unless a sample draws more).
+
+    Per ``gusts`` term the mean count ``lambda = duration / mean_interval``
+    plus ``6 sqrt(lambda) + 4`` (a Poisson count exceeds it with
+    probability below 1e-9), rounded up to a multiple of :data:`GUST_PAD`;
+    a fixed size keeps every chunk on one compiled program.
+    """
+    T = float(sc.config["duration_s"])
+    n = 0.0
+    for term in sc.config["disturbance"]:
+        if term["kind"] == "gusts":
+            lam = T / term["mean_interval_s"]
+            n += lam + 6.0 * math.sqrt(lam) + 4.0
+    return int(-(-math.ceil(n) // GUST_PAD) * GUST_PAD)
+
+
+def _pad_gusts(dists: list[DisturbanceParams], capacity: int = 0) -> list[DisturbanceParams]:
+    n = max(capacity, *(d.gust_t0.shape[0] for d in dists))
+    n = -(-n // GUST_PAD) * GUST_PAD
+
+    def pad(d: DisturbanceParams) -> DisturbanceParams:
+        extra = n - d.gust_t0.shape[0]
+        if not extra:
+            return d
+        return d._replace(gust_t0=jnp.concatenate([d.gust_t0, jnp.zeros(extra)]),
+                          gust_len=jnp.concatenate([d.gust_len, jnp.ones(extra)]),
+                          gust_amp=jnp.concatenate([d.gust_amp, jnp.zeros((extra, 6))]))
+
+    return [pad(d) for d in dists]
+
+
+# --- the fallback: one rollout ------------------------------------------------------------
+
+def _orthonormality(R) -> float:
+    R = np.asarray(R)
+    RtR = np.einsum("kji,kjl->kil", R, R)
+    return float(np.max(np.abs(RtR - np.eye(3)))) if len(R) else math.nan
+
+
+def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
+    """Metrics of one sample through :func:`~psta.sim.runner.rollout` (module docstring).
+
+    The runner logs the true state (``plant.truth`` of a
+    :class:`~psta.sim.faults.FaultyPlant`) and stops a run early beyond the
+    scenario's ``abort_position_error_m``: a stopped or non-finite run has
+    ``finite = 0`` (status ``diverged``), and metrics only when its window
+    still holds two samples.
+    """
+    cfg = {**sc.config, "faults": var.faults, "seed": var.seed}
+    vsc = dataclasses.replace(sc, config=cfg, vehicle=var.vehicle, disturbance=var.disturbance,
+                              initial=var.initial)
+    plant, x0 = make_plant(vsc)
+    log = rollout(vsc, ctrl, plant=plant, initial=x0)
+    mask = (log.t >= sc.window_s[0] - 1e-9) & (log.t <= sc.window_s[1] + 1e-9)
+    m = (tracking_metrics(log, var.vehicle, sc.window_s) if np.sum(mask) >= 2
+         else {"pos_rmse_m": math.nan, "pos_max_m": math.nan})
+    finite = all(np.all(np.isfinite(np.asarray(x))) for x in log)
+    m["window_samples"] = float(np.sum(mask))
+    m["finite"] = float(finite and len(log.t) == sc.n_steps)
+    m["orthonormality_error_max"] = _orthonormality(log.R)
+    return m
+
+
+# --- rows ----------------------------------------------------------------------------------
+
+def _metric_columns(m: dict) -> dict:
+    out = dict.fromkeys(METRICS, math.nan)
+    for k in METRICS:
+        if k in m:
+            out[k] = float(m[k])
+    xyz = m.get("pos_rmse_xyz_m")
+    if xyz is not None:
+        for axis, val in zip("xyz", xyz, strict=True):
+            out[f"pos_rmse_{axis}_m"] = float(val)
+    return out
+
+
+def status_of(m: dict, limit: float) -> str:
+    """``ok`` or ``diverged`` (module docstring) for a finished run's metric columns."""
+    pos_max = m["pos_max_m"]
+    if m["finite"] < 0.5 or not math.isfinite(pos_max) or pos_max > limit:
+        return "diverged"
+    return "ok"
+
+
+def _row(sample: int, name: str, path: str, values: dict, metrics: dict | None,
+         limit: float, error: str = "", wall: float = math.nan) -> dict:
+    cols = _metric_columns(metrics) if metrics is not None else dict.fromkeys(METRICS, math.nan)
+    status = "failed" if metrics is None else status_of(cols, limit)
+    row = {"sample": int(sample), "controller": name, "path": path, "status": status,
+           "error": error[:500]}
+    row.update({f"param.{k}": v for k, v in values.items()})
+    row.update(cols)
+    row["wall_s"] = float(wall)
+    return row
+
+
+def _error(exc: BaseException) -> str:
+    return f"{exc.__class__.__name__}: {exc}"
+
+
+def _batchable(sc: Scenario, ctrl: Controller, var: Variant) -> bool:
+    return ctrl.jittable and sc.config["plant"] == "rigid" and var.faults == NO_FAULTS
+
+
+def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[dict],
+                pad_to: int, diverged_error_m: float, gains: dict | None = None) -> list[dict]:
+    """Rows of every (sample, controller) rollout (module docstring).
+
+    Parameters
+    ----------
+    raw : dict
+        The raw scenario (as :func:`psta.scenarios.loader.build_scenario` takes it).
+    controllers : list of str
+        Registered controller names.
+    ids, values : list
+        Sample indices and their values (``{path: value}``).
+    pad_to : int
+        Batch size the compiled programs are padded to.
+    diverged_error_m : float
+        Window max of ``|p - p_d|`` beyond which a run is ``diverged``, m.
+    gains : dict, optional
+        ``{controller: gain overrides}`` applied to every sample (after the
+        scenario's own ``[controllers.NAME]`` and before the sample's).
+    """
+    key, sc, ctx = scenario_of(raw)
+    variants: list = []
+    for vals in values:
+        try:
+            variants.append(make_variant(sc, vals))
+        except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:
+            variants.append(exc)
+    rows: dict = {}
+    for name in controllers:
+        groups: dict = {}
+        for k, (i, vals, var) in enumerate(zip(ids, values, variants, strict=True)):
+            if isinstance(var, BaseException):
+                rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
+                                       _error(var))
+                continue
+            over = merge(sc.gains(name), (gains or {}).get(name, {}))
+            prefix = f"controllers.{name}."
+            for path, val in vals.items():
+                if path.startswith(prefix):
+                    over = merge(over, _nested(path[len(prefix):], val))
+            try:
+                ctrl = make_controller(name, ctx, over)
+            except (ValueError, TypeError, ArithmeticError) as exc:
+                rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
+                                       _error(exc))
+                continue
+            if _batchable(sc, ctrl, var):
+                groups.setdefault(static_key(ctrl), []).append((k, ctrl, var))
+                continue
+            t0 = time.perf_counter()
+            try:
+                m = rollout_metrics(sc, ctrl, var)
+                rows[(k, name)] = _row(i, name, "rollout", vals, m, diverged_error_m,
+                                       wall=time.perf_counter() - t0)
+            except Exception as exc:
+                rows[(k, name)] = _row(i, name, "rollout", vals, None, diverged_error_m,
+                                       _error(exc), wall=time.perf_counter() - t0)
+        for members in groups.values():
+            _run_group(key, sc, members, pad_to, ids, values, name, diverged_error_m, rows)
+    return [rows[(k, name)] for k in range(len(ids)) for name in controllers]
+
+
+def _nested(path: str, value) -> dict:
+    out = value
+    for part in reversed(path.split(".")):
+        out = {part: out}
+    return out
+
+
+def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows) -> None:
+    base = _base(key, members[0][1])
+    B = len(members)
+    idx = list(range(B)) + [B - 1] * max(pad_to - B, 0)
+    t0 = time.perf_counter()
+    try:
+        ctrls = [members[j][1] for j in idx]
+        vars_ = [members[j][2] for j in idx]
+        res = batch.batch_rollout(
+            sc, base, controller_params=batch.stack(c.params for c in ctrls),
+            vehicle=batch.stack(v.vehicle for v in vars_),
+            disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
+            initial=batch.stack(v.initial for v in vars_))
+        wall = (time.perf_counter() - t0) / B
+        for j, (k, _, _) in enumerate(members):
+            rows[(k, name)] = _row(ids[k], name, "batch", values[k], batch.metrics_row(res, j),
+                                   limit, wall=wall)
+    except Exception as exc:
+        wall = (time.perf_counter() - t0) / B
+        for k, _, _ in members:
+            rows[(k, name)] = _row(ids[k], name, "batch", values[k], None, limit,
+                                   _error(exc), wall=wall)
+
+
+def worker_id() -> str:
+    """``host:pid`` of this process."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None) -> dict:
+    """The Dask task of one sweep chunk.
+
+    Parameters
+    ----------
+    plan : dict
+        :attr:`psta.sweep.spec.SweepSpec.plan`.
+    chunk : int
+        Chunk id: samples ``[chunk * chunk_size, (chunk + 1) * chunk_size)``.
+    jax_cache : str, optional
+        Persistent compilation cache directory of this worker.
+
+    Returns
+    -------
+    dict
+        ``chunk``, ``rows`` (:func:`run_samples`, with ``chunk``), ``worker``
+        (host:pid) and ``wall_s`` (s).  The samples are drawn here from
+        ``(seed, i)`` (:func:`psta.sweep.samples.draw_sample`), so the task
+        is a pure function of ``(plan, chunk)``: a retried task recomputes
+        exactly the same rows.
+    """
+    setup(jax_cache)
+    t0 = time.perf_counter()
+    lo, hi = chunk_bounds(plan["samples"], plan["chunk_size"], chunk)
+    ids = list(range(lo, hi))
+    values = [draw_sample(plan["parameters"], plan["seed"], i) for i in ids]
+    rows = run_samples(plan["scenario"], plan["controllers"], ids, values, plan["chunk_size"],
+                       plan["diverged_error_m"])
+    for r in rows:
+        r["chunk"] = int(chunk)
+    return {"chunk": int(chunk), "rows": rows, "worker": worker_id(),
+            "wall_s": time.perf_counter() - t0}
+
+
+# --- tuning --------------------------------------------------------------------------------
+
+def rollout_cost(row: dict, objective: dict) -> float:
+    """Cost of one rollout (:mod:`psta.sweep.tune`).
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`run_samples` (``status``, ``pos_rmse_m`` in m,
+        ``tv_moment_Nm_per_s`` in N m/s).
+    objective : dict
+        ``position_rmse_weight`` (1/m), ``moment_tv_weight`` (s/(N m)),
+        ``penalty`` (dimensionless).
+
+    Returns
+    -------
+    float
+        ``w_p RMSE + w_tv TV_M`` for an ``ok`` run; ``penalty`` for a
+        ``diverged`` or ``failed`` one (or a non-finite cost).
+    """
+    if row["status"] != "ok":
+        return float(objective["penalty"])
+    cost = (objective["position_rmse_weight"] * row["pos_rmse_m"]
+            + objective["moment_tv_weight"] * row["tv_moment_Nm_per_s"])
+    return float(cost) if math.isfinite(cost) else float(objective["penalty"])
+
+
+def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> dict:
+    """The Dask task of one tuning trial (objective: :mod:`psta.sweep.tune`).
+
+    Parameters
+    ----------
+    plan : dict
+        :attr:`psta.sweep.spec.TuneSpec.plan`.
+    params : dict
+        Gain path -> the trial's value (the spec's ``[search]`` space).
+    jax_cache : str, optional
+        Persistent compilation cache directory of this worker.
+
+    Returns
+    -------
+    dict
+        ``value`` (the objective), ``scenarios`` (per scenario: cost, mean
+        RMSE in m and moment TV in N m/s of the ok runs, failed and diverged
+        counts), ``worker``, ``wall_s`` (s).  Every scenario runs its
+        ``samples`` sampled disturbances (drawn from ``(seed, scenario, i)``,
+        the same for every trial) as one batch.
+    """
+    setup(jax_cache)
+    t0 = time.perf_counter()
+    name, obj = plan["controller"], plan["objective"]
+    gains = dict(plan["gains"])
+    for path, val in params.items():
+        gains = merge(gains, _nested(path, val))
+    n = plan["samples"]
+    total_w, total, per = 0.0, 0.0, []
+    for j, entry in enumerate(plan["scenarios"]):
+        ids = list(range(n))
+        values = [draw_sample(entry["parameters"], plan["seed"], i, stream=j + 1) for i in ids]
+        rows = run_samples(entry["scenario"], [name], ids, values, n,
+                           plan["diverged_error_m"], gains={name: gains})
+        costs = [rollout_cost(r, obj) for r in rows]
+        cost = float(np.mean(costs))
+        ok = [r for r in rows if r["status"] == "ok"]
+        per.append({
+            "label": entry["label"], "weight": entry["weight"], "cost": cost,
+            "failed": sum(r["status"] == "failed" for r in rows),
+            "diverged": sum(r["status"] == "diverged" for r in rows),
+            "pos_rmse_m": float(np.mean([r["pos_rmse_m"] for r in ok])) if ok else None,
+            "tv_moment_Nm_per_s": (float(np.mean([r["tv_moment_Nm_per_s"] for r in ok]))
+                                   if ok else None),
+            "errors": sorted({r["error"] for r in rows if r["error"]})[:3],
+        })
+        total += entry["weight"] * cost
+        total_w += entry["weight"]
+    return {"value": total / total_w, "scenarios": per, "worker": worker_id(),
+            "wall_s": time.perf_counter() - t0}

@@ -1,0 +1,383 @@
+"""Monte Carlo sweeps (psta.sweep): spec, samples, Dask clusters of real processes, resume.
+
+Oracles: the draw is a function of (seed, i) only; a sweep interrupted and
+resumed, or run on another cluster, or with a worker SIGKILLed mid-sweep,
+gives every (sample, controller) row exactly once and bit-for-bit the
+metrics of an undisturbed run; a resumed sweep recomputes no finished chunk
+(same files, same inodes and mtimes; the computed-chunk counter).
+"""
+
+import contextlib
+import math
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dask_procs import dask_processes, jax_cache
+from psta.cli import main
+from psta.schema import SchemaError
+from psta.sweep import samples
+from psta.sweep.engine import chunk_path, dask_client, run_sweep
+from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
+
+SPEC = """
+name = "test-sweep"
+scenario = "paper-circle"
+overrides = ["duration_s=2", "metrics_window_s=[1, 2]", "initial.position_m=[1, 0, 0.3]"]
+controllers = ["psta", "smc"]
+samples = {samples}
+seed = {seed}
+chunk_size = {chunk}
+
+[[disturbance]]
+kind = "gusts"
+amplitude_N = 2.0
+mean_interval_s = 0.5
+
+[parameters]
+"vehicle.mass_scale" = {{ dist = "uniform", low = 0.95, high = 1.02 }}
+"vehicle.inertia_scale" = {{ dist = "normal", mean = 1.0, std = 0.1, low = 0.8, high = 1.2 }}
+"disturbance.0.amplitude_scale" = {{ dist = "uniform", low = 0.5, high = 1.2 }}
+"disturbance.0.phase_offset_rad" = {{ dist = "uniform", low = 0.0, high = 6.28 }}
+"disturbance.2.seed" = {{ dist = "index", start = 7 }}
+"initial.position_offset_m.x" = {{ dist = "normal", mean = 0.0, std = 0.2, low = -0.5, high = 0.5 }}
+"controllers.psta.position.K" = {{ dist = "choice", values = [20.0, 25.0, 30.0] }}
+{extra}
+"""
+
+
+def write_spec(tmp_path, samples=12, seed=7, chunk=3, extra="", name="spec.toml"):
+    path = tmp_path / name
+    path.write_text(SPEC.format(samples=samples, seed=seed, chunk=chunk, extra=extra))
+    return path
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return jax_cache(tmp_path_factory)
+
+
+def rows(out):
+    return pq.read_table(out / "results.parquet").to_pylist()
+
+
+def comparable(table_rows):
+    """Rows keyed by (sample, controller), without the timing column."""
+    out = {}
+    for r in table_rows:
+        key = (r["sample"], r["controller"])
+        assert key not in out, f"duplicate row {key}"
+        out[key] = {k: v for k, v in r.items() if k != "wall_s"}
+    return out
+
+
+def assert_same(a, b):
+    assert a.keys() == b.keys()
+    for key in a:
+        for col, va in a[key].items():
+            vb = b[key][col]
+            same = va == vb or (isinstance(va, float) and math.isnan(va) and math.isnan(vb))
+            assert same, (key, col, va, vb)
+
+
+def assert_complete(table_rows, spec):
+    keys = sorted((r["sample"], r["controller"]) for r in table_rows)
+    expected = sorted((i, c) for i in range(spec.samples) for c in spec.controllers)
+    assert keys == expected  # every sample exactly once per controller
+
+
+# --- samples and spec (no cluster) ---------------------------------------------------------
+
+def test_sample_i_is_a_function_of_seed_and_i_only(tmp_path):
+    spec = load_sweep_spec(write_spec(tmp_path))
+    p = spec.parameters
+    forward = [samples.draw_sample(p, 7, i) for i in range(12)]
+    backward = [samples.draw_sample(p, 7, i) for i in reversed(range(12))][::-1]
+    assert forward == backward
+    assert forward != [samples.draw_sample(p, 8, i) for i in range(12)]
+    # adding a parameter leaves the others' draws unchanged
+    more = {**p, "vehicle.zzz": {"dist": "uniform", "low": 0.0, "high": 1.0, "log": False}}
+    for i, s in enumerate(forward):
+        assert {k: v for k, v in samples.draw_sample(more, 7, i).items() if k in p} == s
+    for s in forward:
+        assert 0.95 <= s["vehicle.mass_scale"] <= 1.02
+        assert 0.8 <= s["vehicle.inertia_scale"] <= 1.2
+        assert s["controllers.psta.position.K"] in (20.0, 25.0, 30.0)
+    assert [s["disturbance.2.seed"] for s in forward] == list(range(7, 19))
+
+
+def test_distributions_respect_bounds_and_weights():
+    n = 4000
+    tn = {"dist": "normal", "mean": 0.0, "std": 1.0, "low": 0.5, "high": 3.0}
+    x = np.array([samples.draw_one(tn, 1, i, "a") for i in range(n)])
+    assert x.min() >= 0.5 and x.max() <= 3.0
+    # truncated standard normal on [0.5, 3]: mean (phi(a) - phi(b)) / (Phi(b) - Phi(a)) = 1.1317
+    assert abs(x.mean() - 1.1317) < 0.03
+    lu = {"dist": "uniform", "low": 1.0, "high": 100.0, "log": True}
+    y = np.log10([samples.draw_one(lu, 2, i, "b") for i in range(n)])
+    assert abs(np.mean(y) - 1.0) < 0.03 and y.min() >= 0.0 and y.max() <= 2.0
+    ch = {"dist": "choice", "values": ["a", "b"], "weights": [3.0, 1.0]}
+    z = [samples.draw_one(ch, 3, i, "c") for i in range(n)]
+    assert abs(z.count("a") / n - 0.75) < 0.03
+    it = {"dist": "integers", "low": -2, "high": 2}
+    assert {samples.draw_one(it, 4, i, "d") for i in range(200)} == {-2, -1, 0, 1, 2}
+
+
+@pytest.mark.parametrize(("extra", "field"), [
+    ('"vehicle.mass_scale" = { dist = "normal", mean = 1.0, std = 0.1 }',
+     "parameters.vehicle.mass_scale.low"),
+    ('"disturbance.5.amplitude_scale" = { dist = "uniform", low = 0.0, high = 1.0 }',
+     "parameters.disturbance.5.amplitude_scale"),
+    ('"disturbance.2.frequency_hz" = { dist = "uniform", low = 0.1, high = 1.0 }',
+     "parameters.disturbance.2.frequency_hz"),
+    ('"disturbance.0.seed" = { dist = "index" }', "parameters.disturbance.0.seed"),
+    ('"faults.position_noise_m" = { dist = "uniform", low = 0.0, high = 11.0 }',
+     "parameters.faults.position_noise_m.high"),
+    ('"faults.latency_steps" = { dist = "uniform", low = 0.0, high = 2.0 }',
+     "parameters.faults.latency_steps.dist"),
+    ('"controllers.psta.position.B" = { dist = "uniform", low = -1.0, high = 2.0 }',
+     "parameters.controllers.psta.position.B.low"),
+    ('"controllers.pid.position_p_per_s" = { dist = "uniform", low = 1.0, high = 2.0 }',
+     "parameters.controllers.pid.position_p_per_s"),
+    ('"vehicle.mass" = { dist = "uniform", low = 1.0, high = 2.0 }',
+     "parameters.vehicle.mass"),
+    ('"vehicle.mass_scale" = { dist = "gamma", low = 1.0 }', "parameters.vehicle.mass_scale.dist"),
+])
+def test_bad_specs_name_the_field(tmp_path, capsys, extra, field):
+    text = SPEC.format(samples=4, seed=0, chunk=2, extra="")
+    text = text.replace('"vehicle.mass_scale" = { dist = "uniform", low = 0.95, high = 1.02 }\n',
+                        "")
+    path = tmp_path / "bad.toml"
+    path.write_text(text + extra + "\n")
+    with pytest.raises(SchemaError) as err:
+        load_sweep_spec(path)
+    assert f"field '{field}" in str(err.value)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+    msg = capsys.readouterr().err
+    assert msg.startswith("psta: error: sweep ") and field in msg and "Traceback" not in msg
+    assert not (tmp_path / "o").exists()
+
+
+def test_top_level_errors_name_the_field(tmp_path):
+    base = write_spec(tmp_path).read_text()
+    for old, new, field in [
+        ("samples = 12", "samples = 0", "samples"),
+        ('controllers = ["psta", "smc"]', 'controllers = ["psta", "nope"]', "controllers"),
+        ('scenario = "paper-circle"', 'scenario = "no-such"', "scenario"),
+        ('"duration_s=2"', '"duration_s=-2"', "duration_s"),
+        ("chunk_size = 3", "chunk_size = 3\nsurprise = 1", "surprise"),
+    ]:
+        path = tmp_path / "t.toml"
+        path.write_text(base.replace(old, new))
+        with pytest.raises(SchemaError) as err:
+            load_sweep_spec(path)
+        assert f"field '{field}'" in str(err.value), (field, str(err.value))
+
+
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
+                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
+                                                   st.dictionaries(st.text(max_size=6), c,
+                                                                   max_size=4)), max_leaves=12)
+KEYS = ["name", "scenario", "overrides", "controllers", "samples", "seed", "chunk_size",
+        "diverged_error_m", "disturbance", "parameters", "description"]
+DIST = st.fixed_dictionaries({"dist": st.sampled_from(["uniform", "normal", "choice", "integers",
+                                                       "index", "fixed", "x"])},
+                             optional={"low": scalars, "high": scalars, "mean": scalars,
+                                       "std": scalars, "values": values, "weights": values,
+                                       "value": values, "start": scalars, "log": scalars})
+PATHS = st.sampled_from(["vehicle.mass_scale", "vehicle.inertia_scale",
+                         "disturbance.0.amplitude_scale", "disturbance.1.frequency_hz",
+                         "disturbance.0.phase_offset_rad", "disturbance.0.seed",
+                         "faults.position_noise_m", "faults.latency_steps", "faults.noise_seed",
+                         "initial.position_offset_m.x", "initial.rpy_offset_rad.yaw",
+                         "controllers.psta.position.K", "controllers.psta.scheme",
+                         "controllers.smc.x", "bogus"])
+
+
+def _spec_or_schema_error(fn):
+    with contextlib.suppress(SchemaError):
+        fn()
+
+
+@settings(max_examples=120)
+@given(data=st.dictionaries(st.sampled_from(KEYS), values, max_size=8))
+def test_fuzz_any_structure_is_a_spec_or_a_schema_error(data):
+    good = {"name": "f", "scenario": "paper-circle", "controllers": ["psta"], "samples": 2}
+    _spec_or_schema_error(lambda: parse_sweep_spec({**good, **data}))
+    _spec_or_schema_error(lambda: parse_sweep_spec(data))
+
+
+@settings(max_examples=120)
+@given(params=st.dictionaries(PATHS, DIST, max_size=3))
+def test_fuzz_any_parameters_are_a_spec_or_a_schema_error(params):
+    good = {"name": "f", "scenario": "paper-circle", "controllers": ["psta", "smc"],
+            "samples": 3, "overrides": ["duration_s=1"]}
+    _spec_or_schema_error(lambda: parse_sweep_spec({**good, "parameters": params}))
+
+
+@settings(max_examples=100)
+@given(text=st.text(max_size=300))
+def test_fuzz_any_file_text_is_a_spec_or_a_schema_error(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("fuzz") / "s.toml"
+    path.write_text(text)
+    _spec_or_schema_error(lambda: load_sweep_spec(path))
+
+
+def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
+    """One call, one list of rows: batchable samples batched, a noisy one through rollout.
+
+    The per-sample path (rollout) gives a batched sample the same metrics: a
+    batched program is one rounding apart from the runner (psta.sim.batch),
+    amplified by the closed loop, relative 1e-9 over 1 s.  Sensor noise is
+    measured on the true state: a 3 mm noise moves the RMSE by little.
+    """
+    from psta.controllers.base import make_controller
+    from psta.sweep import worker
+
+    spec = parse_sweep_spec({
+        "name": "eq", "scenario": "paper-circle", "controllers": ["geometric"], "samples": 3,
+        "overrides": ["duration_s=1", "metrics_window_s=[0.2, 1]",
+                      "initial.position_m=[1, 0, 0.3]"],
+        "disturbance": [{"kind": "gusts", "amplitude_N": 3.0, "mean_interval_s": 0.2}],
+        "parameters": {
+            "vehicle.mass_scale": {"dist": "uniform", "low": 0.9, "high": 1.0},
+            "vehicle.inertia_scale": {"dist": "uniform", "low": 0.8, "high": 1.2},
+            "disturbance.0.amplitude_scale": {"dist": "uniform", "low": 0.5, "high": 1.5},
+            "disturbance.0.phase_offset_rad": {"dist": "uniform", "low": 0.0, "high": 3.0},
+            "disturbance.1.frequency_hz": {"dist": "choice", "values": [0.2, 0.5]},
+            "disturbance.2.seed": {"dist": "index"},
+            "initial.rpy_offset_rad.yaw": {"dist": "uniform", "low": -0.2, "high": 0.2},
+            "initial.position_offset_m.z": {"dist": "uniform", "low": -0.2, "high": 0.2},
+            "faults.position_noise_m": {"dist": "fixed", "value": 0.0}}})
+    vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
+    noisy = {**vals[1], "faults.position_noise_m": 0.003}
+    got = worker.run_samples(spec.plan["scenario"], ["geometric"], [0, 1, 2, 3],
+                             [*vals, noisy], 3, 5.0)
+    assert [r["path"] for r in got] == ["batch", "batch", "batch", "rollout"]
+    assert [r["sample"] for r in got] == [0, 1, 2, 3]
+    assert {r["status"] for r in got} == {"ok"}
+    _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
+    for v, row in zip(vals, got, strict=False):
+        ctrl = make_controller("geometric", ctx, sc.gains("geometric"))
+        m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
+        for k in ("pos_rmse_m", "pos_max_m", "yaw_rmse_rad", "tv_thrust_N_per_s",
+                  "tv_moment_Nm_per_s", "tilt_max_deg", "window_samples"):
+            assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
+    assert np.ptp([r["pos_rmse_m"] for r in got[:3]]) > 1e-3  # the samples really differ
+    clean, noise = got[1]["pos_rmse_m"], got[3]["pos_rmse_m"]
+    assert noise != clean and abs(noise - clean) < 0.2 * clean
+
+
+# --- real clusters -------------------------------------------------------------------------
+
+def test_embedded_cluster_sweep_interrupted_and_resumed_without_recomputation(tmp_path, cache):
+    spec = load_sweep_spec(write_spec(tmp_path))
+    total = 4
+    a, b = tmp_path / "a", tmp_path / "b"
+    with dask_client(workers=2) as client:
+        t0 = time.perf_counter()
+        full = run_sweep(spec, a, client=client, progress=False, jax_cache=cache)
+        first_wall = time.perf_counter() - t0
+        assert full["chunks_computed"] == total and full["chunks_skipped"] == 0
+
+        written = []
+
+        def interrupt(chunk, path):
+            written.append(path)
+            if len(written) == 2:
+                raise KeyboardInterrupt  # as Ctrl-C at a chunk boundary
+
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(spec, b, client=client, progress=False, jax_cache=cache,
+                      on_chunk=interrupt)
+        files = sorted((b / "chunks").glob("chunk-*.parquet"))
+        assert files == sorted(written)
+        before = {p: (p.stat().st_ino, p.stat().st_mtime_ns) for p in files}
+        with pytest.raises(ValueError, match="--resume"):
+            run_sweep(spec, b, client=client, progress=False, jax_cache=cache)
+        resumed = run_sweep(spec, b, client=client, progress=False, jax_cache=cache,
+                            resume=True)
+        assert resumed["chunks_skipped"] == 2 and resumed["chunks_computed"] == total - 2
+        again = run_sweep(spec, b, client=client, progress=False, jax_cache=cache, resume=True)
+        assert again["chunks_computed"] == 0 and again["chunks_skipped"] == total
+    for p, st_ in before.items():
+        assert (p.stat().st_ino, p.stat().st_mtime_ns) == st_  # finished chunks untouched
+    ra, rb = rows(a), rows(b)
+    assert_complete(ra, spec)
+    assert_same(comparable(ra), comparable(rb))  # same seed: same samples, same metrics
+    assert {r["path"] for r in ra} == {"batch"}
+    ok = [r for r in ra if r["status"] == "ok"]
+    assert len(ok) == len(ra), [(r["sample"], r["controller"], r["status"]) for r in ra]
+    assert all(r["pos_rmse_m"] < 2.0 and r["finite"] == 1.0 for r in ok)
+    for name in ("summary.md", "summary.png", "summary.json", "sweep.json"):
+        assert (a / name).stat().st_size > 0
+    md = (a / "summary.md").read_text()
+    assert "| psta | pos RMSE [mm] |" in md and "| smc | 12 | 12 | 0 | 0 | 0 |" in md
+    # a changed spec does not resume another's directory
+    other = load_sweep_spec(write_spec(tmp_path, seed=8, name="other.toml"))
+    with pytest.raises(ValueError, match="seed"):
+        run_sweep(other, b, resume=True, workers=1, progress=False, jax_cache=cache)
+    print(f"embedded sweep: {spec.samples} samples x 2 controllers in {first_wall:.1f} s "
+          "(cluster warm-up included)")
+
+
+@pytest.fixture(scope="module")
+def real_cluster(tmp_path_factory):
+    with dask_processes(tmp_path_factory.mktemp("dask-logs"), workers=2) as procs:
+        yield procs
+
+
+def test_sweep_on_a_real_scheduler_and_a_worker_killed_mid_sweep(tmp_path, real_cluster, cache,
+                                                                 monkeypatch):
+    from distributed import Client
+
+    monkeypatch.setenv("PSTA_JAX_CACHE", cache)
+    spec_path = write_spec(tmp_path, samples=16, seed=3, chunk=2)
+    spec = load_sweep_spec(spec_path)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["sweep", str(spec_path), "--out", str(a), "--scheduler",
+                 real_cluster.address, "--quiet"]) == 0
+    ref = rows(a)
+    assert_complete(ref, spec)
+    assert all(chunk_path(a, c).is_file() for c in range(8))
+
+    victim = real_cluster.start_worker("victim", nanny=False)
+    real_cluster.wait_for_workers(3)
+    result: dict = {}
+
+    def sweep():
+        try:
+            result["report"] = run_sweep(spec, b, scheduler=real_cluster.address,
+                                         progress=False, jax_cache=cache)
+        except BaseException as exc:
+            result["error"] = exc
+
+    thread = threading.Thread(target=sweep)
+    with Client(real_cluster.address, timeout="30s") as client:
+        addr = next(w for w, info in client.scheduler_info(n_workers=-1)["workers"].items()
+                    if info["name"] == "victim")
+        thread.start()
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end and not client.processing().get(addr):
+            time.sleep(0.05)
+        assert client.processing().get(addr), "the victim never ran a chunk"
+        os.kill(victim.pid, signal.SIGKILL)  # mid-task: its chunk must be rerun elsewhere
+        victim.wait(timeout=30)
+        thread.join(timeout=300)
+        assert not thread.is_alive()
+        assert "error" not in result, result
+        assert addr not in client.scheduler_info(n_workers=-1)["workers"]
+    assert result["report"]["chunks_computed"] == 8
+    # the victim's chunk was rerun elsewhere: it finished none
+    assert not any(w.endswith(f":{victim.pid}") for w in result["report"]["workers"])
+    got = rows(b)
+    assert_complete(got, spec)
+    assert_same(comparable(ref), comparable(got))
