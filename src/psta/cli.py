@@ -3,6 +3,7 @@
 ``psta list``                                   scenarios and controllers
 ``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
 ``psta demo [--out results]``                    the paper's experiments (the main job)
+``psta bench speed [--json FILE]``               speed of compiled rollouts and batches
 ``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N]``   Monte Carlo
 ``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N]``  gain tuning
 
@@ -163,6 +164,19 @@ DEMO_RUNS = {
 }
 
 
+def _bench_speed(args) -> int:
+    import json
+
+    from psta.atomic import write_json
+    from psta.sim.speed import measure_speed
+
+    result = measure_speed(smoke=args.smoke)
+    print(json.dumps(result, indent=2))
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="psta", description="Proxy-based super-twisting control")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -177,6 +191,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--render", action="store_true",
                      help="also write NAME/flight.mp4 and NAME/still.png (offscreen MuJoCo)")
     run.set_defaults(func=_run)
+    bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench",
+                                                                       required=True)
+    speed = bench.add_parser("speed", help="compile time, rollout and batch speed, memory "
+                             "(paper-circle, PSTA, 1 kHz, float64)")
+    speed.add_argument("--json", help="also write the result to this JSON file")
+    speed.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
+    speed.set_defaults(func=_bench_speed)
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")
     demo.set_defaults(func=_demo)
