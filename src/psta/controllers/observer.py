@@ -7,17 +7,22 @@ time, feeding its estimate forward into the PSTA cascade:
 .. math::
 
     \hat f_k &= K_f \Big( m v_k - m v_0 - \sum_{j<k} h\,
-        (f_{u,j} R_j e_3 - m g e_3 + \hat f_j) \Big) \quad\text{(world, N)} \\
+        (f_{u,j} \tfrac{1}{2}(R_j + R_{j+1}) e_3 - m g e_3 + \hat f_j) \Big)
+        \quad\text{(world, N)} \\
     \hat M_k &= K_M \Big( J\omega_k - J\omega_0 - \sum_{j<k} h\,
-        (M_{u,j} - \omega_j \times J\omega_j + \hat M_j) \Big) \quad\text{(body, N m)}
+        (M_{u,j} - \tfrac{1}{2}(\omega_j \times J\omega_j
+        + \omega_{j+1} \times J\omega_{j+1}) + \hat M_j) \Big) \quad\text{(body, N m)}
 
-so that ``f_hat_k = (1 - K_f h) f_hat_{k-1} + K_f h f_ext``: a first-order
-filter of the true external wrench with time constant ``1/K_f`` (and
-``1/K_M``), stable for ``K h < 2``.  The "known" wrench is the controller's
-own previous command as the nominal actuators can produce it
-(:func:`achievable`: rotor-speed limits, then the clamps), so anything the model
-does not know -- drag, a wrong mass, rotor lag, an arm's reaction -- is
-estimated with the disturbance.  The cascade cancels the estimate:
+(the held command's thrust axis and the gyroscopic term by the trapezoidal rule
+over the step: the rectangle rule with ``R_j`` alone leaves an error
+proportional to the rotation within the step, measured as a 0.7 % ripple of the
+estimate while the vehicle still turns), so that ``f_hat_k = (1 - K_f h)
+f_hat_{k-1} + K_f h f_ext``: a first-order filter of the true external wrench
+with time constant ``1/K_f`` (and ``1/K_M``), stable for ``K h < 2``. The
+"known" wrench is the controller's own previous command as the nominal actuators
+can produce it (:func:`achievable`: rotor-speed limits, then the clamps), so
+anything the model does not know -- drag, a wrong mass, rotor lag, an arm's
+reaction -- is estimated with the disturbance. The cascade cancels the estimate:
 ``a_des += -f_hat/m`` and ``M_u += -M_hat`` (:func:`cascade_step`'s
 ``wrench_ff``).
 """
@@ -62,8 +67,11 @@ def observer_update(params: ObserverParams, state: ObserverState, meas: Measurem
     c = params.cascade
     h, m, J = c.dt, c.mass, c.J
     go = state.started
-    known_f = state.prev.thrust * (state.R_prev @ E3) - m * c.g * E3
-    known_M = state.prev.moment - jnp.cross(state.w_prev, J @ state.w_prev)
+    # trapezoidal over the held step: the thrust axis turns from R_prev e3 to R e3
+    axis = 0.5 * (state.R_prev + meas.R) @ E3
+    gyro = 0.5 * (jnp.cross(state.w_prev, J @ state.w_prev) + jnp.cross(meas.w, J @ meas.w))
+    known_f = state.prev.thrust * axis - m * c.g * E3
+    known_M = state.prev.moment - gyro
     sum_f = go * (state.sum_f + h * (known_f + state.f_hat))
     sum_m = go * (state.sum_m + h * (known_M + state.M_hat))
     p_now, q_now = m * meas.v, J @ meas.w
