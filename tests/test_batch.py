@@ -205,13 +205,30 @@ def test_a_batch_of_4096_short_rollouts_runs():
     assert np.ptp(res.metrics["pos_rmse_m"]) > 0.01
 
 
-def test_measure_speed_smoke_returns_the_documented_keys():
-    from psta.sim.speed import measure_speed
+def test_bench_speed_smoke_writes_the_documented_keys(tmp_path, capsys):
+    """``psta bench speed --smoke --threads 2 --json F`` (the issue's JSON, sharded batches)."""
+    import json
 
-    out = measure_speed(smoke=True)
+    from psta.cli import main
+
+    assert main(["bench", "speed", "--smoke", "--threads", "2",
+                 "--json", str(tmp_path / "s.json")]) == 0
+    out = json.loads((tmp_path / "s.json").read_text())
+    assert out == json.loads(capsys.readouterr().out)
     assert list(out) == ["compile_s", "single_steps_per_s", "batch_vehicle_steps_per_s",
                          "peak_rss_mb"]
     assert list(out["batch_vehicle_steps_per_s"]) == ["1", "64", "1024", "4096"]
     values = [out["compile_s"], out["single_steps_per_s"], out["peak_rss_mb"],
               *out["batch_vehicle_steps_per_s"].values()]
     assert all(isinstance(v, float) and v > 0 for v in values), out
+
+
+@pytest.mark.parametrize("threads", ["0", "-1", "two"])
+def test_bench_speed_rejects_a_bad_thread_count(threads, capsys):
+    from psta.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "speed", "--threads", threads])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--threads" in err and "allowed: an integer >= 1" in err

@@ -3,7 +3,7 @@
 ``psta list``                                   scenarios and controllers
 ``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
 ``psta demo [--out results]``                    the paper's experiments (the main job)
-``psta bench speed [--json FILE]``               speed of compiled rollouts and batches
+``psta bench speed [--json FILE] [--threads N]``  speed of compiled rollouts and batches
 ``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N]``   Monte Carlo
 ``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N]``  gain tuning
 
@@ -99,25 +99,35 @@ def _demo(args) -> int:
     return 0
 
 
+def _engine_run(what: str, run, interrupted: str, kept: str = ""):
+    """``run()`` on the Dask engine; ``(report, None)``, or ``(None, exit code)`` when it
+    was interrupted (130) or failed (1), with ``interrupted`` / ``kept`` told on stderr.
+    Bad input (``ValueError``) propagates to :func:`main` (exit 2)."""
+    try:
+        return run(), None
+    except KeyboardInterrupt:
+        print(f"psta: {what} interrupted; {interrupted}", file=sys.stderr)
+        return None, 130
+    except ValueError:
+        raise
+    except Exception as exc:
+        print(f"psta: {what} failed: {exc.__class__.__name__}: {exc}{kept}", file=sys.stderr)
+        return None, 1
+
+
 def _sweep(args) -> int:
     from psta.sweep.engine import run_sweep
     from psta.sweep.spec import load_sweep_spec
 
     spec = load_sweep_spec(args.spec)
     out = Path(args.out)
-    try:
-        report = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                           resume=args.resume, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print(f"psta: sweep interrupted; finished chunks are kept in {out}, continue with "
-              "--resume", file=sys.stderr)
-        return 130
-    except ValueError:
-        raise
-    except Exception as exc:
-        print(f"psta: sweep failed: {exc.__class__.__name__}: {exc}; finished chunks are kept "
-              f"in {out}, continue with --resume", file=sys.stderr)
-        return 1
+    kept = f"finished chunks are kept in {out}, continue with --resume"
+    report, code = _engine_run(
+        "sweep", lambda: run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
+                                   resume=args.resume, progress=not args.quiet),
+        kept, f"; {kept}")
+    if code is not None:
+        return code
     if not args.quiet:
         print((out / "summary.md").read_text())
         rate = report["samples_per_s"]
@@ -134,18 +144,13 @@ def _tune(args) -> int:
 
     spec = load_tune_spec(args.spec)
     out = Path(args.out)
-    try:
-        report = run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
-                          storage=args.storage, trials=args.trials, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print("psta: tune interrupted; the study is kept, run the same command to continue",
-              file=sys.stderr)
-        return 130
-    except ValueError:
-        raise
-    except Exception as exc:
-        print(f"psta: tune failed: {exc.__class__.__name__}: {exc}", file=sys.stderr)
-        return 1
+    report, code = _engine_run(
+        "tune", lambda: run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
+                                 storage=args.storage, trials=args.trials,
+                                 progress=not args.quiet),
+        "the study is kept, run the same command to continue")
+    if code is not None:
+        return code
     if not args.quiet:
         best = report.get("best")
         print(f"study {report['study']}: {report['trials']['complete']} complete trials, "
@@ -164,13 +169,24 @@ DEMO_RUNS = {
 }
 
 
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (exit 2 with the allowed range otherwise)."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}; allowed: an integer >= 1")
+    return n
+
+
 def _bench_speed(args) -> int:
     import json
 
     from psta.atomic import write_json
     from psta.sim.speed import measure_speed
 
-    result = measure_speed(smoke=args.smoke)
+    result = measure_speed(smoke=args.smoke, threads=args.threads)
     print(json.dumps(result, indent=2))
     if args.json:
         write_json(args.json, result)
@@ -197,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "(paper-circle, PSTA, 1 kHz, float64)")
     speed.add_argument("--json", help="also write the result to this JSON file")
     speed.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
+    speed.add_argument("--threads", type=_positive_int, default=1,
+                       help="shards of each batch run in parallel threads (default 1)")
     speed.set_defaults(func=_bench_speed)
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")
