@@ -26,6 +26,7 @@ from psta.schema import SchemaError
 from psta.sweep import samples
 from psta.sweep.engine import chunk_path, dask_client, run_sweep
 from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
+from spec_errors import assert_names_field
 
 SPEC = """
 name = "test-sweep"
@@ -156,13 +157,7 @@ def test_bad_specs_name_the_field(tmp_path, capsys, extra, field):
                         "")
     path = tmp_path / "bad.toml"
     path.write_text(text + extra + "\n")
-    with pytest.raises(SchemaError) as err:
-        load_sweep_spec(path)
-    assert f"field '{field}" in str(err.value)
-    assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
-    msg = capsys.readouterr().err
-    assert msg.startswith("psta: error: sweep ") and field in msg and "Traceback" not in msg
-    assert not (tmp_path / "o").exists()
+    assert_names_field(load_sweep_spec, "sweep", path, field, tmp_path / "o", capsys)
 
 
 def test_top_level_errors_name_the_field(tmp_path):

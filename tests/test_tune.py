@@ -21,10 +21,11 @@ from dask_procs import dask_processes, jax_cache
 from psta.cli import main
 from psta.controllers.base import ControllerContext, make_controller
 from psta.scenarios.loader import load_scenario
-from psta.schema import SchemaError
+from psta.schema import SchemaError, merge
 from psta.sweep.spec import load_tune_spec, parse_tune_spec
 from psta.sweep.tune import run_tune
 from psta.sweep.worker import evaluate_trial, rollout_cost
+from spec_errors import assert_names_field
 
 TUNE = """
 name = "test-tune"
@@ -115,9 +116,11 @@ def test_tuning_on_a_real_cluster_is_interrupted_and_resumed(tmp_path, real_clus
 
 def _check_best_gains(path, params):
     text = path.read_text()
-    expected = {"scheme": "implicit",
-                "position": {"K": params["position.K"], "B": params["position.B"]},
-                "attitude": {"H": params["attitude.H"]}}
+    tuned = {"scheme": "implicit",
+             "position": {"K": params["position.K"], "B": params["position.B"]},
+             "attitude": {"H": params["attitude.H"]}}
+    # on top of the scenario file's own [controllers.psta] table
+    expected = merge(load_scenario("paper-circle").gains("psta"), tuned)
     scenario = path.parent / "with-best.toml"
     scenario.write_text('extends = "paper-circle"\n' + text)
     sc = load_scenario(str(scenario))
@@ -166,12 +169,7 @@ def test_bad_tune_specs_name_the_field(tmp_path, capsys, old, new, field):
     assert old in text
     path = tmp_path / "bad.toml"
     path.write_text(text.replace(old, new))
-    with pytest.raises(SchemaError) as err:
-        load_tune_spec(path)
-    assert f"field '{field}'" in str(err.value)
-    assert main(["tune", str(path), "--out", str(tmp_path / "o")]) == 2
-    msg = capsys.readouterr().err
-    assert msg.startswith("psta: error: tune ") and field in msg and "Traceback" not in msg
+    assert_names_field(load_tune_spec, "tune", path, field, tmp_path / "o", capsys)
 
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
