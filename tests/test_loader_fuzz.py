@@ -8,12 +8,8 @@ from hypothesis import strategies as st
 
 from psta.scenarios.loader import apply_overrides, build_scenario, load_scenario, read_source
 from psta.schema import SchemaError
+from spec_checks import values
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
-                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
-values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
-                                                   st.dictionaries(st.text(max_size=6), c,
-                                                                   max_size=4)), max_leaves=12)
 KEYS = ["name", "duration_s", "control_rate_hz", "plant_substeps", "metrics_window_s", "seed",
         "plant", "vehicle", "initial", "trajectory", "disturbance", "controllers", "manipulator",
         "metrics_periods_s", "description"]

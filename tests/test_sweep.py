@@ -26,7 +26,7 @@ from psta.schema import SchemaError
 from psta.sweep import samples
 from psta.sweep.engine import chunk_path, dask_client, run_sweep
 from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
-from spec_errors import assert_names_field
+from spec_checks import assert_names_field, scalars, values
 
 SPEC = """
 name = "test-sweep"
@@ -176,11 +176,6 @@ def test_top_level_errors_name_the_field(tmp_path):
         assert f"field '{field}'" in str(err.value), (field, str(err.value))
 
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
-                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
-values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
-                                                   st.dictionaries(st.text(max_size=6), c,
-                                                                   max_size=4)), max_leaves=12)
 KEYS = ["name", "scenario", "overrides", "controllers", "samples", "seed", "chunk_size",
         "diverged_error_m", "disturbance", "parameters", "description"]
 DIST = st.fixed_dictionaries({"dist": st.sampled_from(["uniform", "normal", "choice", "integers",

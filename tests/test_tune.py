@@ -25,7 +25,7 @@ from psta.schema import SchemaError, merge
 from psta.sweep.spec import load_tune_spec, parse_tune_spec
 from psta.sweep.tune import run_tune
 from psta.sweep.worker import evaluate_trial, rollout_cost
-from spec_errors import assert_names_field
+from spec_checks import assert_names_field, scalars, values
 
 TUNE = """
 name = "test-tune"
@@ -172,11 +172,6 @@ def test_bad_tune_specs_name_the_field(tmp_path, capsys, old, new, field):
     assert_names_field(load_tune_spec, "tune", path, field, tmp_path / "o", capsys)
 
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
-                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
-values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
-                                                   st.dictionaries(st.text(max_size=6), c,
-                                                                   max_size=4)), max_leaves=12)
 KEYS = ["name", "controller", "trials", "parallel", "samples", "seed", "sampler",
         "startup_trials", "gains", "scenarios", "parameters", "search", "objective"]
 RANGE = st.dictionaries(st.sampled_from(["low", "high", "log", "step", "int", "choices"]),
