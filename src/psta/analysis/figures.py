@@ -98,41 +98,43 @@ def fig_inputs(logs: dict[str, RunLog], path, title: str = "") -> None:
     _save(fig, path)
 
 
-def fig_position(logs: dict[str, RunLog], path, title: str = "") -> None:
-    """Fig. 9: x, y, z tracking."""
+def _three_axes(logs: dict[str, RunLog], series, refs, ylabels, lw: float, title: str,
+                path) -> None:
+    """Three stacked time plots: ``series(log)`` (n, 3) per controller, ``refs[k]`` (n,) of
+    the first log dashed on axis k (``None``: no reference there)."""
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    ref = next(iter(logs.values()))
+    t_ref = next(iter(logs.values())).t
     for i, (name, log) in enumerate(logs.items()):
+        y = series(log)
         for k in range(3):
-            ax[k].plot(log.t, log.p[:, k], color=_color(name, i), lw=1.2,
+            ax[k].plot(log.t, y[:, k], color=_color(name, i), lw=lw,
                        label=name if k == 0 else None)
-    for k, lab in enumerate("xyz"):
-        ax[k].plot(ref.t, ref.ref_p[:, k], "k--", lw=1.0, label="reference" if k == 0 else None)
-        ax[k].set_ylabel(f"{lab} [m]")
+    first = True
+    for k, (ref, lab) in enumerate(zip(refs, ylabels, strict=True)):
+        if ref is not None:
+            ax[k].plot(t_ref, ref, "k--", lw=1.0, label="reference" if first else None)
+            first = False
+        ax[k].set_ylabel(lab)
         ax[k].grid(alpha=0.3)
     ax[0].legend(fontsize=8)
     ax[-1].set_xlabel("t [s]")
-    fig.suptitle(title or "Position tracking")
+    fig.suptitle(title)
     _save(fig, path)
+
+
+def fig_position(logs: dict[str, RunLog], path, title: str = "") -> None:
+    """Fig. 9: x, y, z tracking."""
+    ref = next(iter(logs.values())).ref_p
+    _three_axes(logs, lambda log: log.p, [ref[:, k] for k in range(3)],
+                [f"{a} [m]" for a in "xyz"], 1.2, title or "Position tracking", path)
 
 
 def fig_attitude(logs: dict[str, RunLog], path, title: str = "") -> None:
     """Fig. 10: roll, pitch, yaw (the reference yaw dashed)."""
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    ref = next(iter(logs.values()))
-    for i, (name, log) in enumerate(logs.items()):
-        rpy = np.asarray(so3.to_euler_zyx(log.R))
-        for k in range(3):
-            ax[k].plot(log.t, rpy[:, k], color=_color(name, i), lw=1.0,
-                       label=name if k == 0 else None)
-    ax[2].plot(ref.t, ref.ref_yaw, "k--", lw=1.0, label="reference")
-    for k, lab in enumerate(["roll", "pitch", "yaw"]):
-        ax[k].set_ylabel(f"{lab} [rad]")
-        ax[k].grid(alpha=0.3)
-    ax[0].legend(fontsize=8)
-    ax[-1].set_xlabel("t [s]")
-    fig.suptitle(title or "Attitude tracking")
-    _save(fig, path)
+    ref_yaw = next(iter(logs.values())).ref_yaw
+    _three_axes(logs, lambda log: np.asarray(so3.to_euler_zyx(log.R)), [None, None, ref_yaw],
+                [f"{a} [rad]" for a in ("roll", "pitch", "yaw")], 1.0,
+                title or "Attitude tracking", path)
 
 
 def fig_error(logs: dict[str, RunLog], path, title: str = "", marks=()) -> None:
