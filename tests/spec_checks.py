@@ -1,5 +1,8 @@
-"""Shared by the loader, sweep and tune tests: fuzz strategies for TOML-like values, and the
-check that a bad spec names its field."""
+"""Shared by the loader, sweep and tune tests: fuzz strategies for TOML-like values, the
+fuzz check (accepted or a SchemaError, never another exception), and the check that a bad
+spec names its field."""
+
+import contextlib
 
 import pytest
 from hypothesis import strategies as st
@@ -15,6 +18,12 @@ scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20),
 values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
                                                    st.dictionaries(st.text(max_size=6), c,
                                                                    max_size=4)), max_leaves=12)
+
+
+def accepted_or_schema_error(fn) -> None:
+    """Call ``fn``: it may return or raise :class:`SchemaError`; anything else propagates."""
+    with contextlib.suppress(SchemaError):
+        fn()
 
 
 def assert_names_field(load, command: str, path, field: str, out_dir, capsys) -> None:

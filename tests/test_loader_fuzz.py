@@ -1,31 +1,24 @@
 """Fuzzing the scenario loader: any file content gives a scenario or a SchemaError."""
 
-import contextlib
 import tomllib
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from psta.scenarios.loader import apply_overrides, build_scenario, load_scenario, read_source
-from psta.schema import SchemaError
-from spec_checks import values
+from spec_checks import accepted_or_schema_error, values
 
 KEYS = ["name", "duration_s", "control_rate_hz", "plant_substeps", "metrics_window_s", "seed",
         "plant", "vehicle", "initial", "trajectory", "disturbance", "controllers", "manipulator",
         "metrics_periods_s", "description"]
 
 
-def _loads_or_schema_error(fn):
-    with contextlib.suppress(SchemaError):
-        fn()
-
-
 @settings(max_examples=150)
 @given(data=st.dictionaries(st.sampled_from(KEYS), values, max_size=8))
 def test_any_structure_is_a_scenario_or_a_schema_error(data):
     base, _ = read_source("paper-circle")
-    _loads_or_schema_error(lambda: build_scenario({**base, **data}))
-    _loads_or_schema_error(lambda: build_scenario(data))
+    accepted_or_schema_error(lambda: build_scenario({**base, **data}))
+    accepted_or_schema_error(lambda: build_scenario(data))
 
 
 @settings(max_examples=150)
@@ -33,7 +26,7 @@ def test_any_structure_is_a_scenario_or_a_schema_error(data):
 def test_any_file_text_is_a_scenario_or_a_schema_error(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("fuzz") / "s.toml"
     path.write_text(text)
-    _loads_or_schema_error(lambda: load_scenario(str(path)))
+    accepted_or_schema_error(lambda: load_scenario(str(path)))
 
 
 @settings(max_examples=100)
@@ -41,13 +34,13 @@ def test_any_file_text_is_a_scenario_or_a_schema_error(tmp_path_factory, text):
 def test_binary_files_are_refused_cleanly(tmp_path_factory, raw):
     path = tmp_path_factory.mktemp("fuzz") / "b.toml"
     path.write_bytes(raw)
-    _loads_or_schema_error(lambda: load_scenario(str(path)))
+    accepted_or_schema_error(lambda: load_scenario(str(path)))
 
 
 @settings(max_examples=150)
 @given(key=st.text(max_size=20), value=st.text(max_size=20))
 def test_any_set_override_is_accepted_or_named(key, value):
-    _loads_or_schema_error(lambda: load_scenario("paper-circle", [f"{key}={value}"]))
+    accepted_or_schema_error(lambda: load_scenario("paper-circle", [f"{key}={value}"]))
 
 
 @given(toml=st.sampled_from([
@@ -62,10 +55,10 @@ def test_any_set_override_is_accepted_or_named(key, value):
 def test_tricky_files(tmp_path_factory, toml):
     path = tmp_path_factory.mktemp("fuzz") / "t.toml"
     path.write_text(toml)
-    _loads_or_schema_error(lambda: load_scenario(str(path)))
+    accepted_or_schema_error(lambda: load_scenario(str(path)))
 
 
 def test_overrides_never_crash_on_nested_paths():
     base = tomllib.loads("a = 1\n[b]\nc = [1, 2]")
     for item in ("a.x=1", "b.c.5=1", "b.c.x=1", "=1", "b..c=1"):
-        _loads_or_schema_error(lambda item=item: apply_overrides(base, [item]))
+        accepted_or_schema_error(lambda item=item: apply_overrides(base, [item]))

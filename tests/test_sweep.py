@@ -7,7 +7,6 @@ metrics of an undisturbed run; a resumed sweep recomputes no finished chunk
 (same files, same inodes and mtimes; the computed-chunk counter).
 """
 
-import contextlib
 import math
 import os
 import signal
@@ -26,7 +25,7 @@ from psta.schema import SchemaError
 from psta.sweep import samples
 from psta.sweep.engine import chunk_path, dask_client, run_sweep
 from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
-from spec_checks import assert_names_field, scalars, values
+from spec_checks import accepted_or_schema_error, assert_names_field, scalars, values
 
 SPEC = """
 name = "test-sweep"
@@ -192,17 +191,12 @@ PATHS = st.sampled_from(["vehicle.mass_scale", "vehicle.inertia_scale",
                          "controllers.smc.x", "bogus"])
 
 
-def _spec_or_schema_error(fn):
-    with contextlib.suppress(SchemaError):
-        fn()
-
-
 @settings(max_examples=120)
 @given(data=st.dictionaries(st.sampled_from(KEYS), values, max_size=8))
 def test_fuzz_any_structure_is_a_spec_or_a_schema_error(data):
     good = {"name": "f", "scenario": "paper-circle", "controllers": ["psta"], "samples": 2}
-    _spec_or_schema_error(lambda: parse_sweep_spec({**good, **data}))
-    _spec_or_schema_error(lambda: parse_sweep_spec(data))
+    accepted_or_schema_error(lambda: parse_sweep_spec({**good, **data}))
+    accepted_or_schema_error(lambda: parse_sweep_spec(data))
 
 
 @settings(max_examples=120)
@@ -210,7 +204,7 @@ def test_fuzz_any_structure_is_a_spec_or_a_schema_error(data):
 def test_fuzz_any_parameters_are_a_spec_or_a_schema_error(params):
     good = {"name": "f", "scenario": "paper-circle", "controllers": ["psta", "smc"],
             "samples": 3, "overrides": ["duration_s=1"]}
-    _spec_or_schema_error(lambda: parse_sweep_spec({**good, "parameters": params}))
+    accepted_or_schema_error(lambda: parse_sweep_spec({**good, "parameters": params}))
 
 
 @settings(max_examples=100)
@@ -218,7 +212,7 @@ def test_fuzz_any_parameters_are_a_spec_or_a_schema_error(params):
 def test_fuzz_any_file_text_is_a_spec_or_a_schema_error(tmp_path_factory, text):
     path = tmp_path_factory.mktemp("fuzz") / "s.toml"
     path.write_text(text)
-    _spec_or_schema_error(lambda: load_sweep_spec(path))
+    accepted_or_schema_error(lambda: load_sweep_spec(path))
 
 
 def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():

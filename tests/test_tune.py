@@ -7,7 +7,6 @@ and evaluated; failed or diverged rollouts cost exactly the penalty; the
 exported best gains load as a scenario fragment and as ``--set`` options.
 """
 
-import contextlib
 import os
 import re
 
@@ -21,11 +20,11 @@ from dask_procs import dask_processes, jax_cache
 from psta.cli import main
 from psta.controllers.base import ControllerContext, make_controller
 from psta.scenarios.loader import load_scenario
-from psta.schema import SchemaError, merge
+from psta.schema import merge
 from psta.sweep.spec import load_tune_spec, parse_tune_spec
 from psta.sweep.tune import run_tune
 from psta.sweep.worker import evaluate_trial, rollout_cost
-from spec_checks import assert_names_field, scalars, values
+from spec_checks import accepted_or_schema_error, assert_names_field, scalars, values
 
 TUNE = """
 name = "test-tune"
@@ -186,8 +185,7 @@ def test_fuzz_any_tune_spec_is_a_spec_or_a_schema_error(data, search):
     good = {"name": "f", "controller": "psta", "scenarios": [{"source": "paper-circle"}],
             "search": search}
     for d in ({**good, **data}, data, good):
-        with contextlib.suppress(SchemaError):
-            parse_tune_spec(d)
+        accepted_or_schema_error(lambda d=d: parse_tune_spec(d))
 
 
 def test_trials_left_running_by_a_dead_driver_are_queued_again(tmp_path):
