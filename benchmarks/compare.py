@@ -24,10 +24,9 @@ Gain sets (column "gain set"):
     diverge or exceed 3x the default's moment total variation on the other
     vehicle variant at 100 Hz or 1 kHz).  The 1 kHz rows use the same gains.
 ``L=...``
-    PSTA with the integral gain ``position.L = 0.1 K B`` (a tenth of the
-    Hurwitz limit ``L < K B`` of the linearised position loop
-    ``s^3 + B s^2 + K s + L``): 25 on the paper's vehicle, 68.6 on the
-    hummingbird (beyond the paper, which has ``L = 0``).
+    PSTA with the design rule's integral gain ``position.L = K omega_p / 4``
+    (``psta.controllers.cascade._psta_defaults``) on the paper scenarios, whose
+    files set the paper's ``L = 0``.
 
 Columns: "status" is ``diverged`` when ``|p - p_d|`` exceeds 5 m in the
 window or is not finite (:func:`psta.analysis.tables.diverged`), else ``ok``;
@@ -77,8 +76,9 @@ from psta._jax import jax, jnp
 from psta.analysis.tables import COLUMNS, RATES, comparison_table, diverged, gain_overrides
 from psta.atomic import write_text
 from psta.controllers.base import ControllerContext, controller_names, make_controller
-from psta.controllers.cascade import HUMMINGBIRD_GAINS, PSTA_POS
+from psta.controllers.cascade import _psta_defaults
 from psta.controllers.mpc import solve_stats
+from psta.sim.assembly import controller_context
 from psta.sim.plants import make_plant
 from psta.sim.runner import loop_step
 from psta.vehicles.types import Measurement, Reference
@@ -90,7 +90,6 @@ TUNED_BASELINES = ("smc", "geometric", "pid", "mpc")
 ORDER = ("psta", "psta-obs", "psmc", "smc", "geometric", "pid", "mpc")  #: row order
 TIMED_STEPS = 5000  #: jittable controllers: steps timed from Python
 SCAN_REPEATS = 3
-L_FRACTION = 0.1  #: PSTA's L row: L = L_FRACTION K B
 
 SMOKE = {
     "scenarios": ("paper-circle", "manipulator-ellipse"),
@@ -112,9 +111,10 @@ def load_tuned(path: Path = TUNED) -> dict:
 
 
 def psta_L(scenario: str) -> float:
-    """``L = 0.1 K B`` from PSTA's default position gains on the scenario's vehicle."""
-    g = HUMMINGBIRD_GAINS["position"] if scenario == "manipulator-ellipse" else PSTA_POS
-    return L_FRACTION * g["K"] * g["B"]
+    """The design rule's position ``L`` on the scenario (its file may set the paper's 0)."""
+    from psta.scenarios.loader import load_scenario
+
+    return float(_psta_defaults(controller_context(load_scenario(scenario)))["position"]["L"])
 
 
 def make_gain_sets(tuned: dict, smoke: bool = False):
@@ -138,8 +138,7 @@ def make_gain_sets(tuned: dict, smoke: bool = False):
 # --- compute time -------------------------------------------------------------------------
 
 def _context(sc, plant) -> ControllerContext:
-    model = plant.params if sc.config["plant"] == "manipulator" else sc.model
-    return ControllerContext(model=model, dt=sc.dt, vehicle=sc.vehicle_name)
+    return controller_context(sc, plant)
 
 
 def _inputs(sc, log, n: int, on_device: bool):

@@ -19,8 +19,9 @@ import time
 
 import numpy as np
 
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
+from psta.sim.assembly import controller_context
 from psta.sim.batch import batch_rollout, vehicle_variants
 
 
@@ -34,7 +35,7 @@ def soak(seconds: float, batch: int) -> dict:
     sc = load_scenario("hummingbird-circle", ["control_rate_hz=1000", "plant_substeps=1",
                                               f"duration_s={seconds:g}",
                                               f"metrics_window_s=[5, {seconds:g}]"])
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     ctrl = make_controller("psta", ctx)
     scale = np.linspace(0.9, 1.1, batch)
     vehicles = vehicle_variants(sc.vehicle, mass_scale=scale, inertia_scale=scale[::-1])

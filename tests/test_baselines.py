@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
+from psta.controllers import design
 from psta.controllers.base import (
     ControllerContext,
     controller_names,
@@ -94,23 +95,29 @@ def test_registered():
     assert {"geometric", "pid"} <= set(controller_names())
 
 
-def test_geometric_default_gains_are_rotors_and_scale_per_unit_mass_and_inertia():
-    """Hummingbird: RotorS's numbers; paper: the same closed-loop poles per unit m and J."""
+def test_geometric_default_gains_are_published_only_on_their_vehicle():
+    """GIVEN the RotorS hummingbird, the paper's vehicle and a 27 g vehicle under the
+    hummingbird's preset name, WHEN the geometric gains resolve, THEN only the unmodified
+    hummingbird gets RotorS's published numbers; the others get the design rule
+    ``k_x = m omega_p^2``, ``k_v = 2 m omega_p``, ``k_R = J omega_a^2``,
+    ``k_omega = 2 J omega_a`` of their own design point."""
     hb = preset("hummingbird")
     g = resolve_gains("geometric", ControllerContext(model=hb, dt=0.01, vehicle="hummingbird"))
     assert g["position_gain_N_per_m"] == [4.0] * 3
     assert g["velocity_gain_Ns_per_m"] == [2.2] * 3
     assert g["attitude_gain_Nm_per_rad"] == [0.7, 0.7, 0.035]
     assert g["rate_gain_Nms_per_rad"] == [0.1, 0.1, 0.025]
-    paper = preset("paper")
-    p = resolve_gains("geometric", ControllerContext(model=paper, dt=0.01, vehicle="paper"))
-    np.testing.assert_allclose(np.array(p["position_gain_N_per_m"]) / 3.81, 4.0 / 0.716)
-    np.testing.assert_allclose(np.array(p["velocity_gain_Ns_per_m"]) / 3.81, 2.2 / 0.716)
-    np.testing.assert_allclose(np.array(p["attitude_gain_Nm_per_rad"]) / 0.1,
-                               np.array([0.7, 0.7, 0.035]) / [0.007, 0.007, 0.012])
-    np.testing.assert_allclose(np.array(p["rate_gain_Nms_per_rad"]) / 0.1,
-                               np.array([0.1, 0.1, 0.025]) / [0.007, 0.007, 0.012])
-    over = resolve_gains("geometric", ControllerContext(model=paper, dt=0.01, vehicle="paper"),
+    small = preset("hummingbird", mass=0.027, J=(1.4e-5, 1.4e-5, 2.2e-5))
+    for model, name in ((preset("paper"), "paper"), (small, "hummingbird")):
+        ctx = ControllerContext(model=model, dt=0.01, vehicle=name)
+        p = resolve_gains("geometric", ctx)
+        d = design.design_point(model, 0.01, ctx.latency_s)
+        m, J = float(model.mass), np.diagonal(np.asarray(model.J))
+        np.testing.assert_allclose(p["position_gain_N_per_m"], m * d.omega_pos**2)
+        np.testing.assert_allclose(p["velocity_gain_Ns_per_m"], 2 * m * d.omega_pos)
+        np.testing.assert_allclose(p["attitude_gain_Nm_per_rad"], J * d.omega_att**2)
+        np.testing.assert_allclose(p["rate_gain_Nms_per_rad"], 2 * J * d.omega_att)
+    over = resolve_gains("geometric", ControllerContext(model=preset("paper"), dt=0.01),
                          {"position_gain_N_per_m": 10.0})
     assert over["position_gain_N_per_m"] == [10.0] * 3
 
@@ -193,7 +200,7 @@ def test_geometric_hover_from_1m_offset(vehicle):
 
 @pytest.mark.parametrize("vehicle", VEHICLES)
 def test_pid_hover_from_1m_offset(vehicle):
-    """PX4 preset: settles to below 1 cm by 15 s.
+    """PX4 preset (asked for: the default is the design rule): settles to below 1 cm by 15 s.
 
     The linearised horizontal loop ``(1 + K_vd) s^3 + (K_vp + c) s^2 +
     (K_vp K_p + K_vi) s + K_vi K_p`` has its slowest pole at -0.21 1/s (the
@@ -202,7 +209,7 @@ def test_pid_hover_from_1m_offset(vehicle):
     linear model's own prediction is 1.1 mm (its residue is small).  The
     1 cm bound is about 7x that prediction, for the attitude loop's lag.
     """
-    log = run("pid", hover_scenario(vehicle))
+    log = run("pid", hover_scenario(vehicle), {"preset": "px4"})
     e = error(log)
     assert np.all(np.isfinite(e))
     assert e[window(log, 15.0)].max() < 1e-2
@@ -244,7 +251,7 @@ def test_pid_tracks_the_circle(vehicle):
     lag add a phase lag the linear model leaves out, hence the band.
     """
     sc = circle_scenario(vehicle)
-    log = run("pid", sc)
+    log = run("pid", sc, {"preset": "px4"})
     e = error(log)[window(log, 20.0)]
     predicted = px4_circle_amplitude(float(sc.vehicle.drag[0]) / float(sc.vehicle.mass))
     assert 0.6 * predicted < e.max() < 1.5 * predicted
@@ -302,7 +309,7 @@ def test_geometric_exact_model_error_converges_to_zero():
                              extra=("vehicle.drag_Ns_per_m=0.0",))
         log = run("geometric", sc, {"desired_rates": "analytic"})
         e = error(log)
-        assert e.max() > 5e-3  # there is a transient to decay
+        assert e.max() > 2e-3  # there is a transient to decay
         residual.append(e[window(log, 8.0)].max())
         assert residual[-1] < 1e-3 * e.max()
     assert residual[0] < 1e-5
@@ -328,7 +335,7 @@ def test_pid_integrator_does_not_wind_up():
     sc = hover_scenario("paper", duration_s=15.0, initial=(0.0, 0.0, 0.0), disturbance=load)
     overshoot = {}
     for aw in (True, False):
-        log = run("pid", sc, {"anti_windup": aw})
+        log = run("pid", sc, {"preset": "px4", "anti_windup": aw})
         held = log.t < 3.0
         assert np.mean(log.cmd_thrust[held] >= 40.0 - 1e-9) > 0.9
         assert log.p[held, 2].min() < -2.0

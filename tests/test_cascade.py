@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
+from psta.sim.assembly import controller_context
 from psta.sim.runner import rollout
 
 ON_CIRCLE = ["initial.position_m=[1, 0, 0]", "initial.velocity_m_s=[0, 0.6283185307179586, 0]"]
@@ -13,7 +14,7 @@ ON_CIRCLE = ["initial.position_m=[1, 0, 0]", "initial.velocity_m_s=[0, 0.6283185
 
 def run(name, overrides, controller="psta", gains=None):
     sc = load_scenario(name, overrides)
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     log = rollout(sc, make_controller(controller, ctx, gains))
     return sc, log, tracking_metrics(log, sc.vehicle, sc.window_s)
 
@@ -78,7 +79,7 @@ def test_psmc_cascade_shares_the_cascade():
     from psta.controllers import cascade
 
     sc = load_scenario("paper-circle")
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     for name in ("psta", "psmc"):
         ctrl = make_controller(name, ctx)
         assert ctrl.step.func is cascade.cascade_step

@@ -5,8 +5,9 @@ import pytest
 
 from psta._jax import jax
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
+from psta.sim.assembly import controller_context
 from psta.sim.plants import make_plant
 from psta.sim.runner import rollout
 
@@ -24,7 +25,7 @@ def test_estimate_converges_to_a_constant_wrench(gain):
     settling time to 2 % is 4/K = 0.2 s for K = 20, 0.4 s for K = 10 (at 100 Hz)."""
     sc = load_scenario("paper-circle", HOVER)
     plant, x = make_plant(sc)
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     ctrl = make_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": gain,
                                                           "moment_gain_per_s": gain}})
     step, pstep = jax.jit(ctrl.step), jax.jit(plant.step)
@@ -44,21 +45,23 @@ def test_estimate_converges_to_a_constant_wrench(gain):
 
 
 def test_observer_removes_the_constant_disturbance_error():
-    """With L = 0 the PSTA leaves d/(m K); the observer's feed-forward removes it."""
+    """With the paper's L = 0 the PSTA leaves d/(m K); the observer's feed-forward removes it."""
     sc = load_scenario("paper-circle", [*HOVER[:-3], "duration_s=6", "metrics_window_s=[4, 6]",
                                         HOVER[-1]])
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
-    err = {}
+    ctx = controller_context(sc)
+    err, K = {}, None
     for name in ("psta", "psta-obs"):
-        m = tracking_metrics(rollout(sc, make_controller(name, ctx)), sc.vehicle, sc.window_s)
+        ctrl = make_controller(name, ctx, {"position": {"L": 0.0}})
+        K = ctrl.gains["position"]["K"][0] if name == "psta" else K
+        m = tracking_metrics(rollout(sc, ctrl), sc.vehicle, sc.window_s)
         err[name] = m["pos_max_m"]
-    predicted = np.linalg.norm(F_EXT) / 3.81 / 25.0  # |f| / (m K)
+    predicted = np.linalg.norm(F_EXT) / 3.81 / K  # |f| / (m K)
     assert err["psta"] == pytest.approx(predicted, rel=0.05)
     assert err["psta-obs"] < 0.02 * predicted
 
 
 def test_unstable_observer_gain_is_rejected():
     sc = load_scenario("paper-circle")
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     with pytest.raises(ValueError, match=r"observer\.force_gain_per_s"):
         make_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": 500.0}})

@@ -11,9 +11,10 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.analysis.report import run_controllers
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import make_controller
 from psta.controllers.safety import guarded
 from psta.scenarios.loader import load_scenario
+from psta.sim.assembly import controller_context
 from psta.sim.plants import make_plant
 from psta.sim.runner import FLAG_ERROR, FLAG_HELD, FLAG_NONFINITE, rollout, run_status
 
@@ -47,7 +48,7 @@ def test_a_nan_measurement_holds_the_last_command_and_is_flagged():
         sc = load_scenario("hummingbird-circle", ["duration_s=2", "metrics_window_s=[0, 2]"])
         inner, x0 = make_plant(sc)
         plant = GlitchyPlant(inner)
-        ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+        ctx = controller_context(sc)
         log = rollout(sc, guarded(make_controller(name, ctx), ctx), plant=plant,
                       initial=(x0, jnp.asarray(0)))
         assert np.all(np.isfinite(log.cmd_thrust)) and np.all(np.isfinite(log.cmd_moment)), name
@@ -61,7 +62,7 @@ def test_a_nan_measurement_holds_the_last_command_and_is_flagged():
 
 def test_first_step_without_a_finite_measurement_sends_hover():
     sc = load_scenario("hummingbird-circle")
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     ctrl = guarded(make_controller("psta", ctx), ctx)
     plant, x = make_plant(sc)
     meas = plant.measure(x)._replace(v=jnp.full(3, jnp.inf))
@@ -75,7 +76,7 @@ def test_divergence_stops_with_a_reason_and_keeps_the_data():
     over = ["faults.payload.time_s=12", "abort_position_error_m=2", "duration_s=20",
             "initial.position_m=[1, 0, 0]"]
     sc = load_scenario("paper-circle", over)
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     log = rollout(sc, make_controller("psta", ctx))
     st = run_status(log)
     assert st["status"] == "diverged" and "abort bound" in st["reason"]
@@ -88,7 +89,7 @@ def test_divergence_stops_with_a_reason_and_keeps_the_data():
 
 def test_non_finite_state_is_a_stop_reason():
     sc = load_scenario("paper-circle", ["duration_s=1", "metrics_window_s=[0, 1]"])
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
+    ctx = controller_context(sc)
     bad = sc.initial._replace(w=jnp.array([jnp.nan, 0.0, 0.0]))
     log = rollout(sc, make_controller("psta", ctx), initial=bad)
     assert len(log.t) == 1 and log.flags[0] == FLAG_NONFINITE

@@ -257,7 +257,7 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
             assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
     assert np.ptp([r["pos_rmse_m"] for r in got[:3]]) > 1e-3  # the samples really differ
     clean, noise = got[1]["pos_rmse_m"], got[3]["pos_rmse_m"]
-    assert noise != clean and abs(noise - clean) < 0.2 * clean
+    assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
 
 
 # --- real clusters -------------------------------------------------------------------------

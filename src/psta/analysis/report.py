@@ -29,10 +29,8 @@ from psta.analysis import export, figures
 from psta.analysis.metrics import tracking_metrics
 from psta.analysis.rpe import translation_rpe
 from psta.atomic import write_json
-from psta.controllers.base import ControllerContext, make_controller
-from psta.controllers.safety import guarded
 from psta.scenarios.loader import Scenario
-from psta.sim.plants import make_plant
+from psta.sim.assembly import build_run
 from psta.sim.runner import RunLog, rollout, run_status
 
 
@@ -52,13 +50,10 @@ def _run_controllers(scenario, names, show_progress, out: Path):
     bar = tqdm(total=scenario.n_steps * len(names), unit="step", disable=not show_progress,
                desc=scenario.name, leave=False)
     for name in names:
-        plant, x0 = make_plant(scenario)
-        model = plant.params if scenario.config["plant"] == "manipulator" else scenario.model
-        ctx = ControllerContext(model=model, dt=scenario.dt, vehicle=scenario.vehicle_name)
-        ctrl = make_controller(name, ctx, scenario.gains(name))
-        gains = ctrl.gains
+        run = build_run(scenario, name)
+        gains = run.controller.gains
         t0 = time.perf_counter()
-        log = rollout(scenario, guarded(ctrl, ctx), plant=plant, initial=x0,
+        log = rollout(scenario, run.guarded, plant=run.plant, initial=run.initial,
                       progress=bar.update)
         wall = time.perf_counter() - t0
         status = run_status(log)

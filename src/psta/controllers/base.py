@@ -19,16 +19,24 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from psta.controllers.design import LATENCY_BUDGET_S
 from psta.schema import merge, validate
 from psta.vehicles.quadrotor import QuadParams
 
 
 class ControllerContext(NamedTuple):
-    """What a controller may know: the nominal model and the control period."""
+    """What a controller may know: the nominal model, the control period, the latency budget.
+
+    Default gains follow from these by the rules of :mod:`psta.controllers.design`;
+    ``vehicle`` only names the preset the model was built from, and a published
+    gain set for that preset applies only while the model still has that
+    preset's physical parameters (:func:`psta.controllers.design.is_vehicle`).
+    """
 
     model: QuadParams  #: nominal vehicle: total mass, nominal inertia, actuator limits
     dt: float  #: control period, s
-    vehicle: str  #: preset name, for vehicle-specific default gains
+    vehicle: str | None = None  #: preset name the model was built from (None: a user's vehicle)
+    latency_s: float = LATENCY_BUDGET_S  #: latency the default gains must tolerate, s
 
 
 class Controller(NamedTuple):

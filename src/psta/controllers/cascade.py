@@ -48,6 +48,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jax, jnp
+from psta.controllers import control_math as cm
+from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
@@ -82,6 +84,8 @@ class CascadeParams(NamedTuple):
     omega_d_source: jnp.ndarray  #: (2,) [from a feed-forward attitude, include the estimate]
     braking: jnp.ndarray  #: (4,) braking share of the range for x, y, z, attitude
     horizontal_reserve: jnp.ndarray  #: share of the hover tilt budget z may not take from xy
+    approach_ratio: jnp.ndarray  #: descent speed-up at most this times the braking capability
+    angular_ff: jnp.ndarray  #: 1.0: feed the desired angular acceleration forward (Lee 2010)
     dt: jnp.ndarray  #: control period, s
 
 
@@ -101,71 +105,52 @@ def _join(xy, z):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), xy, z)
 
 
-def braking_shape(e, e0):
-    r"""Square-root shaping of a tracking error, linear for ``|e| <= e0``.
-
-    .. math::
-
-        \phi(e) = \begin{cases} e & |e| \le e_0 \\
-            \mathrm{sgn}(e) \sqrt{2 e_0 |e| - e_0^2} & |e| > e_0 \end{cases},
-        \qquad e_0 = a_{brake} H^2
-
-    On the surface ``phi(e) + H e' = 0`` the deceleration ``phi phi' / H^2``
-    never exceeds ``a_brake``, so a large error is closed at the speed the
-    actuator can still brake from (the "square-root controller" of
-    ArduPilot's position loop).  ``phi`` is C^1 and equals ``e`` near the
-    reference, where the paper's linear surface is kept unchanged.
-    """
-    big = jnp.abs(e) > e0
-    root = jnp.sqrt(jnp.maximum(2.0 * e0 * jnp.abs(e) - e0 * e0, 0.0))
-    return jnp.where(big, jnp.sign(e) * root, e)
-
-
 def position_loop(law: Law1D, params: CascadeParams, state, meas: Measurement, ref: Reference,
                   accel_ff=0.0):
     """Outer loop: law states and the total desired acceleration ``a_des`` (world, m/s^2).
+
+    The limits come from :mod:`psta.controllers.control_math`, in this order:
+
+    1. the error is shaped for braking
+       (:func:`~psta.controllers.control_math.shaped_error`);
+    2. a dry run of the horizontal law gives its unlimited demand ``d_xy``;
+    3. the vertical law runs inside
+       :func:`~psta.controllers.control_math.vertical_bounds` of that demand
+       (vertical priority with a horizontal reserve; no descent that would
+       starve the horizontal demand of thrust);
+       raised in a descent by :func:`~psta.controllers.control_math.descent_floor`;
+    4. the horizontal law runs again with its output projected onto
+       :func:`~psta.controllers.control_math.lateral_ceiling` of the vertical
+       command, the projection fed back as the law's run-time bound.
 
     ``accel_ff`` (world, m/s^2) is added to the feed-forward, e.g. ``-f_ext_hat / m``
     from a disturbance observer.
     """
     p = params
     H = jnp.broadcast_to(p.pos.H, (3,))
-    a_top = p.thrust_max / p.mass
+    a_top, a_floor = p.thrust_max / p.mass, p.thrust_min / p.mass
     e = ref.p - meas.p
-    # braking capability per axis: up/down from the thrust range, sideways from the tilt budget
-    a_side = jnp.minimum(jnp.sqrt(jnp.maximum(a_top**2 - p.g**2, 0.0)), p.g * p.tan_tilt_max)
-    a_up = jnp.sqrt(jnp.maximum(a_top**2 - (p.horizontal_reserve * a_side) ** 2, 0.0)) - p.g
-    a_brake_z = jnp.where(e[2] < 0.0, jnp.maximum(a_up, 0.0), p.g - p.thrust_min / p.mass)
-    a_brake = p.braking[:3] * jnp.stack([a_side, a_side, a_brake_z])
-    sigma = braking_shape(e, a_brake * H * H) + H * (ref.v - meas.v)
+    env = (a_top, a_floor, p.g, p.tan_tilt_max,
+           p.horizontal_reserve * cm.lateral_budget(a_top, p.g, p.tan_tilt_max))
+    phi, a_brake = cm.shaped_error(e, H, *env, p.braking[:3])
+    sigma = phi + H * (ref.v - meas.v)
     ff = ref.a + p.g * E3 + accel_ff
     xy, z = slice(0, 2), slice(2, 3)
     pxy, sxy = _take(p.pos, xy), _take(state, xy)
-    # dry run of the horizontal law: its demand decides how much thrust z may take
     _, u_free = law.step(pxy, sxy, sigma[xy], None, None)
     a_xy = ff[xy] + u_free
-    demand = jnp.linalg.norm(a_xy)
-    reserve = jnp.minimum(demand, p.horizontal_reserve * a_side)
-    a_z_top = jnp.sqrt(jnp.maximum(a_top**2 - reserve**2, 0.0))
-    st_z, u_z = law.step(_take(p.pos, z), _take(state, z), sigma[z],
-                         p.thrust_min / p.mass - ff[z], a_z_top - ff[z])
+    lo, hi = cm.vertical_bounds(jnp.linalg.norm(a_xy), *env)
+    # descending toward the target: no faster speed-up than the vehicle can brake
+    lo = cm.descent_floor(lo, e[2], meas.v[2] - ref.v[2], ff[2], H[2], a_brake[2], *env,
+                          p.approach_ratio)
+    st_z, u_z = law.step(_take(p.pos, z), _take(state, z), sigma[z], lo - ff[z], hi - ff[z])
     a_z = ff[2] + u_z[0]
-    a_h_max = jnp.minimum(jnp.sqrt(jnp.maximum(a_top**2 - a_z**2, 0.0)), a_z * p.tan_tilt_max)
-    limited = demand > a_h_max
-    target = a_xy * jnp.where(limited, a_h_max / jnp.where(limited, demand, 1.0), 1.0) - ff[xy]
+    a_lim, limited = cm.limit_norm(a_xy, cm.lateral_ceiling(a_z, a_top, p.tan_tilt_max))
+    target = a_lim - ff[xy]
     st_xy, u_xy = law.step(pxy, sxy, sigma[xy], jnp.where(limited, target, -jnp.inf),
                            jnp.where(limited, target, jnp.inf))
     a_des = jnp.concatenate([ff[xy] + u_xy, jnp.atleast_1d(a_z)])
     return _join(st_xy, st_z), a_des
-
-
-def desired_attitude(a_des, yaw):
-    """Lee et al. 2010: ``R_d = [b_2d x b_3d, b_2d, b_3d]`` from ``a_des`` and ``psi_d``."""
-    b3 = a_des / jnp.linalg.norm(a_des)
-    b1 = jnp.stack([jnp.cos(yaw), jnp.sin(yaw), 0.0 * yaw])
-    b2 = jnp.cross(b3, b1)
-    b2 = b2 / jnp.linalg.norm(b2)
-    return jnp.stack([jnp.cross(b2, b3), b2, b3], axis=-1)
 
 
 def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: Measurement,
@@ -180,12 +165,12 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     f_ff, m_ff = (jnp.zeros(3), jnp.zeros(3)) if wrench_ff is None else wrench_ff
     pos, a_des = position_loop(law, p, state.pos, meas, ref, -f_ff / p.mass)
     thrust = jnp.clip(p.mass * a_des @ (meas.R @ E3), p.thrust_min, p.thrust_max)
-    R_d = desired_attitude(a_des, ref.yaw)
+    R_d = cm.desired_attitude(a_des, ref.yaw)
     # omega_d: finite difference of the commanded R_d ("command"), of the reference's
     # own attitude ("reference": smooth, no sensor noise is differentiated), or of the
     # reference plus a cancelled wrench estimate ("feedforward")
     a_ff = ref.a + p.g * E3 - p.omega_d_source[1] * f_ff / p.mass
-    R_ff = jnp.where(p.omega_d_source[0] > 0.5, desired_attitude(a_ff, ref.yaw), R_d)
+    R_ff = jnp.where(p.omega_d_source[0] > 0.5, cm.desired_attitude(a_ff, ref.yaw), R_d)
     raw = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
     raw = raw * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(raw), 1e-12))
     w_d = state.w_d + p.omega_d_alpha * (raw - state.w_d)  # first-order low-pass
@@ -194,8 +179,13 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     H = jnp.broadcast_to(p.att.H, (3,))
     Jd = jnp.diagonal(p.J)
     e0 = p.braking[3] * p.moment_max / Jd * H * H
-    sigma_rot = -(braking_shape(e_R, e0) + H * e_w)  # erratum 7 (sign)
-    gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff
+    sigma_rot = -(cm.braking_shape(e_R, e0) + H * e_w)  # erratum 7 (sign)
+    # Lee et al. 2010's feed-forward of the desired angular acceleration (and the transport
+    # term of omega_d seen from the body), beyond the paper's J PSTA(sigma_rot)
+    RtRd = meas.R.T @ R_d
+    wdot_d = (w_d - state.w_d) / p.dt * state.started
+    ff_att = p.J @ (RtRd @ wdot_d - jnp.cross(meas.w, RtRd @ w_d))
+    gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff + p.angular_ff * ff_att
     att, alpha = law.step(p.att, state.att, sigma_rot, (-p.moment_max - gyro) / Jd,
                           (p.moment_max - gyro) / Jd)
     moment = p.J @ alpha + gyro
@@ -210,18 +200,30 @@ def _vec(default, low=0.0, strict=False, doc=""):
 
 
 LOOP_KEYS = ("K", "B", "H", "F")
+#: units of a loop's gains: position loop (per unit mass) and attitude loop (per unit inertia)
+LOOP_UNITS = {"K": ("1/s^2", "1/s^2"), "B": ("1/s", "1/s"), "H": ("s", "s"),
+              "F": ("m/s^2", "rad/s^2"), "F1": ("m^(1/2)/s^2", "rad^(1/2)/s^2"),
+              "F2": ("m/s^3", "rad/s^3")}
 
 
-def _loop_schema(defaults: dict, extra: tuple[str, ...]) -> dict:
+def _loop_schema(loop: int, extra: tuple[str, ...]) -> dict:
+    """Gains of one loop (0: position, 1: attitude); defaults come from the design rule."""
     strict = {"B": True, "F": True}
-    return {k: _vec(defaults[k], strict=strict.get(k, False)) for k in (*LOOP_KEYS, *extra)}
+    return {k: Field("floats", low=0.0, strict=strict.get(k, False), size=3, broadcast=True,
+                     doc=LOOP_UNITS[k][loop]) for k in (*LOOP_KEYS, *extra)}
 
 
 COMMON_SCHEMA = {
-    "tilt_max_deg": Field("float", 40.0, low=0.0, high=89.0, strict=True,
-                          doc="largest tilt the position loop may ask for"),
-    "thrust_floor_fraction": Field("float", 0.2, low=0.0, high=1.0, strict=True,
-                                   doc="lowest commanded thrust as a fraction of m g"),
+    "tilt_max_deg": Field("float", None, low=0.0, high=89.0, strict=True,
+                          doc="largest tilt the position loop may ask for (default: the tilt "
+                              "the vehicle can fly while holding altitude with a margin, "
+                              "control_math.tilt_limit_deg, under tilt_cap_deg)"),
+    "tilt_cap_deg": Field("float", cm.TILT_CAP_DEG, low=0.0, high=89.0, strict=True,
+                          doc="cap of the derived tilt limit"),
+    "thrust_floor_fraction": Field("float", None, low=0.0, high=1.0, strict=True,
+                                   doc="lowest commanded thrust as a fraction of m g (default: "
+                                       "0.5 with rotors, 0.2 otherwise; control_math."
+                                       "thrust_floor)"),
     "omega_d_max_rad_s": Field("float", 3.0, low=0.0, strict=True),
     "omega_d_source": Field("str", "reference", choices=("command", "reference", "feedforward"),
                             doc="difference the commanded R_d (tracks the disturbance's "
@@ -235,29 +237,35 @@ COMMON_SCHEMA = {
     "horizontal_reserve": Field("float", 0.7, low=0.0, high=1.0,
                                 doc="share of the horizontal acceleration available at hover "
                                     "that the vertical loop may not take when xy needs it"),
+    "angular_acceleration_ff": Field("bool", True,
+                                     doc="add J (R^T R_d dw_d/dt - w x R^T R_d w_d), Lee et "
+                                         "al. 2010's feed-forward of the desired rotation"),
+    "approach_ratio": Field("float", 3.0, low=0.0, allow_inf=True,
+                            doc="a descent toward the target speeds up with at most this times "
+                                "the deceleration the vehicle can brake it with "
+                                "(control_math.approach_limit; inf: no limit)"),
     "braking": {
         "horizontal": Field("float", 0.25, low=0.0, high=1.0, strict=True,
                             doc="share of the hover tilt budget the square-root error shaping "
                                 "plans to brake with (the rest rejects disturbances)"),
-        "vertical": Field("float", 0.5, low=0.0, high=1.0, strict=True),
+        "vertical": Field("float", 0.8, low=0.0, high=1.0, strict=True),
         "attitude": Field("float", 0.5, low=0.0, high=1.0, strict=True),
     },
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
 }
 
-PSTA_POS = dict(K=25.0, B=10.0, H=0.4, F1=200.0, F2=200.0, F=20.0)
-PSTA_ATT = dict(K=400.0, B=40.0, H=0.1, F1=1000.0, F2=1000.0, F=400.0)
-
-
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
     m = ctx.model
     mass = g["mass_kg"] if g["mass_kg"] is not None else float(m.mass)
-    floor = g["thrust_floor_fraction"] * mass * float(m.g)
+    floor = cm.thrust_floor(mass * float(m.g), float(m.rotors) > 0.5, g["thrust_floor_fraction"])
+    tilt = g["tilt_max_deg"]
+    if tilt is None:
+        tilt = cm.tilt_limit_deg(float(m.thrust_max) / (mass * float(m.g)), g["tilt_cap_deg"])
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return CascadeParams(
         pos=pos, att=att, mass=f(mass), J=m.J, g=m.g,
         thrust_min=f(max(float(m.thrust_min), floor)), thrust_max=m.thrust_max,
-        moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(g["tilt_max_deg"]))),
+        moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(tilt))),
         omega_d_max=f(g["omega_d_max_rad_s"]),
         omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
         omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
@@ -265,6 +273,8 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         braking=f([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),
+        approach_ratio=f(g["approach_ratio"]),
+        angular_ff=f(1.0 if g["angular_acceleration_ff"] else 0.0),
         dt=f(ctx.dt),
     )
 
@@ -279,34 +289,60 @@ def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att)
 
 
 PSTA_SCHEMA = {
-    "position": {**_loop_schema(PSTA_POS, ("F1", "F2")),
-                 "L": _vec(0.0, doc="integral gain on the proxy (beyond the paper), 1/s^3")},
-    "attitude": {**_loop_schema(PSTA_ATT, ("F1", "F2")), "L": _vec(0.0)},
+    "position": {**_loop_schema(0, ("F1", "F2")),
+                 "L": _vec(None, doc="integral gain on the proxy (beyond the paper), 1/s^3; "
+                                     "default K B / 8, the paper's 0 switches it off")},
+    "attitude": {**_loop_schema(1, ("F1", "F2")), "L": _vec(0.0)},
     "scheme": Field("str", "implicit", choices=SCHEMES),
     **COMMON_SCHEMA,
 }
 
 
-HUMMINGBIRD_GAINS = {
-    "position": dict(K=49.0, B=14.0, H=14.0 / 49.0),
-    "attitude": dict(K=625.0, B=50.0, H=0.08),
-}
-
-
 def _psta_defaults(ctx: ControllerContext) -> dict:
-    """Per-vehicle defaults (continuous-time, so the same at 100 Hz and 1 kHz).
+    r"""Gains from the vehicle's design point (:func:`psta.controllers.design.design_point`).
 
-    ``paper``/``platform`` (thrust/weight 1.07, 20 rad/s^2 of roll authority):
-    position K = 25, B = 10, H = B/K; attitude K = 400, B = 40, H = 0.1 -- the
-    stiffest pair that converged from the paper's 10 m offset on both
-    inertias, with and without the paper's disturbance, at 100 Hz and 1 kHz
-    (a grid over K in 16..400, attitude K in 400..2500; K = 36 diverged on the
-    platform's true inertia).  ``hummingbird`` (thrust/weight 2.6, rotor lag
-    12.5 ms): position K = 49, B = 14; attitude K = 625, B = 50, H = 0.08 --
-    the middle of the region where the manipulator ellipse tracks without
-    attitude chattering (attitude K = 1600 with position K >= 49 chatters).
+    Per loop with natural frequency ``omega`` (attitude: per body axis;
+    position: ``omega_p``), damping 1: ``K = omega^2``, ``B = 2 omega``,
+    ``H = B/K`` (so the sliding part reduces to the PD exactly, see
+    :func:`psta.controllers.design.sta_gains`); the position loop's integral
+    gain, unless given, ``L = K B / 8`` (= ``K omega_p / 4``: an integral zero
+    a quarter of the loop's frequency below it, an eighth of the Hurwitz
+    limit ``L < K B``; a steady force leaves no error, where the paper's
+    ``L = 0`` leaves ``d/K``); saturation ``F`` = the authority (``T_max/m``, ``M_max/J``);
+    ``F1, F2`` from :func:`~psta.controllers.design.sta_gains` for a PD demand
+    slewing over the loop's range (the hover budget sideways, the moment
+    authority) at the loop's frequency.  The paper prints no gains, so no
+    vehicle has a published set.
     """
-    return HUMMINGBIRD_GAINS if ctx.vehicle == "hummingbird" else {}
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    a_top = d.thrust_max / d.mass
+    F_pos = a_top if np.isfinite(a_top) else 4.0 * d.g
+    alpha = np.where(np.isfinite(d.alpha_max), d.alpha_max, d.omega_att**2)
+    K, B, H = design.pd(d.omega_pos)
+    F1, F2 = design.sta_gains(d.omega_pos * d.lateral, B)
+    Ka, Ba, Ha = design.pd(d.omega_att)
+    F1a, F2a = design.sta_gains(d.omega_att * alpha, Ba)
+    f = lambda x: float(x)  # noqa: E731
+    v = lambda x: [float(y) for y in np.broadcast_to(x, (3,))]  # noqa: E731
+    return {
+        "position": dict(K=f(K), B=f(B), H=f(H), F=f(F_pos), F1=f(F1), F2=f(F2)),
+        "attitude": dict(K=v(Ka), B=v(Ba), H=v(Ha), F=v(alpha), F1=v(F1a), F2=v(F2a)),
+    }
+
+
+def _psmc_defaults(ctx: ControllerContext) -> dict:
+    """PSTA's rule without the super-twisting gains."""
+    g = _psta_defaults(ctx)
+    return {loop: {k: x for k, x in g[loop].items() if k not in ("F1", "F2")} for loop in g}
+
+
+def _with_integral(gains: dict) -> dict:
+    """The gains with the position loop's default integral gain ``L = K B / 8`` filled in."""
+    pos = gains["position"]
+    if pos["L"] is not None:
+        return gains
+    L = [k * b / 8.0 for k, b in zip(pos["K"], pos["B"], strict=True)]
+    return {**gains, "position": {**pos, "L": L}}
 
 
 @register("psta", "PSTA cascade (paper Section III-C, errata 6-8 fixed)", PSTA_SCHEMA,
@@ -319,6 +355,7 @@ def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
         return psta_step(params, state, sigma, lo, hi, scheme=scheme)
 
     law = Law1D(step=step, init=psta_init)
+    gains = _with_integral(gains)
     pos, att = (psta_params(h=ctx.dt,
                             **{k: gains[loop][k] for k in (*LOOP_KEYS, "F1", "F2", "L")})
                 for loop in ("position", "attitude"))
@@ -326,17 +363,19 @@ def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
 
 
 PSMC_SCHEMA = {
-    "position": {**_loop_schema(PSTA_POS, ()), "L": _vec(0.0, doc="integral gain, 1/s^3")},
-    "attitude": {**_loop_schema(PSTA_ATT, ()), "L": _vec(0.0)},
+    "position": {**_loop_schema(0, ()),
+                 "L": _vec(None, doc="integral gain, 1/s^3; default K B / 8")},
+    "attitude": {**_loop_schema(1, ()), "L": _vec(0.0)},
     **COMMON_SCHEMA,
 }
 
 
 @register("psmc", "PSMC cascade (Kikuuwe 2010 law in the Section III-C cascade)", PSMC_SCHEMA,
-          _psta_defaults)
+          _psmc_defaults)
 def make_psmc(ctx: ControllerContext, gains: dict) -> Controller:
     """The paper's predecessor: the same cascade with Kikuuwe's PSMC as the 1-D law."""
     law = Law1D(step=psmc_step, init=psmc_init)
+    gains = _with_integral(gains)
     pos, att = (psmc_params(h=ctx.dt, **{k: gains[loop][k] for k in (*LOOP_KEYS, "L")})
                 for loop in ("position", "attitude"))
     return _build("psmc", law, ctx, gains, pos, att)

@@ -14,7 +14,7 @@ z up):
 
 and ``R_d = [b_2d x b_3d, b_2d, b_3d]`` with ``b_2d = b_3d x b_1d / |.|`` and
 ``b_1d = (cos psi_d, sin psi_d, 0)``
-(:func:`psta.controllers.cascade.desired_attitude`, shared, not copied).
+(:func:`psta.controllers.control_math.desired_attitude`, shared, not copied).
 Attitude loop (paper Eqs. (10), (13), (17)):
 
 .. math::
@@ -78,20 +78,15 @@ only ``omega_d = (0, 0, psi_d')``, writes ``R_d^T R`` where Lee has
 ``R^T R_d`` in ``e_omega``, and its gyroscopic term is ``omega x omega = 0``;
 this module is the full Lee law with RotorS's gains.)
 
-Other vehicles (``paper``, ``platform``, or any overridden model): the same
-closed-loop dynamics per unit mass and per unit inertia as RotorS's
-hummingbird, i.e. ``k_x = 4 m / 0.716``, ``k_v = 2.2 m / 0.716`` (0.716 kg
-is the mass RotorS's controller assumes) and
-``k_R,i = k_R,i^RotorS J_i / J_i^hb``, ``k_omega,i = k_omega,i^RotorS J_i /
-J_i^hb`` with ``J^hb = (0.007, 0.007, 0.012) kg m^2``.  That keeps the
-translational poles at ``omega_n = 2.36 rad/s``, ``zeta = 0.65`` and the
-roll/pitch poles at ``omega_n = 10 rad/s``, ``zeta = 0.71`` (yaw
-``1.71 rad/s``, ``0.61``).  For m = 3.81 kg, J = 0.1 I this gives
-``k_x = 21.3 N/m``, ``k_v = 11.7 N s/m``, ``k_R = (10, 10, 0.29) N m/rad``,
-``k_omega = (1.43, 1.43, 0.21) N m s/rad``, the same order as the
-platform's own attitude PD on this airframe (7.63 N m/rad, 0.95-1.55
-N m s/rad, reference-systems.md A), so the 2 N m moment clamp binds only in
-large transients.
+Any other vehicle (a preset with overridden parameters included) gets the
+design rule of :mod:`psta.controllers.design` (:func:`geometric_defaults`).
+
+Limits (:mod:`psta.controllers.control_math`, shared with the PSTA cascade and
+the PID): ``A / m`` is kept inside the thrust envelope with vertical
+priority and a horizontal reserve, the derived tilt limit and the thrust
+floor (:func:`~psta.controllers.control_math.limit_acceleration`) before it
+sets ``b_3d`` and the thrust; Lee et al.'s law has no limits, and without
+them it turns the 1.07 thrust/weight vehicle over from a 10 m offset.
 """
 
 from __future__ import annotations
@@ -101,8 +96,10 @@ from typing import NamedTuple
 import numpy as np
 
 from psta._jax import jax, jnp
+from psta.controllers import control_math as cm
+from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
-from psta.controllers.cascade import desired_attitude
+from psta.controllers.control_math import desired_attitude
 from psta.geometry import so3
 from psta.schema import Field
 from psta.vehicles.types import Measurement, Reference, Wrench
@@ -112,8 +109,6 @@ E3 = jnp.array([0.0, 0.0, 1.0])
 #: RotorS hummingbird Lee gains (lee_controller_hummingbird.yaml) and the model they were tuned on
 ROTORS_GAINS = dict(position=(4.0, 4.0, 4.0), velocity=(2.2, 2.2, 2.2),
                     attitude=(0.7, 0.7, 0.035), rate=(0.1, 0.1, 0.025))
-ROTORS_MASS_KG = 0.716  #: mass RotorS's controller assumes for the hummingbird
-ROTORS_J = (0.007, 0.007, 0.012)  #: hummingbird principal inertia, kg m^2
 
 RATES = ("difference", "analytic")
 
@@ -133,6 +128,10 @@ class GeometricParams(NamedTuple):
     moment_max: jnp.ndarray  #: (3,) N m, command clip
     analytic: jnp.ndarray  #: 1.0: analytic omega_d; 0.0: finite difference of R_d
     e_max: jnp.ndarray  #: m, radial limit of the position error (inf: none)
+    tan_tilt_max: jnp.ndarray  #: tangent of the largest commanded tilt
+    reserve: jnp.ndarray  #: m/s^2, horizontal reserve of the vertical priority
+    braking: jnp.ndarray  #: (3,) braking share of the error shaping, world x, y, z
+    approach_ratio: jnp.ndarray  #: descent speed-up at most this times the braking capability
     dt: jnp.ndarray  #: control period, s
 
 
@@ -145,16 +144,31 @@ class GeometricState(NamedTuple):
 
 
 def thrust_vector(p: GeometricParams, e_x, e_v, a_d):
-    """``A`` (N, world) of the position loop, Eq. (16) for z up.
+    """``A`` (N, world) of the position loop, Eq. (16) for z up, inside the thrust envelope.
 
     ``e_x`` is first limited to ``|e_x| <= e_max`` (radially; ``e_max = inf``
-    is the paper's law); a vanishing ``A`` falls back to ``m g e_3``.
+    is the paper's law), then shaped for braking
+    (:func:`psta.controllers.control_math.shaped_error`, with the surface
+    time constant ``k_v / k_x``); ``A / m`` is kept in the envelope
+    (:func:`~psta.controllers.control_math.vertical_bounds`,
+    :func:`~psta.controllers.control_math.descent_floor`,
+    :func:`~psta.controllers.control_math.limit_acceleration`); a vanishing
+    ``A`` falls back to ``m g e_3``.
     """
     n2 = jnp.sum(e_x * e_x)
     n = jnp.sqrt(jnp.where(n2 > 0.0, n2, 1.0))  # no NaN tangent at e_x = 0
     over = (n2 > 0.0) & (n > p.e_max)
     e_x = e_x * jnp.where(over, p.e_max / jnp.where(over, n, 1.0), 1.0)
-    A = -p.k_x * e_x - p.k_v * e_v + p.mass * (p.g * E3 + a_d)
+    a_top = p.thrust_max / p.mass
+    env = (a_top, p.thrust_min / p.mass, p.g, p.tan_tilt_max, p.reserve)
+    H = p.k_v / jnp.where(p.k_x > 0.0, p.k_x, 1.0)
+    phi, a_brake = cm.shaped_error(-e_x, H, *env, p.braking)
+    A = p.k_x * phi - p.k_v * e_v + p.mass * (p.g * E3 + a_d)
+    a = A / p.mass
+    lo, hi = cm.vertical_bounds(jnp.linalg.norm(a[:2]), *env)
+    lo = cm.descent_floor(lo, -e_x[2], e_v[2], p.g + a_d[2], H[2], a_brake[2], *env,
+                          p.approach_ratio)
+    A = p.mass * cm.limit_acceleration(a, lo, hi, a_top, p.tan_tilt_max)
     small = jnp.linalg.norm(A) < 1e-6 * p.mass * p.g
     return jnp.where(small, p.mass * p.g * E3, A)
 
@@ -212,6 +226,21 @@ GEOMETRIC_SCHEMA = {
     "rate_gain_Nms_per_rad": _vec(ROTORS_GAINS["rate"], "k_omega, body axes"),
     "desired_rates": Field("str", "difference", choices=RATES,
                            doc="omega_d from the reference's derivatives or finite differences"),
+    "tilt_max_deg": Field("float", None, low=0.0, high=89.0, strict=True,
+                          doc="largest commanded tilt (default: control_math.tilt_limit_deg)"),
+    "horizontal_reserve": Field("float", 0.7, low=0.0, high=1.0,
+                                doc="share of the hover horizontal budget the vertical priority "
+                                    "keeps for the horizontal demand"),
+    "thrust_floor_fraction": Field("float", None, low=0.0, high=1.0,
+                                   doc="lowest commanded thrust / m g (default: "
+                                       "control_math.thrust_floor)"),
+    "braking": {
+        "horizontal": Field("float", 0.25, low=0.0, high=1.0, strict=True,
+                            doc="share of the hover budget the error shaping brakes with"),
+        "vertical": Field("float", 0.8, low=0.0, high=1.0, strict=True),
+    },
+    "approach_ratio": Field("float", 3.0, low=0.0, allow_inf=True,
+                            doc="control_math.approach_limit (inf: none)"),
     "position_error_max_m": Field("float", None, low=0.0, strict=True,
                                   doc="radial limit of e_x (default: none, the paper's law)"),
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
@@ -219,18 +248,26 @@ GEOMETRIC_SCHEMA = {
 
 
 def geometric_defaults(ctx: ControllerContext) -> dict:
-    """RotorS's gains for the hummingbird; the same closed loop per unit mass/inertia otherwise."""
-    if ctx.vehicle == "hummingbird":
+    """RotorS's published gains on the RotorS hummingbird; the design rule on any other vehicle.
+
+    The rule (:func:`psta.controllers.design.design_point`): Lee's force and
+    moment gains for damping 1 at the design frequencies, ``k_x = m
+    omega_p^2``, ``k_v = 2 m omega_p``, ``k_R,i = J_i omega_a,i^2``,
+    ``k_omega,i = 2 J_i omega_a,i``.  RotorS's hummingbird gains apply only
+    while the model is that vehicle (:func:`psta.controllers.design.is_vehicle`):
+    the same preset with another mass is another vehicle.
+    """
+    from psta.vehicles.presets import preset
+
+    if design.is_vehicle(ctx.model, preset("hummingbird")):
         return {}
-    m = float(ctx.model.mass)
-    Jd = np.diagonal(np.asarray(ctx.model.J))
-    scale_J = Jd / np.asarray(ROTORS_J)
-    s = m / ROTORS_MASS_KG
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    wp, wa = d.omega_pos, d.omega_att
     return {
-        "position_gain_N_per_m": [s * k for k in ROTORS_GAINS["position"]],
-        "velocity_gain_Ns_per_m": [s * k for k in ROTORS_GAINS["velocity"]],
-        "attitude_gain_Nm_per_rad": (np.asarray(ROTORS_GAINS["attitude"]) * scale_J).tolist(),
-        "rate_gain_Nms_per_rad": (np.asarray(ROTORS_GAINS["rate"]) * scale_J).tolist(),
+        "position_gain_N_per_m": [d.mass * wp * wp] * 3,
+        "velocity_gain_Ns_per_m": [2.0 * d.mass * wp] * 3,
+        "attitude_gain_Nm_per_rad": (d.J * wa * wa).tolist(),
+        "rate_gain_Nms_per_rad": (2.0 * d.J * wa).tolist(),
     }
 
 
@@ -241,13 +278,24 @@ def make_geometric(ctx: ControllerContext, gains: dict) -> Controller:
     m = ctx.model
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     mass = gains["mass_kg"] if gains["mass_kg"] is not None else float(m.mass)
+    tmax = design.thrust_authority(m)
+    tilt = gains["tilt_max_deg"]
+    if tilt is None:
+        tilt = cm.tilt_limit_deg(tmax / (mass * float(m.g)))
+    tan_tilt = float(np.tan(np.radians(tilt)))
+    floor = cm.thrust_floor(mass * float(m.g), float(m.rotors) > 0.5,
+                            gains["thrust_floor_fraction"])
+    side = float(cm.lateral_budget(tmax / mass, float(m.g), tan_tilt))
     params = GeometricParams(
         k_x=f(gains["position_gain_N_per_m"]), k_v=f(gains["velocity_gain_Ns_per_m"]),
         k_att=f(gains["attitude_gain_Nm_per_rad"]), k_rate=f(gains["rate_gain_Nms_per_rad"]),
-        mass=f(mass), J=f(m.J), g=f(m.g), thrust_min=f(m.thrust_min),
-        thrust_max=f(m.thrust_max), moment_max=f(m.moment_max),
+        mass=f(mass), J=f(m.J), g=f(m.g), thrust_min=f(max(float(m.thrust_min), floor)),
+        thrust_max=f(tmax), moment_max=f(m.moment_max),
         analytic=f(1.0 if gains["desired_rates"] == "analytic" else 0.0),
         e_max=f(np.inf if gains["position_error_max_m"] is None else gains["position_error_max_m"]),
+        tan_tilt_max=f(tan_tilt), reserve=f(gains["horizontal_reserve"] * side),
+        braking=f([gains["braking"]["horizontal"]] * 2 + [gains["braking"]["vertical"]]),
+        approach_ratio=f(gains["approach_ratio"]),
         dt=f(ctx.dt),
     )
     state = GeometricState(R_d=jnp.eye(3), w_d=jnp.zeros(3), steps=f(0.0))

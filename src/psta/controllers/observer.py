@@ -32,6 +32,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 from psta._jax import jnp
+from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
 from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
 from psta.schema import Field
@@ -122,15 +123,34 @@ OBS_SCHEMA = {
 
 
 def _obs_defaults(ctx: ControllerContext) -> dict:
-    """PSTA's defaults; observer gains 20/s, or 5/s with rotors.
+    r"""PSTA's defaults with the estimate in charge of the steady error; observer gains.
 
-    With the hummingbird's 12.5 ms motor lag the commanded thrust is not yet
-    the applied one; at 20/s (0.2 per 100 Hz step) the force estimate chases
-    that difference and the moments chatter (measured on manipulator-ellipse:
-    48 N m/s of moment total variation against 0.09 at 5/s).
+    .. math::
+
+        K_f = K_M = \min\big(2\,\omega_a,\ 0.1 / \tau_{motor},\ 0.5 / T_s\big)
+
+    with ``omega_a`` the slower roll/pitch design frequency
+    (:func:`psta.controllers.design.design_point`): an estimate twice as fast
+    as the attitude loop, but no faster than a tenth of the motor's bandwidth
+    and with the discrete filter pole ``1 - K T_s`` at 0.5 or above.  The
+    position loop's integral gain is 0 (the estimate removes a steady force;
+    both together overshoot: 9.9 against 8.5 mm RMSE on ``paper-circle``), and
+    ``omega_d`` differentiates the reference's attitude with the cancelled
+    estimate (``omega_d_source = "feedforward"``: the rotation of the thrust
+    axis that follows a rotating disturbance; 26.7 mm with ``"reference"``).  The
+    observer is fed the *commanded* wrench as the actuators can produce it,
+    not the lagged one, so with a 12.5 ms motor lag a faster estimate chases
+    the difference and the moments chatter (measured on manipulator-ellipse
+    with the earlier fixed gains: 48 N m/s of moment total variation at 20/s
+    against 0.09 at 5/s).
     """
-    k = 5.0 if float(ctx.model.rotors) > 0.5 else 20.0
-    return {**_psta_defaults(ctx), "observer": {"force_gain_per_s": k, "moment_gain_per_s": k}}
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    k = min(2.0 * float(min(d.omega_att[0], d.omega_att[1])), 0.5 / float(ctx.dt))
+    if d.rotors and float(ctx.model.tau_up) > 0.0:
+        k = min(k, 0.1 / float(ctx.model.tau_up))
+    g = _psta_defaults(ctx)
+    return {**g, "position": {**g["position"], "L": 0.0}, "omega_d_source": "feedforward",
+            "observer": {"force_gain_per_s": k, "moment_gain_per_s": k}}
 
 
 @register("psta-obs", "PSTA cascade + momentum-based external wrench observer (Ruggiero 2014)",

@@ -21,7 +21,7 @@ change is listed below).  One control step runs five loops:
    ``T >= T_min``; then PX4's saturation with vertical priority: with
    ``F = T b_3``, ``F_z <= sqrt(T_max^2 - min(|F_xy|, F_margin)^2)`` and
    ``|F_xy| <= sqrt(T_max^2 - F_z^2)``.  ``R_d`` from ``F`` and ``psi_d``
-   (:func:`psta.controllers.cascade.desired_attitude`; PX4's
+   (:func:`psta.controllers.control_math.desired_attitude`; PX4's
    ``bodyzToAttitude`` builds the same frame), thrust ``|F|``.
 4. **Attitude P on the rotation error** (Brescianini, Hehn, D'Andrea 2013,
    as PX4): the reduced attitude ``R_r = exp((angle(b_3, b_3d) n)^) R``
@@ -140,8 +140,10 @@ from typing import NamedTuple
 import numpy as np
 
 from psta._jax import jnp
+from psta.controllers import control_math as cm
+from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
-from psta.controllers.cascade import desired_attitude
+from psta.controllers.control_math import desired_attitude
 from psta.geometry import so3
 from psta.schema import Field
 from psta.vehicles.presets import PLATFORM_J
@@ -216,15 +218,6 @@ def constrain_xy(v0, v1, vmax):
     return jnp.where(fits, total, jnp.where(n0 >= vmax, scaled0, v0 + s * u1))
 
 
-def limit_tilt(b3, tan_tilt_max):
-    """Unit ``b3`` turned towards ``e_3`` until its tilt is at most ``atan(tan_tilt_max)``."""
-    h = jnp.linalg.norm(b3[:2])
-    over = h > tan_tilt_max * b3[2]
-    cos_t = 1.0 / jnp.sqrt(1.0 + tan_tilt_max**2)
-    lim = jnp.concatenate([b3[:2] * _safe_div(tan_tilt_max * cos_t, h), jnp.atleast_1d(cos_t)])
-    return jnp.where(over | (b3[2] <= 0.0), lim, b3)
-
-
 def _rot_z(a):
     c, s = jnp.cos(a), jnp.sin(a)
     o, i = jnp.zeros_like(a), jnp.ones_like(a)
@@ -267,14 +260,13 @@ def pid_step(params: PIDParams, state: PIDState, meas: Measurement, ref: Referen
     # 3. acceleration -> thrust vector, vertical priority
     up = jnp.maximum(p.g + jnp.where(p.decouple > 0.5, 0.0, a_sp[2]), 0.1 * p.g)
     b3 = jnp.concatenate([a_sp[:2], jnp.atleast_1d(up)])
-    b3 = limit_tilt(b3 / jnp.linalg.norm(b3), p.tan_tilt_max)
+    b3 = cm.limit_tilt(b3 / jnp.linalg.norm(b3), p.tan_tilt_max)
     T = p.mass * (a_sp[2] + p.g) / jnp.where(p.tilt_comp > 0.5, b3[2], 1.0)
     F = jnp.maximum(T, p.thrust_min) * b3
     F_z_free = F[2]
     n_xy = jnp.linalg.norm(F[:2])
-    reserve = jnp.minimum(n_xy, p.xy_margin)
-    F_z = jnp.minimum(F_z_free, jnp.sqrt(jnp.maximum(p.thrust_max**2 - reserve**2, 0.0)))
-    xy_max = jnp.sqrt(jnp.maximum(p.thrust_max**2 - F_z**2, 0.0))
+    F_z = jnp.minimum(F_z_free, cm.vertical_ceiling(n_xy, p.thrust_max, p.xy_margin))
+    xy_max = cm.thrust_ceiling_xy(F_z, p.thrust_max)
     F_xy = F[:2] * jnp.minimum(1.0, _safe_div(xy_max, n_xy))
     F = jnp.concatenate([F_xy, jnp.atleast_1d(F_z)])
     thrust = jnp.clip(jnp.linalg.norm(F), p.thrust_min, p.thrust_max)
@@ -309,7 +301,7 @@ def pid_step(params: PIDParams, state: PIDState, meas: Measurement, ref: Referen
 
 # --- presets, gains, registration ----------------------------------------------------------
 
-PRESETS = ("px4", "platform")
+PRESETS = ("derived", "px4", "platform")
 
 #: PX4 parameter defaults (see the module docstring), SI units
 PX4 = dict(
@@ -343,43 +335,57 @@ def hummingbird_authority() -> np.ndarray:
     """RotorS hummingbird: largest moment per unit inertia, rad/s^2 (roll, pitch, yaw)."""
     from psta.vehicles.presets import preset
 
-    return _authority(preset("hummingbird")) / np.array([0.007, 0.007, 0.012])
+    return design.moment_authority(preset("hummingbird")) / np.array([0.007, 0.007, 0.012])
 
 
-def _authority(model) -> np.ndarray:
-    """Largest moment about each body axis (N m): the clamp, or the rotors' if smaller."""
-    mmax = np.asarray(model.moment_max, dtype=float)
-    if float(model.rotors) > 0.5:
-        A = np.asarray(model.allocation)
-        w2 = float(model.rotor_speed_max) ** 2
-        mmax = np.minimum(mmax, 0.5 * np.abs(A[1:]).sum(axis=1) * w2)
-    return mmax
+def _derived_preset(ctx: ControllerContext) -> dict:
+    """The rule of :mod:`psta.controllers.design` in the PX4 structure (module docstring).
 
-
-def _thrust_max(model) -> float:
-    tmax = float(model.thrust_max)
-    if float(model.rotors) > 0.5:
-        tmax = min(tmax, float(np.asarray(model.allocation)[0].sum()) * float(
-            model.rotor_speed_max) ** 2)
-    return tmax
+    Position P -> velocity PI as a PD with damping 1 at ``omega_p``:
+    ``K_vp = 2 omega_p``, ``K_p = omega_p / 2`` (``K_vp K_p = omega_p^2``), the
+    integral zero a quarter below (``K_vi = K_vp omega_p / 4``); attitude P ->
+    rate PI the same at ``omega_a`` per body axis (``K_rp = 2 omega_a``,
+    ``K_a = omega_a / 2``, ``K_ri = K_rp omega_a / 4``, no D terms).  The tilt
+    limit is the derived one (:func:`psta.controllers.control_math.tilt_limit_deg`),
+    the thrust floor that of :func:`~psta.controllers.control_math.thrust_floor`;
+    velocity and rate limits, the horizontal margin and the yaw weight are
+    PX4's defaults.
+    """
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    wp, wa = d.omega_pos, d.omega_att
+    floor = cm.thrust_floor(d.mass * d.g, d.rotors) / d.thrust_max
+    alpha = np.where(np.isfinite(d.alpha_max), d.alpha_max, wa * wa)
+    return {**PX4,
+            "position_p_per_s": [wp / 2.0] * 3,
+            "velocity_p_per_s": [2.0 * wp] * 3,
+            "velocity_i_per_s2": [wp * wp / 2.0] * 3,
+            "velocity_d": [0.0, 0.0, 0.0],
+            "tilt_max_deg": d.tilt_deg,
+            "thrust_min_fraction": float(floor) if np.isfinite(floor) else 0.0,
+            "attitude_p_per_s": (wa / 2.0).tolist(),
+            "rate_p_per_s": (2.0 * wa).tolist(),
+            "rate_i_per_s2": (wa * wa / 2.0).tolist(),
+            "rate_d": [0.0, 0.0, 0.0],
+            "rate_integral_max_rad_s2": (0.3 * alpha).tolist(),
+            "moment_max_Nm": d.moment_max.tolist()}
 
 
 def _px4_preset(ctx: ControllerContext) -> dict:
     ref = hummingbird_authority()
-    own = _authority(ctx.model) / np.diagonal(np.asarray(ctx.model.J))
+    own = design.moment_authority(ctx.model) / np.diagonal(np.asarray(ctx.model.J))
     n = PX4_RATE_NORMALISED
     return {**PX4,
             "rate_p_per_s": (np.asarray(n["p"]) * ref).tolist(),
             "rate_i_per_s2": (np.asarray(n["i"]) * ref).tolist(),
             "rate_d": (np.asarray(n["d"]) * ref).tolist(),
             "rate_integral_max_rad_s2": (np.asarray(n["int_lim"]) * own).tolist(),
-            "moment_max_Nm": _authority(ctx.model).tolist()}
+            "moment_max_Nm": design.moment_authority(ctx.model).tolist()}
 
 
 def _platform_preset(ctx: ControllerContext) -> dict:
     r = PLATFORM_RAW
     Jm = np.diagonal(np.asarray(ctx.model.J))
-    J_ref = Jm if ctx.vehicle in ("paper", "platform") else np.asarray(PLATFORM_J)
+    J_ref = Jm if _on_platform(ctx) else np.asarray(PLATFORM_J)
     kp_z, kd_z = r["z"]
     K_pz = kp_z / kd_z
     kd_att = np.array([r["roll"][1], r["pitch"][1], r["yaw_rate_kp"]])
@@ -417,7 +423,9 @@ def _f(doc, high=None, strict=False):
 
 
 PID_SCHEMA = {
-    "preset": Field("str", "px4", choices=PRESETS, doc="gain set the other fields default to"),
+    "preset": Field("str", None, choices=PRESETS,
+                    doc="gain set the other fields default to (default: 'platform' on the "
+                        "paper's vehicle, whose published PID it is, else 'derived')"),
     "position_p_per_s": _v("K_p, world x, y, z"),
     "velocity_max_m_s": _v("[horizontal, up, down] velocity setpoint limits", allow_inf=True),
     "velocity_p_per_s": _v("K_vp, world x, y, z"),
@@ -443,7 +451,7 @@ PID_SCHEMA = {
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
 }
 
-_PRESET_FNS = {"px4": _px4_preset, "platform": _platform_preset}
+_PRESET_FNS = {"derived": _derived_preset, "px4": _px4_preset, "platform": _platform_preset}
 _NOT_PRESET = ("preset", "anti_windup", "mass_kg")
 
 
@@ -457,8 +465,16 @@ def resolve_preset(ctx: ControllerContext, gains: dict) -> dict:
     return out
 
 
+def _on_platform(ctx: ControllerContext) -> bool:
+    """Whether the model is nonlinearquad's vehicle (``paper`` or ``platform``), unmodified."""
+    from psta.vehicles.presets import preset
+
+    return any(design.is_vehicle(ctx.model, preset(n)) for n in ("paper", "platform"))
+
+
 def _pid_defaults(ctx: ControllerContext) -> dict:
-    return {}
+    """The platform's published PID on its own vehicle, the design rule elsewhere."""
+    return {"preset": "platform" if _on_platform(ctx) else "derived"}
 
 
 @register("pid", "cascaded PID, PX4 style, anti-windup (presets: px4, platform)", PID_SCHEMA,
@@ -470,7 +486,7 @@ def make_pid(ctx: ControllerContext, gains: dict) -> Controller:
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     b = lambda x: f(1.0 if x else 0.0)  # noqa: E731
     mass = g["mass_kg"] if g["mass_kg"] is not None else float(m.mass)
-    tmax = _thrust_max(m)
+    tmax = design.thrust_authority(m)
     tmin = max(float(m.thrust_min), max(g["thrust_min_fraction"], 1e-3) * tmax)
     params = PIDParams(
         pos_p=f(g["position_p_per_s"]), vel_max=f(g["velocity_max_m_s"]),

@@ -97,6 +97,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jnp
+from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
 from psta.geometry import so3
 from psta.schema import Field
@@ -318,15 +319,19 @@ SMC_SCHEMA = {
 
 
 def _smc_defaults(ctx: ControllerContext) -> dict:
-    """The platform's model values on its vehicles; the nominal model on the others.
+    """The platform's published model values on its vehicle; the nominal model on the others.
 
+    The published set applies while the model is nonlinearquad's vehicle
+    (``paper`` or ``platform`` unmodified, :func:`psta.controllers.design.is_vehicle`).
     On other vehicles the switching gains (forces and moments tuned for the
     3.81 kg, J = 0.1 I platform) are scaled so that the design is the same per
     unit mass and inertia: ``beta_z, beta_xy`` by ``m / 3.81`` and the attitude
     ``beta`` by ``J_i / 0.1``.  Unscaled, the 15 N / 5 N m switching terms flip
     the 0.93 kg hummingbird, whose rotors give at most 1.02 N m.
     """
-    if ctx.vehicle in ("paper", "platform"):
+    from psta.vehicles.presets import preset
+
+    if any(design.is_vehicle(ctx.model, preset(n)) for n in ("paper", "platform")):
         return dict(PLATFORM_MODEL)
     m = ctx.model
     J = np.diag(np.asarray(m.J))

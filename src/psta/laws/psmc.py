@@ -27,6 +27,8 @@ Implicit (proxy-based) discretization with backward differences
 While unsaturated ``w = 0`` and the proxy follows ``a_2 + H a_2' = sigma_1``,
 so with a backward-difference velocity ``a_2 = p_d - p`` exactly and the
 output is the discrete PID ``L sum(h e) + K e + B (e_k - e_{k-1})/h``.
+While saturated ``a_1`` is held (conditional integration, as in
+:mod:`psta.laws.psta`) and the proxy obeys ``L a_1 + K a_2 + B a_2' = u*``.
 """
 
 from __future__ import annotations
@@ -87,6 +89,10 @@ def psmc_step(params: PSMCParams, state: PSMCState, sigma, lo=None, hi=None):
     base = (p.h * sigma + p.H * state.a2) / (p.H + p.h)
     u_free = p.L * state.a1 - p.B / p.h * state.a2 + G * base
     u = project(u_free, p.F, lo, hi)
-    a2 = base - (u_free - u) / G
-    new = guard(PSMCState(a1=state.a1 + p.h * a2, a2=a2, u=u), state, sigma)
+    sat = u != u_free
+    # saturated: the proxy obeys the coupling with a_1 held, L a_1 + K a_2 + B a_2' = u*
+    a2_sat = (u - p.L * state.a1 + p.B / p.h * state.a2) / (p.K + p.B / p.h)
+    a2 = jnp.where(sat, a2_sat, base - (u_free - u) / G)
+    a1 = jnp.where(sat, state.a1, state.a1 + p.h * a2)  # held while saturated: no wind-up
+    new = guard(PSMCState(a1=a1, a2=a2, u=u), state, sigma)
     return new, new.u

@@ -169,11 +169,11 @@ def _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy):
     u_star = project(u, p.F, lo, hi)
     sat = u_star != u
     v_sat = conditioned_integrator(v0, u_star / p.B, p.h * p.F2 / p.B)
-    if saturated_proxy == "coupled":  # L (a1_0 + h a) + K a + B (a - a0)/h = u*
+    if saturated_proxy == "coupled":  # L a1_0 + K a + B (a - a0)/h = u* (a1 held)
         h = p.h
-        a_sat = (h * u_star - h * p.L * a1_0 + p.B * a0) / (h * h * p.L + h * p.K + p.B)
+        a_sat = (h * u_star - h * p.L * a1_0 + p.B * a0) / (h * p.K + p.B)
         a = jnp.where(sat, a_sat, a)
-    return a, jnp.where(sat, v_sat, v), u_star
+    return a, jnp.where(sat, v_sat, v), u_star, sat
 
 
 def psta_step(
@@ -221,8 +221,8 @@ def psta_step(
         free = _implicit_free if scheme == "implicit" else _printed_free
         a, v = free(p, a0, v0, sigma, a1_0)
         u = p.L * (a1_0 + p.h * a) + p.K * a + p.B * (a - a0) / p.h  # erratum 3
-        a, v, u = _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy)
-        a1 = a1_0 + p.h * a
+        a, v, u, sat = _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy)
+        a1 = jnp.where(sat, a1_0, a1_0 + p.h * a)  # held while saturated: no wind-up
     new = guard(PSTAState(a=a, v=v, u=u, a1=a1), state, sigma)
     return new, new.u
 
@@ -246,7 +246,7 @@ def _explicit(p: PSTAParams, a0, v0, a1_0, sigma, lo, hi, saturated_proxy):
     if saturated_proxy == "coupled":
         a_dot = jnp.where(sat, u_star / p.B - model, a_dot)
     v = v0 + p.h * k2 * jnp.sign(jnp.where(sat, u_star / p.B - v0, s))
-    return a0 + p.h * a_dot, v, u_star, a1_0 + p.h * a0
+    return a0 + p.h * a_dot, v, u_star, jnp.where(sat, a1_0, a1_0 + p.h * a0)
 
 
 def psta_options(scheme: str, saturated_proxy: str) -> dict:

@@ -7,6 +7,7 @@ See ``src/psta/scenarios/data/paper-circle.toml`` for a commented example.
 
 from __future__ import annotations
 
+from psta.controllers.design import LATENCY_BUDGET_S
 from psta.schema import Field
 from psta.vehicles.presets import PRESETS
 
@@ -26,6 +27,9 @@ TOP = {
     "metrics_window_s": Field("floats", None, size=2, low=0.0),
     "seed": Field("int", 0, low=0, high=2**32 - 1),
     "plant": Field("str", "rigid", choices=("rigid", "manipulator")),
+    "latency_budget_s": Field("float", LATENCY_BUDGET_S, low=0.0, high=1.0,
+                              doc="measurement latency the controllers' default gains are "
+                                  "designed to tolerate (psta.controllers.design)"),
     "abort_position_error_m": Field("float", 100.0, low=0.0, strict=True, allow_inf=True,
                                     doc="a run stops (status 'diverged') beyond this |p - p_d|"),
 }

@@ -46,8 +46,11 @@ tests check equal on the same run; ``T = t1 - t0``):
 
 Exactness: the arguments that are not batched are closed over as
 compile-time constants, exactly as in ``rollout``, so an unbatched program
-is bit-for-bit ``rollout``; decimation, metrics and ``threads`` never change
-a bit (:mod:`psta._jax` turns FMA contraction off for that).  A batched
+is bit-for-bit ``rollout``; metrics and ``threads`` never change a bit
+(:mod:`psta._jax` turns FMA contraction off for that).  Decimation nests the
+scan, and XLA may then fold a constant expression of the cascade (a gain
+ratio) where the flat program computes it, one rounding apart: measured up
+to 7e-16 m over 1 s with the derived gains (tests: <= 1e-12).  A batched
 program has run-time parameters where ``rollout`` has constants (XLA
 rewrites ``x / constant`` as ``x * (1 / constant)`` and folds differently),
 so it is one rounding apart, amplified by the closed loop like any 1-ulp

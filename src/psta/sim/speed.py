@@ -41,10 +41,10 @@ import time
 import numpy as np
 
 from psta._jax import XLA_CONFIGURED, jax, jnp
-from psta.controllers.base import ControllerContext, make_controller
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
 from psta.sim import batch
+from psta.sim.assembly import build_run
 from psta.vehicles.quadrotor import quad_step
 
 SCENARIO = "paper-circle"
@@ -62,8 +62,7 @@ def _scenario(n_steps: int | None = None):
         extra = [f"duration_s={T!r}", f"metrics_window_s=[{T / 2!r}, {T!r}]" if n_steps > 3
                  else f"metrics_window_s=[0, {T!r}]"]
     sc = load_scenario(SCENARIO, BASE + extra)
-    ctx = ControllerContext(model=sc.model, dt=sc.dt, vehicle=sc.vehicle_name)
-    return sc, make_controller("psta", ctx, sc.gains("psta"))
+    return sc, build_run(sc, "psta").controller
 
 
 def _best(fn, repeats: int) -> float:

@@ -100,6 +100,7 @@ from psta.scenarios.loader import (
 )
 from psta.scenarios.schema import FAULTS
 from psta.schema import Field, SchemaError, merge, validate
+from psta.sim.assembly import controller_context
 from psta.sweep.samples import (
     INT_LIMIT,
     check_support,
@@ -107,7 +108,6 @@ from psta.sweep.samples import (
     support,
     validate_distribution,
 )
-from psta.sweep.worker import controller_context
 
 MAX_PARAMETERS = 256
 MAX_DEPTH = 24

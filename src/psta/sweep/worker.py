@@ -60,6 +60,7 @@ from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.schema import merge
 from psta.sim import batch
+from psta.sim.assembly import controller_context
 from psta.sim.plants import NO_FAULTS, make_plant
 from psta.sim.runner import rollout
 from psta.sweep.samples import chunk_bounds, draw_sample
@@ -99,12 +100,6 @@ def _digest(obj) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def controller_context(scenario: Scenario) -> ControllerContext:
-    """What the controllers of ``scenario`` know (as ``psta run``: the plant's model)."""
-    model = scenario.model
-    if scenario.config["plant"] == "manipulator":
-        model = make_plant(scenario)[0].params
-    return ControllerContext(model=model, dt=scenario.dt, vehicle=scenario.vehicle_name)
 
 
 def scenario_of(raw: dict) -> tuple[str, Scenario, ControllerContext]:

@@ -1,0 +1,192 @@
+r"""Default gains from a vehicle's physical parameters: the design point and its rules.
+
+Every controller's default gains come from :func:`design_point`, which reads
+only physical quantities of the nominal model and the loop: mass, inertia,
+thrust and moment authority (the rotors' when the vehicle has rotors), the
+motor time constant, the control period and a stated latency budget.  A
+vehicle's *name* never enters; a published gain set replaces the rule only
+where a source gives gains for that very vehicle (:func:`is_vehicle`).
+
+The rule (one for every controller, so comparisons stay fair)
+-------------------------------------------------------------
+
+Effective delay of the inner loop: the latency budget, half a control
+period (zero-order hold) and the motor time constant,
+
+.. math::
+
+    \tau = \tau_{lat} + \tfrac12 T_s + \tau_{motor}.
+
+A pure delay costs the phase ``omega tau`` at the crossover ``omega``; the
+attitude loop is a PD on a double integrator with damping 1, whose
+crossover is :math:`2.06\,\omega_a` with 76 deg of phase margin, and the
+delay may take ``PHASE_BUDGET_RAD`` = 0.8 rad (46 deg) of it (the upper end of
+the usual 0.5-0.8 rad: 30 deg of margin remain).  The attitude natural
+frequency per body axis is the smallest of three bounds,
+
+.. math::
+
+    \omega_{a,i} = \min\Big(\frac{0.8}{2.06\,\tau},\
+        \frac{2\pi}{10\,T_s},\ \sqrt{\alpha_i / e_{lin}}\Big),
+    \qquad \alpha_i = M_{max,i} / J_{ii},
+
+the delay bound, a tenth of the sampling frequency, and the authority bound
+(the moment clamp is reached at an attitude error of ``e_lin`` = 0.05 rad, so
+small errors stay linear).  The position loop sits ``CASCADE_RATIO`` = 3
+below the slower roll/pitch axis: :math:`\omega_p = \min(\omega_{a,1},
+\omega_{a,2}) / 3`.  Each controller maps the two frequencies onto its own
+gains (:func:`pd`; damping 1 unless its source says otherwise).
+
+Examples (``python -m psta.controllers.design``): the RotorS hummingbird at
+100 Hz with 20 ms of latency: tau = 37.5 ms, omega_a = 10.4 rad/s,
+omega_p = 3.5 rad/s; without latency 22 and 7.4 rad/s.  The paper's vehicle
+(no motor model, 20 rad/s^2 of authority) without latency: omega_a = 20
+(authority bound), omega_p = 6.7 rad/s.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from psta.controllers import control_math as cm
+
+LATENCY_BUDGET_S = 0.02  #: default latency the gains are designed to tolerate, s
+PHASE_BUDGET_RAD = 0.8  #: phase the delay may take at the attitude crossover, rad
+CROSSOVER_PER_OMEGA = 2.058  #: crossover / natural frequency of a PD with damping 1
+RATE_FRACTION = 0.1  #: attitude natural frequency at most this share of 2 pi / T_s
+LINEAR_ATTITUDE_RAD = 0.05  #: attitude error at which the moment clamp is reached
+CASCADE_RATIO = 3.0  #: attitude / position natural frequency
+
+
+class DesignPoint(NamedTuple):
+    """What the gain rules read, SI units (NumPy floats)."""
+
+    mass: float  #: nominal mass, kg
+    J: np.ndarray  #: (3,) nominal principal inertia, kg m^2
+    g: float  #: m/s^2
+    thrust_max: float  #: N (the rotors' if smaller)
+    moment_max: np.ndarray  #: (3,) moment authority per body axis, N m
+    rotors: bool  #: rotor model (motor lag, rotor-speed limits)
+    dt: float  #: control period, s
+    delay: float  #: effective delay tau, s
+    omega_att: np.ndarray  #: (3,) attitude natural frequency per body axis, rad/s
+    omega_pos: float  #: position natural frequency, rad/s
+    tilt_deg: float  #: derived tilt limit, deg
+    lateral: float  #: horizontal acceleration available at hover, m/s^2
+
+    @property
+    def thrust_to_weight(self) -> float:
+        return self.thrust_max / (self.mass * self.g)
+
+    @property
+    def alpha_max(self) -> np.ndarray:
+        """(3,) angular-acceleration authority, rad/s^2."""
+        return self.moment_max / self.J
+
+
+def moment_authority(model) -> np.ndarray:
+    """Largest moment about each body axis, N m: the clamp, or the rotors' if smaller.
+
+    With rotors: half the sum of ``|A_ij| Omega_max^2`` over the rotors of
+    each moment row (every rotor on one side at full speed, the others
+    stopped).
+    """
+    mmax = np.asarray(model.moment_max, dtype=float)
+    if float(model.rotors) > 0.5:
+        A = np.asarray(model.allocation)
+        w2 = float(model.rotor_speed_max) ** 2
+        mmax = np.minimum(mmax, 0.5 * np.abs(A[1:]).sum(axis=1) * w2)
+    return mmax
+
+
+def thrust_authority(model) -> float:
+    """Largest collective thrust, N: the clamp, or all rotors at full speed if smaller."""
+    tmax = float(model.thrust_max)
+    if float(model.rotors) > 0.5:
+        tmax = min(tmax, float(np.asarray(model.allocation)[0].sum())
+                   * float(model.rotor_speed_max) ** 2)
+    return tmax
+
+
+def effective_delay(model, dt: float, latency_s: float) -> float:
+    """``tau = latency + T_s / 2 + tau_motor`` (the motor's speed-up constant), s."""
+    motor = float(model.tau_up) if float(model.rotors) > 0.5 else 0.0
+    return float(latency_s) + 0.5 * float(dt) + motor
+
+
+def design_point(model, dt: float, latency_s: float = LATENCY_BUDGET_S,
+                 tilt_cap_deg: float = cm.TILT_CAP_DEG) -> DesignPoint:
+    """The design point of the module docstring for a nominal model and control period."""
+    mass, g = float(model.mass), float(model.g)
+    J = np.diagonal(np.asarray(model.J, dtype=float)).copy()
+    mmax = moment_authority(model)
+    tmax = thrust_authority(model)
+    tau = effective_delay(model, dt, latency_s)
+    alpha = mmax / J
+    bounds = [PHASE_BUDGET_RAD / (CROSSOVER_PER_OMEGA * max(tau, 1e-9)),
+              RATE_FRACTION * 2.0 * np.pi / float(dt)]
+    w_att = np.minimum(min(bounds), np.sqrt(np.where(np.isfinite(alpha), alpha, np.inf)
+                                            / LINEAR_ATTITUDE_RAD))
+    w_pos = float(min(w_att[0], w_att[1])) / CASCADE_RATIO
+    tilt = cm.tilt_limit_deg(tmax / (mass * g), tilt_cap_deg)
+    a_top = tmax / mass
+    lateral = float(cm.lateral_budget(a_top, g, np.tan(np.radians(tilt))))
+    return DesignPoint(mass=mass, J=J, g=g, thrust_max=tmax, moment_max=mmax,
+                       rotors=float(model.rotors) > 0.5, dt=float(dt), delay=tau,
+                       omega_att=w_att, omega_pos=w_pos, tilt_deg=tilt, lateral=lateral)
+
+
+def pd(omega, zeta: float = 1.0) -> tuple:
+    """``(K, B, H)`` per unit mass: ``K = omega^2``, ``B = 2 zeta omega``, ``H = B / K``."""
+    w = np.asarray(omega, dtype=float)
+    K, B = w * w, 2.0 * zeta * w
+    return K, B, B / K
+
+
+def sta_gains(slew, B) -> tuple:
+    r"""``(F1, F2)`` of a PSTA loop that must follow a PD demand slewing at ``slew``.
+
+    With ``H = B/K`` the unsaturated PSTA is the PD ``u = K sigma`` whenever
+    ``F2 > |d(K sigma)/dt|`` (finite-time reaching of the sliding manifold;
+    docs/architecture.md, "PSTA against PSMC"), and the super-twisting
+    gains follow the classical sufficient condition of Levant / Moreno and
+    Osorio (2012), ``k1 = 1.5 sqrt(L)``, ``k2 = 1.1 L``, written for the
+    proxy (``k1 = F1/B``, ``k2 = F2/B``, ``L = slew/B``):
+
+    .. math::
+
+        F_2 = 1.1\,\Lambda, \qquad F_1 = 1.5 \sqrt{\Lambda B}.
+    """
+    lam = np.asarray(slew, dtype=float)
+    return 1.5 * np.sqrt(lam * np.asarray(B, dtype=float)), 1.1 * lam
+
+
+def is_vehicle(model, reference, rtol: float = 1e-6) -> bool:
+    """Whether ``model`` has the physical parameters of ``reference`` (mass, inertia, limits).
+
+    Published gains were tuned for one vehicle; a preset's name with any
+    overridden mass, inertia or limit is another vehicle.
+    """
+    pairs = [(model.mass, reference.mass), (model.J, reference.J),
+             (model.thrust_max, reference.thrust_max),
+             (moment_authority(model), moment_authority(reference)),
+             (model.rotors, reference.rotors)]
+    return all(np.allclose(np.asarray(a, float), np.asarray(b, float), rtol=rtol, atol=0.0)
+               for a, b in pairs)
+
+
+def _main() -> None:  # pragma: no cover - documentation helper
+    from psta.vehicles.presets import preset
+
+    for name in ("paper", "hummingbird"):
+        for lat in (0.0, LATENCY_BUDGET_S):
+            d = design_point(preset(name), 0.01, lat)
+            print(f"{name:12s} latency {lat * 1e3:4.0f} ms: tau {d.delay * 1e3:5.1f} ms, "
+                  f"omega_att {np.round(d.omega_att, 1)}, omega_pos {d.omega_pos:.2f}, "
+                  f"tilt {d.tilt_deg:.1f} deg, lateral {d.lateral:.2f} m/s^2")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()
