@@ -15,6 +15,8 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("paper_manipulator.py", "| manipulator-ellipse | 100 Hz | psta |"),
     ("faults.py", "| latency 2 steps (20 ms) | psta |"),
     ("soak.py", "soak: PASS"),
+    ("limits.py", "| force | 40 % weight, diagonal up |"),
+    ("sta_study.py", "| exact sliding (hummingbird circle) | PSMC |"),
 ])
 def test_benchmark_smoke(script, marker):
     res = subprocess.run([sys.executable, str(BENCH / script), "--smoke"], capture_output=True,

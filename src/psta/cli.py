@@ -65,20 +65,26 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
         _render(scenario, logs, out)
     if not quiet:
         for n, m in metrics.items():
-            if m["status"] != "ok":
-                print(f"{scenario.name:24s} {n:10s} DIVERGED at t = {m['stopped_at_s']} s: "
+            if m["status"] == "diverged":
+                print(f"{scenario.name:24s} {n:10s} diverged at t = {m['stopped_at_s']} s: "
                       f"{m['reason']}")
                 continue
-            print(f"{scenario.name:24s} {n:10s} pos_rmse {m['pos_rmse_m'] * 1e3:8.1f} mm   "
-                  f"pos_max {m['pos_max_m'] * 1e3:8.1f} mm   tv_moment "
-                  f"{m['tv_moment_Nm_per_s']:.3f} N m/s"
-                  + (f"   held {m['held_steps']} steps" if m["held_steps"] else ""))
+            why = f"   ({m['reason']})" if m["reason"] else ""
+            print(f"{scenario.name:24s} {n:10s} {m['status']:13s} pos_rmse "
+                  f"{m['pos_rmse_m'] * 1e3:8.1f} mm   pos_max {m['pos_max_m'] * 1e3:8.1f} mm   "
+                  f"tv_moment {m['tv_moment_Nm_per_s']:.3f} N m/s"
+                  + (f"   held {m['held_steps']} steps" if m["held_steps"] else "") + why)
         print(f"wrote {out}")
     return metrics
 
 
 def _run(args) -> int:
-    _run_one(args.scenario, args.controller, args.set, Path(args.out), render=args.render)
+    metrics = _run_one(args.scenario, args.controller, args.set, Path(args.out),
+                       render=args.render)
+    bad = {n: m["status"] for n, m in metrics.items() if m["status"] != "ok"}
+    if args.strict and bad:
+        print(f"psta: --strict: not ok: {bad}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -206,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--render", action="store_true",
                      help="also write NAME/flight.mp4 and NAME/still.png (offscreen MuJoCo)")
+    run.add_argument("--strict", action="store_true",
+                     help="exit code 1 when any controller's flight status is not 'ok' "
+                          "(lost-track, tilt-exceeded, flipped, diverged)")
     run.set_defaults(func=_run)
     bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench",
                                                                        required=True)

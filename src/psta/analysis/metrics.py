@@ -13,10 +13,12 @@ Definitions (window ``[t0, t1]``, samples ``t_k`` inside it, ``T = t1 - t0``):
 ``tv_moment_Nm_per_s``
     total variation of the commanded moment, ``sum ||M_k - M_{k-1}||_1 / T``.
 ``thrust_saturated_fraction``
-    fraction of steps whose commanded thrust lies outside the vehicle's
-    thrust range (the actuator clamps it).
-``moment_saturated_fraction``
-    fraction of steps with any commanded moment component beyond its clamp.
+    fraction of steps whose commanded thrust is saturated: within 0.5 % of
+    the vehicle's thrust limits or beyond, or (rotors) not producible by the
+    mixer (:func:`psta.sim.health.saturation`).
+``moment_saturated_fraction``, ``moment_saturated_fraction_xyz``
+    fraction of steps with any body axis' commanded moment saturated in the
+    same sense, and per body axis.
 ``tilt_max_deg``
     largest tilt of body z from world z.
 """
@@ -25,8 +27,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from psta.sim.health import saturation
 from psta.sim.runner import RunLog
 from psta.vehicles.quadrotor import QuadParams
+
+
+def as_numpy_params(vehicle: QuadParams) -> QuadParams:
+    """The vehicle's parameters as NumPy arrays (for :func:`psta.sim.health.saturation`)."""
+    return QuadParams(*(np.asarray(x, dtype=float) for x in vehicle))
 
 
 def _wrap(a):
@@ -52,8 +60,7 @@ def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
     enorm = np.linalg.norm(err, axis=1)
     yaw_err = _wrap(yaw_of(log.R[m]) - log.ref_yaw[m])
     thrust, moment = log.cmd_thrust[m], log.cmd_moment[m]
-    tmin, tmax = float(vehicle.thrust_min), float(vehicle.thrust_max)
-    mmax = np.asarray(vehicle.moment_max)
+    f_sat, m_sat = saturation(thrust, moment, as_numpy_params(vehicle))
     tilt = np.degrees(np.arccos(np.clip(log.R[m][:, 2, 2], -1.0, 1.0)))
     return {
         "pos_rmse_m": float(np.sqrt(np.mean(enorm**2))),
@@ -62,7 +69,8 @@ def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
         "yaw_rmse_rad": float(np.sqrt(np.mean(yaw_err**2))),
         "tv_thrust_N_per_s": float(np.abs(np.diff(thrust)).sum() / T),
         "tv_moment_Nm_per_s": float(np.abs(np.diff(moment, axis=0)).sum() / T),
-        "thrust_saturated_fraction": float(np.mean((thrust > tmax) | (thrust < tmin))),
-        "moment_saturated_fraction": float(np.mean(np.any(np.abs(moment) > mmax, axis=1))),
+        "thrust_saturated_fraction": float(np.mean(f_sat)),
+        "moment_saturated_fraction": float(np.mean(np.any(m_sat, axis=1))),
+        "moment_saturated_fraction_xyz": np.mean(m_sat, axis=0).tolist(),
         "tilt_max_deg": float(tilt.max()),
     }

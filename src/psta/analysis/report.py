@@ -13,7 +13,9 @@ Every file is written atomically; ``metrics.json`` last, so its presence
 means the run completed.  Each controller runs behind
 :func:`psta.controllers.safety.guarded`; a run that diverges stops there
 (:func:`psta.sim.runner.run_status`): its metrics say ``"status":
-"diverged"`` and why, its NaN metrics are written as ``null``, and its data
+"diverged"`` and why (every other run has the flight status of
+:func:`psta.sim.health.flight_status`: ``ok``, ``lost-track``,
+``tilt-exceeded`` or ``flipped``), its NaN metrics are written as ``null``, and its data
 up to that point is kept in the CSV and TUM files.
 """
 
@@ -31,6 +33,7 @@ from psta.analysis.rpe import translation_rpe
 from psta.atomic import write_json
 from psta.scenarios.loader import Scenario
 from psta.sim.assembly import build_run
+from psta.sim.health import flight_status
 from psta.sim.runner import RunLog, rollout, run_status
 
 
@@ -57,7 +60,11 @@ def _run_controllers(scenario, names, show_progress, out: Path):
                       progress=bar.update)
         wall = time.perf_counter() - t0
         status = run_status(log)
-        if status["status"] != "ok" or log.t[-1] < scenario.window_s[0]:
+        health = flight_status(status, log, scenario.window_s,
+                               scenario.config["tracking_bound_m"],
+                               scenario.config["tilt_bound_deg"])
+        status = {**status, **health}
+        if health["status"] == "diverged" or log.t[-1] < scenario.window_s[0]:
             m = {"pos_rmse_m": float("nan"), "pos_max_m": float("nan"), **status}
             m["wall_s"], m["gains"] = wall, gains
             logs[name], metrics[name] = log, m

@@ -78,6 +78,9 @@ class CascadeParams(NamedTuple):
     thrust_min: jnp.ndarray  #: N, lowest thrust the cascade commands
     thrust_max: jnp.ndarray  #: N
     moment_max: jnp.ndarray  #: (3,) N m
+    rotors: jnp.ndarray  #: 1.0 when the model has rotors (the mixer's headroom bounds moments)
+    mixer_inv: jnp.ndarray  #: (4, 4) inverse allocation of the nominal model
+    rotor_sq_max: jnp.ndarray  #: (rad/s)^2, largest squared rotor speed
     tan_tilt_max: jnp.ndarray  #: tangent of the largest commanded tilt
     omega_d_max: jnp.ndarray  #: rad/s, clip of the finite-difference omega_d
     omega_d_alpha: jnp.ndarray  #: smoothing factor of omega_d, dt / (tau + dt)
@@ -185,9 +188,14 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     RtRd = meas.R.T @ R_d
     wdot_d = (w_d - state.w_d) / p.dt * state.started
     ff_att = p.J @ (RtRd @ wdot_d - jnp.cross(meas.w, RtRd @ w_d))
+    ff_att = jnp.clip(ff_att, -p.braking[3] * p.moment_max, p.braking[3] * p.moment_max)
     gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff + p.angular_ff * ff_att
-    att, alpha = law.step(p.att, state.att, sigma_rot, (-p.moment_max - gyro) / Jd,
-                          (p.moment_max - gyro) / Jd)
+    # the moment the rotors can still make at this thrust bounds the attitude laws
+    rp_prev = (p.J @ state.att.u + gyro)[:2]  # the previous step's roll and pitch moments
+    m_max = jnp.minimum(p.moment_max, cm.moment_headroom(thrust, rp_prev, p.mixer_inv,
+                                                         p.rotor_sq_max, p.rotors > 0.5))
+    att, alpha = law.step(p.att, state.att, sigma_rot, (-m_max - gyro) / Jd,
+                          (m_max - gyro) / Jd)
     moment = p.J @ alpha + gyro
     new = CascadeState(pos=pos, att=att, R_d=R_ff, started=jnp.asarray(1.0), w_d=w_d)
     return new, Wrench(thrust=thrust, moment=moment)
@@ -265,7 +273,8 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
     return CascadeParams(
         pos=pos, att=att, mass=f(mass), J=m.J, g=m.g,
         thrust_min=f(max(float(m.thrust_min), floor)), thrust_max=m.thrust_max,
-        moment_max=m.moment_max, tan_tilt_max=f(np.tan(np.radians(tilt))),
+        moment_max=m.moment_max, rotors=f(m.rotors), mixer_inv=f(m.allocation_inv),
+        rotor_sq_max=f(float(m.rotor_speed_max) ** 2), tan_tilt_max=f(np.tan(np.radians(tilt))),
         omega_d_max=f(g["omega_d_max_rad_s"]),
         omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
         omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],

@@ -239,7 +239,8 @@ def braking_shape(e, e0):
     kept unchanged.
     """
     big = jnp.abs(e) > e0
-    root = jnp.sqrt(jnp.maximum(2.0 * e0 * jnp.abs(e) - e0 * e0, 0.0))
+    # the square root only where it is taken: its derivative stays finite everywhere
+    root = jnp.sqrt(jnp.where(big, 2.0 * e0 * jnp.abs(e) - e0 * e0, 1.0))
     return jnp.where(big, jnp.sign(e) * root, e)
 
 
@@ -284,3 +285,34 @@ def descent_floor(lo, e_z, v_rel_z, ff_z, H_z, a_brake_z, a_top, a_floor, g, tan
     _, up, _ = braking_accelerations(a_top, a_floor, g, tan_tilt, reserve)
     go = approach_limit(-e_z, -v_rel_z, ff_z - lo, up, ratio, a_brake_z * H_z)
     return jnp.where(e_z < 0.0, jnp.maximum(lo, ff_z - go), lo)
+
+
+def moment_headroom(thrust, roll_pitch, allocation_inv, speed_sq_max, rotors):
+    r"""Largest moment about each body axis the rotors can add, N m, yaw after roll and pitch.
+
+    With the rotors at the squared speeds of the pure thrust,
+    :math:`x_0 = A^{-1} [T, 0, 0, 0]`, a moment ``m`` about axis ``i`` alone
+    moves them along the column :math:`c_i = A^{-1} e_{i+1}`; it stays
+    producible while :math:`0 \le x + m c_i \le \Omega_{max}^2`, so
+
+    .. math::
+
+        |m| \le \min_r \frac{\min(x_r,\ \Omega_{max}^2 - x_r)}{|c_{i,r}|}
+
+    with ``x = x_0`` for roll and pitch and, for yaw (the weakest axis of a
+    multirotor, and the one PX4's mixer serves last), ``x`` the speeds that
+    already carry the roll and pitch moments ``roll_pitch`` (2,) N m.  Near the
+    thrust limit (or near zero thrust) the moment authority shrinks; the
+    attitude loop's run-time bounds take it from here.  Without rotors
+    (``rotors`` false) the result is ``inf``.
+    """
+    x0 = allocation_inv[:, 0] * thrust
+    x1 = x0 + allocation_inv[:, 1:3] @ roll_pitch
+    cols = jnp.abs(allocation_inv[:, 1:])  # (rotors, 3)
+
+    def limit(x, c):
+        room = jnp.maximum(jnp.minimum(x, speed_sq_max - x), 0.0)
+        return jnp.min(jnp.where(c > 1e-30, room / jnp.where(c > 1e-30, c, 1.0), jnp.inf))
+
+    out = jnp.stack([limit(x0, cols[:, 0]), limit(x0, cols[:, 1]), limit(x1, cols[:, 2])])
+    return jnp.where(rotors, out, jnp.inf)

@@ -31,8 +31,11 @@ frequency per body axis is the smallest of three bounds,
     \qquad \alpha_i = M_{max,i} / J_{ii},
 
 the delay bound, a tenth of the sampling frequency, and the authority bound
-(the moment clamp is reached at an attitude error of ``e_lin`` = 0.05 rad, so
-small errors stay linear).  The position loop sits ``CASCADE_RATIO`` = 3
+(the moment clamp is reached at an attitude error of ``e_lin`` = 0.075 rad,
+so small errors stay linear; a stiffer loop on a vehicle with little authority
+turns a large tilt command into bang-bang moments: measured, from
+``paper-circle-platform``'s 10 m start with gains designed for no latency, the
+horizontal error then grew by 1.1 m at 0.05 rad against 0.41 m at 0.075 rad).  The position loop sits ``CASCADE_RATIO`` = 3
 below the slower roll/pitch axis: :math:`\omega_p = \min(\omega_{a,1},
 \omega_{a,2}) / 3`.  Each controller maps the two frequencies onto its own
 gains (:func:`pd`; damping 1 unless its source says otherwise).
@@ -40,8 +43,8 @@ gains (:func:`pd`; damping 1 unless its source says otherwise).
 Examples (``python -m psta.controllers.design``): the RotorS hummingbird at
 100 Hz with 20 ms of latency: tau = 37.5 ms, omega_a = 10.4 rad/s,
 omega_p = 3.5 rad/s; without latency 22 and 7.4 rad/s.  The paper's vehicle
-(no motor model, 20 rad/s^2 of authority) without latency: omega_a = 20
-(authority bound), omega_p = 6.7 rad/s.
+(no motor model, 20 rad/s^2 of authority) without latency: omega_a = 16.3
+(authority bound), omega_p = 5.4 rad/s.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ LATENCY_BUDGET_S = 0.02  #: default latency the gains are designed to tolerate, 
 PHASE_BUDGET_RAD = 0.8  #: phase the delay may take at the attitude crossover, rad
 CROSSOVER_PER_OMEGA = 2.058  #: crossover / natural frequency of a PD with damping 1
 RATE_FRACTION = 0.1  #: attitude natural frequency at most this share of 2 pi / T_s
-LINEAR_ATTITUDE_RAD = 0.05  #: attitude error at which the moment clamp is reached
+LINEAR_ATTITUDE_RAD = 0.075  #: attitude error at which the moment clamp is reached
 CASCADE_RATIO = 3.0  #: attitude / position natural frequency
 
 

@@ -30,6 +30,11 @@ TOP = {
     "latency_budget_s": Field("float", LATENCY_BUDGET_S, low=0.0, high=1.0,
                               doc="measurement latency the controllers' default gains are "
                                   "designed to tolerate (psta.controllers.design)"),
+    "tracking_bound_m": Field("float", 1.0, low=0.0, strict=True, allow_inf=True,
+                              doc="a run whose |p - p_d| exceeds this in the metrics window "
+                                  "has status 'lost-track' (psta.sim.health)"),
+    "tilt_bound_deg": Field("float", 80.0, low=0.0, high=90.0, strict=True,
+                            doc="a run that tilts beyond this has status 'tilt-exceeded'"),
     "abort_position_error_m": Field("float", 100.0, low=0.0, strict=True, allow_inf=True,
                                     doc="a run stops (status 'diverged') beyond this |p - p_d|"),
 }

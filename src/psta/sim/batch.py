@@ -32,8 +32,10 @@ tests check equal on the same run; ``T = t1 - t0``):
     RMS and max of ``|p - p_d|`` (m), per-axis RMS (m), RMS wrapped yaw error (rad).
 ``tv_thrust_N_per_s``, ``tv_moment_Nm_per_s``
     total variation of the commanded thrust (N/s) and moment (1-norm, N m/s) over ``T``.
-``thrust_saturated_fraction``, ``moment_saturated_fraction``
-    share of window steps whose command lies outside the *true* vehicle's clamps.
+``thrust_saturated_fraction``, ``moment_saturated_fraction``, ``moment_saturated_fraction_xyz``
+    share of window steps whose command is saturated on the *true* vehicle
+    (:func:`psta.sim.health.saturation`: within 0.5 % of a limit, or not
+    producible by the rotors), the moment on any axis and per axis.
 ``tilt_max_deg``
     largest tilt of body z from world z in the window, degrees.
 ``window_samples``
@@ -76,6 +78,7 @@ from psta.controllers.base import Controller
 from psta.scenarios import disturbances
 from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario
+from psta.sim.health import saturation
 from psta.sim.runner import RunLog, loop_step
 from psta.vehicles.quadrotor import QuadParams, QuadState, measure, quad_step
 
@@ -107,8 +110,9 @@ class _Acc(NamedTuple):
     yaw2: jnp.ndarray  #: sum of squared wrapped yaw errors, rad^2
     tv_thrust: jnp.ndarray  #: sum |f_k - f_{k-1}|, N
     tv_moment: jnp.ndarray  #: sum ||M_k - M_{k-1}||_1, N m
-    thrust_sat: jnp.ndarray  #: steps with commanded thrust outside the clamps
-    moment_sat: jnp.ndarray  #: steps with a commanded moment beyond its clamp
+    thrust_sat: jnp.ndarray  #: steps with the commanded thrust saturated (psta.sim.health)
+    moment_sat: jnp.ndarray  #: steps with any commanded moment axis saturated
+    moment_sat_xyz: jnp.ndarray  #: (3,) the same per body axis
     cos_tilt_min: jnp.ndarray  #: min of clip(R_33, -1, 1)
     prev_thrust: jnp.ndarray  #: N
     prev_moment: jnp.ndarray  #: (3,) N m
@@ -120,7 +124,7 @@ class _Acc(NamedTuple):
 def _acc_init() -> _Acc:
     z = jnp.zeros(())
     return _Acc(count=z, e2=z, emax=jnp.asarray(-jnp.inf), e2_xyz=jnp.zeros(3), yaw2=z,
-                tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z,
+                tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z, moment_sat_xyz=jnp.zeros(3),
                 cos_tilt_min=jnp.asarray(jnp.inf), prev_thrust=z, prev_moment=jnp.zeros(3),
                 prev_in=jnp.asarray(False), finite=jnp.asarray(True), ortho=z)
 
@@ -138,8 +142,8 @@ def _acc_update(acc: _Acc, s: RunLog, vehicle: QuadParams, window) -> _Acc:
     yaw = jnp.arctan2(s.R[1, 0], s.R[0, 0]) - s.ref_yaw
     yaw_err = jnp.arctan2(jnp.sin(yaw), jnp.cos(yaw))
     f, M = s.cmd_thrust, s.cmd_moment
-    f_sat = (f > vehicle.thrust_max) | (f < vehicle.thrust_min)
-    m_sat = jnp.any(jnp.abs(M) > vehicle.moment_max)
+    f_sat, m_axes = saturation(f, M, vehicle, xp=jnp)
+    m_sat = jnp.any(m_axes)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(s)]))
     return _Acc(
         count=add(acc.count, 1.0),
@@ -151,6 +155,7 @@ def _acc_update(acc: _Acc, s: RunLog, vehicle: QuadParams, window) -> _Acc:
         tv_moment=acc.tv_moment + jnp.where(both, jnp.sum(jnp.abs(M - acc.prev_moment)), 0.0),
         thrust_sat=add(acc.thrust_sat, f_sat.astype(jnp.float64)),
         moment_sat=add(acc.moment_sat, m_sat.astype(jnp.float64)),
+        moment_sat_xyz=acc.moment_sat_xyz + jnp.where(m, m_axes.astype(jnp.float64), 0.0),
         cos_tilt_min=jnp.where(m, jnp.minimum(acc.cos_tilt_min, jnp.clip(s.R[2, 2], -1.0, 1.0)),
                                acc.cos_tilt_min),
         prev_thrust=f, prev_moment=M, prev_in=m,
@@ -184,6 +189,7 @@ def _finish(acc, window) -> dict:
         "tv_moment_Nm_per_s": a.tv_moment / T,
         "thrust_saturated_fraction": a.thrust_sat / n,
         "moment_saturated_fraction": a.moment_sat / n,
+        "moment_saturated_fraction_xyz": a.moment_sat_xyz / n[..., None],
         "tilt_max_deg": np.degrees(np.arccos(a.cos_tilt_min)),
         "window_samples": n,
         "finite": a.finite.astype(float),
