@@ -57,9 +57,9 @@ from pathlib import Path
 from psta.analysis.report import run_controllers
 from psta.analysis.tables import diverged, gain_overrides, toml_value
 from psta.atomic import write_text
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
-from psta.sim.plants import make_plant
+from psta.sim.assembly import controller_context
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "tuned_gains.toml"
@@ -140,10 +140,7 @@ def _set(d, path, value):
 def default_gains(scenario: str, controller: str) -> dict:
     """The controller's resolved default gains on ``scenario`` (as it builds them)."""
     sc = load_scenario(scenario)
-    plant, _ = make_plant(sc)
-    model = plant.params if sc.config["plant"] == "manipulator" else sc.model
-    ctx = ControllerContext(model=model, dt=sc.dt, vehicle=sc.vehicle_name)
-    return copy.deepcopy(make_controller(controller, ctx).gains)
+    return copy.deepcopy(make_controller(controller, controller_context(sc)).gains)
 
 
 def start_point(controller: str, defaults: dict) -> dict:

@@ -199,11 +199,34 @@ def _bench_speed(args) -> int:
     return 0
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("psta")
+    except PackageNotFoundError:  # pragma: no cover - a source tree without install
+        return "unknown"
+
+
+def _run_epilog() -> str:
+    from importlib import resources
+
+    scenarios = sorted(p.name[:-5] for p in resources.files("psta.scenarios.data").iterdir()
+                       if p.name.endswith(".toml"))
+    from psta.controllers.base import controller_names
+
+    return (f"scenarios: {', '.join(scenarios)}\ncontrollers: {', '.join(controller_names())}"
+            "\n(psta list describes them)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="psta", description="Proxy-based super-twisting control")
+    ap.add_argument("--version", action="version", version=f"psta {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="scenarios and controllers").set_defaults(func=_list)
-    run = sub.add_parser("run", help="run a scenario with one or more controllers")
+    run = sub.add_parser("run", help="run a scenario with one or more controllers",
+                         epilog=_run_epilog(),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", help="built-in scenario name or TOML path")
     run.add_argument("--controller", action="append", help="controller name (repeatable); "
                      f"default: {' '.join(DEFAULT_CONTROLLERS)}")

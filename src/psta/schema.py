@@ -112,21 +112,38 @@ def _is_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def validate(schema: dict, data, where: str, prefix: str = "") -> dict:
-    """Validate ``data`` against ``schema`` (see module docstring)."""
+def suggestion(name: str, known) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known`` to a misspelt ``name``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1, cutoff=0.6)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
+def validate(schema: dict, data, where: str, prefix: str = "", partial: bool = False) -> dict:
+    """Validate ``data`` against ``schema`` (see module docstring).
+
+    ``partial``: check only the keys present (unknown keys, values), fill in
+    nothing -- for tables whose defaults are only known later (controller
+    gains, resolved against a vehicle when the controller is built).
+    """
     if not isinstance(data, dict):
         raise SchemaError(where, prefix.rstrip(".") or "<root>", data, "a table")
     unknown = sorted(set(data) - set(schema))
     if unknown:
         raise SchemaError(where, prefix + unknown[0], data[unknown[0]],
-                          f"known keys here are {sorted(schema)}")
+                          f"known keys here are {sorted(schema)}"
+                          + suggestion(unknown[0], schema))
     out = {}
     for key, spec in schema.items():
         name = prefix + key
         if isinstance(spec, dict):
-            out[key] = validate(spec, data.get(key, {}), where, name + ".")
+            if key in data or not partial:
+                out[key] = validate(spec, data.get(key, {}), where, name + ".", partial)
         elif key in data:
             out[key] = spec.convert(where, name, data[key])
+        elif partial:
+            continue
         elif spec.default is REQUIRED:
             raise SchemaError(where, name, REQUIRED, spec.allowed())
         else:

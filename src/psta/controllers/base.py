@@ -81,6 +81,19 @@ def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = No
                     f"controller '{name}' gains", "")
 
 
+def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
+    """Check a ``[controllers.NAME]`` table before any vehicle is known: the controller
+    name and every key and value present (``SchemaError`` with a suggestion otherwise)."""
+    from psta.schema import SchemaError, suggestion
+
+    _load_all()
+    if name not in REGISTRY:
+        raise SchemaError(where, f"{prefix}{name}", table,
+                          f"a registered controller, one of {sorted(REGISTRY)}"
+                          + suggestion(name, REGISTRY))
+    return validate(REGISTRY[name].schema, table, where, f"{prefix}{name}.", partial=True)
+
+
 def make_controller(name: str, ctx: ControllerContext, overrides: dict | None = None) -> Controller:
     """Build the registered controller ``name``."""
     return _entry(name).factory(ctx, resolve_gains(name, ctx, overrides))

@@ -35,10 +35,11 @@ the delay bound, a tenth of the sampling frequency, and the authority bound
 so small errors stay linear; a stiffer loop on a vehicle with little authority
 turns a large tilt command into bang-bang moments: measured, from
 ``paper-circle-platform``'s 10 m start with gains designed for no latency, the
-horizontal error then grew by 1.1 m at 0.05 rad against 0.41 m at 0.075 rad).  The position loop sits ``CASCADE_RATIO`` = 3
-below the slower roll/pitch axis: :math:`\omega_p = \min(\omega_{a,1},
-\omega_{a,2}) / 3`.  Each controller maps the two frequencies onto its own
-gains (:func:`pd`; damping 1 unless its source says otherwise).
+horizontal error then grew by 1.1 m at 0.05 rad against 0.41 m at 0.075 rad).
+The position loop sits ``CASCADE_RATIO`` = 3 below the slower roll/pitch
+axis: :math:`\omega_p = \min(\omega_{a,1}, \omega_{a,2}) / 3`.  Each
+controller maps the two frequencies onto its own gains (:func:`pd`; damping 1
+unless its source says otherwise).
 
 Examples (``python -m psta.controllers.design``): the RotorS hummingbird at
 100 Hz with 20 ms of latency: tau = 37.5 ms, omega_a = 10.4 rad/s,

@@ -134,10 +134,14 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
     as the attitude loop, but no faster than a tenth of the motor's bandwidth
     and with the discrete filter pole ``1 - K T_s`` at 0.5 or above.  The
     position loop's integral gain is 0 (the estimate removes a steady force;
-    both together overshoot: 9.9 against 8.5 mm RMSE on ``paper-circle``), and
-    ``omega_d`` differentiates the reference's attitude with the cancelled
-    estimate (``omega_d_source = "feedforward"``: the rotation of the thrust
-    axis that follows a rotating disturbance; 26.7 mm with ``"reference"``).  The
+    both together overshoot: 9.9 against 8.5 mm RMSE on ``paper-circle``).
+    ``omega_d`` keeps PSTA's default source, the reference's own attitude:
+    ``"feedforward"`` (the reference plus the cancelled estimate) follows the
+    rotation of the thrust axis under a rotating disturbance (``paper-circle``:
+    3.9 against 26.7 mm RMSE, noise-free, which is why that scenario file sets
+    it) but differentiates the estimate's noise twice with the angular
+    acceleration feed-forward (``hummingbird-circle`` under sensor noise:
+    308 mm against 3.3 mm).  The
     observer is fed the *commanded* wrench as the actuators can produce it,
     not the lagged one, so with a 12.5 ms motor lag a faster estimate chases
     the difference and the moments chatter (measured on manipulator-ellipse
@@ -149,7 +153,7 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
     if d.rotors and float(ctx.model.tau_up) > 0.0:
         k = min(k, 0.1 / float(ctx.model.tau_up))
     g = _psta_defaults(ctx)
-    return {**g, "position": {**g["position"], "L": 0.0}, "omega_d_source": "feedforward",
+    return {**g, "position": {**g["position"], "L": 0.0},
             "observer": {"force_gain_per_s": k, "moment_gain_per_s": k}}
 
 

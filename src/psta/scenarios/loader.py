@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from psta._jax import jnp
+from psta.controllers.base import check_gains
 from psta.scenarios import disturbances, trajectories
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
@@ -189,6 +190,8 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
     ctrl = sections["controllers"]
     if not isinstance(ctrl, dict) or not all(isinstance(v, dict) for v in ctrl.values()):
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")
+    for name, table in ctrl.items():
+        check_gains(name, table, where, "controllers.")
     cfg["controllers"] = ctrl
     cfg["manipulator"] = validate(MANIPULATOR, sections["manipulator"], where, "manipulator.")
     h = cfg["manipulator"]["timestep_s"]
