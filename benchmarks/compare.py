@@ -111,10 +111,12 @@ def load_tuned(path: Path = TUNED) -> dict:
 
 
 def psta_L(scenario: str) -> float:
-    """The design rule's position ``L`` on the scenario (its file may set the paper's 0)."""
+    """The design rule's position ``L = K B / 8`` on the scenario (its file may set the
+    paper's 0)."""
     from psta.scenarios.loader import load_scenario
 
-    return float(_psta_defaults(controller_context(load_scenario(scenario)))["position"]["L"])
+    pos = _psta_defaults(controller_context(load_scenario(scenario)))["position"]
+    return float(pos["K"] * pos["B"] / 8.0)
 
 
 def make_gain_sets(tuned: dict, smoke: bool = False):

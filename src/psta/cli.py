@@ -14,7 +14,10 @@ and what is allowed), 1 any other failure.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 DEFAULT_CONTROLLERS = ("psta", "smc")
@@ -45,24 +48,103 @@ def _render(scenario, logs, out: Path) -> None:
                    still_time=scenario.config["manipulator"]["start_s"] + 1.5)
 
 
-def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False,
-             render: bool = False) -> dict:
-    from psta.analysis.report import run_controllers, write_outputs
-    from psta.controllers.base import controller_names
-    from psta.scenarios.loader import load_scenario
+MIN_FREE_BYTES = 50_000_000  #: free space an output folder's file system must have
+_PENDING: list = []  #: temporary results folders of the runs in progress (SIGINT removes them)
 
-    scenario = load_scenario(source, overrides)
+
+def _on_sigint(signum, frame) -> None:  # pragma: no cover - exercised by a subprocess test
+    """SIGINT during a run: remove its temporary folder, say so in one line, exit 130.
+
+    ``os._exit`` rather than an exception: a ``KeyboardInterrupt`` raised inside
+    a JAX call or an XLA compilation does not unwind cleanly (measured: the
+    process then died with SIGSEGV at shutdown).  The previous results folder
+    has not been touched: runs only swap theirs in at the very end.
+    """
+    import shutil
+
+    for tmp in _PENDING:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out = getattr(_on_sigint, "out", None)
+    kept = f"; {out} is as it was" if out else ""
+    os.write(2, f"\npsta: interrupted{kept}\n".encode())  # a line of its own, off any bar
+    os._exit(130)
+
+
+def preflight_out(out: Path) -> Path:
+    """Check that ``out`` can receive a results folder, before any simulation.
+
+    Returns the temporary sibling folder the run writes into
+    (:func:`psta.atomic.new_sibling_dir`); raises ``ValueError`` naming
+    ``--out`` when it is a file, lies under a file, is not writable or its
+    file system has less than 50 MB free.
+    """
+    import shutil
+
+    from psta.atomic import new_sibling_dir
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r}: is a file; allowed: a folder (created if missing)")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"--out {str(out)!r}: {str(parent)!r} is a file; allowed: a "
+                                 "path whose parents are folders")
+            free = shutil.disk_usage(parent).free
+            if free < MIN_FREE_BYTES:
+                raise ValueError(f"--out {str(out)!r}: {free / 1e6:.0f} MB free on its file "
+                                 f"system; allowed: at least {MIN_FREE_BYTES / 1e6:.0f} MB")
+            break
+    try:
+        tmp = new_sibling_dir(out)
+        _PENDING.append(tmp)
+        (tmp / ".write-test").write_bytes(b"psta")
+        (tmp / ".write-test").unlink()
+    except OSError as exc:
+        raise ValueError(f"--out {str(out)!r}: cannot be written ({exc.strerror or exc}); "
+                         "allowed: a writable folder") from None
+    return tmp
+
+
+def _check_controllers(controllers) -> list[str]:
+    from psta.controllers.base import controller_names
+    from psta.schema import suggestion
+
     names = list(controllers or DEFAULT_CONTROLLERS)
     known = controller_names()
     for n in names:
         if n not in known:
-            raise ValueError(f"--controller {n!r}: unknown; registered: {known}")
-    if render and scenario.config["plant"] != "manipulator":
-        raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D model")
-    logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=out)
-    write_outputs(scenario, logs, metrics, out)
-    if render:
-        _render(scenario, logs, out)
+            raise ValueError(f"--controller {n!r}: unknown; allowed: one of {known}"
+                             + suggestion(n, known))
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"--controller {repeated[0]!r}: given more than once; allowed: each "
+                         "controller once")
+    return names
+
+
+def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False,
+             render: bool = False, force: bool = False) -> dict:
+    import shutil
+
+    tmp = preflight_out(out)
+    try:
+        from psta.analysis.report import run_controllers, write_outputs
+        from psta.atomic import atomic_dir
+        from psta.scenarios.loader import load_scenario
+
+        names = _check_controllers(controllers)
+        scenario = load_scenario(source, overrides, force=force)
+        if render and scenario.config["plant"] != "manipulator":
+            raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D "
+                             "model")
+        with atomic_dir(out, tmp) as work:
+            logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=work)
+            write_outputs(scenario, logs, metrics, work)
+            if render:
+                _render(scenario, logs, work)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     if not quiet:
         for n, m in metrics.items():
             if m["status"] == "diverged":
@@ -80,7 +162,7 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
 
 def _run(args) -> int:
     metrics = _run_one(args.scenario, args.controller, args.set, Path(args.out),
-                       render=args.render)
+                       render=args.render, force=args.force)
     bad = {n: m["status"] for n, m in metrics.items() if m["status"] != "ok"}
     if args.strict and bad:
         print(f"psta: --strict: not ok: {bad}", file=sys.stderr)
@@ -219,14 +301,22 @@ def _run_epilog() -> str:
             "\n(psta list describes them)")
 
 
+class _LazyEpilog(argparse.RawDescriptionHelpFormatter):
+    """Adds the scenario and controller lists to ``psta run --help`` only when it is shown
+    (listing the controllers imports JAX; parsing a command line should not wait for it)."""
+
+    def format_help(self):
+        self.add_text(_run_epilog())
+        return super().format_help()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="psta", description="Proxy-based super-twisting control")
     ap.add_argument("--version", action="version", version=f"psta {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="scenarios and controllers").set_defaults(func=_list)
     run = sub.add_parser("run", help="run a scenario with one or more controllers",
-                         epilog=_run_epilog(),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         formatter_class=_LazyEpilog)
     run.add_argument("scenario", help="built-in scenario name or TOML path")
     run.add_argument("--controller", action="append", help="controller name (repeatable); "
                      f"default: {' '.join(DEFAULT_CONTROLLERS)}")
@@ -235,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--render", action="store_true",
                      help="also write NAME/flight.mp4 and NAME/still.png (offscreen MuJoCo)")
+    run.add_argument("--force", action="store_true",
+                     help="run a scenario longer than the step limit (scenarios.loader."
+                          "MAX_STEPS control steps)")
     run.add_argument("--strict", action="store_true",
                      help="exit code 1 when any controller's flight status is not 'ok' "
                           "(lost-track, tilt-exceeded, flipped, diverged)")
@@ -284,11 +377,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.command in ("run", "demo") and threading.current_thread() is threading.main_thread():
+        _on_sigint.out = args.out
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         return args.func(args)
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None)
+        kept = f"; {out} is as it was" if out and args.command in ("run", "demo") else ""
+        print(f"psta: interrupted{kept}", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # e.g. `psta list | head`
         sys.stderr.close()
         return 0

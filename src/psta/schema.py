@@ -53,7 +53,7 @@ class Field:
         if self.kind == "bool":
             return "true or false"
         if self.kind == "any":
-            return "any value"
+            return self.doc or "any value"
         rng = []
         if self.low is not None:
             rng.append(f"{'>' if self.strict else '>='} {self.low:g}")

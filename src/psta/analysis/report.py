@@ -50,10 +50,11 @@ def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = 
 
 def _run_controllers(scenario, names, show_progress, out: Path):
     logs, metrics = {}, {}
+    runs = {name: build_run(scenario, name) for name in names}  # bad gains fail before the bar
     bar = tqdm(total=scenario.n_steps * len(names), unit="step", disable=not show_progress,
                desc=scenario.name, leave=False)
     for name in names:
-        run = build_run(scenario, name)
+        run = runs[name]
         gains = run.controller.gains
         t0 = time.perf_counter()
         log = rollout(scenario, run.guarded, plant=run.plant, initial=run.initial,

@@ -30,11 +30,12 @@ from psta.scenarios.schema import (
     VEHICLE,
 )
 from psta.schema import Field, SchemaError, merge, validate
-from psta.vehicles.presets import preset
+from psta.vehicles.presets import PRESETS, preset
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
 
 DATA = "psta.scenarios.data"
 MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
+MAX_STEPS = 10_000_000  #: control steps a run may take without ``force``
 
 
 def builtin_names() -> list[str]:
@@ -156,24 +157,35 @@ class Scenario:
         return self.config["controllers"].get(controller, {})
 
 
-SECTION_KEYS = {**{k: Field("any", None) for k in TOP}, "vehicle": Field("any"),
-                "initial": Field("any", {}), "trajectory": Field("any"),
+SECTION_KEYS = {**{k: Field("any", None) for k in TOP},
+                "vehicle": Field("any", doc=f"a table [vehicle] with preset = one of {PRESETS}"),
+                "initial": Field("any", {}),
+                "trajectory": Field("any", doc="a table [trajectory] with kind = one of "
+                                              f"{sorted(TRAJECTORY_KINDS)}"),
                 "disturbance": Field("any", []), "controllers": Field("any", {}),
                 "manipulator": Field("any", {}), "metrics_periods_s": Field("any", {}),
                 "faults": Field("any", {})}
 
 
-def load_scenario(source: str, overrides=()) -> Scenario:
-    """Read, override, validate and build a scenario (module docstring)."""
+def load_scenario(source: str, overrides=(), force: bool = False) -> Scenario:
+    """Read, override, validate and build a scenario (module docstring).
+
+    ``force`` accepts a run longer than :data:`MAX_STEPS` control steps.
+    """
     raw, where = read_source(source)
     raw = apply_overrides(raw, overrides)
-    return build_scenario(raw, f"scenario {where}")
+    return build_scenario(raw, f"scenario {where}", force=force)
 
 
-def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
+def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> Scenario:
     """Validate a scenario dict and build its objects."""
+    if not raw:
+        raise SchemaError(where, "<file>", {}, "a scenario: name, duration_s, [vehicle] and "
+                          "[trajectory] at least (see psta list, src/psta/scenarios/data)")
     sections = validate(SECTION_KEYS, raw, where)
     cfg = validate(TOP, {k: v for k, v in raw.items() if k in TOP}, where)
+    if not cfg["name"].strip():
+        raise SchemaError(where, "name", cfg["name"], "a non-empty string")
     cfg["vehicle"] = validate(VEHICLE, sections["vehicle"], where, "vehicle.")
     cfg["initial"] = validate(INITIAL, sections["initial"], where, "initial.")
     cfg["trajectory"] = _validate_kind(TRAJECTORY_KINDS, sections["trajectory"], where,
@@ -208,10 +220,17 @@ def build_scenario(raw: dict, where: str = "scenario") -> Scenario:
     if abs(n * dt - T) > 1e-9 * max(T, 1.0):
         raise SchemaError(where, "duration_s", T,
                           f"a multiple of the control period 1/control_rate_hz = {dt:g} s")
+    if n > MAX_STEPS and not force:
+        raise SchemaError(where, "duration_s", T,
+                          f"at most {MAX_STEPS:.0e} control steps ({n} at control_rate_hz = "
+                          f"{cfg['control_rate_hz']:g}); psta run --force runs it anyway")
     window = cfg["metrics_window_s"] or [0.0, T]
     if not 0.0 <= window[0] < window[1] <= T + 1e-9:
         raise SchemaError(where, "metrics_window_s", window,
                           f"[t0, t1] with 0 <= t0 < t1 <= duration_s = {T:g}")
+    if window[1] - window[0] < dt * (1 - 1e-9):
+        raise SchemaError(where, "metrics_window_s", window,
+                          f"a window of at least two control steps ({dt:g} s apart)")
     cfg["metrics_window_s"] = list(window)
     periods = sections["metrics_periods_s"]
     if not isinstance(periods, dict):

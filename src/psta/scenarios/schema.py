@@ -11,10 +11,14 @@ from psta.controllers.design import LATENCY_BUDGET_S
 from psta.schema import Field
 from psta.vehicles.presets import PRESETS
 
+POSITION_LIMIT_M = 1.0e4  #: bound on every position-like number of a scenario, m
+
 
 def vec3(default=(0.0, 0.0, 0.0), **kw) -> Field:
-    """A 3-vector field (``None`` default: optional)."""
+    """A 3-vector field (``None`` default: optional); positions within +-10 km unless given."""
     default = None if default is None else list(default)
+    kw.setdefault("low", -POSITION_LIMIT_M)
+    kw.setdefault("high", POSITION_LIMIT_M)
     return Field("floats", default, size=3, broadcast=kw.pop("broadcast", False), **kw)
 
 
@@ -41,16 +45,16 @@ TOP = {
 
 VEHICLE = {
     "preset": Field("str", choices=PRESETS),
-    "mass_kg": Field("float", None, low=0.0, strict=True),
-    "inertia_kgm2": vec3(None, low=0.0, strict=True),
-    "drag_Ns_per_m": Field("float", None, low=0.0),
-    "thrust_min_N": Field("float", None),
-    "thrust_max_N": Field("float", None, low=0.0, strict=True),
-    "moment_max_Nm": Field("float", None, low=0.0, strict=True),
-    "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True),
-    "model_mass_kg": Field("float", None, low=0.0, strict=True,
+    "mass_kg": Field("float", None, low=1e-4, high=1e4, doc="kg"),
+    "inertia_kgm2": vec3(None, low=1e-12, high=1e6),
+    "drag_Ns_per_m": Field("float", None, low=0.0, high=1e4),
+    "thrust_min_N": Field("float", None, low=-1e7, high=1e7),
+    "thrust_max_N": Field("float", None, low=0.0, strict=True, high=1e7),
+    "moment_max_Nm": Field("float", None, low=0.0, strict=True, high=1e6),
+    "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True, high=100.0),
+    "model_mass_kg": Field("float", None, low=1e-4, high=1e4,
                            doc="mass the controllers assume (default: the plant's)"),
-    "model_inertia_kgm2": vec3(None, low=0.0, strict=True,
+    "model_inertia_kgm2": vec3(None, low=1e-12, high=1e6,
                                doc="principal inertia the controllers assume (default: plant's)"),
 }
 
@@ -69,7 +73,7 @@ START = {
 TRAJECTORY_KINDS = {
     "hover": {"point_m": vec3(), "yaw_rad": Field("float", 0.0)},
     "circle": {
-        "center_m": vec3(), "radius_m": Field("float", low=0.0, strict=True),
+        "center_m": vec3(), "radius_m": Field("float", low=0.0, strict=True, high=POSITION_LIMIT_M),
         "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
         "yaw_rad": Field("float", 0.0),
     },
@@ -79,7 +83,7 @@ TRAJECTORY_KINDS = {
         "yaw_rad": Field("float", 0.0),
     },
     "lemniscate": {
-        "center_m": vec3(), "size_m": Field("float", low=0.0, strict=True),
+        "center_m": vec3(), "size_m": Field("float", low=0.0, strict=True, high=POSITION_LIMIT_M),
         "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
         "yaw_rad": Field("float", 0.0),
     },
@@ -99,7 +103,7 @@ DISTURBANCE_KINDS = {
     "constant": {"target": TARGET, "value": vec3(broadcast=True)},
     "step": {"target": TARGET, "value": vec3(broadcast=True), "time_s": Field("float", low=0.0)},
     "gusts": {
-        "amplitude_N": Field("float", low=0.0),
+        "amplitude_N": Field("float", low=0.0, high=1e6),
         "mean_interval_s": Field("float", low=0.01, doc="mean time between gusts"),
         "duration_s": Field("floats", [0.5, 2.0], size=2, low=0.0, strict=True),
         "seed": Field("int", 0, low=0),

@@ -36,8 +36,8 @@ tests check equal on the same run; ``T = t1 - t0``):
     share of window steps whose command is saturated on the *true* vehicle
     (:func:`psta.sim.health.saturation`: within 0.5 % of a limit, or not
     producible by the rotors), the moment on any axis and per axis.
-``tilt_max_deg``
-    largest tilt of body z from world z in the window, degrees.
+``tilt_max_deg``, ``tilt_max_run_deg``
+    largest tilt of body z from world z in the window and over the whole run, degrees.
 ``window_samples``
     number of samples in the window.
 ``finite``
@@ -113,7 +113,8 @@ class _Acc(NamedTuple):
     thrust_sat: jnp.ndarray  #: steps with the commanded thrust saturated (psta.sim.health)
     moment_sat: jnp.ndarray  #: steps with any commanded moment axis saturated
     moment_sat_xyz: jnp.ndarray  #: (3,) the same per body axis
-    cos_tilt_min: jnp.ndarray  #: min of clip(R_33, -1, 1)
+    cos_tilt_min: jnp.ndarray  #: min of clip(R_33, -1, 1) in the window
+    cos_tilt_run: jnp.ndarray  #: min of clip(R_33, -1, 1) over the whole run
     prev_thrust: jnp.ndarray  #: N
     prev_moment: jnp.ndarray  #: (3,) N m
     prev_in: jnp.ndarray  #: previous sample was in the window
@@ -125,7 +126,8 @@ def _acc_init() -> _Acc:
     z = jnp.zeros(())
     return _Acc(count=z, e2=z, emax=jnp.asarray(-jnp.inf), e2_xyz=jnp.zeros(3), yaw2=z,
                 tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z, moment_sat_xyz=jnp.zeros(3),
-                cos_tilt_min=jnp.asarray(jnp.inf), prev_thrust=z, prev_moment=jnp.zeros(3),
+                cos_tilt_min=jnp.asarray(jnp.inf), cos_tilt_run=jnp.asarray(jnp.inf),
+                prev_thrust=z, prev_moment=jnp.zeros(3),
                 prev_in=jnp.asarray(False), finite=jnp.asarray(True), ortho=z)
 
 
@@ -158,6 +160,7 @@ def _acc_update(acc: _Acc, s: RunLog, vehicle: QuadParams, window) -> _Acc:
         moment_sat_xyz=acc.moment_sat_xyz + jnp.where(m, m_axes.astype(jnp.float64), 0.0),
         cos_tilt_min=jnp.where(m, jnp.minimum(acc.cos_tilt_min, jnp.clip(s.R[2, 2], -1.0, 1.0)),
                                acc.cos_tilt_min),
+        cos_tilt_run=jnp.minimum(acc.cos_tilt_run, jnp.clip(s.R[2, 2], -1.0, 1.0)),
         prev_thrust=f, prev_moment=M, prev_in=m,
         finite=acc.finite & finite,
         ortho=jnp.maximum(acc.ortho, _orthonormality_error(s.R)),
@@ -191,6 +194,7 @@ def _finish(acc, window) -> dict:
         "moment_saturated_fraction": a.moment_sat / n,
         "moment_saturated_fraction_xyz": a.moment_sat_xyz / n[..., None],
         "tilt_max_deg": np.degrees(np.arccos(a.cos_tilt_min)),
+        "tilt_max_run_deg": np.degrees(np.arccos(a.cos_tilt_run)),
         "window_samples": n,
         "finite": a.finite.astype(float),
         "orthonormality_error_max": a.ortho,

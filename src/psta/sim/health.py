@@ -63,29 +63,53 @@ def saturation(f_cmd, M_cmd, vehicle, xp=np):
     return f_sat, m_sat
 
 
+def classify(finite: bool, pos_max_m: float, tilt_max_run_deg: float, tracking_bound_m: float,
+             tilt_bound_deg: float, abort_m: float = float("inf")) -> str:
+    """The status of the module docstring from a run's numbers (the one definition).
+
+    ``finite``: the run kept a finite state to its end (the runner did not
+    stop it); ``pos_max_m``: the window's maximum of ``|p - p_d|``;
+    ``tilt_max_run_deg``: the largest tilt over the whole run; ``abort_m``: a
+    window maximum beyond it counts as diverged (the sweeps' ``diverged_error_m``).
+    """
+    if not finite or not np.isfinite(pos_max_m) or pos_max_m > abort_m:
+        return "diverged"
+    if tilt_max_run_deg > 90.0:
+        return "flipped"
+    if tilt_max_run_deg > tilt_bound_deg:
+        return "tilt-exceeded"
+    if pos_max_m > tracking_bound_m:
+        return "lost-track"
+    return "ok"
+
+
+def tilt_deg(R) -> np.ndarray:
+    """Tilt of body z from world z, deg, of body -> world rotations (..., 3, 3)."""
+    return np.degrees(np.arccos(np.clip(np.asarray(R)[..., 2, 2], -1.0, 1.0)))
+
+
 def flight_status(run: dict, log, window, tracking_bound_m: float,
                   tilt_bound_deg: float) -> dict:
-    """``{"status", "reason"}`` of one run (module docstring).
+    """``{"status", "reason"}`` of one logged run (module docstring, :func:`classify`).
 
     ``run`` is :func:`psta.sim.runner.run_status` of ``log``.
     """
     if run["status"] != "ok":
         return {"status": "diverged", "reason": run["reason"]}
-    tilt = np.degrees(np.arccos(np.clip(np.asarray(log.R)[:, 2, 2], -1.0, 1.0)))
+    tilt = tilt_deg(log.R)
     i = int(np.argmax(tilt))
-    if tilt[i] > 90.0:
-        return {"status": "flipped", "reason": f"tilt {tilt[i]:.0f} deg at t = {log.t[i]:.2f} s"}
-    if tilt[i] > tilt_bound_deg:
-        return {"status": "tilt-exceeded",
-                "reason": f"tilt {tilt[i]:.0f} deg > {tilt_bound_deg:g} deg at "
-                          f"t = {log.t[i]:.2f} s"}
     t = np.asarray(log.t)
     m = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
-    if m.any():
-        err = np.linalg.norm(np.asarray(log.p)[m] - np.asarray(log.ref_p)[m], axis=1)
-        j = int(np.argmax(err))
-        if err[j] > tracking_bound_m:
-            return {"status": "lost-track",
-                    "reason": f"|p - p_d| = {err[j]:.3g} m > {tracking_bound_m:g} m at "
-                              f"t = {t[m][j]:.2f} s"}
-    return {"status": "ok", "reason": ""}
+    err = np.linalg.norm(np.asarray(log.p)[m] - np.asarray(log.ref_p)[m], axis=1)
+    j = int(np.argmax(err)) if err.size else 0
+    pos_max = float(err[j]) if err.size else 0.0
+    status = classify(True, pos_max, float(tilt[i]), tracking_bound_m, tilt_bound_deg)
+    reason = {
+        "ok": "",
+        "flipped": f"tilt {tilt[i]:.0f} deg at t = {t[i]:.2f} s",
+        "tilt-exceeded": f"tilt {tilt[i]:.0f} deg > {tilt_bound_deg:g} deg at t = {t[i]:.2f} s",
+        "lost-track": f"|p - p_d| = {pos_max:.3g} m > {tracking_bound_m:g} m at "
+                      f"t = {t[m][j] if err.size else 0.0:.2f} s",
+        "diverged": "non-finite error",
+    }[status]
+    return {"status": status, "reason": reason}

@@ -1,8 +1,9 @@
 """Summary of a sweep: per-controller statistics, a markdown table and a figure.
 
-Statistics are over the rollouts that finished (``ok`` and ``diverged``)
-with a finite value of the metric; ``failed`` rollouts have no metrics and
-are counted.  ``failures`` = diverged + failed.  Percentiles: numpy's
+Statistics are over the rollouts that finished (every flight status of
+:func:`psta.sim.health.classify`) with a finite value of the metric;
+``failed`` rollouts have no metrics and are counted.  ``failures`` = every
+rollout that is not ``ok``.  Percentiles: numpy's
 linear interpolation.
 """
 
@@ -14,6 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from psta.atomic import atomic_path, write_json, write_text
+
+#: row statuses (psta.sim.health.STATUSES and a run that raised)
+STATUSES = ("ok", "lost-track", "tilt-exceeded", "flipped", "diverged", "failed")
 
 #: (column, label, unit, scale) of the summary
 SUMMARY_METRICS = (
@@ -37,8 +41,8 @@ def statistics(table, controllers: list[str]) -> dict:
     for name in controllers:
         idx = [i for i, c in enumerate(cols.get("controller", [])) if c == name]
         status = [cols["status"][i] for i in idx]
-        entry = {"runs": len(idx), **{s: status.count(s) for s in ("ok", "diverged", "failed")}}
-        entry["failures"] = entry["diverged"] + entry["failed"]
+        entry = {"runs": len(idx), **{s: status.count(s) for s in STATUSES}}
+        entry["failures"] = entry["runs"] - entry["ok"]
         for metric, *_ in SUMMARY_METRICS:
             vals = np.asarray([cols[metric][i] for i in idx if cols["status"][i] != "failed"],
                               float)
@@ -61,11 +65,11 @@ def _fmt(x, scale: float) -> str:
 def markdown(stats: dict, title: str = "") -> str:
     """Two tables: run counts per controller; median, p90 and max of each metric."""
     lines = [f"### {title}", ""] if title else []
-    lines += ["| controller | runs | ok | diverged | failed | failures |",
-              "|---|---:|---:|---:|---:|---:|"]
+    lines += ["| controller | runs | " + " | ".join(STATUSES) + " | failures |",
+              "|---|---:|" + "---:|" * (len(STATUSES) + 1)]
     for name, e in stats.items():
-        lines.append(f"| {name} | {e['runs']} | {e['ok']} | {e['diverged']} | {e['failed']} "
-                     f"| {e['failures']} |")
+        lines.append(f"| {name} | {e['runs']} | " + " | ".join(str(e[s]) for s in STATUSES)
+                     + f" | {e['failures']} |")
     lines += ["", "| controller | metric | median | p90 | max |", "|---|---|---:|---:|---:|"]
     for name, e in stats.items():
         for metric, label, unit, scale in SUMMARY_METRICS:

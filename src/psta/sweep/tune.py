@@ -17,8 +17,9 @@ with ``RMSE`` the position RMSE over the scenario's metrics window (m),
 ``TV_M`` the total variation of the commanded moment per second (N m/s,
 ``tv_moment_Nm_per_s``), ``w_p = position_rmse_weight`` (1/m), ``w_tv =
 moment_tv_weight`` (s/(N m)) and ``P = penalty``: a failed run (an
-exception) or a diverged one (non-finite, or window max ``|p - p_d|`` above
-``diverged_error_m``) costs ``P``, a large finite number, so such trials
+exception) or any flight status but ``ok`` (diverged: non-finite, or window
+max ``|p - p_d|`` above ``diverged_error_m``; lost-track beyond the scenario's
+``tracking_bound_m``; tilt-exceeded; flipped) costs ``P``, a large finite number, so such trials
 rank last but stay in the study (Optuna's sampler learns from them).
 
 Driver (:func:`run_tune`): ask-and-tell.  It keeps ``parallel`` trials in

@@ -26,9 +26,11 @@ A row: ``sample`` (index), ``chunk``, ``controller``, ``path`` (``batch``,
 ``error``, ``param.PATH`` (the sample's values), the metrics of
 :data:`METRICS` (as :mod:`psta.sim.batch` defines them, over the scenario's
 metrics window: m, rad, N/s, N m/s, deg, fractions) and ``wall_s`` (s, a
-batch's wall time shared by its elements).  ``status``: ``ok``;
-``diverged`` (a non-finite signal, or the window maximum of ``|p - p_d|``
-above ``diverged_error_m``); ``failed`` (an exception while building or
+batch's wall time shared by its elements).  ``status``: the flight status of
+:func:`psta.sim.health.classify` (``ok``, ``lost-track`` beyond the
+scenario's ``tracking_bound_m``, ``tilt-exceeded``, ``flipped``,
+``diverged``: a non-finite signal, or the window maximum of ``|p - p_d|``
+above ``diverged_error_m``), or ``failed`` (an exception while building or
 running it: metrics NaN, ``error`` says why).
 
 Compiled programs are cached per worker process (scenario and base
@@ -61,6 +63,7 @@ from psta.scenarios.loader import Scenario, build_scenario
 from psta.schema import merge
 from psta.sim import batch
 from psta.sim.assembly import controller_context
+from psta.sim.health import classify, tilt_deg
 from psta.sim.plants import NO_FAULTS, make_plant
 from psta.sim.runner import rollout
 from psta.sweep.samples import chunk_bounds, draw_sample
@@ -70,7 +73,7 @@ from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, qu
 METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_z_m",
            "yaw_rmse_rad", "tv_thrust_N_per_s", "tv_moment_Nm_per_s",
            "thrust_saturated_fraction", "moment_saturated_fraction", "tilt_max_deg",
-           "window_samples", "finite", "orthonormality_error_max")
+           "tilt_max_run_deg", "window_samples", "finite", "orthonormality_error_max")
 GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct shapes)
 
 _CACHE_SET: dict = {}
@@ -287,6 +290,7 @@ def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
          else {"pos_rmse_m": math.nan, "pos_max_m": math.nan})
     finite = all(np.all(np.isfinite(np.asarray(x))) for x in log)
     m["window_samples"] = float(np.sum(mask))
+    m["tilt_max_run_deg"] = float(np.max(tilt_deg(log.R)))
     m["finite"] = float(finite and len(log.t) == sc.n_steps)
     m["orthonormality_error_max"] = _orthonormality(log.R)
     return m
@@ -306,18 +310,21 @@ def _metric_columns(m: dict) -> dict:
     return out
 
 
-def status_of(m: dict, limit: float) -> str:
-    """``ok`` or ``diverged`` (module docstring) for a finished run's metric columns."""
-    pos_max = m["pos_max_m"]
-    if m["finite"] < 0.5 or not math.isfinite(pos_max) or pos_max > limit:
-        return "diverged"
-    return "ok"
+def status_of(m: dict, limit: float, tracking_bound_m: float = math.inf,
+              tilt_bound_deg: float = 90.0) -> str:
+    """The flight status of a finished run's metric columns (:func:`psta.sim.health.classify`).
+
+    ``limit`` is the sweep's ``diverged_error_m``; the bounds are the scenario's.
+    """
+    return classify(m["finite"] >= 0.5, m["pos_max_m"], m["tilt_max_run_deg"],
+                    tracking_bound_m, tilt_bound_deg, limit)
 
 
 def _row(sample: int, name: str, path: str, values: dict, metrics: dict | None,
-         limit: float, error: str = "", wall: float = math.nan) -> dict:
+         bounds: tuple, error: str = "", wall: float = math.nan) -> dict:
+    """One row; ``bounds`` = ``(diverged_error_m, tracking_bound_m, tilt_bound_deg)``."""
     cols = _metric_columns(metrics) if metrics is not None else dict.fromkeys(METRICS, math.nan)
-    status = "failed" if metrics is None else status_of(cols, limit)
+    status = "failed" if metrics is None else status_of(cols, *bounds)
     row = {"sample": int(sample), "controller": name, "path": path, "status": status,
            "error": error[:500]}
     row.update({f"param.{k}": v for k, v in values.items()})
@@ -355,6 +362,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
         scenario's own ``[controllers.NAME]`` and before the sample's).
     """
     key, sc, ctx = scenario_of(raw)
+    diverged_error_m = (diverged_error_m, sc.config["tracking_bound_m"],
+                        sc.config["tilt_bound_deg"])  # the row's status bounds
     variants: list = []
     for vals in values:
         try:

@@ -1,0 +1,164 @@
+"""``psta run`` tells the truth and never loses results.
+
+Bad inputs are refused before any simulation (exit code 2, one line naming the
+field, a suggestion for a misspelling), results folders are replaced as a
+whole (SIGINT and SIGKILL leave the previous one byte for byte, a rerun with
+fewer controllers leaves no stale folder), and the flight status says when a
+flight did not work.
+"""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from psta.analysis.report import run_controllers
+from psta.cli import main
+from psta.scenarios.loader import load_scenario
+
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+SHORT = ["--set", "duration_s=2", "--set", "metrics_window_s=[1, 2]"]
+
+
+def psta_cli(*args, timeout=300):
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "psta.cli", *args], capture_output=True,
+                         text=True, timeout=timeout, env=ENV)
+    return res, time.perf_counter() - t0
+
+
+def tree_digest(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+# --- preflight ------------------------------------------------------------------------------
+
+def test_out_that_is_a_file_or_under_a_file_is_refused_at_once(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    for out, says in ((f, "is a file"), (f / "sub", "is a file")):
+        res, took = psta_cli("run", "paper-circle", "--out", str(out))
+        assert res.returncode == 2
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "--out" in lines[0] and says in lines[0]
+        assert took < 2.0  # before any simulation (measured 0.1 s)
+    assert f.read_text() == "x"
+
+
+def test_full_file_system_is_refused(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage._replace(free=1_000_000))
+    assert main(["run", "paper-circle", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "MB free" in err and "--out" in err
+    assert not list(tmp_path.iterdir())  # nothing left behind
+
+
+@pytest.mark.parametrize("args,field,hint", [
+    (["--set", "controllers.pstaa.position.K=3"], "controllers.pstaa", "did you mean 'psta'"),
+    (["--set", "controllers.psta.positon.K=3"], "controllers.psta.positon",
+     "did you mean 'position'"),
+    (["--set", "duraton_s=3"], "duraton_s", "did you mean 'duration_s'"),
+    (["--controller", "psat"], "--controller 'psat'", "did you mean 'psta'"),
+    (["--controller", "psta", "--controller", "psta"], "--controller 'psta'", "more than once"),
+    (["--set", "trajectory.radius_m=1e308"], "trajectory.radius_m", "<= 10000"),
+    (["--set", "vehicle.mass_kg=1e-30"], "vehicle.mass_kg", ">= 0.0001"),
+    (["--set", "vehicle.mass_kg=1e308"], "vehicle.mass_kg", "<= 10000"),
+    (["--set", "duration_s=86400", "--set", "control_rate_hz=100000"], "duration_s", "--force"),
+    (["--set", "metrics_window_s=[1, 1.005]"], "metrics_window_s", "two control steps"),
+    (["--set", 'name=""'], "name", "non-empty"),
+])
+def test_bad_input_is_one_line_naming_the_field(tmp_path, args, field, hint):
+    res, _ = psta_cli("run", "paper-circle", *args, "--out", str(tmp_path / "out"))
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert field in lines[0] and hint in lines[0]
+    assert not (tmp_path / "out").exists() and not list(tmp_path.iterdir())
+
+
+def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path):
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    res, _ = psta_cli("run", str(empty), "--out", str(tmp_path / "out"))
+    assert res.returncode == 2
+    assert "'<file>'" in res.stderr and "duration_s" in res.stderr and "[vehicle]" in res.stderr
+
+
+# --- results replaced as a whole ------------------------------------------------------------
+
+def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
+    out = tmp_path / "out"
+    assert psta_cli("run", "paper-circle", "--controller", "psta", "--controller", "smc",
+                    *SHORT, "--out", str(out))[0].returncode == 0
+    assert (out / "smc").is_dir()
+    assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
+                    "--out", str(out))[0].returncode == 0
+    assert not (out / "smc").exists()
+    assert list(json.loads((out / "metrics.json").read_text())["controllers"]) == ["psta"]
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary sibling left
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig):
+    out = tmp_path / "out"
+    assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
+                    "--out", str(out))[0].returncode == 0
+    before = tree_digest(out)
+    cmd = [sys.executable, "-m", "psta.cli", "run", "paper-circle", "--controller", "psta",
+           "--controller", "smc", "--set", "duration_s=20", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ENV)
+    time.sleep(4.0)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130
+        lines = err.strip().splitlines()
+        assert lines[-1].startswith("psta: interrupted") and "Traceback" not in err
+    assert tree_digest(out) == before
+
+
+# --- flight health --------------------------------------------------------------------------
+
+def test_lost_and_flipped_flights_are_not_ok():
+    sc = load_scenario("paper-circle", ["duration_s=4", "metrics_window_s=[2, 4]",
+                                        "tracking_bound_m=0.3"])
+    _, m = run_controllers(sc, ["psta", "smc"], show_progress=False)
+    assert m["psta"]["status"] == "lost-track"  # still descending at 2 s
+    flip = load_scenario("hummingbird-circle", ["duration_s=2", "metrics_window_s=[1, 2]",
+                                                "initial.rpy_rad=[3.0, 0, 0]"])
+    _, m = run_controllers(flip, ["psta"], show_progress=False)
+    assert m["psta"]["status"] == "flipped" and "tilt" in m["psta"]["reason"]
+
+
+def test_strict_exit_code_and_the_status_on_the_summary_line(tmp_path):
+    res, _ = psta_cli("run", "paper-circle", "--controller", "smc", *SHORT,
+                      "--set", "tracking_bound_m=0.05", "--strict", "--out", str(tmp_path / "o"))
+    assert res.returncode == 1
+    assert "lost-track" in res.stdout and "not ok" in res.stderr
+    data = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert data["controllers"]["smc"]["status"] == "lost-track"
+
+
+def test_saturation_counts_a_command_just_under_the_clamp():
+    """A thrust 6e-5 N under the 40 N clamp is saturated (within 0.5 % of the limit)."""
+    import numpy as np
+
+    from psta.analysis.metrics import as_numpy_params
+    from psta.sim.health import saturation
+    from psta.vehicles.presets import preset
+
+    v = as_numpy_params(preset("paper"))
+    f, m = saturation(np.array([40.0 - 6e-5, 30.0]), np.array([[1.995, 0, 0], [1.0, 0, 0]]), v)
+    assert f.tolist() == [True, False]
+    assert m[:, 0].tolist() == [True, False]
