@@ -10,10 +10,11 @@ STAMP   = $(VENV)/.installed
 .PHONY: demo test bench lint clean
 
 $(STAMP): pyproject.toml scripts/setup-system.sh
+	@echo "set-up: Debian packages, then .venv with pip (its progress below; a few minutes)"
 	sh scripts/setup-system.sh
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[dev]"
+	$(PY) -m pip install --progress-bar on --upgrade pip
+	$(PY) -m pip install --progress-bar on -e ".[dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -1,8 +1,9 @@
 #!/bin/sh
-# Installs the Debian packages psta needs (offscreen OpenGL for MuJoCo rendering)
+# Installs the Debian packages psta needs (offscreen OpenGL for MuJoCo rendering, headless
+# Chromium for the HTML report test)
 # when they are missing. Needs root or password-less sudo; otherwise it says what to install.
 set -eu
-PKGS="libegl1 libgl1-mesa-dri libosmesa6"
+PKGS="libegl1 libgl1-mesa-dri libosmesa6 chromium fonts-dejavu-core"
 missing=""
 for p in $PKGS; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
@@ -13,4 +14,4 @@ if [ "$(id -u)" = 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then 
 fi
 echo "setup-system: installing$missing"
 $SUDO apt-get update -qq || true
-DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends $missing
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y --no-install-recommends $missing

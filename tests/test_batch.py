@@ -209,7 +209,7 @@ def test_a_batch_of_4096_short_rollouts_runs():
 
 
 def test_bench_speed_smoke_writes_the_documented_keys(tmp_path, capsys):
-    """``psta bench speed --smoke --threads 2 --json F`` (the issue's JSON, sharded batches)."""
+    """``psta bench speed --smoke --threads 2 --json F``: progress, a table, the JSON file."""
     import json
 
     from psta.cli import main
@@ -217,7 +217,9 @@ def test_bench_speed_smoke_writes_the_documented_keys(tmp_path, capsys):
     assert main(["bench", "speed", "--smoke", "--threads", "2",
                  "--json", str(tmp_path / "s.json")]) == 0
     out = json.loads((tmp_path / "s.json").read_text())
-    assert out == json.loads(capsys.readouterr().out)
+    printed = capsys.readouterr()
+    assert "| batch of 4096, vehicle-steps/s |" in printed.out  # the table
+    assert "psta bench speed: compiling" in printed.err  # progress while it runs
     assert list(out) == ["compile_s", "single_steps_per_s", "batch_vehicle_steps_per_s",
                          "peak_rss_mb"]
     assert list(out["batch_vehicle_steps_per_s"]) == ["1", "64", "1024", "4096"]

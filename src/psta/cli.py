@@ -14,6 +14,7 @@ and what is allowed), 1 any other failure.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
@@ -143,6 +144,10 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
             write_outputs(scenario, logs, metrics, work)
             if render:
                 _render(scenario, logs, work)
+                from psta.analysis.html import run_report
+
+                run_report(work, scenario.config,
+                           json.loads((work / "metrics.json").read_text()))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     if not quiet:
@@ -183,7 +188,10 @@ def _demo(args) -> int:
     print(table)
     for scenario, names in DEMO_RUNS.items():
         _run_one(scenario, names, [], out / scenario)
-    print(f"wrote {out}")
+    from psta.analysis.html import index
+
+    index(out, list(DEMO_RUNS))
+    print(f"wrote {out} (index.html links the runs)")
     return 0
 
 
@@ -269,15 +277,16 @@ def _positive_int(text: str) -> int:
 
 
 def _bench_speed(args) -> int:
-    import json
-
     from psta.atomic import write_json
-    from psta.sim.speed import measure_speed
+    from psta.sim.speed import measure_speed, speed_table
 
-    result = measure_speed(smoke=args.smoke, threads=args.threads)
-    print(json.dumps(result, indent=2))
+    result = measure_speed(smoke=args.smoke, threads=args.threads,
+                           progress=lambda text: print(f"psta bench speed: {text}",
+                                                       file=sys.stderr, flush=True))
+    print(speed_table(result))
     if args.json:
         write_json(args.json, result)
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -52,24 +52,39 @@ def chattering_markdown(table: dict[str, dict[float, float]]) -> str:
 
 
 def law_demo_figure(path, h: float = 1e-2) -> None:
-    """Output ``u`` of the three schemes at step ``h``: full run and steady-state zoom."""
+    """The three schemes at step ``h``: position, and the output's deviation from ``-d``.
+
+    The lower panel plots ``|u + d|`` (the steady output is ``-d``) on a log
+    scale, with the peak-to-peak of each scheme in its legend entry: the
+    implicit and printed traces sit at round-off (1e-14, drawn as a wide line
+    and as markers so neither hides the other), the explicit one chatters at
+    1e-3.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7, 5.5))
+    d = 2.0
+    style = {"implicit": dict(lw=2.4, alpha=0.6), "printed": dict(lw=0.0, marker=".", ms=3),
+             "explicit": dict(lw=0.9)}
+    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(7, 6))
     for s in SCHEMES:
-        log = run_scheme(s, h)
-        ax0.plot(log.t, log.p, label=s)
+        log = run_scheme(s, h, d=d)
+        ax0.plot(log.t, log.p, label=s, **style.get(s, {}))
         tail = log.t > 15.0
-        ax1.plot(log.t[tail], log.u[tail], label=s)
-    ax0.axhline(1.0 + 2.0 / GAINS["K"], color="k", lw=0.6, ls=":", label="target + d/K")
-    ax0.set(ylabel="p [m]", title=f"PSTA on p'' = u + 2, h = {h * 1e3:g} ms")
-    ax1.set(xlabel="t [s]", ylabel="u [m/s$^2$] (steady state)")
+        ptp = steady_peak_to_peak(log)
+        ax1.plot(log.t[tail], np.abs(log.u[tail] + d) + 1e-17,
+                 label=f"{s} (peak-to-peak {ptp:.1e})", **style.get(s, {}))
+    ax0.axhline(1.0 + d / GAINS["K"], color="k", lw=0.6, ls=":", label="target + d/K")
+    ax0.set(ylabel="p [m]", title=f"PSTA on p'' = u + {d:g}, h = {h * 1e3:g} ms")
+    ax1.set_yscale("log")
+    ax1.set_ylim(1e-17, 1e-1)
+    ax1.set(xlabel="t [s]", ylabel="|u + d| [m/s$^2$] (steady state; 1e-17 = exact)")
     for ax in (ax0, ax1):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    ax0.ticklabel_format(useOffset=False, axis="y")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

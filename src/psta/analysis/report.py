@@ -8,6 +8,7 @@ Layout of ``OUT``::
     NAME/trajectory.tum          the base's poses for evo
     fig4_tracking.png, fig5_3d.png, fig6_inputs.png          (rigid-body scenarios)
     fig8_3d.png, fig9_position.png, fig10_attitude.png, fig11_error.png   (manipulator)
+    report.html                  everything above in one self-contained page (psta.analysis.html)
 
 Every file is written atomically; ``metrics.json`` last, so its presence
 means the run completed.  Each controller runs behind
@@ -27,7 +28,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from psta.analysis import export, figures
+from psta.analysis import export, figures, html
 from psta.analysis.metrics import tracking_metrics
 from psta.analysis.rpe import translation_rpe
 from psta.atomic import write_json
@@ -106,20 +107,22 @@ def write_outputs(scenario: Scenario, logs: dict[str, RunLog], metrics: dict, ou
         export.write_csv(out / name / "trajectory.csv", log)
         _write_tums(out, name, log)
     title = f"{scenario.name}: {', '.join(logs)}"
+    ctx = figures.context_of(scenario)
     if scenario.config["plant"] == "manipulator":
-        figures.fig_3d(logs, out / "fig8_3d.png", title)
-        figures.fig_position(logs, out / "fig9_position.png", title)
-        figures.fig_attitude(logs, out / "fig10_attitude.png", title)
-        figures.fig_error(logs, out / "fig11_error.png", title,
-                          marks=(scenario.config["manipulator"]["start_s"],))
+        figures.fig_3d(logs, out / "fig8_3d.png", title, ctx)
+        figures.fig_position(logs, out / "fig9_position.png", title, ctx)
+        figures.fig_attitude(logs, out / "fig10_attitude.png", title, ctx)
+        figures.fig_error(logs, out / "fig11_error.png", title, ctx)
     else:
-        figures.fig_tracking(logs, out / "fig4_tracking.png", title)
-        figures.fig_3d(logs, out / "fig5_3d.png", title)
-        figures.fig_inputs(logs, out / "fig6_inputs.png", title)
-    write_json(out / "metrics.json", {
+        figures.fig_tracking(logs, out / "fig4_tracking.png", title, ctx)
+        figures.fig_3d(logs, out / "fig5_3d.png", title, ctx)
+        figures.fig_inputs(logs, out / "fig6_inputs.png", title, ctx)
+    data = {
         "scenario": scenario.name,
         "window_s": list(scenario.window_s),
         "control_rate_hz": scenario.config["control_rate_hz"],
         "controllers": metrics,
-    })
+    }
+    write_json(out / "metrics.json", data)
+    html.run_report(out, scenario.config, data)
     return out

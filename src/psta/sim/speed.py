@@ -85,7 +85,8 @@ def batch_inputs(scenario, B: int, seed: int = 0) -> dict:
     return {"vehicle": vehicle, "initial": x0}
 
 
-def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1) -> dict:
+def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
+                  progress=None) -> dict:
     """The benchmark of the module docstring.
 
     Parameters
@@ -97,6 +98,8 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1) -> di
         Timed runs per measurement after compilation (the best is kept).
     threads : int
         Shards of each batch run concurrently (:func:`psta.sim.batch.run_sharded`).
+    progress : callable, optional
+        Called with one line of text as each measurement starts and ends.
 
     Returns
     -------
@@ -104,18 +107,22 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1) -> di
         ``{"compile_s", "single_steps_per_s", "batch_vehicle_steps_per_s":
         {"1", "64", "1024", "4096"}, "peak_rss_mb"}`` as floats.
     """
+    say = progress or (lambda text: None)
     if smoke:
         repeats = 1
     sc, ctrl = _scenario(50 if smoke else None)
     prog = batch.prepare(sc, ctrl)
+    say(f"compiling the {sc.n_steps}-step rollout")
     t0 = time.perf_counter()
     compiled = prog.lower().compile()
     compile_s = time.perf_counter() - t0
     single = sc.n_steps / _best(lambda: prog.run(compiled), repeats)
+    say(f"compiled in {compile_s:.2f} s; single rollout {single:,.0f} steps/s")
 
     per_size = {}
     for B in BATCH_SIZES:
         n = 20 if smoke else max(MIN_BATCH_STEPS, min(20_000, BATCH_VEHICLE_STEPS // B))
+        say(f"batch of {B} vehicles, {n} steps each ...")
         sc_b, ctrl_b = _scenario(n)
         prog_b = batch.prepare(sc_b, ctrl_b, **batch_inputs(sc_b, B))
         if threads > 1 and 2 * threads <= B:
@@ -125,9 +132,21 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1) -> di
             run = lambda p=prog_b, c=compiled_b: p.run(c)  # noqa: E731
         run()  # compile (sharded) / warm up
         per_size[str(B)] = float(B * n / _best(run, repeats))
+        say(f"batch of {B}: {per_size[str(B)]:,.0f} vehicle-steps/s")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
     return {"compile_s": float(compile_s), "single_steps_per_s": float(single),
             "batch_vehicle_steps_per_s": per_size, "peak_rss_mb": float(peak)}
+
+
+def speed_table(result: dict) -> str:
+    """The result of :func:`measure_speed` as a markdown table."""
+    rows = [("compilation of the rollout", f"{result['compile_s']:.2f} s"),
+            ("single rollout, steps/s", f"{result['single_steps_per_s']:,.0f}")]
+    rows += [(f"batch of {b}, vehicle-steps/s", f"{v:,.0f}")
+             for b, v in result["batch_vehicle_steps_per_s"].items()]
+    rows.append(("peak resident memory", f"{result['peak_rss_mb']:.0f} MB"))
+    return "\n".join(["| measurement | value |", "|---|---:|",
+                      *(f"| {a} | {b} |" for a, b in rows)])
 
 
 def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> dict:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from psta.analysis.html import summary_report
 from psta.atomic import atomic_path, write_json, write_text
 
 #: row statuses (psta.sim.health.STATUSES and a run that raised)
@@ -140,7 +141,9 @@ def write_summary(spec, table, out, report: dict) -> dict:
         pq.write_table(table, tmp)
     stats = statistics(table, spec.controllers)
     title = f"{spec.name}: {spec.scenario_label}, {spec.samples} samples, seed {spec.seed}"
-    write_text(out / "summary.md", markdown(stats, title))
+    md = markdown(stats, title)
+    write_text(out / "summary.md", md)
     figure(table, spec.controllers, out / "summary.png", title)
     write_json(out / "summary.json", {**report, "statistics": stats})
+    summary_report(out, f"psta sweep: {spec.name}", md, {"run": report})
     return stats

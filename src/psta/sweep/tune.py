@@ -46,6 +46,7 @@ import time
 import uuid
 from pathlib import Path
 
+from psta.analysis.html import summary_report
 from psta.analysis.tables import toml_value
 from psta.atomic import write_json, write_text
 from psta.schema import merge
@@ -288,6 +289,11 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
     export_best(study, spec, out)
     report = _report(study, spec, storage, wall, told, requeued)
     write_json(out / "tune.json", report)
+    best = Path(out) / "best_gains.toml"
+    summary_report(out, f"psta tune: {spec.name}",
+                   f"best gains: {best.name}" if best.exists() else "no complete trial",
+                   {"best gains (TOML)": best.read_text() if best.exists() else None,
+                    "study": report})
     return report
 
 

@@ -169,10 +169,17 @@ def write_video(path, frames: Sequence[np.ndarray], fps: float = 30.0) -> Path:
 
     Frame sizes should be multiples of 16 pixels (else ffmpeg resizes them).
     """
+    import warnings
+
     import imageio.v2 as imageio
 
     path = Path(path)
-    with atomic_path(path) as tmp:
+    # imageio starts ffmpeg with subprocess, whose fork is followed by an exec at once;
+    # JAX's at-fork warning (a deadlock of a forked child that keeps running Python) does
+    # not apply to it, so it is silenced around the writer and only there
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
+                                category=RuntimeWarning)
         writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=float(fps),
                                     codec="libx264", pixelformat="yuv420p", quality=7,
                                     macro_block_size=16, ffmpeg_log_level="error")
