@@ -72,7 +72,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import configure_process, jax, jnp
 from psta.analysis.tables import COLUMNS, RATES, comparison_table, diverged, gain_overrides
 from psta.atomic import write_text
 from psta.controllers.base import ControllerContext, controller_names, make_controller
@@ -277,6 +277,7 @@ def tuned_markdown(tuned: dict, scenarios) -> str:
 
 
 def main(argv=None) -> int:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--smoke", action="store_true",

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.controllers.base import controller_names
 from psta.scenarios.loader import load_scenario
@@ -32,6 +33,7 @@ FAULTS = {
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="short runs (CI)")
     ap.add_argument("--controllers", default=None, help="default: all (smoke: psta, smc)")

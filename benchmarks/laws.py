@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 import psta
-from psta._jax import jax, jnp
+from psta._jax import configure_process, jax, jnp
 from psta.analysis.law_study import GAINS, chattering_markdown, chattering_table
 from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
 
@@ -55,6 +55,7 @@ def wrapper_rate(n: int) -> float:
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     args = ap.parse_args(argv)

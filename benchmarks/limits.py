@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.atomic import write_text
 from psta.controllers.base import controller_names
@@ -164,6 +165,7 @@ def details(rows) -> str:
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="two short cases (CI)")
     ap.add_argument("--controllers", default=None, help="default: all (smoke: psta, geometric)")

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import argparse
 
+from psta._jax import configure_process
 from psta.analysis.tables import comparison_table, gains_markdown
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="2 s runs (CI)")
     ap.add_argument("--controllers", default="psta,smc")

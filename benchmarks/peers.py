@@ -9,8 +9,8 @@
   second and real-time factor.
 * **psta**: the PSTA cascade on ``paper-circle`` at 1 kHz (``psta.sim.speed``).
 
-Each measurement runs in a fresh subprocess of this interpreter (psta sets
-XLA flags at import that must not reach the peers; the peers' own first
+Each measurement runs in a fresh subprocess of this interpreter (psta's
+process set-up sets XLA flags that must not reach the peers; the peers' own first
 calls are compiled and excluded from the timings).  A peer that is not
 installed is reported and skipped::
 
@@ -40,8 +40,10 @@ BATCH = 4096
 def _worker_psta(quick: bool) -> dict:
     import numpy as np
 
+    from psta._jax import configure_process
     from psta.sim import batch, speed
 
+    configure_process()  # psta's process set-up, in this subprocess only
     sc, ctrl = speed._scenario(2000 if quick else None)
     prog = batch.prepare(sc, ctrl)
     compiled = prog.lower().compile()

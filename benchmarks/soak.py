@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from psta._jax import configure_process
 from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
 from psta.sim.assembly import controller_context
@@ -66,6 +67,7 @@ def soak(seconds: float, batch: int) -> dict:
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--batch", type=int, default=16)

@@ -27,6 +27,7 @@ import argparse
 
 import numpy as np
 
+from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.controllers.cascade import _psta_defaults
 from psta.scenarios.loader import load_scenario
@@ -105,6 +106,7 @@ def table(data) -> str:
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="two short cases (CI)")
     args = ap.parse_args(argv)

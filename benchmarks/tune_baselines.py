@@ -54,6 +54,7 @@ import time
 import tomllib
 from pathlib import Path
 
+from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.analysis.tables import diverged, gain_overrides, toml_value
 from psta.atomic import write_text
@@ -349,6 +350,7 @@ def _key(name: str) -> str:
 
 
 def main(argv=None) -> None:
+    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--class", dest="cls", choices=sorted(CLASSES), action="append",

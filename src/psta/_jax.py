@@ -1,32 +1,42 @@
-"""JAX configuration shared by every psta module: float64 on the CPU, fused, deterministic.
+"""JAX for psta: float64 where psta computes, and psta's XLA:CPU options in its own programs.
 
-Importing :mod:`psta` enables 64-bit floats before any array is created, so
-every law, plant and controller computes in double precision.
+Importing psta changes nothing in the host program: no environment variable,
+no global JAX option.  Two ways in:
 
-It also adds two XLA:CPU options to ``XLA_FLAGS`` before JAX reads them
-(each kept as the user set it if ``XLA_FLAGS`` already names it):
+* **psta's own programs** (``psta`` on the command line, the benchmarks, the
+  test suite, the sweep workers) call :func:`configure_process` before JAX
+  starts its backend: it switches JAX to 64-bit for the whole process and
+  adds two XLA:CPU options to ``XLA_FLAGS`` (each kept as the user set it if
+  ``XLA_FLAGS`` already names it):
 
-``xla_cpu_small_while_loop_byte_threshold`` = ``PSTA_XLA_SMALL_LOOP_BYTES`` (default 1e9)
-    XLA compiles a ``lax.scan`` whose buffers stay under this many bytes
-    into one kernel instead of dispatching its ~200 small operations one by
-    one every step (XLA's default is 1 kB): a 20,000-step rollout at 1 kHz
-    takes about 40 ms instead of 0.5-0.8 s.
-``xla_cpu_max_isa`` = ``PSTA_XLA_MAX_ISA`` (default ``AVX``)
-    no FMA instructions.  XLA:CPU lets LLVM contract any ``a * b + c`` into
-    a fused multiply-add, and whether it does depends on the code around it,
-    so the same loop rounded differently inside programs of different shape
-    (with or without metrics, decimated or not, batched or not).  Without
-    FMA every program rounds the same way: a batched or decimated run is
-    bit-for-bit the one-by-one run.  It costs about 4 % of speed here.
+  ``xla_cpu_small_while_loop_byte_threshold`` = ``PSTA_XLA_SMALL_LOOP_BYTES`` (default 1e9)
+      XLA compiles a ``lax.scan`` whose buffers stay under this many bytes
+      into one kernel instead of dispatching its ~200 small operations one by
+      one every step (XLA's default is 1 kB): a 20,000-step rollout at 1 kHz
+      takes about 40 ms instead of 0.5-0.8 s.
+  ``xla_cpu_max_isa`` = ``PSTA_XLA_MAX_ISA`` (default ``AVX``)
+      no FMA instructions.  XLA:CPU lets LLVM contract any ``a * b + c`` into
+      a fused multiply-add, and whether it does depends on the code around it,
+      so the same loop rounded differently inside programs of different shape
+      (with or without metrics, batched or not).  Without FMA every program
+      rounds the same way.  It costs about 4 % of speed here.
 
-Both change results at the level of one rounding, which the closed loop
-amplifies as it does any 1-ulp perturbation (about 1e-13 m in position and
-1e-10 N m in moment over 20 s at 1 kHz).  An empty ``PSTA_XLA_...`` value
-leaves that option to XLA's default.  The options only take effect when
-:mod:`psta` is imported before JAX has compiled anything; :data:`XLA_CONFIGURED`
-tells whether they were in time.
+  Both change results at the level of one rounding, which the closed loop
+  amplifies as it does any 1-ulp perturbation.  An empty ``PSTA_XLA_...``
+  value leaves that option to XLA's default.  XLA reads ``XLA_FLAGS`` when
+  JAX starts its backend, so :func:`xla_configured` tells whether they were
+  in time.
+
+* **A host program** that imports psta as a library (its public controllers
+  and laws, the scenario loader, the runners) keeps its own configuration:
+  psta's entry points run inside :func:`x64` (``jax.enable_x64``, scoped to
+  the call and the thread), so their arrays and compiled programs are float64
+  while the host's own JAX code stays as it was (float32 by default), and the
+  host's ``XLA_FLAGS`` are left alone (psta's compiled steps then run with
+  XLA's defaults, correct but slower in long scans).
 """
 
+import functools
 import os
 
 SMALL_LOOP_KEY = "xla_cpu_small_while_loop_byte_threshold"
@@ -54,13 +64,10 @@ def psta_xla_flags(flags: str, threshold: str, max_isa: str) -> str:
     return " ".join(parts)
 
 
-_FLAGS = psta_xla_flags(os.environ.get("XLA_FLAGS", ""),
-                        os.environ.get("PSTA_XLA_SMALL_LOOP_BYTES", "1000000000"),
-                        os.environ.get("PSTA_XLA_MAX_ISA", "AVX"))
-if _FLAGS:
-    os.environ["XLA_FLAGS"] = _FLAGS
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 
-import jax  # noqa: E402  (XLA_FLAGS must be set first)
+_CONFIGURED = {"xla": False}
 
 
 def _started() -> bool:
@@ -72,11 +79,41 @@ def _started() -> bool:
         return False
 
 
-#: True when ``XLA_FLAGS`` held psta's options before JAX started its backend.
-XLA_CONFIGURED = not _started()
+def configure_process() -> bool:
+    """Set psta's process-wide JAX configuration (module docstring); True if XLA took it.
 
-jax.config.update("jax_enable_x64", True)
+    For programs psta owns: the command line, benchmarks, tests, sweep workers.
+    """
+    if not _started():
+        flags = psta_xla_flags(os.environ.get("XLA_FLAGS", ""),
+                               os.environ.get("PSTA_XLA_SMALL_LOOP_BYTES", "1000000000"),
+                               os.environ.get("PSTA_XLA_MAX_ISA", "AVX"))
+        if flags:
+            os.environ["XLA_FLAGS"] = flags
+        _CONFIGURED["xla"] = True
+    jax.config.update("jax_enable_x64", True)
+    return _CONFIGURED["xla"]
 
-import jax.numpy as jnp  # noqa: E402  (after the x64 switch on purpose)
 
-__all__ = ["XLA_CONFIGURED", "jax", "jnp"]
+def xla_configured() -> bool:
+    """Whether :func:`configure_process` set ``XLA_FLAGS`` before JAX started its backend."""
+    return _CONFIGURED["xla"]
+
+
+def x64():
+    """Context in which JAX computes in 64-bit (``jax.enable_x64(True)``), this thread only."""
+    return jax.enable_x64(True)
+
+
+def in_x64(fn):
+    """Decorator: run ``fn`` inside :func:`x64` (psta's entry points for host programs)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with x64():
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+__all__ = ["configure_process", "in_x64", "jax", "jnp", "x64", "xla_configured"]

@@ -384,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from psta._jax import configure_process
+
+    configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.command in ("run", "demo") and threading.current_thread() is threading.main_thread():

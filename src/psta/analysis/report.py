@@ -28,6 +28,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from psta._jax import in_x64
 from psta.analysis import export, figures, html
 from psta.analysis.metrics import tracking_metrics
 from psta.analysis.rpe import translation_rpe
@@ -38,6 +39,7 @@ from psta.sim.health import flight_status
 from psta.sim.runner import RunLog, rollout, run_status
 
 
+@in_x64
 def run_controllers(scenario: Scenario, names: list[str], show_progress: bool = True,
                     out=None) -> tuple[dict[str, RunLog], dict[str, dict]]:
     """Roll out each named controller on ``scenario``: ``(logs, metrics)``.
@@ -100,6 +102,7 @@ def _write_tums(out: Path, name: str, log: RunLog) -> tuple[Path, Path]:
     return ref_tum, est_tum
 
 
+@in_x64
 def write_outputs(scenario: Scenario, logs: dict[str, RunLog], metrics: dict, out) -> Path:
     """Write trajectories, figures and ``metrics.json`` under ``out``."""
     out = Path(out)

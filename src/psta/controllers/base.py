@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from psta._jax import in_x64
 from psta.controllers.design import LATENCY_BUDGET_S
 from psta.schema import merge, validate
 from psta.vehicles.quadrotor import QuadParams
@@ -94,6 +95,7 @@ def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
     return validate(REGISTRY[name].schema, table, where, f"{prefix}{name}.", partial=True)
 
 
+@in_x64
 def make_controller(name: str, ctx: ControllerContext, overrides: dict | None = None) -> Controller:
     """Build the registered controller ``name``."""
     return _entry(name).factory(ctx, resolve_gains(name, ctx, overrides))

@@ -57,7 +57,7 @@ from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
 from psta.schema import Field
 from psta.vehicles.types import Measurement, Reference, Wrench
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
 
 class Law1D(NamedTuple):

@@ -47,7 +47,7 @@ import numpy as np
 
 from psta._jax import jnp
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
 TILT_CAP_DEG = 60.0  #: default cap of the derived tilt limit, deg
 TILT_MARGIN = 0.2  #: share of the excess thrust (T/W - 1) kept for altitude at the tilt limit

@@ -104,7 +104,7 @@ from psta.geometry import so3
 from psta.schema import Field
 from psta.vehicles.types import Measurement, Reference, Wrench
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
 #: RotorS hummingbird Lee gains (lee_controller_hummingbird.yaml) and the model they were tuned on
 ROTORS_GAINS = dict(position=(4.0, 4.0, 4.0), velocity=(2.2, 2.2, 2.2),

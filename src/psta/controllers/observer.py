@@ -31,6 +31,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from psta._jax import jnp
 from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
@@ -39,7 +41,7 @@ from psta.schema import Field
 from psta.vehicles.quadrotor import clamp_wrench
 from psta.vehicles.types import Measurement, Reference, Wrench
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
 
 class ObserverParams(NamedTuple):

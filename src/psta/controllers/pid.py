@@ -149,7 +149,7 @@ from psta.schema import Field
 from psta.vehicles.presets import PLATFORM_J
 from psta.vehicles.types import Measurement, Reference, Wrench
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 G_REF = 9.81  #: m/s^2, g of the platform's small-angle conversion
 RATE_I_FADE = np.radians(400.0)  #: rad/s, PX4's rate-error scale of the I attenuation
 

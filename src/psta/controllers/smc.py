@@ -104,7 +104,7 @@ from psta.schema import Field
 from psta.vehicles.types import Measurement, Reference, Wrench
 
 #: ``T = diag(1, -1, -1)``: world z up <-> NED and body FLU <-> FRD.
-FLIP = jnp.array([1.0, -1.0, -1.0])
+FLIP = np.array([1.0, -1.0, -1.0])
 
 #: calls a first (second) dirty derivative in a chain outputs zeros for
 FIRST_WARMUP = 1

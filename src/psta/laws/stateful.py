@@ -18,7 +18,7 @@ import functools
 
 import numpy as np
 
-from psta._jax import jax
+from psta._jax import in_x64, jax
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_options, psta_params, psta_step
 from psta.laws.sta import sta_init, sta_options, sta_params, sta_step
@@ -27,6 +27,7 @@ from psta.laws.sta import sta_init, sta_options, sta_params, sta_step
 class _StatefulLaw:
     """Common wrapper: ``params`` + jitted ``step`` + mutable ``state``."""
 
+    @in_x64
     def __init__(self, params, init, step, **options):
         self.params = params
         self._init = init
@@ -34,11 +35,13 @@ class _StatefulLaw:
         self.nonfinite_inputs = 0
         self.reset()
 
+    @in_x64
     def reset(self) -> None:
         """Return to the initial (zero) state."""
         self.state = self._init(self.params)
         self.nonfinite_inputs = 0
 
+    @in_x64
     def step(self, sigma, lo=None, hi=None):
         """Advance one control step with sliding variable ``sigma``; return ``u*``."""
         sigma = np.asarray(sigma, dtype=np.float64)
@@ -64,6 +67,7 @@ class PSTA(_StatefulLaw):
         Integral gain on the proxy (beyond the paper, which uses 0).
     """
 
+    @in_x64
     def __init__(self, K, B, H, F1, F2, F, h, scheme="implicit", saturated_proxy="coupled",
                  L=0.0):
         super().__init__(
@@ -77,6 +81,7 @@ class PSTA(_StatefulLaw):
 class PSMC(_StatefulLaw):
     """Kikuuwe's proxy-based sliding mode control with state (see :mod:`psta.laws.psmc`)."""
 
+    @in_x64
     def __init__(self, K, B, H, F, h, L=0.0):
         super().__init__(psmc_params(K, B, H, F, h, L), psmc_init, psmc_step)
 
@@ -89,6 +94,7 @@ class STA(_StatefulLaw):
     wind up while saturated.
     """
 
+    @in_x64
     def __init__(self, k1, k2, h, F=None, b=1.0, scheme="implicit", conditioned=True):
         super().__init__(
             sta_params(k1, k2, h, F, b),

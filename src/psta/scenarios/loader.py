@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from psta._jax import jnp
+from psta._jax import in_x64, jnp
 from psta.controllers.base import check_gains
 from psta.scenarios import disturbances, trajectories
 from psta.scenarios.schema import (
@@ -167,6 +167,7 @@ SECTION_KEYS = {**{k: Field("any", None) for k in TOP},
                 "faults": Field("any", {})}
 
 
+@in_x64
 def load_scenario(source: str, overrides=(), force: bool = False) -> Scenario:
     """Read, override, validate and build a scenario (module docstring).
 
@@ -177,6 +178,7 @@ def load_scenario(source: str, overrides=(), force: bool = False) -> Scenario:
     return build_scenario(raw, f"scenario {where}", force=force)
 
 
+@in_x64
 def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> Scenario:
     """Validate a scenario dict and build its objects."""
     if not raw:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
+from psta._jax import in_x64
 from psta.controllers.base import Controller, ControllerContext, make_controller
 from psta.controllers.safety import guarded
 from psta.scenarios.loader import Scenario
@@ -30,6 +31,7 @@ class Run(NamedTuple):
     guarded: Controller  #: the same behind :func:`psta.controllers.safety.guarded`
 
 
+@in_x64
 def controller_context(scenario: Scenario, plant: Plant | None = None) -> ControllerContext:
     """What the controllers of ``scenario`` know (module docstring)."""
     model = scenario.model
@@ -39,6 +41,7 @@ def controller_context(scenario: Scenario, plant: Plant | None = None) -> Contro
                              latency_s=scenario.config["latency_budget_s"])
 
 
+@in_x64
 def build_run(scenario: Scenario, name: str, overrides: dict | None = None) -> Run:
     """Plant, context and controller ``name`` with the scenario's ``[controllers.NAME]``
     gains, then ``overrides`` merged on top."""

@@ -73,7 +73,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import in_x64, jax, jnp
 from psta.controllers.base import Controller
 from psta.scenarios import disturbances
 from psta.scenarios.disturbances import DisturbanceParams
@@ -365,6 +365,7 @@ def _has_faults(scenario: Scenario) -> bool:
     return faults != validate(FAULTS, {}, "faults")
 
 
+@in_x64
 def prepare(scenario: Scenario, controller: Controller, *, controller_params=None,
             vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
             initial: QuadState | None = None, log_every: int | None = None,
@@ -403,6 +404,7 @@ def prepare(scenario: Scenario, controller: Controller, *, controller_params=Non
                         consts=consts)
 
 
+@in_x64
 def batch_rollout(scenario: Scenario, controller: Controller, *, controller_params=None,
                   vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
                   initial: QuadState | None = None, log_every: int | None = None,

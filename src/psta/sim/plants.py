@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from psta._jax import jax
+from psta._jax import in_x64, jax
 from psta.scenarios import disturbances
 from psta.scenarios.loader import Scenario
 from psta.scenarios.schema import FAULTS
@@ -13,6 +13,7 @@ from psta.sim.faults import FaultyPlant
 from psta.vehicles.plant import Plant, RigidBodyPlant
 
 
+@in_x64
 def make_plant(scenario: Scenario) -> tuple[Plant, object]:
     """``(plant, initial state)`` for ``scenario``.
 

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import in_x64, jax, jnp
 from psta.controllers.base import Controller
 from psta.controllers.safety import GuardState
 from psta.scenarios.loader import Scenario
@@ -154,6 +154,7 @@ def _truncate(log: RunLog) -> RunLog:
     return log if not len(stop) else RunLog(*(x[: stop[0] + 1] for x in log))
 
 
+@in_x64
 def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
             initial=None, progress=None) -> RunLog:
     """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.

@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from psta._jax import XLA_CONFIGURED, jax, jnp
+from psta._jax import jax, jnp, xla_configured
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
 from psta.sim import batch
@@ -153,7 +153,7 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
     """What limits the speed (module docstring); times in microseconds per (vehicle-)step."""
     sc, ctrl = _scenario()
     n = sc.n_steps
-    out = {"xla_flags_in_time": XLA_CONFIGURED}
+    out = {"xla_flags_in_time": xla_configured()}
     prog = batch.prepare(sc, ctrl)
     compiled = prog.lower().compile()
     out["single_one_kernel"] = "xla_cpu_small_call" in compiled.as_text()
@@ -218,6 +218,9 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
 
 def main(argv=None) -> int:
     """``python -m psta.sim.speed``: print :func:`measure_speed` (and :func:`profile`)."""
+    from psta._jax import configure_process
+
+    configure_process()
     ap = argparse.ArgumentParser(prog="python -m psta.sim.speed", description=__doc__.split(
         "\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")

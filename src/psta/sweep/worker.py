@@ -54,7 +54,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import configure_process, jax, jnp
 from psta.analysis.metrics import tracking_metrics
 from psta.controllers.base import Controller, ControllerContext, make_controller
 from psta.scenarios import disturbances
@@ -84,7 +84,9 @@ _BASES: dict = {}
 # --- worker set-up and caches --------------------------------------------------------------
 
 def setup(jax_cache: str | None) -> None:
-    """Turn on JAX's persistent compilation cache once per process (``""``/None: off)."""
+    """psta's process configuration (:func:`psta._jax.configure_process`) and JAX's persistent
+    compilation cache once per process (``""``/None: no cache)."""
+    configure_process()
     if _CACHE_SET or not jax_cache:
         return
     path = os.path.expanduser(jax_cache)

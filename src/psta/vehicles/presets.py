@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jnp
+from psta._jax import in_x64, jnp
 from psta.laws.validation import check, check_choice
 from psta.vehicles.quadrotor import QuadParams
 from psta.vehicles.rotors import allocation_matrix, plus_layout
@@ -48,6 +48,7 @@ HUMMINGBIRD_ROTORS = RotorSpec(0.17, (-1.0, 1.0, -1.0, 1.0), 8.54858e-06, 0.016,
                                0.0125, 0.025)
 
 
+@in_x64
 def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
                 moment_max=np.inf, actuator="wrench", rotors: RotorSpec | None = None
                 ) -> QuadParams:
@@ -92,6 +93,7 @@ def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.
 PLATFORM_J = (0.060224, 0.122198, 0.132166)
 
 
+@in_x64
 def preset(name: str, **overrides) -> QuadParams:
     """A named parameter set (module docstring), with keyword overrides."""
     base = {

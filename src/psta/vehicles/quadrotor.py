@@ -39,7 +39,7 @@ from psta.geometry import so3
 from psta.vehicles.rotors import motor_lag, rotor_speed_command
 from psta.vehicles.types import Measurement, Wrench
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
 
 class QuadParams(NamedTuple):
