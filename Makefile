@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml scripts/setup-system.sh
 	sh scripts/setup-system.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --progress-bar on --upgrade pip
-	$(PY) -m pip install --progress-bar on -e ".[dev]"
+	$(PY) -m pip install --progress-bar on -e ".[all,dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -34,7 +34,8 @@ One procedure, applied the same way to every baseline and vehicle class:
   and the search then keeps stepping in that direction while it improves.
   Deterministic (the simulations are).
 
-PSTA, PSMC and PSTA-obs are not tuned here (their gains are their defaults).
+PSTA and PSMC are tuned the same way when asked (``--controllers psta,psmc``), for a
+fair "tuned" row beside the baselines' (their knobs keep ``H = B/K``).
 
 Run:  .venv/bin/python benchmarks/tune_baselines.py [--class paper|hummingbird]
       [--controllers geometric,pid,smc,mpc] [--smoke] [--out benchmarks/tuned_gains.toml]
@@ -93,7 +94,8 @@ def _scale(path, sub=None):
 #: the four main knobs of each baseline, searched in this order (a controller's safeguard
 #: against large errors or thrust saturation, where it has one, first):
 #: knob -> [(kind, path(s), arg)], kind "scale" (multiplier on the default, on indices ``arg``
-#: only when given), "sqrt" (the same knob's multiplier, square-rooted), "choice" (``arg``
+#: only when given), "sqrt" / "isqrt" / "pow15" (the same knob's multiplier to the power
+#: 1/2, -1/2, 3/2), "choice" (``arg``
 #: lists the values, every path takes the chosen one)
 KNOBS = {
     "geometric": {
@@ -115,6 +117,28 @@ KNOBS = {
         "beta2": [_scale(("outer", "beta"))],
         "boundary2": [_scale(("outer", "boundary"))],
         "K1_att": [_scale(("inner", "K1"), (1, 2))],
+    },
+    # the PSTA cascade (and PSMC): the loop's stiffness at a kept damping ratio and H = B/K
+    # (K by s, B by sqrt(s), H by 1/sqrt(s), the integral L = K B / 8 by s^1.5), the
+    # position loop's damping (B and H by s), and the super-twisting gains (F2 by s, F1 by
+    # sqrt(s), the classical ratio)
+    "psta": {
+        "k_pos": [_scale(("position", "K")), ("sqrt", ("position", "B"), None),
+                  ("isqrt", ("position", "H"), None), ("pow15", ("position", "L"), None)],
+        "damping_pos": [_scale(("position", "B")), _scale(("position", "H")),
+                        _scale(("position", "L"))],
+        "attitude": [_scale(("attitude", "K")), ("sqrt", ("attitude", "B"), None),
+                     ("isqrt", ("attitude", "H"), None)],
+        "sta": [_scale(("position", "F2")), ("sqrt", ("position", "F1"), None),
+                _scale(("attitude", "F2")), ("sqrt", ("attitude", "F1"), None)],
+    },
+    "psmc": {
+        "k_pos": [_scale(("position", "K")), ("sqrt", ("position", "B"), None),
+                  ("isqrt", ("position", "H"), None), ("pow15", ("position", "L"), None)],
+        "damping_pos": [_scale(("position", "B")), _scale(("position", "H")),
+                        _scale(("position", "L"))],
+        "attitude": [_scale(("attitude", "K")), ("sqrt", ("attitude", "B"), None),
+                     ("isqrt", ("attitude", "H"), None)],
     },
     "mpc": {
         "tilt_max": [("choice", (("roll_max_deg",), ("pitch_max_deg",)),
@@ -170,7 +194,7 @@ def overrides_of(controller: str, defaults: dict, point: dict) -> dict:
                         _set(out, p, arg[x])
                 continue
             base = _get(defaults, path)
-            f = math.sqrt(x) if kind == "sqrt" else x
+            f = {"sqrt": math.sqrt(x), "isqrt": 1.0 / math.sqrt(x), "pow15": x**1.5}.get(kind, x)
             if isinstance(base, list):
                 val = [b * f if (arg is None or i in arg) else b for i, b in enumerate(base)]
             else:

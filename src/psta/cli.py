@@ -397,6 +397,13 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:  # an optional dependency: name its extra
+        from psta._extras import MissingExtraError, missing_extra_message
+
+        msg = str(exc) if isinstance(exc, MissingExtraError) else missing_extra_message(
+            exc.name or "", f"psta {args.command}")
+        print(f"psta: error: {msg}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         out = getattr(args, "out", None)
         kept = f"; {out} is as it was" if out and args.command in ("run", "demo") else ""

@@ -172,7 +172,6 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-import osqp
 import scipy.linalg as sla
 import scipy.sparse as sp
 
@@ -336,6 +335,10 @@ class QPSolver:
         Acon = sp.vstack([Aeq, Abox], format="csc")
         self._l = np.concatenate([np.zeros(nx), np.tile(model.u_min, M)])
         self._u = np.concatenate([np.zeros(nx), np.tile(model.u_max, M)])
+        from psta._extras import require
+
+        osqp = require("osqp", "the MPC controller")
+        self._osqp = osqp
         self.solver = osqp.OSQP()
         self.solver.setup(sp.triu(W, format="csc"), np.zeros(nu + nx), Acon, self._l.copy(),
                           self._u.copy(), **settings)
@@ -373,8 +376,8 @@ class QPSolver:
         self._u[: self.nx] = beq
         self.solver.update(q=q, l=self._l, u=self._u)
         res = self.solver.solve(raise_error=False)
-        ok = res.info.status_val in (osqp.SolverStatus.OSQP_SOLVED,
-                                     osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        status = self._osqp.SolverStatus
+        ok = res.info.status_val in (status.OSQP_SOLVED, status.OSQP_SOLVED_INACCURATE)
         x = res.x
         if not ok or x is None or not np.all(np.isfinite(x[: self.nu])):
             return None, str(res.info.status)

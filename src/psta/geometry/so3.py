@@ -155,6 +155,21 @@ def to_quaternion(R):
     return jnp.where(q[..., :1] < 0.0, -q, q)
 
 
+def from_quaternion(q):
+    """``R`` (body -> world) of a unit quaternion ``(w, x, y, z)``, Hamilton, scalar first.
+
+    The quaternion is normalised first; ``q`` and ``-q`` give the same ``R``.
+    """
+    q = jnp.asarray(q)
+    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return jnp.stack([
+        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
 def wrap_angle(a):
     """Wrap to ``(-pi, pi]``."""
     return jnp.arctan2(jnp.sin(a), jnp.cos(a))

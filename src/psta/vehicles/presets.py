@@ -48,9 +48,31 @@ HUMMINGBIRD_ROTORS = RotorSpec(0.17, (-1.0, 1.0, -1.0, 1.0), 8.54858e-06, 0.016,
                                0.0125, 0.025)
 
 
+class RotorSet(NamedTuple):
+    """Any rotor geometry: ``n`` rotors with their own coefficients (body FLU, SI units)."""
+
+    positions_m: np.ndarray  #: (n, 2) rotor positions x, y in the body frame, m
+    directions: np.ndarray  #: (n,) spin directions, +1 counter-clockwise seen from above
+    kf: np.ndarray  #: (n,) thrust coefficients, N/(rad/s)^2
+    km: np.ndarray  #: (n,) moment-to-thrust ratios, m
+    speed_max: float  #: rad/s, largest rotor speed
+    tau_up: float  #: s, motor time constant speeding up (0: ideal)
+    tau_down: float  #: s, slowing down
+
+
+def rotor_set(spec) -> RotorSet:
+    """A :class:`RotorSet` from a :class:`RotorSpec` (a "+" quadrotor) or a RotorSet."""
+    if isinstance(spec, RotorSet):
+        return spec
+    n = len(spec.directions)
+    return RotorSet(plus_layout(spec.arm_m), np.asarray(spec.directions, float),
+                    np.full(n, spec.kf), np.full(n, spec.km), spec.speed_max, spec.tau_up,
+                    spec.tau_down)
+
+
 @in_x64
 def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
-                moment_max=np.inf, actuator="wrench", rotors: RotorSpec | None = None
+                moment_max=np.inf, actuator="wrench", rotors: RotorSpec | RotorSet | None = None
                 ) -> QuadParams:
     """Validated :class:`QuadParams`; ``ValueError`` names the bad field.
 
@@ -71,22 +93,28 @@ def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.
     tmax = check(law, "thrust_max", thrust_max, low=float(tmin), strict=True, allow_inf=True)
     mmax = np.broadcast_to(check(law, "moment_max", moment_max, low=0.0, strict=True,
                                  allow_inf=True), (3,))
-    spec = rotors or HUMMINGBIRD_ROTORS
-    A = allocation_matrix(plus_layout(spec.arm_m), spec.directions, spec.kf, spec.km)
     if actuator == "rotors":  # the rotors' own authority bounds what a clamp may allow
-        full = spec.kf * spec.speed_max**2
-        tmax = min(float(tmax), 4.0 * full)
-        mmax = np.minimum(mmax, [full * spec.arm_m, full * spec.arm_m, 2.0 * full * spec.km])
+        rs = rotor_set(rotors)
+        A = allocation_matrix(rs.positions_m, rs.directions, 1.0, 1.0)
+        A = A * np.asarray(rs.kf)[None, :]
+        A[3] = -np.asarray(rs.directions) * np.asarray(rs.km) * np.asarray(rs.kf)
+        w2 = float(rs.speed_max) ** 2
+        tmax = min(float(tmax), float(A[0].sum()) * w2)
+        mmax = np.minimum(mmax, 0.5 * np.abs(A[1:]).sum(axis=1) * w2)
+        speed_max, tau_up, tau_down = rs.speed_max, rs.tau_up, rs.tau_down
+        A_inv = np.linalg.inv(A) if A.shape[1] == 4 else np.linalg.pinv(A)  # n != 4: least squares
+    else:  # a wrench actuator has no rotors: an identity "allocation", never used
+        A, A_inv, speed_max, tau_up, tau_down = np.eye(4), np.eye(4), 1.0, 0.0, 0.0
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return QuadParams(
         mass=f(m), J=f(J), g=f(check(law, "g", g, low=0.0, strict=True)),
         drag=f(np.broadcast_to(check(law, "drag", drag, low=0.0, strict=False), (3,))),
         thrust_min=f(tmin), thrust_max=f(tmax), moment_max=f(mmax),
         rotors=f(1.0 if actuator == "rotors" else 0.0),
-        allocation=f(A), allocation_inv=f(np.linalg.inv(A)),
-        rotor_speed_max=f(check(law, "rotor_speed_max", spec.speed_max, low=0.0, strict=True)),
-        tau_up=f(check(law, "tau_up", spec.tau_up, low=0.0, strict=False)),
-        tau_down=f(check(law, "tau_down", spec.tau_down, low=0.0, strict=False)),
+        allocation=f(A), allocation_inv=f(A_inv),
+        rotor_speed_max=f(check(law, "rotor_speed_max", speed_max, low=0.0, strict=True)),
+        tau_up=f(check(law, "tau_up", tau_up, low=0.0, strict=False)),
+        tau_down=f(check(law, "tau_down", tau_down, low=0.0, strict=False)),
     )
 
 

@@ -48,6 +48,22 @@ def plus_layout(arm_m: float) -> np.ndarray:
     return arm_m * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
 
 
+def ring_layout(arm_m: float, n: int, first_deg: float) -> np.ndarray:
+    """``n`` rotors evenly on a circle of radius ``arm_m``, the first at ``first_deg``
+    from body x towards body y (FLU), counter-clockwise seen from above."""
+    a = np.radians(first_deg) + 2.0 * np.pi * np.arange(n) / n
+    return arm_m * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+#: rotor layouts by name: (positions of a unit arm, spin directions, +1 counter-clockwise
+#: seen from above); neighbours spin opposite ways so the yaw moments cancel at hover
+LAYOUTS = {
+    "quad+": (plus_layout(1.0), (-1.0, 1.0, -1.0, 1.0)),  # RotorS: +x cw, +y ccw, ...
+    "quadx": (ring_layout(1.0, 4, 45.0), (-1.0, 1.0, -1.0, 1.0)),  # front-left first
+    "hexa": (ring_layout(1.0, 6, 0.0), (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0)),
+}
+
+
 def rotor_speed_command(A_inv, wrench_vec, speed_max):
     """Inverse allocation with limits: ``Omega = sqrt(clip(A^{-1} w, 0, Omega_max^2))``."""
     sq = jnp.einsum("...ij,...j->...i", A_inv, wrench_vec)

@@ -1,0 +1,352 @@
+"""psta's public controller API: your vehicle, your loop, NumPy in and out.
+
+::
+
+    import numpy as np
+    import psta
+
+    vehicle = psta.Vehicle(mass_kg=1.2, inertia_kgm2=[0.012, 0.012, 0.021],
+                           rotors="quadx", arm_m=0.18, kf=1.1e-5, km=0.016,
+                           rotor_speed_max_rad_s=900.0, motor_time_constant_s=0.02)
+    ctrl = psta.make_controller("psta", vehicle, rate_hz=200.0)
+    cmd = ctrl.step(position=[0, 0, 1.0], velocity=[0, 0, 0],
+                    attitude=[1, 0, 0, 0], angular_velocity=[0, 0, 0],
+                    ref_position=[0, 0, 1.5])
+    cmd.thrust_N, cmd.moment_Nm, cmd.rotor_speeds_rad_s
+
+Frames, stated once: world ENU (x east, y north, z up), body FLU (x forward,
+y left, z up); ``attitude`` is the body -> world rotation, either a unit
+quaternion ``(w, x, y, z)`` (Hamilton, scalar first) or a 3 x 3 matrix;
+angular velocity and moments are in the body frame.  Data in NED / FRD:
+:mod:`psta.geometry.frames`.  Units: SI (m, s, kg, N, rad).
+
+The controller is compiled when it is built (no stall at the first call),
+in 64-bit, inside ``jax.enable_x64`` only: the host program's JAX settings
+are left alone (:mod:`psta._jax`).  Its gains default to the vehicle's
+design point (:mod:`psta.controllers.design`); keyword gains override them in
+the controller's own schema (``psta list``; errors name the field).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from psta._jax import in_x64, jax, jnp, x64
+from psta.controllers.base import ControllerContext
+from psta.controllers.base import make_controller as _make_controller
+from psta.controllers.design import LATENCY_BUDGET_S
+from psta.controllers.safety import guarded
+from psta.vehicles.presets import RotorSet, preset, quad_params
+from psta.vehicles.quadrotor import QuadParams
+from psta.vehicles.rotors import LAYOUTS
+from psta.vehicles.types import Measurement, Reference
+
+__all__ = ["Command", "Controller", "Rotor", "Vehicle", "make_controller"]
+
+
+class Rotor(NamedTuple):
+    """One rotor, body FLU, SI units."""
+
+    position_m: Sequence[float]  #: (x, y) or (x, y, z) in the body frame, m (z is unused)
+    direction: float  #: +1 counter-clockwise seen from above, -1 clockwise
+    kf: float  #: thrust coefficient, N/(rad/s)^2: thrust kf Omega^2 along body z
+    km: float  #: moment-to-thrust ratio, m: reaction moment -direction km kf Omega^2 about z
+
+
+def _err(field: str, value, allowed: str) -> ValueError:
+    return ValueError(f"psta.Vehicle field '{field}': {value!r}; allowed: {allowed}")
+
+
+def _positive(field: str, value, allow_inf: bool = False) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise _err(field, value, "a number > 0") from None
+    if not x > 0 or (np.isinf(x) and not allow_inf) or np.isnan(x):
+        raise _err(field, value, "a finite number > 0" if not allow_inf else "a number > 0")
+    return x
+
+
+class Vehicle:
+    """A multirotor from its physical parameters (module docstring for frames and units).
+
+    Parameters
+    ----------
+    mass_kg : float
+        Total mass, kg.
+    inertia_kgm2 : (3,) or (3, 3) array_like
+        Principal moments or the full symmetric positive-definite inertia
+        about the centre of mass, body frame, kg m^2.
+    rotors : {"quad+", "quadx", "hexa"} or sequence of :class:`Rotor`, optional
+        A layout preset (with ``arm_m``, ``kf``, ``km``: "quad+" has rotors on
+        +x, +y, -x, -y spinning cw, ccw, cw, ccw; "quadx" the same turned by
+        45 deg, the first front-left; "hexa" six at 60 deg steps, alternating)
+        or the rotors one by one.  ``None``: a wrench actuator (give
+        ``thrust_max_N`` and ``moment_max_Nm``).
+    arm_m, kf, km : float, optional
+        Arm length (m), thrust coefficient (N/(rad/s)^2) and moment-to-thrust
+        ratio (m) of a layout preset.
+    rotor_speed_max_rad_s : float, optional
+        Largest rotor speed (needed with rotors).
+    motor_time_constant_s : float or (float, float)
+        First-order motor lag, or (speeding up, slowing down); 0: ideal.
+    thrust_max_N, thrust_min_N : float, optional
+        Collective thrust clamp (with rotors, the rotors' own limit applies
+        when smaller).
+    moment_max_Nm : float or (3,), optional
+        Moment clamp per body axis.
+    drag_Ns_per_m : float
+        Linear drag of the rigid-body simulator, N s/m (controllers ignore it).
+    gravity_m_s2 : float
+    """
+
+    @in_x64
+    def __init__(self, mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
+                 rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
+                 thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
+                 gravity_m_s2=9.81):
+        mass = _positive("mass_kg", mass_kg)
+        J = np.asarray(inertia_kgm2, dtype=float)
+        if J.shape not in ((3,), (3, 3)):
+            raise _err("inertia_kgm2", inertia_kgm2, "3 principal moments or a 3 x 3 matrix")
+        Jm = np.diag(J) if J.shape == (3,) else J
+        if not (np.all(np.isfinite(Jm)) and np.allclose(Jm, Jm.T)
+                and np.all(np.linalg.eigvalsh(0.5 * (Jm + Jm.T)) > 0)):
+            raise _err("inertia_kgm2", J.tolist(), "a symmetric positive-definite inertia")
+        taus = np.broadcast_to(np.asarray(motor_time_constant_s, float), (2,))
+        if np.any(~np.isfinite(taus)) or np.any(taus < 0):
+            raise _err("motor_time_constant_s", motor_time_constant_s, "numbers >= 0 (s)")
+        self.rotors: tuple[Rotor, ...] = ()
+        kw: dict[str, Any] = dict(mass=mass, J=Jm, g=_positive("gravity_m_s2", gravity_m_s2),
+                                  drag=float(drag_Ns_per_m))
+        if thrust_max_N is not None:
+            kw["thrust_max"] = _positive("thrust_max_N", thrust_max_N, allow_inf=True)
+        if moment_max_Nm is not None:
+            mm = np.broadcast_to(np.asarray(moment_max_Nm, float), (3,))
+            if np.any(~(mm > 0)):
+                raise _err("moment_max_Nm", moment_max_Nm, "numbers > 0 (N m), one or per axis")
+            kw["moment_max"] = mm
+        if rotors is None:
+            if thrust_max_N is None or moment_max_Nm is None:
+                raise _err("rotors", None, "a layout ('quad+', 'quadx', 'hexa') or a list of "
+                           "psta.Rotor; or thrust_max_N and moment_max_Nm for a wrench "
+                           "actuator")
+            kw["thrust_min"] = -float(kw["thrust_max"]) if thrust_min_N is None else float(
+                thrust_min_N)
+            self.params: QuadParams = quad_params(**kw)
+            return
+        self.rotors = self._rotors(rotors, arm_m, kf, km)
+        speed = _positive("rotor_speed_max_rad_s", rotor_speed_max_rad_s)
+        rs = RotorSet(np.array([r.position_m[:2] for r in self.rotors], float),
+                      np.array([r.direction for r in self.rotors], float),
+                      np.array([r.kf for r in self.rotors], float),
+                      np.array([r.km for r in self.rotors], float), speed, float(taus[0]),
+                      float(taus[1]))
+        kw["thrust_min"] = 0.0 if thrust_min_N is None else float(thrust_min_N)
+        self.params = quad_params(**kw, actuator="rotors", rotors=rs)
+
+    @staticmethod
+    def _rotors(rotors, arm_m, kf, km) -> tuple[Rotor, ...]:
+        if isinstance(rotors, str):
+            if rotors not in LAYOUTS:
+                raise _err("rotors", rotors, f"one of {sorted(LAYOUTS)} or a list of psta.Rotor")
+            arm = _positive("arm_m", arm_m)
+            kf_, km_ = _positive("kf", kf), _positive("km", km)
+            pos, dirs = LAYOUTS[rotors]
+            return tuple(Rotor(tuple(arm * p), d, kf_, km_) for p, d in zip(pos, dirs,
+                                                                              strict=True))
+        out = []
+        for i, r in enumerate(rotors):
+            r = r if isinstance(r, Rotor) else Rotor(*r)
+            if len(r.position_m) not in (2, 3) or not np.all(np.isfinite(r.position_m)):
+                raise _err(f"rotors[{i}].position_m", r.position_m, "(x, y) or (x, y, z), m")
+            if r.direction not in (1, -1, 1.0, -1.0):
+                raise _err(f"rotors[{i}].direction", r.direction, "+1 (ccw) or -1 (cw)")
+            _positive(f"rotors[{i}].kf", r.kf)
+            _positive(f"rotors[{i}].km", r.km)
+            out.append(r)
+        if len(out) < 4:
+            raise _err("rotors", len(out), "at least 4 rotors (thrust and three moments)")
+        A = np.stack([np.ones(len(out)), [r.position_m[1] for r in out],
+                      [-r.position_m[0] for r in out], [-r.direction * r.km for r in out]])
+        if np.linalg.matrix_rank(A) < 4:
+            raise _err("rotors", [tuple(r.position_m) for r in out],
+                       "a layout that can make thrust and all three moments (rank 4)")
+        return tuple(out)
+
+    @classmethod
+    def from_preset(cls, name: str, **overrides) -> Vehicle:
+        """A psta preset (``paper``, ``platform``, ``hummingbird``) as a :class:`Vehicle`."""
+        v = cls.__new__(cls)
+        v.rotors = ()
+        with x64():
+            v.params = preset(name, **overrides)
+        return v
+
+    @property
+    def allocation(self) -> np.ndarray:
+        """``A`` (4 x n) with ``[T, Mx, My, Mz] = A Omega^2`` (identity for a wrench actuator)."""
+        return np.asarray(self.params.allocation)
+
+    def rotor_speeds(self, thrust_N, moment_Nm) -> np.ndarray:
+        """Rotor speeds (rad/s) for a wrench: ``sqrt(clip(A^+ [T; M], 0, Omega_max^2))``."""
+        vec = np.concatenate([[float(thrust_N)], np.asarray(moment_Nm, float)])
+        sq = np.asarray(self.params.allocation_inv) @ vec
+        return np.sqrt(np.clip(sq, 0.0, float(self.params.rotor_speed_max) ** 2))
+
+    def wrench(self, rotor_speeds_rad_s) -> tuple[float, np.ndarray]:
+        """``(thrust N, moment N m)`` the rotors make at ``rotor_speeds_rad_s``."""
+        w = self.allocation @ np.square(np.asarray(rotor_speeds_rad_s, float))
+        return float(w[0]), w[1:]
+
+
+class Command(NamedTuple):
+    """One control command (body FLU)."""
+
+    thrust_N: float  # noqa: N815  (unit in the name)  collective thrust along body z
+    moment_Nm: np.ndarray  # noqa: N815  (3,) body moment
+    rotor_speeds_rad_s: np.ndarray  #: (n,) through the vehicle's allocation (empty: wrench)
+
+
+N_IN = 33  #: p 3, v 3, R 9, w 3, ref p 3, v 3, a 3, j 3, yaw, yaw rate, dt
+
+
+def _vec(x, n: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.size == 1 and n > 1:
+        a = np.full(n, float(a[0]))
+    if a.size != n:
+        raise ValueError(f"step argument '{name}': {np.asarray(x).tolist()!r}; allowed: "
+                         f"{n} numbers")
+    return a
+
+
+def _rotation(attitude) -> np.ndarray:
+    a = np.asarray(attitude, dtype=np.float64)
+    if a.shape == (4,):
+        n = np.linalg.norm(a)
+        if not n > 0:
+            raise ValueError(f"step argument 'attitude': {a.tolist()!r}; allowed: a unit "
+                             "quaternion (w, x, y, z) or a 3 x 3 rotation matrix")
+        w, x, y, z = a / n
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    if a.shape == (3, 3):
+        return a
+    raise ValueError(f"step argument 'attitude': shape {a.shape}; allowed: a quaternion "
+                     "(w, x, y, z) or a 3 x 3 rotation matrix")
+
+
+class Controller:
+    """A compiled, stateful controller for a host loop; built by :func:`make_controller`."""
+
+    def __init__(self, name: str, vehicle: Vehicle, rate_hz: float, latency_s: float,
+                 gains: dict):
+        self.name, self.vehicle = name, vehicle
+        self.rate_hz = _positive("rate_hz", rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.latency_s = float(latency_s)
+        with x64():
+            ctx = ControllerContext(model=vehicle.params, dt=self.dt, latency_s=self.latency_s)
+            inner = _make_controller(name, ctx, gains)
+            if not inner.jittable:
+                raise ValueError(f"make_controller name {name!r}: not a compiled controller; "
+                                 "allowed: psta, psmc, psta-obs, geometric, pid, smc")
+            self.gains = inner.gains
+            ctrl = guarded(inner, ctx)
+            from jax.flatten_util import ravel_pytree
+
+            s0, unravel = ravel_pytree(ctrl.state)
+            self._s0 = np.asarray(s0)
+            params = ctrl.params
+
+            def flat(svec, u, retimed: bool):
+                st = unravel(svec)
+                meas = Measurement(p=u[0:3], v=u[3:6], R=u[6:15].reshape(3, 3), w=u[15:18])
+                ref = Reference(p=u[18:21], v=u[21:24], a=u[24:27], j=u[27:30], yaw=u[30],
+                                yaw_rate=u[31])
+                p = _retime(params, u[32]) if retimed else params
+                st, cmd = ctrl.step(p, st, meas, ref)
+                out = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
+                return ravel_pytree(st)[0], out
+
+            # two programs: the control period as a compile-time constant (periodic calls,
+            # about half the cost) and as an input (time-stamped calls off the period)
+            u0 = np.zeros(N_IN)
+            self._step = jax.jit(lambda s, u: flat(s, u, False)).lower(self._s0, u0).compile()
+            self._step_dt = jax.jit(lambda s, u: flat(s, u, True)).lower(self._s0, u0).compile()
+        self._alloc_inv = np.asarray(vehicle.params.allocation_inv)
+        self._w2max = float(vehicle.params.rotor_speed_max) ** 2
+        self._u = np.zeros(N_IN)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state before the first step."""
+        self._state = self._s0.copy()
+        self._t_prev: float | None = None
+
+    def step(self, position, velocity, attitude, angular_velocity, ref_position,
+             ref_velocity=0.0, ref_acceleration=0.0, ref_yaw=0.0, ref_yaw_rate=0.0,
+             t=None, ref_jerk=0.0) -> Command:
+        """One control step from a measurement and a reference (world ENU, body FLU, SI).
+
+        ``t`` (s), when given, time-stamps the call: the step then integrates
+        over the time since the previous call (clipped to [0.25, 4] control
+        periods), for loops that do not run exactly periodically.
+        """
+        u = self._u
+        u[0:3] = _vec(position, 3, "position")
+        u[3:6] = _vec(velocity, 3, "velocity")
+        u[6:15] = _rotation(attitude).reshape(-1)
+        u[15:18] = _vec(angular_velocity, 3, "angular_velocity")
+        u[18:21] = _vec(ref_position, 3, "ref_position")
+        u[21:24] = _vec(ref_velocity, 3, "ref_velocity")
+        u[24:27] = _vec(ref_acceleration, 3, "ref_acceleration")
+        u[27:30] = _vec(ref_jerk, 3, "ref_jerk")
+        u[30], u[31] = float(ref_yaw), float(ref_yaw_rate)
+        dt = self.dt
+        if t is not None:
+            t = float(t)
+            if self._t_prev is not None:
+                dt = float(np.clip(t - self._t_prev, 0.25 * self.dt, 4.0 * self.dt))
+            self._t_prev = t
+        u[32] = dt
+        step = self._step if abs(dt - self.dt) <= 1e-9 * self.dt else self._step_dt
+        with x64():
+            state, out = step(self._state, u)
+        self._state = np.asarray(state)
+        out = np.asarray(out)
+        speeds = (np.sqrt(np.clip(self._alloc_inv @ out, 0.0, self._w2max))
+                  if self.vehicle.rotors else np.zeros(0))
+        return Command(thrust_N=float(out[0]), moment_Nm=out[1:].copy(),
+                       rotor_speeds_rad_s=speeds)
+
+
+def _retime(params, dt):
+    """``params`` with every control period (fields ``dt`` of controllers, ``h`` of laws) set
+    to ``dt``: one step over the time since the previous call."""
+    if hasattr(params, "_fields"):
+        vals = {}
+        for f in params._fields:
+            v = getattr(params, f)
+            vals[f] = dt if f in ("dt", "h") else _retime(v, dt)
+        return type(params)(**vals)
+    return params
+
+
+def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
+                    latency_s: float = LATENCY_BUDGET_S, **gains) -> Controller:
+    """A compiled controller for ``vehicle`` at ``rate_hz`` (module docstring).
+
+    ``latency_s`` is the measurement latency the default gains are designed
+    to tolerate (:mod:`psta.controllers.design`); ``gains`` override the
+    defaults in the controller's schema, e.g. ``position={"K": 30.0}``.
+    """
+    if not isinstance(vehicle, Vehicle):
+        raise ValueError(f"make_controller vehicle: {type(vehicle).__name__}; allowed: a "
+                         "psta.Vehicle")
+    return Controller(name, vehicle, rate_hz, latency_s, gains)

@@ -1,0 +1,138 @@
+"""Fly any MuJoCo model of a multirotor with a psta controller (``pip install mujoco``).
+
+MuJoCo is where aerial-manipulation researchers already keep their robots, so
+this is the drop-in a user of this field reaches for next to rotorpy.  The
+model needs a body with a free joint and one actuator per rotor that pushes
+along a site's z axis with a yaw reaction, the usual MJCF quadrotor::
+
+    <motor site="rotor1" gear="0 0 1 0 0 -0.016" ctrlrange="0 6"/>
+
+(ctrl = the rotor's thrust in N, ``gear[5]`` the moment-to-thrust ratio with
+the sign of the reaction).  :func:`vehicle_from_model` reads mass (the body's
+subtree), inertia about the centre of mass, the rotor positions relative to
+it, directions, moment ratios and thrust limits into a :class:`psta.Vehicle`
+(a rotor's "speed squared" is then its thrust: ``kf = 1``).
+:class:`MujocoController` reads the free joint's state (``qvel[3:6]`` is the
+body-frame angular velocity), steps the controller and writes ``data.ctrl``.
+Frames: MuJoCo's world is taken as psta's ENU (z up), the body as FLU (MJCF
+x forward, z up).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import psta
+
+
+def _quat_to_R(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class MujocoVehicle:
+    """The multirotor of a MuJoCo model: its body, free joint, rotor actuators and Vehicle."""
+
+    def __init__(self, model, body: str, actuators: list[str]):
+        import mujoco
+
+        self.model = model
+        self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        if self.body < 0:
+            raise ValueError(f"MujocoVehicle body {body!r}: not in the model")
+        jnt = model.body_jntadr[self.body]
+        if jnt < 0 or model.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"MujocoVehicle body {body!r}: needs a free joint")
+        self.qpos, self.qvel = model.jnt_qposadr[jnt], model.jnt_dofadr[jnt]
+        self.actuators = []
+        for name in actuators:
+            a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            if a < 0:
+                raise ValueError(f"MujocoVehicle actuator {name!r}: not in the model")
+            self.actuators.append(a)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        self.ipos = np.array(model.body_ipos[self.body])  # CoM in the body frame
+        mass = float(model.body_subtreemass[self.body])
+        # inertia of the subtree about its CoM, body frame (mj_forward's composite inertia)
+        J = self._subtree_inertia(model, data)
+        rotors, tmax = [], []
+        for a in self.actuators:
+            site = model.actuator_trnid[a, 0]
+            if model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_SITE or \
+                    model.site_bodyid[site] != self.body:
+                raise ValueError(f"MujocoVehicle actuator {a}: needs a site of body {body!r}")
+            pos = np.array(model.site_pos[site]) - self.ipos  # relative to the CoM, body frame
+            gear = np.array(model.actuator_gear[a])
+            hi = model.actuator_ctrlrange[a][1]
+            if not model.actuator_ctrllimited[a] or hi <= 0 or abs(gear[2]) == 0:
+                raise ValueError(f"MujocoVehicle actuator {a}: needs gear[2] != 0 and a "
+                                 "positive ctrlrange (thrust, N)")
+            km = gear[5] / gear[2]
+            rotors.append(psta.Rotor((pos[0], pos[1]), -1.0 if km > 0 else 1.0, 1.0,
+                                     max(abs(km), 1e-9)))
+            tmax.append(hi * gear[2])
+        self.gear = np.array([model.actuator_gear[a][2] for a in self.actuators])
+        self.vehicle = psta.Vehicle(mass_kg=mass, inertia_kgm2=J, rotors=rotors,
+                                    rotor_speed_max_rad_s=float(np.sqrt(min(tmax))),
+                                    gravity_m_s2=float(-model.opt.gravity[2]))
+
+    def _subtree_inertia(self, model, data) -> np.ndarray:
+        J = np.zeros((3, 3))
+        com = data.subtree_com[self.body]
+        Rb = data.xmat[self.body].reshape(3, 3)
+        for b in range(model.nbody):
+            k, root = b, False
+            while k > 0:
+                if k == self.body:
+                    root = True
+                    break
+                k = model.body_parentid[k]
+            if not root:
+                continue
+            Rk = data.ximat[b].reshape(3, 3)
+            Ib = Rk @ np.diag(model.body_inertia[b]) @ Rk.T  # world, about the body's CoM
+            d = data.xipos[b] - com
+            J += Ib + model.body_mass[b] * (d @ d * np.eye(3) - np.outer(d, d))
+        return Rb.T @ J @ Rb
+
+    def state(self, data) -> dict:
+        """CoM position and velocity (world), attitude (body -> world), body rates."""
+        q = data.qpos[self.qpos + 3:self.qpos + 7]
+        R = _quat_to_R(q)
+        w = np.array(data.qvel[self.qvel + 3:self.qvel + 6])  # body frame
+        r = R @ self.ipos
+        return {"position": data.qpos[self.qpos:self.qpos + 3] + r,
+                "velocity": data.qvel[self.qvel:self.qvel + 3] + np.cross(R @ w, r),
+                "attitude": R, "angular_velocity": w}
+
+
+class MujocoController:
+    """A psta controller flying a MuJoCo multirotor (module docstring).
+
+    ``step(data, ref_position, ...)`` reads the state from ``data``, writes the
+    rotors' commands to ``data.ctrl`` and returns the :class:`psta.api.Command`;
+    call it every ``1/rate_hz`` s of simulated time (it is time-stamped with
+    ``data.time``).
+    """
+
+    def __init__(self, model, body: str, actuators: list[str], controller: str = "psta",
+                 rate_hz: float = 100.0, latency_s: float = 0.02, **gains):
+        self.craft = MujocoVehicle(model, body, actuators)
+        self.controller = psta.make_controller(controller, self.craft.vehicle, rate_hz,
+                                               latency_s=latency_s, **gains)
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def step(self, data, ref_position, ref_velocity=0.0, ref_acceleration=0.0, ref_yaw=0.0,
+             ref_yaw_rate=0.0):
+        s = self.craft.state(data)
+        cmd = self.controller.step(**s, ref_position=ref_position, ref_velocity=ref_velocity,
+                                   ref_acceleration=ref_acceleration, ref_yaw=ref_yaw,
+                                   ref_yaw_rate=ref_yaw_rate, t=float(data.time))
+        thrusts = cmd.rotor_speeds_rad_s ** 2  # kf = 1: a rotor's "speed squared" is its thrust
+        data.ctrl[self.craft.actuators] = thrusts / self.craft.gear
+        return cmd
