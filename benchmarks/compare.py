@@ -86,7 +86,7 @@ from psta.vehicles.types import Measurement, Reference
 HERE = Path(__file__).resolve().parent
 TUNED = HERE / "tuned_gains.toml"
 SCENARIOS = ("paper-circle", "paper-circle-platform", "manipulator-ellipse")
-TUNED_BASELINES = ("smc", "geometric", "pid", "mpc")
+TUNED_BASELINES = ("psta", "smc", "geometric", "pid", "mpc")  #: with a "tuned" row
 ORDER = ("psta", "psta-obs", "psmc", "smc", "geometric", "pid", "mpc")  #: row order
 TIMED_STEPS = 5000  #: jittable controllers: steps timed from Python
 SCAN_REPEATS = 3

@@ -118,10 +118,10 @@ KNOBS = {
         "boundary2": [_scale(("outer", "boundary"))],
         "K1_att": [_scale(("inner", "K1"), (1, 2))],
     },
-    # the PSTA cascade (and PSMC): the loop's stiffness at a kept damping ratio and H = B/K
-    # (K by s, B by sqrt(s), H by 1/sqrt(s), the integral L = K B / 8 by s^1.5), the
-    # position loop's damping (B and H by s), and the super-twisting gains (F2 by s, F1 by
-    # sqrt(s), the classical ratio)
+    # the PSTA cascade (PSMC: the same without "sta"): the loop's stiffness at a kept damping
+    # ratio and H = B/K (K by s, B by sqrt(s), H by 1/sqrt(s), the integral L = K B / 8 by
+    # s^1.5), the position loop's damping (B, H and L by s), and the super-twisting gains
+    # (F2 by s, F1 by sqrt(s), the classical ratio)
     "psta": {
         "k_pos": [_scale(("position", "K")), ("sqrt", ("position", "B"), None),
                   ("isqrt", ("position", "H"), None), ("pow15", ("position", "L"), None)],
@@ -132,14 +132,6 @@ KNOBS = {
         "sta": [_scale(("position", "F2")), ("sqrt", ("position", "F1"), None),
                 _scale(("attitude", "F2")), ("sqrt", ("attitude", "F1"), None)],
     },
-    "psmc": {
-        "k_pos": [_scale(("position", "K")), ("sqrt", ("position", "B"), None),
-                  ("isqrt", ("position", "H"), None), ("pow15", ("position", "L"), None)],
-        "damping_pos": [_scale(("position", "B")), _scale(("position", "H")),
-                        _scale(("position", "L"))],
-        "attitude": [_scale(("attitude", "K")), ("sqrt", ("attitude", "B"), None),
-                     ("isqrt", ("attitude", "H"), None)],
-    },
     "mpc": {
         "tilt_max": [("choice", (("roll_max_deg",), ("pitch_max_deg",)),
                       (10.0, 15.0, 20.0, 25.0, 30.0, 35.0))],
@@ -148,6 +140,7 @@ KNOBS = {
         "r_command": [_scale(("r_command",))],
     },
 }
+KNOBS["psmc"] = {k: v for k, v in KNOBS["psta"].items() if k != "sta"}
 
 
 def _get(d, path):
