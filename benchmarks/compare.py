@@ -10,21 +10,23 @@ Scenarios ``paper-circle``, ``paper-circle-platform`` (Section IV) and
 Gain sets (column "gain set"):
 
 ``default``
-    the controller's own defaults for the vehicle (``psta list``; PSTA, PSMC
-    and PSTA-obs only ever run with these: they are not tuned here).
+    the controller's own defaults for the vehicle (the design rule of
+    ``psta.controllers.design``, or a published set on its own vehicle) with the
+    scenario file's ``[controllers.NAME]`` table.
 ``published``
     the MPC's published mav_control_rw / Hentzen et al. 2019 gains (its defaults).
 ``tuned``
     ``benchmarks/tuned_gains.toml``, table ``[SCENARIO.CONTROLLER]``, applied as
     ``controllers.NAME`` overrides: chosen by ``benchmarks/tune_baselines.py``
-    (one coordinate search over each baseline's four main knobs, minimising the
+    (one coordinate search over each controller's four main knobs -- PSTA's
+    included, for a fair comparison -- minimising the
     100 Hz position RMSE on ``paper-circle`` -- also used on
     ``paper-circle-platform`` -- and on ``manipulator-ellipse``, rejecting gain
     sets with more than 3x the default's moment total variation, or that
     diverge or exceed 3x the default's moment total variation on the other
     vehicle variant at 100 Hz or 1 kHz).  The 1 kHz rows use the same gains.
 ``L=...``
-    PSTA with the design rule's integral gain ``position.L = K omega_p / 4``
+    PSTA with the design rule's integral gain ``position.L = K B / 8``
     (``psta.controllers.cascade._psta_defaults``) on the paper scenarios, whose
     files set the paper's ``L = 0``.
 
