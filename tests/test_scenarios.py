@@ -9,7 +9,8 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from psta.scenarios import disturbances, trajectories
-from psta.scenarios.loader import apply_overrides, builtin_names, load_scenario, read_source
+from psta.scenarios.loader import load_scenario
+from psta.scenarios.sources import apply_overrides, builtin_names, read_source
 from psta.schema import SchemaError
 
 
@@ -26,7 +27,7 @@ def test_builtins_load():
     ("duration_s=20.005", "duration_s"),
     ("metrics_window_s=[5, 1]", "metrics_window_s"),
     ("disturbance.0.amplitude=[1, 2]", "disturbance.0.amplitude"),
-    ("disturbance.0.kind='wind'", "disturbance.0.kind"),
+    ("disturbance.0.kind='tornado'", "disturbance.0.kind"),
     ("trajectory.kind='spiral'", "trajectory.kind"),
     ("plant_substeps=0", "plant_substeps"),
     ("seed=-3", "seed"),

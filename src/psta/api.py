@@ -29,45 +29,20 @@ the controller's own schema (``psta list``; errors name the field).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64, jax, jnp, x64
+from psta._jax import jax, jnp, x64
 from psta.controllers.base import ControllerContext
 from psta.controllers.base import make_controller as _make_controller
 from psta.controllers.design import LATENCY_BUDGET_S
 from psta.controllers.safety import guarded
-from psta.vehicles.presets import RotorSet, preset, quad_params
-from psta.vehicles.quadrotor import QuadParams
-from psta.vehicles.rotors import LAYOUTS
+from psta.vehicles.physical import PhysicalError, Rotor, physical_params
+from psta.vehicles.presets import preset
 from psta.vehicles.types import Measurement, Reference
 
 __all__ = ["Command", "Controller", "Rotor", "Vehicle", "make_controller"]
-
-
-class Rotor(NamedTuple):
-    """One rotor, body FLU, SI units."""
-
-    position_m: Sequence[float]  #: (x, y) or (x, y, z) in the body frame, m (z is unused)
-    direction: float  #: +1 counter-clockwise seen from above, -1 clockwise
-    kf: float  #: thrust coefficient, N/(rad/s)^2: thrust kf Omega^2 along body z
-    km: float  #: moment-to-thrust ratio, m: reaction moment -direction km kf Omega^2 about z
-
-
-def _err(field: str, value, allowed: str) -> ValueError:
-    return ValueError(f"psta.Vehicle field '{field}': {value!r}; allowed: {allowed}")
-
-
-def _positive(field: str, value, allow_inf: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise _err(field, value, "a number > 0") from None
-    if not x > 0 or (np.isinf(x) and not allow_inf) or np.isnan(x):
-        raise _err(field, value, "a finite number > 0" if not allow_inf else "a number > 0")
-    return x
 
 
 class Vehicle:
@@ -103,79 +78,19 @@ class Vehicle:
     gravity_m_s2 : float
     """
 
-    @in_x64
     def __init__(self, mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
                  rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
                  thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
                  gravity_m_s2=9.81):
-        mass = _positive("mass_kg", mass_kg)
-        J = np.asarray(inertia_kgm2, dtype=float)
-        if J.shape not in ((3,), (3, 3)):
-            raise _err("inertia_kgm2", inertia_kgm2, "3 principal moments or a 3 x 3 matrix")
-        Jm = np.diag(J) if J.shape == (3,) else J
-        if not (np.all(np.isfinite(Jm)) and np.allclose(Jm, Jm.T)
-                and np.all(np.linalg.eigvalsh(0.5 * (Jm + Jm.T)) > 0)):
-            raise _err("inertia_kgm2", J.tolist(), "a symmetric positive-definite inertia")
-        taus = np.broadcast_to(np.asarray(motor_time_constant_s, float), (2,))
-        if np.any(~np.isfinite(taus)) or np.any(taus < 0):
-            raise _err("motor_time_constant_s", motor_time_constant_s, "numbers >= 0 (s)")
-        self.rotors: tuple[Rotor, ...] = ()
-        kw: dict[str, Any] = dict(mass=mass, J=Jm, g=_positive("gravity_m_s2", gravity_m_s2),
-                                  drag=float(drag_Ns_per_m))
-        if thrust_max_N is not None:
-            kw["thrust_max"] = _positive("thrust_max_N", thrust_max_N, allow_inf=True)
-        if moment_max_Nm is not None:
-            mm = np.broadcast_to(np.asarray(moment_max_Nm, float), (3,))
-            if np.any(~(mm > 0)):
-                raise _err("moment_max_Nm", moment_max_Nm, "numbers > 0 (N m), one or per axis")
-            kw["moment_max"] = mm
-        if rotors is None:
-            if thrust_max_N is None or moment_max_Nm is None:
-                raise _err("rotors", None, "a layout ('quad+', 'quadx', 'hexa') or a list of "
-                           "psta.Rotor; or thrust_max_N and moment_max_Nm for a wrench "
-                           "actuator")
-            kw["thrust_min"] = -float(kw["thrust_max"]) if thrust_min_N is None else float(
-                thrust_min_N)
-            self.params: QuadParams = quad_params(**kw)
-            return
-        self.rotors = self._rotors(rotors, arm_m, kf, km)
-        speed = _positive("rotor_speed_max_rad_s", rotor_speed_max_rad_s)
-        rs = RotorSet(np.array([r.position_m[:2] for r in self.rotors], float),
-                      np.array([r.direction for r in self.rotors], float),
-                      np.array([r.kf for r in self.rotors], float),
-                      np.array([r.km for r in self.rotors], float), speed, float(taus[0]),
-                      float(taus[1]))
-        kw["thrust_min"] = 0.0 if thrust_min_N is None else float(thrust_min_N)
-        self.params = quad_params(**kw, actuator="rotors", rotors=rs)
-
-    @staticmethod
-    def _rotors(rotors, arm_m, kf, km) -> tuple[Rotor, ...]:
-        if isinstance(rotors, str):
-            if rotors not in LAYOUTS:
-                raise _err("rotors", rotors, f"one of {sorted(LAYOUTS)} or a list of psta.Rotor")
-            arm = _positive("arm_m", arm_m)
-            kf_, km_ = _positive("kf", kf), _positive("km", km)
-            pos, dirs = LAYOUTS[rotors]
-            return tuple(Rotor(tuple(arm * p), d, kf_, km_) for p, d in zip(pos, dirs,
-                                                                              strict=True))
-        out = []
-        for i, r in enumerate(rotors):
-            r = r if isinstance(r, Rotor) else Rotor(*r)
-            if len(r.position_m) not in (2, 3) or not np.all(np.isfinite(r.position_m)):
-                raise _err(f"rotors[{i}].position_m", r.position_m, "(x, y) or (x, y, z), m")
-            if r.direction not in (1, -1, 1.0, -1.0):
-                raise _err(f"rotors[{i}].direction", r.direction, "+1 (ccw) or -1 (cw)")
-            _positive(f"rotors[{i}].kf", r.kf)
-            _positive(f"rotors[{i}].km", r.km)
-            out.append(r)
-        if len(out) < 4:
-            raise _err("rotors", len(out), "at least 4 rotors (thrust and three moments)")
-        A = np.stack([np.ones(len(out)), [r.position_m[1] for r in out],
-                      [-r.position_m[0] for r in out], [-r.direction * r.km for r in out]])
-        if np.linalg.matrix_rank(A) < 4:
-            raise _err("rotors", [tuple(r.position_m) for r in out],
-                       "a layout that can make thrust and all three moments (rank 4)")
-        return tuple(out)
+        try:
+            self.params, self.rotors = physical_params(
+                mass_kg, inertia_kgm2, rotors=rotors, arm_m=arm_m, kf=kf, km=km,
+                rotor_speed_max_rad_s=rotor_speed_max_rad_s,
+                motor_time_constant_s=motor_time_constant_s, thrust_max_N=thrust_max_N,
+                thrust_min_N=thrust_min_N, moment_max_Nm=moment_max_Nm,
+                drag_Ns_per_m=drag_Ns_per_m, gravity_m_s2=gravity_m_s2)
+        except PhysicalError as exc:
+            raise ValueError(f"psta.Vehicle {exc}") from None
 
     @classmethod
     def from_preset(cls, name: str, **overrides) -> Vehicle:
@@ -247,7 +162,13 @@ class Controller:
     def __init__(self, name: str, vehicle: Vehicle, rate_hz: float, latency_s: float,
                  gains: dict):
         self.name, self.vehicle = name, vehicle
-        self.rate_hz = _positive("rate_hz", rate_hz)
+        try:
+            self.rate_hz = float(rate_hz)
+        except (TypeError, ValueError):
+            self.rate_hz = float("nan")
+        if not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
+            raise ValueError(f"make_controller rate_hz: {rate_hz!r}; allowed: a finite number "
+                             "> 0 (Hz)")
         self.dt = 1.0 / self.rate_hz
         self.latency_s = float(latency_s)
         with x64():

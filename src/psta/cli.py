@@ -26,7 +26,8 @@ DEFAULT_CONTROLLERS = ("psta", "smc")
 
 def _list(args) -> int:
     from psta.controllers.base import REGISTRY, controller_names
-    from psta.scenarios.loader import builtin_names, load_scenario
+    from psta.scenarios.loader import load_scenario
+    from psta.scenarios.sources import builtin_names
 
     print("scenarios:")
     for name in builtin_names():

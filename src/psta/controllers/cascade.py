@@ -187,8 +187,8 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     # term of omega_d seen from the body), beyond the paper's J PSTA(sigma_rot)
     RtRd = meas.R.T @ R_d
     wdot_d = (w_d - state.w_d) / p.dt * state.started
-    ff_att = p.J @ (RtRd @ wdot_d - jnp.cross(meas.w, RtRd @ w_d))
-    ff_att = jnp.clip(ff_att, -p.braking[3] * p.moment_max, p.braking[3] * p.moment_max)
+    ff_att = cm.rotation_feedforward(p.J, meas.w, RtRd, w_d, wdot_d,
+                                     p.braking[3] * p.moment_max)
     gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff + p.angular_ff * ff_att
     # the moment the rotors can still make at this thrust bounds the attitude laws
     rp_prev = (p.J @ state.att.u + gyro)[:2]  # the previous step's roll and pitch moments

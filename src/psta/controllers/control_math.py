@@ -316,3 +316,21 @@ def moment_headroom(thrust, roll_pitch, allocation_inv, speed_sq_max, rotors):
 
     out = jnp.stack([limit(x0, cols[:, 0]), limit(x0, cols[:, 1]), limit(x1, cols[:, 2])])
     return jnp.where(rotors, out, jnp.inf)
+
+
+def rotation_feedforward(J, w, RtRd, w_d, wdot_d, limit):
+    r"""Lee et al. 2010's feed-forward of the desired rotation, clipped per body axis, N m.
+
+    .. math::
+
+        M_{ff} = \mathrm{clip}\big(J (R^T R_d \dot\omega_d - \omega \times R^T R_d \omega_d),
+        \ -M_{lim},\ M_{lim}\big)
+
+    (the last two terms of Lee et al.'s Eq. (16)).  ``\dot omega_d`` comes from
+    differences of the desired attitude between control steps, which at a high
+    rate on a vibrating plant turns sensor noise into moment noise; the clip
+    at ``limit`` (a share of the moment range) keeps that out of the actuators
+    while the feedback terms keep their full range.
+    """
+    ff = J @ (RtRd @ wdot_d - jnp.cross(w, RtRd @ w_d))
+    return jnp.clip(ff, -limit, limit)

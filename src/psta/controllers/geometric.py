@@ -50,7 +50,16 @@ Desired angular velocity and acceleration (``desired_rates``):
     backward difference (the cascade's choice).
 
 Both start from ``omega_d = 0`` / ``\\dot omega_d = 0`` on the first step(s)
-(no history yet).  The commanded thrust is clipped to the model's
+(no history yet).  The feed-forward of the desired rotation is clipped at
+``braking.attitude`` (0.5) of the moment range per axis, as in the cascade
+(:func:`psta.controllers.control_math.rotation_feedforward`).  Neither mode
+suits every case, measured: at 1 kHz on the MuJoCo manipulator, whose arm
+shakes the measured velocity, ``"difference"`` differentiates that into
+``omega_d`` and chatters (883 N m/s of moment TV with the clip, 1350 without;
+``"analytic"``: 0.09 N m/s, 1.7 mm RMSE), while on ``paper-circle`` at 100 Hz
+``"analytic"`` chatters (60 N m/s) and ``"difference"`` does not (0.36).  The
+default stays ``"difference"``; the cascade avoids both by differentiating the
+reference's attitude and low-passing ``omega_d``.  The commanded thrust is clipped to the model's
 ``[T_min, T_max]`` and the moment to ``|M_i| <= M_max,i`` (the plant applies
 the same clamps; clipping here only keeps the log honest).
 ``position_error_max_m`` (default: none) optionally limits ``|e_x|``
@@ -132,6 +141,7 @@ class GeometricParams(NamedTuple):
     reserve: jnp.ndarray  #: m/s^2, horizontal reserve of the vertical priority
     braking: jnp.ndarray  #: (3,) braking share of the error shaping, world x, y, z
     approach_ratio: jnp.ndarray  #: descent speed-up at most this times the braking capability
+    ff_limit: jnp.ndarray  #: (3,) N m, clip of the rotation feed-forward, body axes
     dt: jnp.ndarray  #: control period, s
 
 
@@ -205,9 +215,8 @@ def geometric_step(params: GeometricParams, state: GeometricState, meas: Measure
     RtRd = meas.R.T @ R_d
     e_R = so3.attitude_error(meas.R, R_d)
     e_w = meas.w - RtRd @ w_d
-    Jw = p.J @ meas.w
-    moment = (-p.k_att * e_R - p.k_rate * e_w + jnp.cross(meas.w, Jw)
-              - p.J @ (so3.hat(meas.w) @ RtRd @ w_d - RtRd @ wdot_d))
+    moment = (-p.k_att * e_R - p.k_rate * e_w + jnp.cross(meas.w, p.J @ meas.w)
+              + cm.rotation_feedforward(p.J, meas.w, RtRd, w_d, wdot_d, p.ff_limit))
     moment = jnp.clip(moment, -p.moment_max, p.moment_max)
     new = GeometricState(R_d=R_d, w_d=w_d, steps=jnp.minimum(state.steps + 1.0, 2.0))
     return new, Wrench(thrust=thrust, moment=moment)
@@ -238,6 +247,9 @@ GEOMETRIC_SCHEMA = {
         "horizontal": Field("float", 0.25, low=0.0, high=1.0, strict=True,
                             doc="share of the hover budget the error shaping brakes with"),
         "vertical": Field("float", 0.8, low=0.0, high=1.0, strict=True),
+        "attitude": Field("float", 0.5, low=0.0, high=1.0, strict=True,
+                          doc="share of the moment range the rotation feed-forward may use "
+                              "(control_math.rotation_feedforward)"),
     },
     "approach_ratio": Field("float", 3.0, low=0.0, allow_inf=True,
                             doc="control_math.approach_limit (inf: none)"),
@@ -296,6 +308,7 @@ def make_geometric(ctx: ControllerContext, gains: dict) -> Controller:
         tan_tilt_max=f(tan_tilt), reserve=f(gains["horizontal_reserve"] * side),
         braking=f([gains["braking"]["horizontal"]] * 2 + [gains["braking"]["vertical"]]),
         approach_ratio=f(gains["approach_ratio"]),
+        ff_limit=f(gains["braking"]["attitude"] * np.asarray(m.moment_max, float)),
         dt=f(ctx.dt),
     )
     state = GeometricState(R_d=jnp.eye(3), w_d=jnp.zeros(3), steps=f(0.0))

@@ -9,121 +9,33 @@ validates everything and raises :class:`~psta.schema.SchemaError` (a
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from psta._jax import in_x64, jnp
 from psta.controllers.base import check_gains
-from psta.scenarios import disturbances, trajectories
+from psta.scenarios import disturbances, trajectories, turbulence
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
     FAULTS,
     INITIAL,
     MANIPULATOR,
+    POSITION_LIMIT_M,
     START,
     TOP,
     TRAJECTORY_KINDS,
     VEHICLE,
+    VEHICLE_PHYSICAL,
 )
-from psta.schema import Field, SchemaError, merge, validate
+from psta.scenarios.sources import apply_overrides, read_source
+from psta.schema import REQUIRED, Field, SchemaError, validate
+from psta.vehicles.physical import PhysicalError, inertia_matrix, physical_params
 from psta.vehicles.presets import PRESETS, preset
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
 
-DATA = "psta.scenarios.data"
 MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
 MAX_STEPS = 10_000_000  #: control steps a run may take without ``force``
-
-
-def builtin_names() -> list[str]:
-    """Names of the scenarios shipped with the package."""
-    return sorted(p.name[:-5] for p in resources.files(DATA).iterdir()
-                  if p.name.endswith(".toml"))
-
-
-def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
-    """Parse a built-in name or a TOML path into a dict; ``(data, where)``.
-
-    A file may start from another scenario with ``extends = "NAME or path"``
-    (relative paths are relative to the file); its tables are merged onto
-    the base, arrays and values replace the base's.
-    """
-    path = Path(source)
-    if source in builtin_names():
-        text, where = resources.files(DATA).joinpath(f"{source}.toml").read_text(), source
-    elif path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise SchemaError(f"scenario '{source}'", "<file>", source, "an existing TOML file")
-        try:
-            text, where = path.read_text(encoding="utf-8"), str(path)
-        except (UnicodeDecodeError, OSError) as exc:
-            raise SchemaError(f"scenario '{source}'", "<file>", source,
-                              f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
-    else:
-        raise SchemaError("scenario", "<name>", source,
-                          f"a TOML path or one of {builtin_names()}")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(f"scenario {where}", "<toml>", str(exc), "valid TOML") from exc
-    base = data.pop("extends", None)
-    if base is None:
-        return data, where
-    if not isinstance(base, str) or base in _seen or len(_seen) > 8:
-        raise SchemaError(f"scenario {where}", "extends", base,
-                          "the name or path of another scenario, without cycles")
-    if base not in builtin_names() and not Path(base).is_absolute() and source not in \
-            builtin_names():
-        base = str(path.parent / base)
-    parent, _ = read_source(base, (*_seen, source))
-    return merge(parent, data), where
-
-
-def parse_value(text: str):
-    """A ``--set`` value: TOML syntax (``1e3``, ``[1, 2]``, ``true``, ``"x"``) or a bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def apply_overrides(data: dict, overrides, where: str = "--set") -> dict:
-    """Apply ``key=value`` strings to a nested dict (copying what it changes)."""
-    import copy
-
-    data = copy.deepcopy(data)
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise SchemaError(where, item, item, "key=value")
-        parts = key.strip().split(".")
-        node = data
-        for i, part in enumerate(parts[:-1]):
-            nxt = parts[i + 1]
-            if isinstance(node, list):
-                idx = _index(where, key, part, node)
-                node = node[idx]
-                continue
-            if part not in node:
-                node[part] = [] if nxt.isdigit() else {}
-            node = node[part]
-            if not isinstance(node, dict | list):
-                raise SchemaError(where, key, raw, f"'{part}' is a value, not a table")
-        last = parts[-1]
-        if isinstance(node, list):
-            node[_index(where, key, last, node)] = parse_value(raw)
-        else:
-            node[last] = parse_value(raw)
-    return data
-
-
-def _index(where, key, part, node):
-    if not part.isdigit() or int(part) >= len(node):
-        raise SchemaError(where, key, part, f"an index below {len(node)}")
-    return int(part)
 
 
 @dataclass(frozen=True)
@@ -145,7 +57,8 @@ class Scenario:
         return self.config["name"]
 
     @property
-    def vehicle_name(self) -> str:
+    def vehicle_name(self) -> str | None:
+        """The vehicle preset's name; None for a physically described vehicle."""
         return self.config["vehicle"]["preset"]
 
     @property
@@ -195,12 +108,9 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
     dist = sections["disturbance"]
     if not isinstance(dist, list):
         raise SchemaError(where, "disturbance", dist, "an array of tables [[disturbance]]")
-    cfg["disturbance"] = [_validate_kind(DISTURBANCE_KINDS, d, where, f"disturbance.{i}")
+    cfg["disturbance"] = [_validate_disturbance(d, where, f"disturbance.{i}")
                           for i, d in enumerate(dist)]
-    for i, d in enumerate(cfg["disturbance"]):
-        if d["kind"] == "gusts" and cfg["duration_s"] / d["mean_interval_s"] > MAX_GUSTS:
-            raise SchemaError(where, f"disturbance.{i}.mean_interval_s", d["mean_interval_s"],
-                              f">= duration_s / {MAX_GUSTS} (at most {MAX_GUSTS} gusts)")
+    _check_disturbances(cfg, where)
     ctrl = sections["controllers"]
     if not isinstance(ctrl, dict) or not all(isinstance(v, dict) for v in ctrl.values()):
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")
@@ -214,7 +124,6 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
         raise SchemaError(where, "manipulator.timestep_s", h,
                           f"a divisor of the control period 1/control_rate_hz = {dt_ctrl:g} s")
     cfg["faults"] = validate(FAULTS, sections["faults"], where, "faults.")
-    _check_faults(cfg, where)
 
     T = cfg["duration_s"]
     dt = 1.0 / cfg["control_rate_hz"]
@@ -245,10 +154,12 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
             raise SchemaError(where, f"metrics_periods_s.{key}", val, "[t0, t1] with t0 < t1")
         cfg["metrics_periods_s"][key] = t01
     vehicle = _vehicle(cfg["vehicle"], where)
+    wind_drag = _wind_drag(cfg, vehicle, where)
+    _check_faults(cfg, vehicle, where)
     return Scenario(
         config=cfg, vehicle=vehicle, model=_model(vehicle, cfg["vehicle"]),
         trajectory=_trajectory(cfg["trajectory"], where),
-        disturbance=disturbances.build(cfg["disturbance"], T),
+        disturbance=disturbances.build(cfg["disturbance"], T, drag=wind_drag),
         initial=quad_state(p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
                            rpy=cfg["initial"]["rpy_rad"],
                            w=cfg["initial"]["angular_velocity_rad_s"],
@@ -257,17 +168,98 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
     )
 
 
-def _check_faults(cfg: dict, where: str) -> None:
+def _check_faults(cfg: dict, vehicle: QuadParams, where: str) -> None:
     """Faults that need the rigid-body plant (and its rotors) say so when misplaced."""
     f = cfg["faults"]
     for name in ("rotor_loss", "payload"):
         if f[name]["time_s"] is not None and cfg["plant"] != "rigid":
             raise SchemaError(where, f"faults.{name}.time_s", f[name]["time_s"],
                               "only with plant = 'rigid' (the MuJoCo plant has its own model)")
-    if f["rotor_loss"]["time_s"] is not None and cfg["vehicle"]["preset"] != "hummingbird":
+    if f["rotor_loss"]["time_s"] is None:
+        return
+    if not float(vehicle.rotors):
         raise SchemaError(where, "faults.rotor_loss.time_s", f["rotor_loss"]["time_s"],
-                          "only on a vehicle with rotors (preset = 'hummingbird'); "
-                          f"'{cfg['vehicle']['preset']}' has a wrench actuator")
+                          "only on a vehicle with rotors (preset 'hummingbird' or "
+                          "vehicle.rotors); this one has a wrench actuator")
+    n = int(np.shape(vehicle.allocation)[1])
+    if f["rotor_loss"]["rotor"] >= n:
+        raise SchemaError(where, "faults.rotor_loss.rotor", f["rotor_loss"]["rotor"],
+                          f"a rotor index 0..{n - 1} (the vehicle's rotor order)")
+
+
+def _validate_disturbance(data, where: str, name: str) -> dict:
+    """One ``[[disturbance]]`` table; a table that is another kind's (its fields, all of
+    that kind's required ones among them) names ``kind`` as the wrong field."""
+    if isinstance(data, dict) and data.get("kind") in DISTURBANCE_KINDS:
+        kind, keys = data["kind"], set(data) - {"kind"}
+        unknown = sorted(keys - set(DISTURBANCE_KINDS[kind]))
+        fits = sorted(k for k, schema in DISTURBANCE_KINDS.items()
+                      if k != kind and keys <= set(schema)
+                      and {f for f, s in schema.items() if s.default is REQUIRED} <= keys)
+        if unknown and fits:
+            raise SchemaError(where, f"{name}.kind", kind,
+                              f"one of {fits}, whose fields the table has (kind '{kind}' has "
+                              f"no field {unknown[0]!r})")
+    return _validate_kind(DISTURBANCE_KINDS, data, where, name)
+
+
+def _check_disturbances(cfg: dict, where: str) -> None:
+    """Checks across a term's fields: gust counts and amplitudes, pulses, turbulence size."""
+    T, dryden = cfg["duration_s"], []
+    for i, d in enumerate(cfg["disturbance"]):
+        name = f"disturbance.{i}"
+        if d["kind"] == "gusts":
+            if T / d["mean_interval_s"] > MAX_GUSTS:
+                raise SchemaError(where, f"{name}.mean_interval_s", d["mean_interval_s"],
+                                  f">= duration_s / {MAX_GUSTS} (at most {MAX_GUSTS} gusts)")
+            need, other = (("amplitude_N", "amplitude_Nm") if d["target"] == "force"
+                           else ("amplitude_Nm", "amplitude_N"))
+            if d[other] is not None:
+                raise SchemaError(where, f"{name}.{other}", d[other],
+                                  f"absent with target = '{d['target']}' (which takes {need}; "
+                                  "amplitude_N: force gusts, amplitude_Nm: torque gusts)")
+            if d[need] is None:
+                raise SchemaError(where, f"{name}.{need}", REQUIRED,
+                                  f"a number >= 0 (required with target = '{d['target']}')")
+        elif d["kind"] == "step" and d["end_s"] is not None and d["end_s"] <= d["time_s"]:
+            raise SchemaError(where, f"{name}.end_s", d["end_s"],
+                              f"> time_s = {d['time_s']:g} (the pulse is on [time_s, end_s)), "
+                              "or absent (the step stays on)")
+        elif d["kind"] == "wind" and d["turbulence"] == "dryden":
+            dryden.append((turbulence.grid_step(d), i))
+    if dryden:
+        step, i = min(dryden)
+        n = turbulence.n_samples(T, step)
+        if n > turbulence.MAX_SAMPLES:
+            raise SchemaError(where, f"disturbance.{i}.length_scale_m",
+                              cfg["disturbance"][i]["length_scale_m"],
+                              f"scale lengths giving at most {turbulence.MAX_SAMPLES} table "
+                              f"samples over duration_s (grid step min(L) / airspeed / "
+                              f"{turbulence.STEPS_PER_TIME_SCALE} = {step:g} s needs {n})")
+
+
+def _wind_drag(cfg: dict, vehicle: QuadParams, where: str):
+    """The drag a ``wind`` term acts through (N s/m, world axes); refuses a wind with none.
+
+    Rigid plant: the vehicle's linear drag ``D`` (the wind force is ``D w``).
+    MuJoCo plant: zeros (no body drag; the plant feeds the wind to RotorS's
+    rotor drag, which ``manipulator.rotor_drag = true`` must switch on).
+    """
+    winds = [i for i, d in enumerate(cfg["disturbance"]) if d["kind"] == "wind"]
+    if cfg["plant"] == "manipulator":
+        if winds and not cfg["manipulator"]["rotor_drag"]:
+            raise SchemaError(where, "manipulator.rotor_drag", cfg["manipulator"]["rotor_drag"],
+                              f"true with a wind (disturbance.{winds[0]}): the MuJoCo plant "
+                              "has no body drag, so the wind acts only through RotorS's "
+                              "rotor drag on the air-relative velocity")
+        return np.zeros(3)
+    drag = np.asarray(vehicle.drag, dtype=float)
+    if winds and not np.any(drag > 0.0):
+        raise SchemaError(where, "vehicle.drag_Ns_per_m", cfg["vehicle"]["drag_Ns_per_m"],
+                          f"> 0 with a wind (disturbance.{winds[0]}): on the rigid plant the "
+                          "wind acts only through the linear drag -D (v - w), and this "
+                          "vehicle's D is 0; set vehicle.drag_Ns_per_m > 0")
+    return drag
 
 
 def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None = None) -> dict:
@@ -282,16 +274,36 @@ def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None 
 
 
 def _vehicle(v: dict, where: str) -> QuadParams:
-    v = {k: val for k, val in v.items() if not k.startswith("model_")}
+    """The plant's parameters: a preset with overrides, or a physical description."""
+    given = {k: val for k, val in v.items() if val is not None and not k.startswith("model_")}
+    if v["preset"] is None:
+        if v["mass_kg"] is None:
+            raise SchemaError(where, "vehicle.preset", None, f"one of {list(PRESETS)}, or a "
+                              "physical description: mass_kg, inertia_kgm2 and rotors (or "
+                              "thrust_max_N and moment_max_Nm for a wrench actuator)")
+        given.setdefault("inertia_kgm2", None)
+        try:
+            params, _ = physical_params(**given)
+        except PhysicalError as exc:
+            raise SchemaError(where, f"vehicle.{exc.field}", exc.value, exc.allowed) from None
+        return params
+    for key in VEHICLE_PHYSICAL:
+        if v[key] is not None:
+            raise SchemaError(where, f"vehicle.{key}", v[key], "only without vehicle.preset "
+                              "(a physical description of the vehicle)")
+    if v["inertia_kgm2"] is not None:
+        try:
+            inertia_matrix(v["inertia_kgm2"])
+        except PhysicalError as exc:
+            raise SchemaError(where, "vehicle.inertia_kgm2", exc.value, exc.allowed) from None
     keys = {"mass_kg": "mass", "inertia_kgm2": "J", "drag_Ns_per_m": "drag",
             "thrust_min_N": "thrust_min", "thrust_max_N": "thrust_max",
             "moment_max_Nm": "moment_max", "gravity_m_s2": "g"}
-    over = {keys[k]: val for k, val in v.items() if k in keys and val is not None}
+    over = {keys[k]: val for k, val in given.items() if k in keys}
     try:
         return preset(v["preset"], **over)
     except ValueError as exc:
-        raise SchemaError(where, "vehicle", {k: v[k] for k in v if v[k] is not None},
-                          str(exc)) from exc
+        raise SchemaError(where, "vehicle", given, str(exc)) from exc
 
 
 def _model(vehicle: QuadParams, v: dict) -> QuadParams:
@@ -305,24 +317,75 @@ def _model(vehicle: QuadParams, v: dict) -> QuadParams:
 
 
 def _trajectory(t: dict, where: str) -> trajectories.Trajectory:
-    kind = t["kind"]
+    """The validated ``[trajectory]`` table as ``t -> Reference``.
+
+    The yaw profile (``yaw_mode``) is applied on the trajectory's own clock,
+    before :func:`~psta.scenarios.trajectories.time_warp`, so the warp's
+    chain rule scales the yaw rate with the position derivatives
+    (``yaw_rate = psi'(tau) tau'``); during ``hover_s`` the yaw holds its
+    start value.
+    """
+    kind, mode = t["kind"], t["yaw_mode"]
+    if (mode == "rate") != (t["yaw_rate_rad_s"] is not None):
+        raise SchemaError(where, "trajectory.yaw_rate_rad_s", t["yaw_rate_rad_s"],
+                          "a turn rate in rad/s with yaw_mode = 'rate', and only there "
+                          f"(yaw_mode is '{mode}')")
+
+    def points(n_segments: int) -> np.ndarray:
+        pts = t["points_m"]
+        ok = (isinstance(pts, list) and len(pts) == n_segments + 1
+              and all(isinstance(q, list) and len(q) == 3 and all(
+                  isinstance(x, int | float) and not isinstance(x, bool)
+                  and abs(x) <= POSITION_LIMIT_M for x in q) for q in pts))
+        if not ok:
+            raise SchemaError(where, "trajectory.points_m", pts,
+                              "len(durations_s) + 1 points of 3 finite numbers within "
+                              f"+-{POSITION_LIMIT_M:g} m")
+        return np.asarray(pts, float)
+
+    yaw = t["yaw_rad"]
+    span, period = (0.0, 0.0), None  # where it moves / its period (yaw_mode = "velocity")
     if kind == "hover":
-        tr = trajectories.hover(t["point_m"], t["yaw_rad"])
+        tr = trajectories.hover(t["point_m"], yaw)
     elif kind == "circle":
-        tr = trajectories.circle(t["center_m"], t["radius_m"], t["frequency_hz"], t["yaw_rad"])
+        tr = trajectories.circle(t["center_m"], t["radius_m"], t["frequency_hz"], yaw)
     elif kind == "ellipse":
         tr = trajectories.harmonic(t["center_m"], t["cos_axis_m"], t["sin_axis_m"],
-                                   t["frequency_hz"], t["yaw_rad"])
+                                   t["frequency_hz"], yaw)
     elif kind == "lemniscate":
-        tr = trajectories.lemniscate(t["center_m"], t["size_m"], t["frequency_hz"], t["yaw_rad"])
-    else:
-        pts = t["points_m"]
-        ok = (isinstance(pts, list) and len(pts) == len(t["durations_s"]) + 1
-              and all(isinstance(q, list) and len(q) == 3 and all(
-                  isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
-                  for x in q) for q in pts))
-        if not ok:
-            raise SchemaError(where, "trajectory.points_m", t["points_m"],
-                              "len(durations_s) + 1 points of 3 finite numbers")
-        tr = trajectories.waypoints(np.asarray(pts, float), t["durations_s"], t["yaw_rad"])
+        tr = trajectories.lemniscate(t["center_m"], t["size_m"], t["frequency_hz"], yaw)
+    elif kind == "helix":
+        tr = trajectories.helix(t["center_m"], t["radius_m"], t["frequency_hz"],
+                                t["climb_rate_m_s"], yaw)
+    elif kind == "waypoints":
+        pts = points(len(t["durations_s"]))
+        tr = trajectories.waypoints(pts, t["durations_s"], yaw)
+        span = (0.0, float(np.sum(t["durations_s"])))
+    elif kind == "minimum_snap":
+        pts = points(len(t["durations_s"]))
+        try:
+            tr = trajectories.minimum_snap(pts, t["durations_s"], yaw)
+        except ValueError as exc:
+            raise SchemaError(where, "trajectory.durations_s", t["durations_s"],
+                              f"segment durations of comparable length ({exc})") from exc
+        span = (0.0, float(np.sum(t["durations_s"])))
+    else:  # csv
+        samples = trajectories.read_samples(t["file"], where, "trajectory.file",
+                                            POSITION_LIMIT_M)
+        if yaw is not None and samples.yaw is not None and mode == "constant":
+            raise SchemaError(where, "trajectory.yaw_rad", yaw,
+                              f"not given: {t['file']} has a yaw column, which yaw_mode = "
+                              "'constant' follows")
+        if yaw is None:
+            yaw = float(samples.yaw[0]) if samples.yaw is not None and mode == "velocity" \
+                else 0.0
+        off = t["time_offset_s"]
+        tr = trajectories.sampled(samples, yaw, off)
+        span = (float(samples.t[0] - off), float(samples.t[-1] - off))
+    if kind in ("circle", "ellipse", "lemniscate", "helix"):
+        period = 1.0 / t["frequency_hz"]
+    if mode == "rate":
+        tr = trajectories.with_yaw_rate(tr, yaw, t["yaw_rate_rad_s"])
+    elif mode == "velocity":
+        tr = trajectories.facing_velocity(tr, *span, period, t["yaw_min_speed_m_s"], yaw)
     return trajectories.time_warp(tr, t["hover_s"], t["ramp_s"])

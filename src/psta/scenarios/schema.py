@@ -44,19 +44,33 @@ TOP = {
 }
 
 VEHICLE = {
-    "preset": Field("str", choices=PRESETS),
+    "preset": Field("str", None, choices=PRESETS,
+                    doc="a built-in vehicle; without it, describe the vehicle physically"),
     "mass_kg": Field("float", None, low=1e-4, high=1e4, doc="kg"),
-    "inertia_kgm2": vec3(None, low=1e-12, high=1e6),
+    "inertia_kgm2": Field("any", None, doc="3 principal moments or a 3 x 3 matrix, kg m^2"),
     "drag_Ns_per_m": Field("float", None, low=0.0, high=1e4),
     "thrust_min_N": Field("float", None, low=-1e7, high=1e7),
     "thrust_max_N": Field("float", None, low=0.0, strict=True, high=1e7),
-    "moment_max_Nm": Field("float", None, low=0.0, strict=True, high=1e6),
+    "moment_max_Nm": Field("floats", None, size=3, broadcast=True, low=0.0, strict=True,
+                           high=1e6),
     "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True, high=100.0),
     "model_mass_kg": Field("float", None, low=1e-4, high=1e4,
                            doc="mass the controllers assume (default: the plant's)"),
     "model_inertia_kgm2": vec3(None, low=1e-12, high=1e6,
                                doc="principal inertia the controllers assume (default: plant's)"),
 }
+#: a vehicle's physical description without ``preset`` (psta.vehicles.physical; psta.Vehicle)
+VEHICLE_PHYSICAL = {
+    "rotors": Field("any", None, doc="a layout 'quad+', 'quadx' or 'hexa', or an array of "
+                                     "tables {position_m, direction, kf, km}"),
+    "arm_m": Field("float", None, low=0.0, strict=True, high=100.0, doc="layout arm length"),
+    "kf": Field("float", None, low=0.0, strict=True, doc="thrust coefficient, N/(rad/s)^2"),
+    "km": Field("float", None, low=0.0, strict=True, doc="moment-to-thrust ratio, m"),
+    "rotor_speed_max_rad_s": Field("float", None, low=0.0, strict=True, high=1e5),
+    "motor_time_constant_s": Field("floats", None, size=2, broadcast=True, low=0.0, high=10.0,
+                                   doc="one, or (speeding up, slowing down)"),
+}
+VEHICLE.update(VEHICLE_PHYSICAL)
 
 INITIAL = {
     "position_m": vec3(),
@@ -65,9 +79,17 @@ INITIAL = {
     "angular_velocity_rad_s": vec3(),
 }
 
-START = {
+START = {  # fields every trajectory kind has: start-up and yaw profile
     "hover_s": Field("float", 0.0, low=0.0),
     "ramp_s": Field("float", 0.0, low=0.0),
+    "yaw_mode": Field("str", "constant", choices=("constant", "rate", "velocity"),
+                      doc="constant: the kind's yaw (yaw_rad, or a CSV's yaw column); rate: "
+                          "yaw_rad + yaw_rate_rad_s t; velocity: face the horizontal velocity"),
+    "yaw_rate_rad_s": Field("float", None, low=-100.0, high=100.0,
+                            doc="turn rate of yaw_mode = 'rate' (required there, only there)"),
+    "yaw_min_speed_m_s": Field("float", 0.05, low=0.0, strict=True, high=100.0,
+                               doc="yaw_mode = 'velocity' holds the heading below this "
+                                   "horizontal speed"),
 }
 
 TRAJECTORY_KINDS = {
@@ -92,20 +114,61 @@ TRAJECTORY_KINDS = {
         "durations_s": Field("floats", min_size=1, low=0.0, strict=True),
         "yaw_rad": Field("float", 0.0),
     },
+    "helix": {
+        "center_m": vec3(), "radius_m": Field("float", low=0.0, strict=True, high=POSITION_LIMIT_M),
+        "frequency_hz": Field("float", low=0.0, strict=True, high=100.0),
+        "climb_rate_m_s": Field("float", low=-100.0, high=100.0, doc="dz/dt, < 0 descends"),
+        "yaw_rad": Field("float", 0.0),
+    },
+    "minimum_snap": {
+        "points_m": Field("any", doc="len(durations_s) + 1 points of 3 finite numbers, m"),
+        "durations_s": Field("floats", min_size=1, low=1e-3, high=86400.0),
+        "yaw_rad": Field("float", 0.0),
+    },
+    "csv": {
+        "file": Field("str", doc="CSV of t [s], x, y, z [m][, yaw [rad]]; relative to the "
+                                 "scenario file"),
+        "time_offset_s": Field("float", 0.0, low=-1e9, high=1e9,
+                               doc="the reference at time t is the file's at t + time_offset_s"),
+        "yaw_rad": Field("float", None, doc="yaw without a yaw column (default 0)"),
+    },
 }
 
 TARGET = Field("str", "force", choices=("force", "torque"))
+WIND_LIMIT_M_S = 300.0  #: bound on every wind-speed number, m/s
 DISTURBANCE_KINDS = {
     "sinusoid": {
         "target": TARGET, "amplitude": vec3(broadcast=True),
         "frequency_hz": vec3(broadcast=True, low=0.0), "phase_rad": vec3((0, 0, 0), broadcast=True),
     },
     "constant": {"target": TARGET, "value": vec3(broadcast=True)},
-    "step": {"target": TARGET, "value": vec3(broadcast=True), "time_s": Field("float", low=0.0)},
+    "step": {"target": TARGET, "value": vec3(broadcast=True), "time_s": Field("float", low=0.0),
+             "end_s": Field("float", None, low=0.0, strict=True,
+                            doc="switch-off time, s (> time_s; default: stays on)")},
     "gusts": {
-        "amplitude_N": Field("float", low=0.0, high=1e6),
+        "target": TARGET,
+        "amplitude_N": Field("float", None, low=0.0, high=1e6,
+                             doc="largest force, N (target = 'force': horizontal, world)"),
+        "amplitude_Nm": Field("float", None, low=0.0, high=1e6,
+                              doc="largest torque, N m (target = 'torque': 3-D, body)"),
         "mean_interval_s": Field("float", low=0.01, doc="mean time between gusts"),
         "duration_s": Field("floats", [0.5, 2.0], size=2, low=0.0, strict=True),
+        "seed": Field("int", 0, low=0),
+    },
+    "wind": {  # air velocity, world; acts through the drag (psta.scenarios.disturbances)
+        "mean_m_s": vec3(low=-WIND_LIMIT_M_S, high=WIND_LIMIT_M_S),
+        "amplitude_m_s": vec3(broadcast=True, low=-WIND_LIMIT_M_S, high=WIND_LIMIT_M_S),
+        "frequency_hz": vec3(broadcast=True, low=0.0, high=100.0),
+        "phase_rad": vec3(broadcast=True),
+        "turbulence": Field("str", "none", choices=("none", "dryden"),
+                            doc="Dryden: MIL-F-8785C filters (psta.scenarios.turbulence)"),
+        "sigma_m_s": vec3((1.0, 1.0, 0.5), low=0.0, high=100.0,
+                          doc="turbulence intensities u (along the mean wind), v, w (vertical)"),
+        "length_scale_m": vec3((200.0, 200.0, 50.0), low=0.1, high=1e4,
+                               doc="Dryden scale lengths L_u, L_v, L_w"),
+        "airspeed_m_s": Field("float", None, low=0.1, high=WIND_LIMIT_M_S,
+                              doc="speed advecting the frozen turbulence (default: "
+                                  "|mean_m_s|, at least 1 m/s)"),
         "seed": Field("int", 0, low=0),
     },
 }
@@ -131,7 +194,8 @@ FAULTS = {
     "latency_steps": Field("int", 0, low=0, high=1000, doc="measurement delay, control steps"),
     "rotor_loss": {
         "time_s": Field("float", None, low=0.0),
-        "rotor": Field("int", 0, low=0, high=3, doc="RotorS order: +x, +y, -x, -y"),
+        "rotor": Field("int", 0, low=0, high=63,
+                       doc="index in the vehicle's rotor order (hummingbird: +x, +y, -x, -y)"),
         "effectiveness": Field("float", 0.7, low=0.0, high=1.0),
     },
     "payload": {

@@ -536,7 +536,7 @@ def seeded_disturbances(scenario: Scenario, seeds) -> DisturbanceParams:
                 term = {**term, "seed": int(seed) + j}
                 j += 1
             redrawn.append(term)
-        built.append(disturbances.build(redrawn, T))
+        built.append(disturbances.build(redrawn, T, drag=scenario.disturbance.wind_drag))
     n = max(d.gust_t0.shape[0] for d in built)
 
     def pad(d: DisturbanceParams) -> DisturbanceParams:

@@ -17,9 +17,11 @@ from psta.vehicles.plant import Plant, RigidBodyPlant
 def make_plant(scenario: Scenario) -> tuple[Plant, object]:
     """``(plant, initial state)`` for ``scenario``.
 
-    The rigid body integrates Eq. (1) with the scenario's disturbance; the
+    The rigid body integrates Eq. (1) with the scenario's disturbance (a
+    wind as the force ``D w(t)``, :mod:`psta.scenarios.disturbances`); the
     manipulator is the MuJoCo hummingbird with its arm, the same disturbance
-    applied to its base, and rotors starting at hover speed.  A ``[faults]``
+    applied to its base (a wind through the rotor drag on ``v - w(t)``), and
+    rotors starting at hover speed.  A ``[faults]``
     table wraps the plant in :class:`~psta.sim.faults.FaultyPlant`.
     """
     plant, x0 = _bare_plant(scenario)
@@ -41,13 +43,21 @@ def _bare_plant(scenario: Scenario):
         return plant, scenario.initial
     from psta.vehicles.manipulator import ManipulatorPlant
 
-    ext = None
-    if len(scenario.config["disturbance"]):
+    kinds = {term["kind"] for term in scenario.config["disturbance"]}
+    ext = wind = None
+    if kinds - {"wind"}:  # the wind's share of evaluate is 0 here (loader: drag = 0)
         fn = jax.jit(lambda t: disturbances.evaluate(d, t))
 
         def ext(t):
             f, m = fn(t)
             return np.asarray(f), np.asarray(m)
 
-    plant = ManipulatorPlant(dt=scenario.dt, external=ext, **scenario.config["manipulator"])
+    if "wind" in kinds:  # through RotorS's rotor drag on v - w (loader: rotor_drag = true)
+        wind_fn = jax.jit(disturbances.wind_velocity)  # d an argument: its table no constant
+
+        def wind(t):
+            return np.asarray(wind_fn(d, t))
+
+    plant = ManipulatorPlant(dt=scenario.dt, external=ext, wind=wind,
+                             **scenario.config["manipulator"])
     return plant, plant.initial_state(scenario.initial)

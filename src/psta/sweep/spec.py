@@ -91,14 +91,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from psta.analysis.tables import DIVERGED_ERROR_M
-from psta.scenarios.loader import (
-    Scenario,
-    apply_overrides,
-    build_scenario,
-    builtin_names,
-    read_source,
-)
+from psta.scenarios.loader import Scenario, build_scenario
 from psta.scenarios.schema import FAULTS
+from psta.scenarios.sources import apply_overrides, builtin_names, read_source
 from psta.schema import Field, SchemaError, merge, validate
 from psta.sim.assembly import controller_context
 from psta.sweep.samples import (

@@ -209,9 +209,10 @@ def make_variant(sc: Scenario, values: dict) -> Variant:
         if parts[0] == "disturbance":
             term, what = terms[int(parts[1])], parts[2]
             if what == "amplitude_scale":
-                key = {"sinusoid": "amplitude", "gusts": "amplitude_N"}.get(term["kind"], "value")
-                term[key] = ([a * val for a in term[key]] if isinstance(term[key], list)
-                             else term[key] * val)
+                for key in _AMPLITUDES.get(term["kind"], ("value",)):
+                    if term.get(key) is not None:
+                        term[key] = ([a * val for a in term[key]] if isinstance(term[key], list)
+                                     else term[key] * val)
             elif what == "frequency_hz":
                 term["frequency_hz"] = [float(val)] * 3
             elif what == "phase_offset_rad":
@@ -227,10 +228,16 @@ def make_variant(sc: Scenario, values: dict) -> Variant:
                 faults[parts[1]] = val
         elif parts[0] == "initial":
             init[offsets[parts[1]]][_axis(parts[2])] += float(val)
-    dist = disturbances.build(terms, float(cfg["duration_s"]))
+    dist = disturbances.build(terms, float(cfg["duration_s"]),
+                              drag=np.asarray(sc.disturbance.wind_drag))
     x0 = quad_state(p=init["position_m"], v=init["velocity_m_s"], rpy=init["rpy_rad"],
                     w=init["angular_velocity_rad_s"], rotor_speed=hover_rotor_speed(v))
     return Variant(vehicle=vehicle, disturbance=dist, initial=x0, faults=faults, seed=seed)
+
+
+#: what ``disturbance.N.amplitude_scale`` scales in each kind (a wind: its whole velocity)
+_AMPLITUDES = {"sinusoid": ("amplitude",), "gusts": ("amplitude_N", "amplitude_Nm"),
+               "wind": ("mean_m_s", "amplitude_m_s", "sigma_m_s")}
 
 
 def gust_capacity(sc: Scenario) -> int:

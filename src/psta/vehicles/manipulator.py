@@ -49,7 +49,10 @@ speed ``Omega_i`` and velocity ``v_i`` of the rotor centre (world),
 (``c_d = 8.06428e-5 N s/m per rad/s``) acts at the rotor centre, and the
 rolling moment ``-|Omega_i| c_r v_perp`` (``c_r = 1e-6 N m s/m per rad/s``,
 world frame, RotorS's form) on the base.  Both are sampled at the start of
-each MuJoCo step and held over it.
+each MuJoCo step and held over it.  With a wind ``wind(t) -> w`` (m/s,
+world, uniform in space) ``v_i`` is the air-relative velocity
+``v_i - w(t)``: the rotor drag is the only path by which wind reaches this
+plant (the model has no body drag), so a wind needs ``rotor_drag``.
 
 External wrench (optional): ``external(t) -> (f_ext, M_ext)``, ``f_ext`` in N
 (world) at the base origin, ``M_ext`` in N m (body frame, as in Eq. (1));
@@ -95,6 +98,7 @@ ARM_JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
 SERVO_NAMES = ("servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
 
 ExternalWrench = Callable[[float], tuple]
+WindVelocity = Callable[[float], np.ndarray]  #: t (s) -> air velocity (3,) m/s, world
 #: MuJoCo warnings after which the step's result is not trusted (see ``_failed``)
 _BAD_WARNINGS = tuple(int(getattr(mujoco.mjtWarning, name)) for name in
                       ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL"))
@@ -210,6 +214,9 @@ class ManipulatorPlant:
         Hold every joint at home.
     external : callable, optional
         ``t -> (f_ext N world, M_ext N m body)`` applied to the base.
+    wind : callable, optional
+        ``t -> (3,)`` air velocity, m/s, world; enters the rotor drag (module
+        docstring), so it requires ``rotor_drag``.
     home : (6,) array_like, optional
         Home joint angles, rad (default 0: arm hanging straight down).
     rotors : RotorSpec
@@ -236,7 +243,8 @@ class ManipulatorPlant:
     def __init__(self, dt: float = 0.01, timestep_s: float = 0.001, joint: int = 2,
                  amplitude_rad: float = 0.5, frequency_hz: float = 0.5, start_s: float = 5.0,
                  fade_s: float = 1.0, rotor_drag: bool = False, lock_arm: bool = False,
-                 external: ExternalWrench | None = None, home=None,
+                 external: ExternalWrench | None = None, wind: WindVelocity | None = None,
+                 home=None,
                  rotors: RotorSpec = HUMMINGBIRD_ROTORS, nominal_inertia=NOMINAL_INERTIA,
                  model_path=MODEL_PATH):
         self.dt = float(dt)
@@ -258,6 +266,10 @@ class ManipulatorPlant:
                                 float(start_s), float(fade_s), bool(lock_arm))
         self.home = np.zeros(6) if home is None else np.asarray(home, dtype=float).reshape(6)
         self.rotor_drag, self.external, self.spec = bool(rotor_drag), external, rotors
+        if wind is not None and not self.rotor_drag:
+            raise ValueError("manipulator: a wind acts only through the rotor drag; "
+                             "pass rotor_drag=True with wind")
+        self.wind = wind
 
         self._base = m.body(BASE_BODY).id
         self._rotor_act = np.array([m.actuator(a).id for a in ROTOR_NAMES])
@@ -449,7 +461,9 @@ class ManipulatorPlant:
             force += np.asarray(f_ext, dtype=float).reshape(3)
             torque += R @ np.asarray(m_ext, dtype=float).reshape(3)
         if self.rotor_drag:
-            f_drag, m_drag = rotor_drag_wrench(R, d.qvel[0:3], d.qvel[3:6], speed,
+            v_air = d.qvel[0:3] if self.wind is None else (
+                d.qvel[0:3] - np.asarray(self.wind(t), dtype=float).reshape(3))
+            f_drag, m_drag = rotor_drag_wrench(R, v_air, d.qvel[3:6], speed,
                                                self.rotor_positions)
             force += f_drag
             torque += m_drag
@@ -464,7 +478,7 @@ def rotor_drag_wrench(R, v, w, speed, rotor_positions) -> tuple[np.ndarray, np.n
     R : (3, 3) array_like
         Base attitude, body -> world.
     v : (3,) array_like
-        Velocity of the base origin, m/s, world.
+        Velocity of the base origin relative to the air (``v - w_wind``), m/s, world.
     w : (3,) array_like
         Angular velocity, rad/s, body.
     speed : (4,) array_like

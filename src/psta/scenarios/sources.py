@@ -1,0 +1,156 @@
+"""Scenario sources: built-in names and TOML files, ``extends`` and ``--set`` overrides.
+
+``read_source`` parses a built-in name (``psta list``) or a TOML path into a
+dict, following ``extends`` chains (tables merge onto the base; another
+``kind`` or a ``replace`` list replaces a table whole); ``apply_overrides``
+applies ``key=value`` strings.  Validation happens later, in
+:mod:`psta.scenarios.loader`.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+from psta.schema import SchemaError, merge
+
+DATA = "psta.scenarios.data"
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    return sorted(p.name[:-5] for p in resources.files(DATA).iterdir()
+                  if p.name.endswith(".toml"))
+
+
+def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
+    """Parse a built-in name or a TOML path into a dict; ``(data, where)``.
+
+    A file may start from another scenario with ``extends = "NAME or path"``
+    (relative paths are relative to the file); its tables are merged onto
+    the base, arrays and values replace the base's.  A table replaces the
+    base's table whole when its ``kind`` differs from the base's (a circle
+    becomes a helix without the circle's keys), or when it is named in the
+    file's top-level ``replace = ["trajectory", "controllers.psta", ...]``.
+    A relative ``trajectory.file`` is relative to the file that names it.
+    """
+    path = Path(source)
+    if source in builtin_names():
+        text, where = resources.files(DATA).joinpath(f"{source}.toml").read_text(), source
+    elif path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise SchemaError(f"scenario '{source}'", "<file>", source, "an existing TOML file")
+        try:
+            text, where = path.read_text(encoding="utf-8"), str(path)
+        except (UnicodeDecodeError, OSError) as exc:
+            raise SchemaError(f"scenario '{source}'", "<file>", source,
+                              f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
+    else:
+        raise SchemaError("scenario", "<name>", source,
+                          f"a TOML path or one of {builtin_names()}")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(f"scenario {where}", "<toml>", str(exc), "valid TOML") from exc
+    _resolve_files(data, Path(str(resources.files(DATA))) if where == source and
+                   source in builtin_names() else path.parent)
+    base = data.pop("extends", None)
+    replace = data.pop("replace", [])
+    if base is None:
+        if replace:
+            raise SchemaError(f"scenario {where}", "replace", replace,
+                              "only in a file that extends another scenario")
+        return data, where
+    if not isinstance(base, str) or base in _seen or len(_seen) > 8:
+        raise SchemaError(f"scenario {where}", "extends", base,
+                          "the name or path of another scenario, without cycles")
+    if base not in builtin_names() and not Path(base).is_absolute() and source not in \
+            builtin_names():
+        base = str(path.parent / base)
+    parent, _ = read_source(base, (*_seen, source))
+    return merge(_without(parent, data, replace, where), data), where
+
+
+def _resolve_files(data: dict, folder: Path) -> None:
+    """Make a relative ``trajectory.file`` relative to the scenario file's folder."""
+    traj = data.get("trajectory")
+    if not isinstance(traj, dict) or not isinstance(traj.get("file"), str):
+        return
+    if not Path(traj["file"]).is_absolute():
+        traj["file"] = str(folder / traj["file"])
+
+
+def _without(parent: dict, data: dict, replace, where: str) -> dict:
+    """``parent`` without the tables ``data`` replaces whole (:func:`read_source`)."""
+    if not isinstance(replace, list) or not all(isinstance(r, str) for r in replace):
+        raise SchemaError(f"scenario {where}", "replace", replace,
+                          "an array of table names, e.g. [\"trajectory\", \"controllers.psta\"]")
+    out = dict(parent)
+    for key, table in data.items():
+        old = out.get(key)
+        if isinstance(table, dict) and isinstance(old, dict) and "kind" in table \
+                and table["kind"] != old.get("kind"):
+            out.pop(key)
+    for name in replace:
+        mine = data
+        for part in name.split("."):
+            mine = mine.get(part) if isinstance(mine, dict) else None
+        if not isinstance(mine, dict):
+            raise SchemaError(f"scenario {where}", "replace", name,
+                              "names of tables this file itself gives")
+        out = _drop(out, name.split("."))
+    return out
+
+
+def _drop(tree: dict, parts: list[str]) -> dict:
+    """A copy of ``tree`` without the nested key ``parts``."""
+    out = dict(tree)
+    if len(parts) == 1:
+        out.pop(parts[0], None)
+    elif isinstance(out.get(parts[0]), dict):
+        out[parts[0]] = _drop(out[parts[0]], parts[1:])
+    return out
+
+
+def parse_value(text: str):
+    """A ``--set`` value: TOML syntax (``1e3``, ``[1, 2]``, ``true``, ``"x"``) or a bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides, where: str = "--set") -> dict:
+    """Apply ``key=value`` strings to a nested dict (copying what it changes)."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise SchemaError(where, item, item, "key=value")
+        parts = key.strip().split(".")
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            nxt = parts[i + 1]
+            if isinstance(node, list):
+                idx = _index(where, key, part, node)
+                node = node[idx]
+                continue
+            if part not in node:
+                node[part] = [] if nxt.isdigit() else {}
+            node = node[part]
+            if not isinstance(node, dict | list):
+                raise SchemaError(where, key, raw, f"'{part}' is a value, not a table")
+        last = parts[-1]
+        if isinstance(node, list):
+            node[_index(where, key, last, node)] = parse_value(raw)
+        else:
+            node[last] = parse_value(raw)
+    return data
+
+
+def _index(where, key, part, node):
+    if not part.isdigit() or int(part) >= len(node):
+        raise SchemaError(where, key, part, f"an index below {len(node)}")
+    return int(part)
