@@ -7,7 +7,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test test-fast bench lint clean
 
 $(STAMP): pyproject.toml scripts/setup-system.sh
 	@echo "set-up: Debian packages, then .venv with pip (its progress below; a few minutes)"
@@ -23,6 +23,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m ruff check src tests benchmarks
 	$(PY) -m pytest -n 2 --timeout 900
+
+# the edit loop: every test but those marked slow (benchmark smoke runs, Dask, long flights)
+test-fast: $(STAMP)
+	$(PY) -m ruff check src tests benchmarks
+	$(PY) -m pytest -n 2 --timeout 900 -m "not slow"
 
 bench: $(STAMP)
 	$(PY) benchmarks/laws.py

@@ -11,12 +11,22 @@ wrapper ``psta.PSTA.step``, and, beside them, rotorpy's own ``SE3Control``
 nothing is cached.  A benchmark, not a timed test: the smoke test only checks
 that it runs.
 
+Each row is measured in two processes: one set up as a host program that
+imports psta and changes nothing (JAX's defaults: asynchronous CPU dispatch,
+float32 outside psta's calls) and one set up by
+:func:`psta._jax.configure_process`, as psta's own programs are (computations
+run inline on the calling thread); the difference is the hand-over to JAX's
+dispatch thread, most of a call this small.
+
 Run:  .venv/bin/python benchmarks/embed.py [--calls N] [--out FILE] [--smoke]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -114,30 +124,48 @@ def _rows(n_calls):
     return rows
 
 
+SETUPS = {"host": "host defaults (async dispatch)", "psta": "configure_process (inline)"}
+
+
 def table(rows) -> str:
-    lines = ["| call | build [s] | first call [ms] | median [µs] | p99 [µs] | goal "
-             "(median / p99) | reached |", "|---|---:|---:|---:|---:|---|---|"]
-    for name, build, med, p99, first, goal in rows:
+    lines = ["| call | JAX set-up | build [s] | first call [ms] | median [µs] | p99 [µs] | "
+             "goal (median / p99) | reached |", "|---|---|---:|---:|---:|---:|---|---|"]
+    for name, setup, build, med, p99, first, goal in rows:
         if goal is None:
             goal_s, ok = "-", "-"
         else:
             g_med, g_p99 = GOALS_US[goal]
             goal_s = f"<= {g_med:g} µs" + (f" / <= {g_p99:g} µs" if g_p99 else "")
             ok = "yes" if med <= g_med and (g_p99 is None or p99 <= g_p99) else "no"
-        lines.append(f"| {name} | {build:.2f} | {first:.2f} | {med:.1f} | {p99:.1f} | "
-                     f"{goal_s} | {ok} |")
+        lines.append(f"| {name} | {SETUPS[setup]} | {build:.2f} | {first:.2f} | {med:.1f} | "
+                     f"{p99:.1f} | {goal_s} | {ok} |")
     return "\n".join(lines)
 
 
+def _measure(setup: str, n: int) -> list:
+    """The rows measured in a fresh process set up as ``setup`` (module docstring)."""
+    res = subprocess.run([sys.executable, __file__, "--calls", str(n), "--only", setup],
+                         capture_output=True, text=True, check=True)
+    return [tuple(r) for r in json.loads(res.stdout)]
+
+
 def main(argv=None) -> None:
-    configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--calls", type=int, default=5000, help="timed calls per row")
     ap.add_argument("--out", type=Path, help="also write the table to this file")
     ap.add_argument("--smoke", action="store_true", help="a few calls per row (CI)")
+    ap.add_argument("--only", choices=sorted(SETUPS), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     n = 20 if args.smoke else max(args.calls, 10)
-    text = table(_rows(n))
+    if args.only:  # one process, one set-up: rows as JSON on stdout
+        if args.only == "psta":
+            configure_process()
+        print(json.dumps([(r[0], args.only, *r[1:]) for r in _rows(n)]))
+        return
+    rows = _measure("host", n) + _measure("psta", n)
+    order = [r[0] for r in rows]
+    rows.sort(key=lambda r: order.index(r[0]))  # each call's two rows together
+    text = table(rows)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")

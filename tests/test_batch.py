@@ -26,6 +26,8 @@ from psta.sim.assembly import controller_context
 from psta.sim.runner import rollout
 from psta.vehicles.plant import RigidBodyPlant
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 SHORT = ["duration_s=1", "metrics_window_s=[0.2, 1]"]
 GAINS = [None, {"position": {"K": 16.0, "B": 8.0}}, {"attitude": {"K": 600.0, "B": 50.0}}]
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 

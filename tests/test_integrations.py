@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 rotorpy = pytest.importorskip("rotorpy", reason="rotorpy is in psta's 'all' extra")
 
 

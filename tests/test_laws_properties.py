@@ -68,6 +68,7 @@ def test_psmc_output_bounded(K, B, H, L, F, h, sigmas):
 
 @given(k1=gain, k2=gain, F=pos, h=st.floats(1e-5, 0.1), scheme=st.sampled_from(["implicit",
        "explicit"]), conditioned=st.booleans(), sigmas=st.lists(wide, min_size=1, max_size=12))
+@pytest.mark.slow
 def test_sta_output_bounded(k1, k2, F, h, scheme, conditioned, sigmas):
     p = sta_params(k1, k2, h, F)
     step = jax.jit(functools.partial(sta_step, scheme=scheme, conditioned=conditioned))
@@ -164,3 +165,20 @@ def test_wrapper_reset_and_batch():
     assert u.shape == (2,)
     law.reset()
     assert float(np.max(np.abs(np.asarray(law.state.a)))) == 0.0
+
+
+def test_wrapper_equals_the_pure_step_with_vector_input_bounds_and_new_params():
+    """GIVEN the stateful wrapper with scalar gains
+    WHEN it is fed a vector, then run-time bounds, then new parameters
+    THEN every output equals the pure step's, state carried the same way."""
+    law = psta.PSTA(**GOOD)
+    p = psta_params(*(GOOD[k] for k in ("K", "B", "H", "F1", "F2", "F", "h")))
+    sig = np.array([0.3, -0.2, 0.05])
+    s = psta_init(p, sig.shape)
+    for k in range(5):
+        bounds = (-1.0, 2.0) if k >= 3 else (None, None)
+        s, u = psta_step(p, s, sig * (k + 1), *bounds)
+        np.testing.assert_array_equal(law.step(sig * (k + 1), *bounds), np.asarray(u))
+    law.params = p2 = psta_params(5.0, 2.0, 0.1, 1.0, 1.0, 3.0, 1e-2)
+    s, u = psta_step(p2, s, sig)
+    np.testing.assert_array_equal(law.step(sig), np.asarray(u))

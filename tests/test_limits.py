@@ -15,6 +15,8 @@ from psta.scenarios.loader import load_scenario
 from psta.sim.assembly import build_run
 from psta.sim.runner import rollout, run_status
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 
 def fly(source, overrides=(), controller="psta"):
     sc = load_scenario(source, list(overrides))
@@ -82,7 +84,6 @@ def test_recovery_from_6m_does_not_overshoot():
     assert m["pos_max_m"] < 0.02
 
 
-@pytest.mark.slow
 def test_latency_20ms_in_mujoco():
     """The MuJoCo hummingbird (arm locked) with 20 ms of latency: measured max 26 mm over
     [5, 15] s; here [5, 8] s, bound 6 cm."""

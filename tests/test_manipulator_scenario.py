@@ -9,6 +9,8 @@ from psta.analysis.report import run_controllers, write_outputs
 from psta.controllers.base import controller_names
 from psta.scenarios.loader import load_scenario
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 SHORT = ["duration_s=3", "metrics_window_s=[2, 3]", "metrics_periods_s={still=[2, 2.5], "
          "moving=[2.5, 3]}", "manipulator.start_s=2.5", "manipulator.fade_s=0.2"]
 

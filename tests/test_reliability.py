@@ -8,6 +8,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from psta._jax import jax, jnp
 from psta.analysis.report import run_controllers
@@ -96,6 +97,7 @@ def test_non_finite_state_is_a_stop_reason():
     assert run_status(log)["reason"] == "non-finite state"
 
 
+@pytest.mark.slow
 def test_sigkill_never_leaves_a_truncated_file(tmp_path):
     """Kill ``psta run`` with SIGKILL at several moments; every file present is whole."""
     out = tmp_path / "run"

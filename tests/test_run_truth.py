@@ -77,25 +77,26 @@ def test_full_file_system_is_refused(tmp_path, monkeypatch, capsys):
     (["--set", "metrics_window_s=[1, 1.005]"], "metrics_window_s", "two control steps"),
     (["--set", 'name=""'], "name", "non-empty"),
 ])
-def test_bad_input_is_one_line_naming_the_field(tmp_path, args, field, hint):
-    res, _ = psta_cli("run", "paper-circle", *args, "--out", str(tmp_path / "out"))
-    assert res.returncode == 2, res.stderr
-    lines = res.stderr.strip().splitlines()
+def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, field, hint):
+    # in-process (the subprocess path, its exit code and its timing are checked above)
+    assert main(["run", "paper-circle", *args, "--out", str(tmp_path / "out")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1, lines
     assert field in lines[0] and hint in lines[0]
     assert not (tmp_path / "out").exists() and not list(tmp_path.iterdir())
 
 
-def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path):
+def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path, capsys):
     empty = tmp_path / "empty.toml"
     empty.write_text("")
-    res, _ = psta_cli("run", str(empty), "--out", str(tmp_path / "out"))
-    assert res.returncode == 2
-    assert "'<file>'" in res.stderr and "duration_s" in res.stderr and "[vehicle]" in res.stderr
+    assert main(["run", str(empty), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "'<file>'" in err and "duration_s" in err and "[vehicle]" in err
 
 
 # --- results replaced as a whole ------------------------------------------------------------
 
+@pytest.mark.slow
 def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
     out = tmp_path / "out"
     assert psta_cli("run", "paper-circle", "--controller", "psta", "--controller", "smc",
@@ -108,6 +109,7 @@ def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary sibling left
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig):
     out = tmp_path / "out"
@@ -130,6 +132,7 @@ def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig
 
 # --- flight health --------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_lost_and_flipped_flights_are_not_ok():
     sc = load_scenario("paper-circle", ["duration_s=4", "metrics_window_s=[2, 4]",
                                         "tracking_bound_m=0.3"])
@@ -141,6 +144,7 @@ def test_lost_and_flipped_flights_are_not_ok():
     assert m["psta"]["status"] == "flipped" and "tilt" in m["psta"]["reason"]
 
 
+@pytest.mark.slow
 def test_strict_exit_code_and_the_status_on_the_summary_line(tmp_path):
     res, _ = psta_cli("run", "paper-circle", "--controller", "smc", *SHORT,
                       "--set", "tracking_bound_m=0.05", "--strict", "--out", str(tmp_path / "o"))

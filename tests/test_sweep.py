@@ -27,6 +27,8 @@ from psta.sweep.engine import chunk_path, dask_client, run_sweep
 from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
 from spec_checks import accepted_or_schema_error, assert_names_field, scalars, values
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 SPEC = """
 name = "test-sweep"
 scenario = "paper-circle"

@@ -180,6 +180,7 @@ def test_minimum_snap_minimises_the_integral_of_squared_snap():
     assert abs(first_variation) < 1e-8 * (costs[0] + costs[1] - 2 * j0)  # pure eps^2 rise
 
 
+@pytest.mark.slow
 @settings(max_examples=40)
 @given(n=st.integers(1, 5), data=st.data())
 def test_minimum_snap_on_random_waypoints(n, data):
@@ -318,6 +319,7 @@ def test_yaw_velocity_on_a_circle_is_the_heading_without_jumps():
     assert np.abs(np.diff(out.yaw) - W * 0.01).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_yaw_velocity_with_start_up_and_on_minimum_snap():
     """GIVEN yaw_mode = 'velocity' on the circle with hover_s = 1, ramp_s = 2, and on a
     minimum-snap path that starts at rest

@@ -27,6 +27,8 @@ from psta.sweep.tune import run_tune
 from psta.sweep.worker import evaluate_trial, rollout_cost
 from spec_checks import accepted_or_schema_error, assert_names_field, scalars, values
 
+pytestmark = pytest.mark.slow  # outside `make test-fast`
+
 TUNE = """
 name = "test-tune"
 controller = "psta"

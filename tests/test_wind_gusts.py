@@ -44,6 +44,7 @@ def _rigid(*terms, drag=DRAG, extra=()):
     return load_scenario("hummingbird-circle", over)
 
 
+@pytest.mark.slow
 def test_constant_wind_is_the_constant_force_d_w_in_a_rollout():
     """GIVEN a rigid hummingbird with drag D = 0.4 N s/m
     WHEN it flies once in a constant wind w and once with the constant force D w
@@ -94,6 +95,7 @@ DRYDEN = {"kind": "wind", "mean_m_s": [6.0, 8.0, 0.0], "turbulence": "dryden",
           "sigma_m_s": [1.5, 1.0, 0.5], "length_scale_m": [20.0, 20.0, 10.0], "seed": 11}
 
 
+@pytest.mark.slow
 def test_dryden_statistics_of_a_long_series():
     """GIVEN a Dryden wind, mean (6, 8, 0) m/s (V = 10 m/s), sigma (1.5, 1, 0.5), L (20, 20, 10)
     WHEN 10,000 s of it are generated (u along the mean wind, v horizontal, w vertical)

@@ -21,7 +21,13 @@ no global JAX option.  Two ways in:
       (with or without metrics, batched or not).  Without FMA every program
       rounds the same way.  It costs about 4 % of speed here.
 
-  Both change results at the level of one rounding, which the closed loop
+  It also runs JAX's CPU computations inline (``jax_cpu_enable_async_dispatch``
+  off, read when the backend starts): a small compiled step called from a
+  Python loop (a controller in a MuJoCo or robot loop) then costs about 23 µs
+  instead of about 50 µs, the hand-over to JAX's dispatch thread and back
+  being most of a call that small.
+
+  The first two change results at the level of one rounding, which the closed loop
   amplifies as it does any 1-ulp perturbation.  An empty ``PSTA_XLA_...``
   value leaves that option to XLA's default.  XLA reads ``XLA_FLAGS`` when
   JAX starts its backend, so :func:`xla_configured` tells whether they were
@@ -32,8 +38,10 @@ no global JAX option.  Two ways in:
   psta's entry points run inside :func:`x64` (``jax.enable_x64``, scoped to
   the call and the thread), so their arrays and compiled programs are float64
   while the host's own JAX code stays as it was (float32 by default), and the
-  host's ``XLA_FLAGS`` are left alone (psta's compiled steps then run with
-  XLA's defaults, correct but slower in long scans).
+  host's ``XLA_FLAGS`` and dispatch mode are left alone (psta's compiled steps
+  then run with XLA's defaults, correct but slower in long scans; a host that
+  wants the inline dispatch sets ``jax.config.update("jax_cpu_enable_async_dispatch",
+  False)`` itself before its first JAX computation).
 """
 
 import functools
@@ -90,6 +98,7 @@ def configure_process() -> bool:
                                os.environ.get("PSTA_XLA_MAX_ISA", "AVX"))
         if flags:
             os.environ["XLA_FLAGS"] = flags
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
         _CONFIGURED["xla"] = True
     jax.config.update("jax_enable_x64", True)
     return _CONFIGURED["xla"]

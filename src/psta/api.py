@@ -38,8 +38,10 @@ from psta.controllers.base import ControllerContext
 from psta.controllers.base import make_controller as _make_controller
 from psta.controllers.design import LATENCY_BUDGET_S
 from psta.controllers.safety import guarded
+from psta.geometry import so3
 from psta.vehicles.physical import PhysicalError, Rotor, physical_params
 from psta.vehicles.presets import preset
+from psta.vehicles.rotors import rotor_speed_command
 from psta.vehicles.types import Measurement, Reference
 
 __all__ = ["Command", "Controller", "Rotor", "Vehicle", "make_controller"]
@@ -126,7 +128,12 @@ class Command(NamedTuple):
     rotor_speeds_rad_s: np.ndarray  #: (n,) through the vehicle's allocation (empty: wrench)
 
 
-N_IN = 33  #: p 3, v 3, R 9, w 3, ref p 3, v 3, a 3, j 3, yaw, yaw rate, dt
+#: Input slots of the compiled step: p 3, v 3, R 9, w 3, ref p 3, v 3, a 3, j 3, yaw,
+#: yaw rate, dt, quaternion 4, 1 if the attitude is the quaternion (else the matrix).
+N_IN = 38
+_SLOTS = (("position", 0, 3), ("velocity", 3, 6), ("angular_velocity", 15, 18),
+          ("ref_position", 18, 21), ("ref_velocity", 21, 24), ("ref_acceleration", 24, 27),
+          ("ref_jerk", 27, 30), ("ref_yaw", 30, 31), ("ref_yaw_rate", 31, 32))
 
 
 def _vec(x, n: int, name: str) -> np.ndarray:
@@ -139,25 +146,42 @@ def _vec(x, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _rotation(attitude) -> np.ndarray:
+def _pack(u: np.ndarray, args: dict) -> None:
+    """Write the step's vector arguments into their slots of ``u`` (errors name the argument).
+
+    The fast path is NumPy's slice assignment (a scalar fills the slot); anything
+    it refuses is checked by :func:`_vec`, which says what is allowed.
+    """
+    for name, i, j in _SLOTS:
+        try:
+            u[i:j] = args[name]
+        except (TypeError, ValueError):
+            u[i:j] = _vec(args[name], j - i, name)
+
+
+def _pack_attitude(u: np.ndarray, attitude) -> None:
+    """Quaternion ``(w, x, y, z)`` into slots 33..36 (flag 37 = 1) or ``R`` into 6..14."""
     a = np.asarray(attitude, dtype=np.float64)
     if a.shape == (4,):
-        n = np.linalg.norm(a)
-        if not n > 0:
+        if not np.dot(a, a) > 0:
             raise ValueError(f"step argument 'attitude': {a.tolist()!r}; allowed: a unit "
                              "quaternion (w, x, y, z) or a 3 x 3 rotation matrix")
-        w, x, y, z = a / n
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    if a.shape == (3, 3):
-        return a
-    raise ValueError(f"step argument 'attitude': shape {a.shape}; allowed: a quaternion "
-                     "(w, x, y, z) or a 3 x 3 rotation matrix")
+        u[33:37], u[37] = a, 1.0
+    elif a.shape == (3, 3):
+        u[6:15], u[37] = a.reshape(-1), 0.0
+    else:
+        raise ValueError(f"step argument 'attitude': shape {a.shape}; allowed: a quaternion "
+                         "(w, x, y, z) or a 3 x 3 rotation matrix")
 
 
 class Controller:
-    """A compiled, stateful controller for a host loop; built by :func:`make_controller`."""
+    """A compiled, stateful controller for a host loop; built by :func:`make_controller`.
+
+    One call is one compiled program with one input vector and the flat
+    controller state in, the new state and ``[T, M, Omega]`` out (the
+    quaternion's rotation and the rotor speeds are computed inside it), so
+    the Python side is a few slice assignments.
+    """
 
     def __init__(self, name: str, vehicle: Vehicle, rate_hz: float, latency_s: float,
                  gains: dict):
@@ -183,25 +207,28 @@ class Controller:
 
             s0, unravel = ravel_pytree(ctrl.state)
             self._s0 = np.asarray(s0)
-            params = ctrl.params
+            params, model = ctrl.params, vehicle.params
+            has_rotors = bool(vehicle.rotors)
 
             def flat(svec, u, retimed: bool):
                 st = unravel(svec)
-                meas = Measurement(p=u[0:3], v=u[3:6], R=u[6:15].reshape(3, 3), w=u[15:18])
+                R = jnp.where(u[37] > 0.5, so3.from_quaternion(u[33:37]), u[6:15].reshape(3, 3))
+                meas = Measurement(p=u[0:3], v=u[3:6], R=R, w=u[15:18])
                 ref = Reference(p=u[18:21], v=u[21:24], a=u[24:27], j=u[27:30], yaw=u[30],
                                 yaw_rate=u[31])
                 p = _retime(params, u[32]) if retimed else params
                 st, cmd = ctrl.step(p, st, meas, ref)
-                out = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
-                return ravel_pytree(st)[0], out
+                vec = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
+                speeds = (rotor_speed_command(model.allocation_inv, vec, model.rotor_speed_max)
+                          if has_rotors else jnp.zeros(0))
+                return ravel_pytree(st)[0], jnp.concatenate([vec, speeds])
 
             # two programs: the control period as a compile-time constant (periodic calls,
             # about half the cost) and as an input (time-stamped calls off the period)
             u0 = np.zeros(N_IN)
+            u0[33] = u0[37] = 1.0
             self._step = jax.jit(lambda s, u: flat(s, u, False)).lower(self._s0, u0).compile()
             self._step_dt = jax.jit(lambda s, u: flat(s, u, True)).lower(self._s0, u0).compile()
-        self._alloc_inv = np.asarray(vehicle.params.allocation_inv)
-        self._w2max = float(vehicle.params.rotor_speed_max) ** 2
         self._u = np.zeros(N_IN)
         self.reset()
 
@@ -220,31 +247,20 @@ class Controller:
         periods), for loops that do not run exactly periodically.
         """
         u = self._u
-        u[0:3] = _vec(position, 3, "position")
-        u[3:6] = _vec(velocity, 3, "velocity")
-        u[6:15] = _rotation(attitude).reshape(-1)
-        u[15:18] = _vec(angular_velocity, 3, "angular_velocity")
-        u[18:21] = _vec(ref_position, 3, "ref_position")
-        u[21:24] = _vec(ref_velocity, 3, "ref_velocity")
-        u[24:27] = _vec(ref_acceleration, 3, "ref_acceleration")
-        u[27:30] = _vec(ref_jerk, 3, "ref_jerk")
-        u[30], u[31] = float(ref_yaw), float(ref_yaw_rate)
+        _pack(u, locals())
+        _pack_attitude(u, attitude)
         dt = self.dt
         if t is not None:
             t = float(t)
             if self._t_prev is not None:
-                dt = float(np.clip(t - self._t_prev, 0.25 * self.dt, 4.0 * self.dt))
+                dt = min(max(t - self._t_prev, 0.25 * self.dt), 4.0 * self.dt)
             self._t_prev = t
         u[32] = dt
         step = self._step if abs(dt - self.dt) <= 1e-9 * self.dt else self._step_dt
         with x64():
-            state, out = step(self._state, u)
-        self._state = np.asarray(state)
+            self._state, out = step(self._state, u)
         out = np.asarray(out)
-        speeds = (np.sqrt(np.clip(self._alloc_inv @ out, 0.0, self._w2max))
-                  if self.vehicle.rotors else np.zeros(0))
-        return Command(thrust_N=float(out[0]), moment_Nm=out[1:].copy(),
-                       rotor_speeds_rad_s=speeds)
+        return Command(thrust_N=float(out[0]), moment_Nm=out[1:4], rotor_speeds_rad_s=out[4:])
 
 
 def _retime(params, dt):

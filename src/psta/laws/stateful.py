@@ -17,23 +17,48 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
-from psta._jax import in_x64, jax
+from psta._jax import in_x64, jax, jnp, x64
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_options, psta_params, psta_step
 from psta.laws.sta import sta_init, sta_options, sta_params, sta_step
 
 
 class _StatefulLaw:
-    """Common wrapper: ``params`` + jitted ``step`` + mutable ``state``."""
+    """Common wrapper: ``params`` + compiled ``step`` + mutable ``state``.
+
+    One call runs one compiled program with the state as one flat vector and
+    the parameters as compile-time constants (a pytree of arguments costs
+    about 1 µs per leaf to hand over); assigning :attr:`params` recompiles.
+    """
 
     @in_x64
     def __init__(self, params, init, step, **options):
-        self.params = params
         self._init = init
-        self._step = jax.jit(functools.partial(step, **options))
-        self.nonfinite_inputs = 0
+        self._raw_step = functools.partial(step, **options)
+        self.params = params
         self.reset()
+
+    @property
+    def params(self):
+        """The law's parameters (a NamedTuple); assigning new ones recompiles the step."""
+        return self._params
+
+    @params.setter
+    def params(self, value) -> None:
+        self._params, self._programs = value, {}
+
+    @property
+    def state(self):
+        """The law's state (a NamedTuple of arrays)."""
+        with x64():
+            return self._unravel(self._flat)
+
+    @state.setter
+    def state(self, value) -> None:
+        with x64():
+            self._flat, self._unravel = ravel_pytree(value)
 
     @in_x64
     def reset(self) -> None:
@@ -41,14 +66,37 @@ class _StatefulLaw:
         self.state = self._init(self.params)
         self.nonfinite_inputs = 0
 
-    @in_x64
+    def _program(self, sigma, lo, hi):
+        """The compiled step for inputs shaped like these and the state's current size.
+
+        A first call with ``sigma`` wider than the state (scalar gains, vector
+        input) broadcasts the state once, as the step itself would.
+        """
+        key = (sigma.shape, lo is None, hi is None, self._flat.size)
+        if key not in self._programs:
+            params, raw, st = self._params, self._raw_step, self.state
+            out = jax.eval_shape(raw, params, st, sigma, lo, hi)[0]
+            if jax.tree_util.tree_map(jnp.shape, out) != jax.tree_util.tree_map(jnp.shape, st):
+                self.state = jax.tree_util.tree_map(lambda a, o: jnp.broadcast_to(a, o.shape),
+                                                    st, out)
+                key = (*key[:3], self._flat.size)
+            unravel = self._unravel
+
+            def flat_step(flat, sigma, lo, hi):
+                st, u = raw(params, unravel(flat), sigma, lo, hi)
+                return ravel_pytree(st)[0], u
+
+            self._programs[key] = jax.jit(flat_step)
+        return self._programs[key]
+
     def step(self, sigma, lo=None, hi=None):
         """Advance one control step with sliding variable ``sigma``; return ``u*``."""
         sigma = np.asarray(sigma, dtype=np.float64)
-        if not np.all(np.isfinite(sigma)):
+        if not np.isfinite(sigma).all():
             self.nonfinite_inputs += 1
-        self.state, u = self._step(self.params, self.state, sigma, lo, hi)
-        u = np.asarray(u)
+        with x64():
+            self._flat, u = self._program(sigma, lo, hi)(self._flat, sigma, lo, hi)
+            u = np.asarray(u)
         return float(u) if u.ndim == 0 else u
 
 
