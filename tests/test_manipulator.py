@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from psta._jax import jnp
 from psta.vehicles.manipulator import (
     ARM_JOINTS,
     MODEL_PATH,
@@ -322,7 +323,7 @@ def _run(pl, s, n, k0=0):
 
 
 def _wind(t):
-    return np.array([0.3 * np.sin(3.0 * t), 0.1, 0.0]), np.array([0.0, 0.002, 0.001])
+    return jnp.array([0.3 * jnp.sin(3.0 * t), 0.1, 0.0]), jnp.array([0.0, 0.002, 0.001])
 
 
 def test_two_runs_are_identical_and_states_restore():
@@ -396,3 +397,44 @@ def test_rendered_frame_is_not_blank(plant, tmp_path):
 
     still = iio.imread(tmp_path / "run.png")
     assert still.shape == (48, 64, 3) and still.std() > 5.0
+
+
+class _ProtocolOnly:
+    """The same plant seen only through the Plant protocol (step, measure): the runner's
+    generic Python loop."""
+
+    jittable = False
+
+    def __init__(self, inner):
+        self.inner, self.dt, self.params = inner, inner.dt, inner.params
+
+    def step(self, state, cmd, t):
+        return self.inner.step(state, cmd, t)
+
+    def measure(self, state):
+        return self.inner.measure(state)
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_one_compiled_call_per_period_equals_the_generic_loop(rate):
+    """GIVEN manipulator-ellipse with the arm moving and a gust
+    WHEN it is flown by the runner's split loop (one compiled call per period, then MuJoCo)
+    and by its generic loop (plant.step and controller.step one by one)
+    THEN both logs agree to round-off."""
+    from psta.scenarios.loader import load_scenario
+    from psta.sim.assembly import build_run
+    from psta.sim.runner import rollout
+
+    sc = load_scenario("manipulator-ellipse", [
+        f"control_rate_hz={rate}", "duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
+        "metrics_periods_s.arm_still=[0.5, 1]", "metrics_periods_s.arm_moving=[1, 1.5]",
+        "manipulator.start_s=0.5", "manipulator.fade_s=0.2",
+        'disturbance=[{kind = "step", time_s = 0.3, value = [0.5, -0.3, 0.8]}]'])
+    run = build_run(sc, "psta")
+    fast = rollout(sc, run.guarded, run.plant, run.initial)
+    slow = rollout(sc, run.guarded, _ProtocolOnly(run.plant), run.initial)
+    assert len(fast.t) == len(slow.t) == sc.n_steps
+    for f in fast._fields:
+        np.testing.assert_allclose(getattr(fast, f), getattr(slow, f), rtol=0, atol=1e-9,
+                                   err_msg=f)
+    assert np.abs(fast.p - fast.ref_p).max() > 1e-3  # the run did something

@@ -27,6 +27,11 @@ no global JAX option.  Two ways in:
   instead of about 50 µs, the hand-over to JAX's dispatch thread and back
   being most of a call that small.
 
+  And it keeps JAX's persistent compilation cache in ``PSTA_JAX_CACHE``
+  (default ``~/.cache/psta/jax``; empty: none), so a program compiled once
+  (a scenario's rollout, a controller at its gains) is read back instead of
+  compiled again by later runs, other test workers and sweep workers.
+
   The first two change results at the level of one rounding, which the closed loop
   amplifies as it does any 1-ulp perturbation.  An empty ``PSTA_XLA_...``
   value leaves that option to XLA's default.  XLA reads ``XLA_FLAGS`` when
@@ -101,7 +106,30 @@ def configure_process() -> bool:
         jax.config.update("jax_cpu_enable_async_dispatch", False)
         _CONFIGURED["xla"] = True
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache(os.environ.get("PSTA_JAX_CACHE", DEFAULT_JAX_CACHE))
     return _CONFIGURED["xla"]
+
+
+DEFAULT_JAX_CACHE = "~/.cache/psta/jax"
+
+
+def enable_compilation_cache(path: str | None) -> None:
+    """JAX's persistent compilation cache in ``path`` (``~`` expanded), once per process.
+
+    ``""`` or None: no cache.  Programs that compile in under 0.3 s are not
+    stored.  An unwritable directory only costs compile time.
+    """
+    if _CONFIGURED.get("cache") or not path:
+        return
+    path = os.path.expanduser(path)
+    try:
+        os.makedirs(path, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.3)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    except OSError:  # pragma: no cover - an unwritable cache only costs compile time
+        return
+    _CONFIGURED["cache"] = path
 
 
 def xla_configured() -> bool:
@@ -125,4 +153,5 @@ def in_x64(fn):
     return wrapper
 
 
-__all__ = ["configure_process", "in_x64", "jax", "jnp", "x64", "xla_configured"]
+__all__ = ["DEFAULT_JAX_CACHE", "configure_process", "enable_compilation_cache", "in_x64", "jax",
+           "jnp", "x64", "xla_configured"]

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from psta._jax import in_x64, jax
+from psta._jax import in_x64
 from psta.scenarios import disturbances
 from psta.scenarios.loader import Scenario
 from psta.scenarios.schema import FAULTS
@@ -46,17 +44,12 @@ def _bare_plant(scenario: Scenario):
     kinds = {term["kind"] for term in scenario.config["disturbance"]}
     ext = wind = None
     if kinds - {"wind"}:  # the wind's share of evaluate is 0 here (loader: drag = 0)
-        fn = jax.jit(lambda t: disturbances.evaluate(d, t))
-
         def ext(t):
-            f, m = fn(t)
-            return np.asarray(f), np.asarray(m)
+            return disturbances.evaluate(d, t)
 
     if "wind" in kinds:  # through RotorS's rotor drag on v - w (loader: rotor_drag = true)
-        wind_fn = jax.jit(disturbances.wind_velocity)  # d an argument: its table no constant
-
         def wind(t):
-            return np.asarray(wind_fn(d, t))
+            return disturbances.wind_velocity(d, t)
 
     plant = ManipulatorPlant(dt=scenario.dt, external=ext, wind=wind,
                              **scenario.config["manipulator"])

@@ -118,21 +118,100 @@ def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: b
                              plant_step, dt, truth=truth)
 
 
+def _stop_flags(s: RunLog, abort_m: float) -> tuple:
+    """``(sample with its divergence flags, stop)`` for one sample (module docstring)."""
+    leaves = (s.p, s.v, s.R, s.w)
+    bad = ~jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    far = jnp.linalg.norm(s.p - s.ref_p) > abort_m
+    flags = s.flags + FLAG_NONFINITE * bad + FLAG_ERROR * (far & ~bad)
+    return s._replace(flags=flags), bad | far
+
+
 def _with_stop(body, abort_m):
     """Wrap the loop body: flag divergence and freeze everything after it."""
 
     def step(carry, k):
         inner, stopped = carry
         new, s = body(inner, k)
-        leaves = (s.p, s.v, s.R, s.w)
-        bad = ~jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
-        far = jnp.linalg.norm(s.p - s.ref_p) > abort_m
-        flags = s.flags + FLAG_NONFINITE * bad + FLAG_ERROR * (far & ~bad)
-        stop = stopped | bad | far
+        s, stop = _stop_flags(s, abort_m)
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(stopped, b, a), new, inner)
-        return (new, stop), s._replace(flags=flags)
+        return (new, stopped | stop), s
 
     return step
+
+
+def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, abort_m: float,
+                        progress=None) -> RunLog:
+    """The loop for a plant whose period is a compiled part and a host part (MuJoCo).
+
+    Such a plant (:class:`~psta.vehicles.manipulator.ManipulatorPlant`) has a
+    pure ``actuation(rotor_speed, cmd, t)`` (motor lag, set points, forcing,
+    applied wrench) and a host ``advance(state, actuation, t)`` (the MuJoCo
+    steps).  Each period is then one compiled call, :func:`loop_step` with the
+    actuation as its plant step (reference, measurement, controller, actuation
+    and the log row, its state and outputs one flat vector each), and one
+    ``advance``: about 40 µs of Python and JAX per period instead of about 600.
+    """
+    from jax.flatten_util import ravel_pytree
+
+    c0, c_unravel = ravel_pytree(controller.state)
+
+    def actuate(xs, cmd, t):
+        act = plant.actuation(xs.rotor_speed, cmd, t)
+        return act, act.applied
+
+    def parts(c_flat, xvec, k):
+        (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
+                                      controller.step, controller.params, actuate, scenario.dt,
+                                      (plant.unpack(xvec), c_unravel(c_flat)), k)
+        sample, stop = _stop_flags(sample, abort_m)
+        return cs, (act, sample, stop * 1.0)
+
+    def program(c_flat, xvec, k):
+        cs, out = parts(c_flat, xvec, k)
+        return ravel_pytree(cs)[0], ravel_pytree(out)[0]
+
+    xvec0 = plant.pack(x0)
+    act_s, sample_s, _ = jax.eval_shape(parts, c0, xvec0, 0.0)[1]
+    act_layout, n_act = _layout(act_s)
+    log_layout, n_log = _layout(sample_s)
+    # the gains are compile-time constants: as inputs the step costs about 3 times as much
+    # (their products and the laws' implicit coefficients would be computed every period)
+    run = jax.jit(program).lower(c0, xvec0, 0.0).compile()
+    rows = np.empty((scenario.n_steps, n_log))
+    x, c, n = x0, c0, 0
+    for k in range(scenario.n_steps):
+        c, out = run(c, plant.pack(x), float(k))
+        out = np.asarray(out)
+        rows[k] = out[n_act:n_act + n_log]
+        n = k + 1
+        if progress and n % 100 == 0:
+            progress(100)
+        if out[-1]:
+            break
+        x = plant.advance(x, _unflatten(out[:n_act], act_layout), k * scenario.dt)
+    if progress:
+        progress(n % 100)
+    return _unflatten(rows[:n], log_layout, batch=n)
+
+
+def _layout(tree) -> tuple:
+    """``((treedef, [(start, stop, shape)]), size)`` of a pytree of shapes flattened in order."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    slots, o = [], 0
+    for leaf in leaves:
+        size = int(np.prod(leaf.shape, dtype=int))
+        slots.append((o, o + size, tuple(leaf.shape)))
+        o += size
+    return (treedef, slots), o
+
+
+def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
+    """The pytree of NumPy views of ``vec`` (rows of ``vec`` with ``batch``) by ``layout``."""
+    treedef, slots = layout
+    lead = () if batch is None else (batch,)
+    return jax.tree_util.tree_unflatten(
+        treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
 def run_status(log: RunLog) -> dict:
@@ -168,6 +247,9 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
         default_x0 = scenario.initial
     x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
+    if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
+        return _host_split_rollout(scenario, controller, plant, x0,
+                                   scenario.config["abort_position_error_m"], progress)
     body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=not fused)
     abort = scenario.config["abort_position_error_m"]
     if fused:

@@ -35,19 +35,19 @@ import time
 import uuid
 from pathlib import Path
 
+from psta._jax import DEFAULT_JAX_CACHE
 from psta.atomic import atomic_path, write_json
 from psta.sweep.samples import chunk_bounds, n_chunks, value_kind
 from psta.sweep.spec import SweepSpec
 from psta.sweep.worker import METRICS, run_chunk
 
-#: JAX's persistent compilation cache on the workers (``~`` expands there); env override
-DEFAULT_JAX_CACHE = "~/.cache/psta/jax"
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
 
 
 def jax_cache_dir() -> str:
-    """``$PSTA_JAX_CACHE`` (empty: no persistent cache) or :data:`DEFAULT_JAX_CACHE`."""
+    """``$PSTA_JAX_CACHE`` (empty: no persistent cache) or
+    :data:`psta._jax.DEFAULT_JAX_CACHE`."""
     return os.environ.get("PSTA_JAX_CACHE", DEFAULT_JAX_CACHE)
 
 

@@ -76,7 +76,6 @@ METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_
            "tilt_max_run_deg", "window_samples", "finite", "orthonormality_error_max")
 GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct shapes)
 
-_CACHE_SET: dict = {}
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
 
@@ -84,20 +83,12 @@ _BASES: dict = {}
 # --- worker set-up and caches --------------------------------------------------------------
 
 def setup(jax_cache: str | None) -> None:
-    """psta's process configuration (:func:`psta._jax.configure_process`) and JAX's persistent
-    compilation cache once per process (``""``/None: no cache)."""
+    """psta's process configuration (:func:`psta._jax.configure_process`) with JAX's
+    persistent compilation cache in ``jax_cache`` (``""``: none; None: ``$PSTA_JAX_CACHE`` or
+    its default), set once per process."""
+    if jax_cache is not None:
+        os.environ["PSTA_JAX_CACHE"] = jax_cache  # a worker process: psta's own
     configure_process()
-    if _CACHE_SET or not jax_cache:
-        return
-    path = os.path.expanduser(jax_cache)
-    try:
-        os.makedirs(path, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    except OSError:  # pragma: no cover - an unwritable cache only costs compile time
-        pass
-    _CACHE_SET["dir"] = path
 
 
 def _digest(obj) -> str:

@@ -56,6 +56,8 @@ plant (the model has no body drag), so a wind needs ``rotor_drag``.
 
 External wrench (optional): ``external(t) -> (f_ext, M_ext)``, ``f_ext`` in N
 (world) at the base origin, ``M_ext`` in N m (body frame, as in Eq. (1));
+like ``wind``, a JAX-traceable function of ``t`` (it is evaluated inside the
+compiled :meth:`ManipulatorPlant.actuation`);
 MuJoCo's ``xfrc_applied`` takes the torque in the world frame, so it is
 rotated by ``R``.  Sampled at the start of each MuJoCo step.
 
@@ -75,7 +77,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import in_x64, jax, jnp
 from psta.geometry import so3
 from psta.vehicles.presets import HUMMINGBIRD_ROTORS, RotorSpec, quad_params
 from psta.vehicles.quadrotor import QuadParams, QuadState
@@ -100,8 +102,9 @@ SERVO_NAMES = ("servo1", "servo2", "servo3", "servo4", "servo5", "servo6")
 ExternalWrench = Callable[[float], tuple]
 WindVelocity = Callable[[float], np.ndarray]  #: t (s) -> air velocity (3,) m/s, world
 #: MuJoCo warnings after which the step's result is not trusted (see ``_failed``)
-_BAD_WARNINGS = tuple(int(getattr(mujoco.mjtWarning, name)) for name in
-                      ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL"))
+_BAD_WARNINGS = np.array([int(getattr(mujoco.mjtWarning, name)) for name in
+                          ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC",
+                           "mjWARN_BADCTRL")])
 
 
 class ManipulatorState(NamedTuple):
@@ -131,12 +134,12 @@ def smooth_fade(x):
     Continuous up to the second derivative, so the faded-in set point has a
     continuous acceleration.
     """
-    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    x = jnp.clip(jnp.asarray(x, dtype=float), 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def arm_setpoints(motion: ArmMotion, home: np.ndarray, t) -> np.ndarray:
-    """Joint set points at times ``t``.
+def arm_setpoints(motion: ArmMotion, home, t):
+    """Joint set points at times ``t`` (pure JAX).
 
     ``q_j(t) = home_j + a s(t) sin(2 pi f (t - t_0))`` for ``t >= t_0`` with
     ``s`` the fade-in :func:`smooth_fade` over ``fade_s``; every other joint
@@ -153,18 +156,31 @@ def arm_setpoints(motion: ArmMotion, home: np.ndarray, t) -> np.ndarray:
 
     Returns
     -------
-    (6,) or (n, 6) ndarray
+    (6,) or (n, 6) array
         Set points, rad.
     """
-    t = np.asarray(t, dtype=float)
+    t = jnp.asarray(t, dtype=float)
     tau = t - motion.start_s
     fade = max(motion.fade_s, 1e-12)  # fade_s = 0: a step at start_s (sin(0) = 0, continuous)
     scale = smooth_fade(tau / fade)
-    offset = motion.amplitude_rad * scale * np.sin(2.0 * np.pi * motion.frequency_hz * tau)
-    offset = np.where(tau >= 0.0, offset, 0.0) * (0.0 if motion.lock_arm else 1.0)
-    q = np.broadcast_to(np.asarray(home, dtype=float), (*t.shape, 6)).copy()
-    q[..., motion.joint - 1] += offset
-    return q
+    offset = motion.amplitude_rad * scale * jnp.sin(2.0 * jnp.pi * motion.frequency_hz * tau)
+    offset = jnp.where(tau >= 0.0, offset, 0.0) * (0.0 if motion.lock_arm else 1.0)
+    q = jnp.broadcast_to(jnp.asarray(home, dtype=float), (*t.shape, 6))
+    return q.at[..., motion.joint - 1].add(offset)
+
+
+class Actuation(NamedTuple):
+    """What one control period feeds MuJoCo, from the held command (pure JAX, module docstring).
+
+    ``n`` = MuJoCo steps per period; row ``i`` is held over step ``i``.
+    """
+
+    speeds: jnp.ndarray  #: (n, 4) rad/s, rotor speeds after each step's motor lag
+    setpoints: jnp.ndarray  #: (n, 6) rad, arm servo set points
+    f_ext: jnp.ndarray  #: (n, 3) N, world, external force at the base origin
+    m_ext: jnp.ndarray  #: (n, 3) N m, body, external moment
+    wind: jnp.ndarray  #: (n, 3) m/s, world, air velocity (0 without wind)
+    applied: Wrench  #: mean rotor wrench over the period, ``A mean(Omega^2)``
 
 
 def rotor_limits(spec: RotorSpec) -> tuple[float, np.ndarray]:
@@ -261,6 +277,7 @@ class ManipulatorPlant:
         self.model = mujoco.MjModel.from_xml_path(str(model_path))
         self.model.opt.timestep = h
         self._data = mujoco.MjData(self.model)
+        self._warnings = self._data.warning.number
         m = self.model
         self.motion = ArmMotion(int(joint), float(amplitude_rad), float(frequency_hz),
                                 float(start_s), float(fade_s), bool(lock_arm))
@@ -292,16 +309,8 @@ class ManipulatorPlant:
                                   moment_max=m_max, actuator="rotors", rotors=rotors)
         A = allocation_matrix(plus_layout(rotors.arm_m), rotors.directions, rotors.kf, rotors.km)
         self._A, self._A_inv = A, np.linalg.inv(A)
-        A_inv, lag_dt = jnp.asarray(self._A_inv), jnp.asarray(h * np.arange(1.0, n + 1.0))
-
-        def rotor_speeds(speed0, wrench_vec):
-            """Speeds (n, 4) rad/s after each of the period's MuJoCo steps (module docstring)."""
-            target = rotor_speed_command(A_inv, wrench_vec, rotors.speed_max)
-            return motor_lag(speed0[None, :], target[None, :], lag_dt[:, None], rotors.tau_up,
-                             rotors.tau_down)
-
         # one compiled call per control period (eager JAX would cost ~3 ms per period)
-        self._rotor_speeds = jax.jit(rotor_speeds)
+        self._actuation = jax.jit(self.actuation)
 
     # --- states -----------------------------------------------------------------------------
 
@@ -344,7 +353,8 @@ class ManipulatorPlant:
         return ManipulatorState(t=np.asarray(float(t)), qpos=qpos, qvel=qvel,
                                 act=np.zeros(self.model.na), rotor_speed=speed)
 
-    def arm_setpoint(self, t) -> np.ndarray:
+    @in_x64
+    def arm_setpoint(self, t):
         """Servo set points at ``t`` (s): (6,) or (n, 6) rad (:func:`arm_setpoints`)."""
         return arm_setpoints(self.motion, self.home, t)
 
@@ -376,17 +386,53 @@ class ManipulatorPlant:
     # --- Plant interface --------------------------------------------------------------------
 
     def measure(self, state: ManipulatorState) -> Measurement:
-        """The base's pose and velocities (module docstring, "Reported point").
+        """The base's pose and velocities (module docstring, "Reported point"), NumPy.
 
         Returns ``p`` m world (base origin), ``v`` m/s world, ``R`` body ->
-        world, ``w`` rad/s body.
+        world, ``w`` rad/s body.  :meth:`measure_traced` is the same inside
+        compiled programs (``R`` there from :func:`psta.geometry.so3.from_quaternion`).
         """
         qpos, qvel = np.asarray(state.qpos), np.asarray(state.qvel)
         return Measurement(p=qpos[0:3].copy(), v=qvel[0:3].copy(), R=_quat_to_R(qpos[3:7]),
                            w=qvel[3:6].copy())
 
+    def measure_traced(self, state: ManipulatorState) -> Measurement:
+        """:meth:`measure` in pure JAX."""
+        qpos, qvel = jnp.asarray(state.qpos), jnp.asarray(state.qvel)
+        return Measurement(p=qpos[0:3], v=qvel[0:3], R=so3.from_quaternion(qpos[3:7]),
+                           w=qvel[3:6])
+
+    def actuation(self, rotor_speed, cmd: Wrench, t) -> Actuation:
+        """The period's :class:`Actuation` for ``cmd`` held from ``t`` (s); pure JAX.
+
+        Steps 1-2 of the module docstring up to ``mj_step``: the rotor speeds
+        (rad/s) after each MuJoCo step from ``rotor_speed`` at ``t``, the arm's
+        set points and the external wrench and wind sampled at each step's start.
+        """
+        n, h, spec = self.n_substeps, self.timestep, self.spec
+        vec = jnp.concatenate([jnp.atleast_1d(jnp.asarray(cmd.thrust, dtype=float)),
+                               jnp.reshape(jnp.asarray(cmd.moment, dtype=float), 3)])
+        target = rotor_speed_command(jnp.asarray(self._A_inv), vec, spec.speed_max)
+        lag_dt = h * jnp.arange(1.0, n + 1.0)
+        speeds = motor_lag(jnp.asarray(rotor_speed)[None, :], target[None, :], lag_dt[:, None],
+                           spec.tau_up, spec.tau_down)
+        times = t + h * jnp.arange(n)
+        zeros = jnp.zeros((n, 3))
+        f_ext, m_ext = zeros, zeros
+        if self.external is not None:
+            f_ext, m_ext = jax.vmap(lambda s: tuple(
+                jnp.reshape(jnp.asarray(x, dtype=float), 3) for x in self.external(s)))(times)
+        wind = zeros if self.wind is None else jax.vmap(
+            lambda s: jnp.reshape(jnp.asarray(self.wind(s), dtype=float), 3))(times)
+        out = jnp.asarray(self._A) @ jnp.mean(speeds * speeds, axis=0)
+        return Actuation(speeds=speeds, setpoints=self.arm_setpoint(times), f_ext=f_ext,
+                         m_ext=m_ext, wind=wind, applied=Wrench(thrust=out[0], moment=out[1:]))
+
+    @in_x64
     def step(self, state: ManipulatorState, cmd: Wrench, t) -> tuple[ManipulatorState, Wrench]:
         """Advance one control period ``dt`` with ``cmd`` held from time ``t`` (s).
+
+        :meth:`actuation` (compiled) then :meth:`advance`.
 
         Returns
         -------
@@ -396,23 +442,19 @@ class ManipulatorPlant:
             Mean rotor wrench over the period, ``A mean(Omega^2)``: thrust N
             along body z, moment N m body (about the base origin).
         """
-        m, d, n, h, spec = self.model, self._data, self.n_substeps, self.timestep, self.spec
-        t = float(t)
-        vec = np.concatenate([np.atleast_1d(np.asarray(cmd.thrust, dtype=float)),
-                              np.asarray(cmd.moment, dtype=float).reshape(3)])
-        speeds = np.asarray(self._rotor_speeds(np.asarray(state.rotor_speed, dtype=float),
-                                               vec))  # (n, 4) rad/s after each MuJoCo step
-        thrusts = spec.kf * speeds * speeds  # (n, 4) N
-        times = t + h * np.arange(n)
-        setpoints = self.arm_setpoint(times)  # (n, 6) rad
-        forcing = self.external is not None or self.rotor_drag
+        act = jax.tree_util.tree_map(np.asarray, self._actuation(
+            np.asarray(state.rotor_speed, dtype=float), cmd, float(t)))
+        return self.advance(state, act, t), act.applied
 
-        if not (np.all(np.isfinite(speeds)) and np.all(np.isfinite(state.qpos))
-                and np.all(np.isfinite(state.qvel))):
-            return self._failed(state, t), Wrench(thrust=np.asarray(np.nan),
-                                                  moment=np.full(3, np.nan))
-        for w in _BAD_WARNINGS:
-            d.warning[w].number = 0
+    def advance(self, state: ManipulatorState, act: Actuation, t) -> ManipulatorState:
+        """MuJoCo over one control period from ``state`` at ``t`` (s) with ``act`` (NumPy)."""
+        m, d, n, h = self.model, self._data, self.n_substeps, self.timestep
+        t = float(t)
+        if not (np.isfinite(act.speeds).all() and np.isfinite(state.qpos).all()
+                and np.isfinite(state.qvel).all()):
+            return self._failed(state, t)
+        warnings = self._warnings  # a view of MuJoCo's warning counters
+        warnings[_BAD_WARNINGS] = 0
         d.time = t
         d.qpos[:], d.qvel[:] = state.qpos, state.qvel
         if m.na:
@@ -420,18 +462,29 @@ class ManipulatorPlant:
         d.ctrl[:] = 0.0
         d.qfrc_applied[:] = 0.0
         d.xfrc_applied[:] = 0.0
+        thrusts = self.spec.kf * act.speeds * act.speeds  # (n, 4) N
+        forcing = self.external is not None or self.rotor_drag
         for i in range(n):
             d.ctrl[self._rotor_act] = thrusts[i]
-            d.ctrl[self._servo_act] = setpoints[i]
+            d.ctrl[self._servo_act] = act.setpoints[i]
             if forcing:
-                d.xfrc_applied[self._base] = self._base_forcing(times[i], speeds[i])
+                d.xfrc_applied[self._base] = self._base_forcing(act, i)
             mujoco.mj_step(m, d)
         new = ManipulatorState(t=np.asarray(t + n * h), qpos=d.qpos.copy(), qvel=d.qvel.copy(),
-                               act=d.act.copy(), rotor_speed=speeds[-1].copy())
-        if any(d.warning[w].number for w in _BAD_WARNINGS):
+                               act=d.act.copy(), rotor_speed=act.speeds[-1].copy())
+        if warnings[_BAD_WARNINGS].any():
             new = self._failed(state, t)  # MuJoCo reset or ignored something: do not hide it
-        out = self._A @ np.mean(speeds * speeds, axis=0)
-        return new, Wrench(thrust=np.asarray(out[0]), moment=out[1:].copy())
+        return new
+
+    def pack(self, state: ManipulatorState) -> np.ndarray:
+        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops)."""
+        return np.concatenate([state.qpos, state.qvel, state.rotor_speed])
+
+    def unpack(self, vec) -> ManipulatorState:
+        """The inverse of :meth:`pack` (time and activations not included); pure JAX."""
+        nq, nv = self.model.nq, self.model.nv
+        return ManipulatorState(t=jnp.zeros(()), qpos=vec[:nq], qvel=vec[nq:nq + nv],
+                                act=jnp.zeros(self.model.na), rotor_speed=vec[nq + nv:])
 
     def _failed(self, state: ManipulatorState, t: float) -> ManipulatorState:
         """The state after a non-finite command or a MuJoCo instability: all NaN.
@@ -447,24 +500,18 @@ class ManipulatorPlant:
 
     # --- forcing ----------------------------------------------------------------------------
 
-    def _base_forcing(self, t: float, speed: np.ndarray) -> np.ndarray:
-        """``xfrc_applied`` row of the base at the current MuJoCo state: (force, torque) world.
+    def _base_forcing(self, act: Actuation, i: int) -> np.ndarray:
+        """``xfrc_applied`` row of the base at the current MuJoCo state for step ``i``.
 
         Force N and torque N m about the base's centre of mass (its origin),
         both in world axes, as MuJoCo expects.
         """
         d = self._data
         R = _quat_to_R(d.qpos[3:7])
-        force, torque = np.zeros(3), np.zeros(3)
-        if self.external is not None:
-            f_ext, m_ext = self.external(t)
-            force += np.asarray(f_ext, dtype=float).reshape(3)
-            torque += R @ np.asarray(m_ext, dtype=float).reshape(3)
+        force, torque = act.f_ext[i].copy(), R @ act.m_ext[i]
         if self.rotor_drag:
-            v_air = d.qvel[0:3] if self.wind is None else (
-                d.qvel[0:3] - np.asarray(self.wind(t), dtype=float).reshape(3))
-            f_drag, m_drag = rotor_drag_wrench(R, v_air, d.qvel[3:6], speed,
-                                               self.rotor_positions)
+            f_drag, m_drag = rotor_drag_wrench(R, d.qvel[0:3] - act.wind[i], d.qvel[3:6],
+                                               act.speeds[i], self.rotor_positions)
             force += f_drag
             torque += m_drag
         return np.concatenate([force, torque])
