@@ -42,15 +42,12 @@ def _bare_plant(scenario: Scenario):
     from psta.vehicles.manipulator import ManipulatorPlant
 
     kinds = {term["kind"] for term in scenario.config["disturbance"]}
-    ext = wind = None
-    if kinds - {"wind"}:  # the wind's share of evaluate is 0 here (loader: drag = 0)
-        def ext(t):
-            return disturbances.evaluate(d, t)
-
-    if "wind" in kinds:  # through RotorS's rotor drag on v - w (loader: rotor_drag = true)
-        def wind(t):
-            return disturbances.wind_velocity(d, t)
-
+    # the disturbance's arrays are the plant's forcing data: an input of its compiled loop
+    # (the wind's share of evaluate is 0 here, loader: drag = 0; the wind acts through
+    # RotorS's rotor drag on v - w, loader: rotor_drag = true)
+    ext = disturbances.evaluate if kinds - {"wind"} else None
+    wind = disturbances.wind_velocity if "wind" in kinds else None
     plant = ManipulatorPlant(dt=scenario.dt, external=ext, wind=wind,
+                             forcing_data=d if ext or wind else None,
                              **scenario.config["manipulator"])
     return plant, plant.initial_state(scenario.initial)

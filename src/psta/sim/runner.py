@@ -155,33 +155,30 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
     from jax.flatten_util import ravel_pytree
 
     c0, c_unravel = ravel_pytree(controller.state)
+    f0, f_unravel = ravel_pytree(plant.forcing_data)  # the disturbance's arrays: an input
+    layouts = {}
 
-    def actuate(xs, cmd, t):
-        act = plant.actuation(xs.rotor_speed, cmd, t)
-        return act, act.applied
+    def program(c_flat, xvec, k, f_flat):
+        def actuate(xs, cmd, t):
+            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(f_flat))
+            return act, act.applied
 
-    def parts(c_flat, xvec, k):
         (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
                                       controller.step, controller.params, actuate, scenario.dt,
                                       (plant.unpack(xvec), c_unravel(c_flat)), k)
         sample, stop = _stop_flags(sample, abort_m)
-        return cs, (act, sample, stop * 1.0)
-
-    def program(c_flat, xvec, k):
-        cs, out = parts(c_flat, xvec, k)
-        return ravel_pytree(cs)[0], ravel_pytree(out)[0]
+        layouts["act"], layouts["log"] = _layout(act), _layout(sample)  # when traced
+        return ravel_pytree(cs)[0], ravel_pytree((act, sample, stop * 1.0))[0]
 
     xvec0 = plant.pack(x0)
-    act_s, sample_s, _ = jax.eval_shape(parts, c0, xvec0, 0.0)[1]
-    act_layout, n_act = _layout(act_s)
-    log_layout, n_log = _layout(sample_s)
     # the gains are compile-time constants: as inputs the step costs about 3 times as much
     # (their products and the laws' implicit coefficients would be computed every period)
-    run = jax.jit(program).lower(c0, xvec0, 0.0).compile()
+    run = jax.jit(program).lower(c0, xvec0, 0.0, f0).compile()
+    (act_layout, n_act), (log_layout, n_log) = layouts["act"], layouts["log"]
     rows = np.empty((scenario.n_steps, n_log))
     x, c, n = x0, c0, 0
     for k in range(scenario.n_steps):
-        c, out = run(c, plant.pack(x), float(k))
+        c, out = run(c, plant.pack(x), float(k), f0)
         out = np.asarray(out)
         rows[k] = out[n_act:n_act + n_log]
         n = k + 1

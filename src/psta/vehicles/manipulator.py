@@ -233,6 +233,12 @@ class ManipulatorPlant:
     wind : callable, optional
         ``t -> (3,)`` air velocity, m/s, world; enters the rotor drag (module
         docstring), so it requires ``rotor_drag``.
+    forcing_data : pytree, optional
+        Arrays ``external`` and ``wind`` read: when given they are called as
+        ``external(forcing_data, t)`` and ``wind(forcing_data, t)``, and a
+        compiled loop takes the data as an input instead of baking it in as
+        constants (samples that differ only in their disturbance share one
+        program).
     home : (6,) array_like, optional
         Home joint angles, rad (default 0: arm hanging straight down).
     rotors : RotorSpec
@@ -260,7 +266,7 @@ class ManipulatorPlant:
                  amplitude_rad: float = 0.5, frequency_hz: float = 0.5, start_s: float = 5.0,
                  fade_s: float = 1.0, rotor_drag: bool = False, lock_arm: bool = False,
                  external: ExternalWrench | None = None, wind: WindVelocity | None = None,
-                 home=None,
+                 forcing_data=None, home=None,
                  rotors: RotorSpec = HUMMINGBIRD_ROTORS, nominal_inertia=NOMINAL_INERTIA,
                  model_path=MODEL_PATH):
         self.dt = float(dt)
@@ -286,7 +292,7 @@ class ManipulatorPlant:
         if wind is not None and not self.rotor_drag:
             raise ValueError("manipulator: a wind acts only through the rotor drag; "
                              "pass rotor_drag=True with wind")
-        self.wind = wind
+        self.wind, self.forcing_data = wind, forcing_data
 
         self._base = m.body(BASE_BODY).id
         self._rotor_act = np.array([m.actuator(a).id for a in ROTOR_NAMES])
@@ -402,13 +408,19 @@ class ManipulatorPlant:
         return Measurement(p=qpos[0:3], v=qvel[0:3], R=so3.from_quaternion(qpos[3:7]),
                            w=qvel[3:6])
 
-    def actuation(self, rotor_speed, cmd: Wrench, t) -> Actuation:
+    def actuation(self, rotor_speed, cmd: Wrench, t, forcing_data=None) -> Actuation:
         """The period's :class:`Actuation` for ``cmd`` held from ``t`` (s); pure JAX.
 
         Steps 1-2 of the module docstring up to ``mj_step``: the rotor speeds
         (rad/s) after each MuJoCo step from ``rotor_speed`` at ``t``, the arm's
-        set points and the external wrench and wind sampled at each step's start.
+        set points and the external wrench and wind sampled at each step's start
+        (with ``forcing_data``, default :attr:`forcing_data`, when the plant has it).
         """
+        data = self.forcing_data if forcing_data is None else forcing_data
+
+        def call(fn, s):
+            return fn(s) if data is None else fn(data, s)
+
         n, h, spec = self.n_substeps, self.timestep, self.spec
         vec = jnp.concatenate([jnp.atleast_1d(jnp.asarray(cmd.thrust, dtype=float)),
                                jnp.reshape(jnp.asarray(cmd.moment, dtype=float), 3)])
@@ -421,9 +433,10 @@ class ManipulatorPlant:
         f_ext, m_ext = zeros, zeros
         if self.external is not None:
             f_ext, m_ext = jax.vmap(lambda s: tuple(
-                jnp.reshape(jnp.asarray(x, dtype=float), 3) for x in self.external(s)))(times)
+                jnp.reshape(jnp.asarray(x, dtype=float), 3) for x in call(self.external, s)))(
+                    times)
         wind = zeros if self.wind is None else jax.vmap(
-            lambda s: jnp.reshape(jnp.asarray(self.wind(s), dtype=float), 3))(times)
+            lambda s: jnp.reshape(jnp.asarray(call(self.wind, s), dtype=float), 3))(times)
         out = jnp.asarray(self._A) @ jnp.mean(speeds * speeds, axis=0)
         return Actuation(speeds=speeds, setpoints=self.arm_setpoint(times), f_ext=f_ext,
                          m_ext=m_ext, wind=wind, applied=Wrench(thrust=out[0], moment=out[1:]))
@@ -443,7 +456,7 @@ class ManipulatorPlant:
             along body z, moment N m body (about the base origin).
         """
         act = jax.tree_util.tree_map(np.asarray, self._actuation(
-            np.asarray(state.rotor_speed, dtype=float), cmd, float(t)))
+            np.asarray(state.rotor_speed, dtype=float), cmd, float(t), self.forcing_data))
         return self.advance(state, act, t), act.applied
 
     def advance(self, state: ManipulatorState, act: Actuation, t) -> ManipulatorState:
