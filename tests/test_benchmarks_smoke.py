@@ -20,6 +20,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("limits.py", "| force | 40 % weight, diagonal up |"),
     ("sta_study.py", "| exact sliding (hummingbird circle) | PSMC |"),
     ("embed.py", "| psta.make_controller('psta').step |"),
+    ("mujoco_loop.py", "| psta | 1000 Hz |"),
 ])
 def test_benchmark_smoke(script, marker):
     res = subprocess.run([sys.executable, str(BENCH / script), "--smoke"], capture_output=True,

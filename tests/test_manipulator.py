@@ -399,22 +399,6 @@ def test_rendered_frame_is_not_blank(plant, tmp_path):
     assert still.shape == (48, 64, 3) and still.std() > 5.0
 
 
-class _ProtocolOnly:
-    """The same plant seen only through the Plant protocol (step, measure): the runner's
-    generic Python loop."""
-
-    jittable = False
-
-    def __init__(self, inner):
-        self.inner, self.dt, self.params = inner, inner.dt, inner.params
-
-    def step(self, state, cmd, t):
-        return self.inner.step(state, cmd, t)
-
-    def measure(self, state):
-        return self.inner.measure(state)
-
-
 @pytest.mark.parametrize("rate", [100.0, 1000.0])
 def test_one_compiled_call_per_period_equals_the_generic_loop(rate):
     """GIVEN manipulator-ellipse with the arm moving and a gust
@@ -423,7 +407,7 @@ def test_one_compiled_call_per_period_equals_the_generic_loop(rate):
     THEN both logs agree to round-off."""
     from psta.scenarios.loader import load_scenario
     from psta.sim.assembly import build_run
-    from psta.sim.runner import rollout
+    from psta.sim.runner import ProtocolOnly, rollout
 
     sc = load_scenario("manipulator-ellipse", [
         f"control_rate_hz={rate}", "duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
@@ -432,7 +416,7 @@ def test_one_compiled_call_per_period_equals_the_generic_loop(rate):
         'disturbance=[{kind = "step", time_s = 0.3, value = [0.5, -0.3, 0.8]}]'])
     run = build_run(sc, "psta")
     fast = rollout(sc, run.guarded, run.plant, run.initial)
-    slow = rollout(sc, run.guarded, _ProtocolOnly(run.plant), run.initial)
+    slow = rollout(sc, run.guarded, ProtocolOnly(run.plant), run.initial)
     assert len(fast.t) == len(slow.t) == sc.n_steps
     for f in fast._fields:
         np.testing.assert_allclose(getattr(fast, f), getattr(slow, f), rtol=0, atol=1e-9,

@@ -283,3 +283,19 @@ def test_sweep_variant_scales_the_whole_wind():
         f_base = np.asarray(disturbances.evaluate(sc.disturbance, t)[0])
         f_var = np.asarray(disturbances.evaluate(var.disturbance, t)[0])
         np.testing.assert_allclose(f_var, 2.0 * f_base, rtol=1e-12, atol=1e-15)
+
+
+def test_seeded_batches_redraw_the_dryden_wind_too():
+    """GIVEN a rigid scenario with a Dryden wind and gusts
+    WHEN batch.seeded_disturbances draws seeds 5 and 9
+    THEN element i is the scenario built with wind seed s_i and gust seed s_i + 1."""
+    gust = {"kind": "gusts", "amplitude_N": 1.0, "mean_interval_s": 0.5, "seed": 0}
+    sc = _rigid(DRYDEN, gust)
+    both = batch.seeded_disturbances(sc, [5, 9])
+    for i, s in enumerate((5, 9)):
+        one = disturbances.build([_term(**{**DRYDEN, "seed": s}),
+                                  _term(**{**gust, "seed": s + 1})], 2.0, drag=DRAG)
+        np.testing.assert_array_equal(both.turb_table_m_s[i], one.turb_table_m_s)
+        n = one.gust_t0.shape[0]
+        np.testing.assert_array_equal(both.gust_t0[i][:n], one.gust_t0)
+    assert not np.array_equal(both.turb_table_m_s[0], both.turb_table_m_s[1])

@@ -9,7 +9,7 @@ loop (reference, disturbance, controller, plant, metrics) with ``jax.jit`` +
 * ``controller_params``: the controller's ``params`` pytree (gains, nominal model);
 * ``vehicle``: the true plant's :class:`~psta.vehicles.quadrotor.QuadParams`;
 * ``disturbance``: :class:`~psta.scenarios.disturbances.DisturbanceParams`
-  (:func:`seeded_disturbances` draws one per gust seed);
+  (:func:`seeded_disturbances` draws one per seed of its gusts and Dryden winds);
 * ``initial``: the plant's :class:`~psta.vehicles.quadrotor.QuadState`;
 
 each a pytree whose leaves all carry a leading batch axis (``None``: the
@@ -518,21 +518,28 @@ def vehicle_variants(vehicle: QuadParams, mass_scale=None, inertia_scale=None) -
 
 
 def seeded_disturbances(scenario: Scenario, seeds) -> DisturbanceParams:
-    """The scenario's disturbance redrawn for each gust seed (batch axis: seeds).
+    """The scenario's disturbance redrawn for each seed (batch axis: seeds).
 
-    The ``j``-th ``gusts`` term gets seed ``seed + j``; the gust arrays are
-    padded to a common length with zero-amplitude gusts (which add exactly 0).
-    Raises ``ValueError`` when the scenario has no seeded term.
+    The ``j``-th seeded term (``gusts``, or ``wind`` with Dryden turbulence)
+    gets seed ``seed + j``; the gust arrays are padded to a common length with
+    zero-amplitude gusts (which add exactly 0), the turbulence tables have the
+    scenario's length already.  Raises ``ValueError`` when the scenario has no
+    seeded term.
     """
     terms = scenario.config["disturbance"]
-    if not any(t["kind"] == "gusts" for t in terms):
-        raise ValueError(f"scenario '{scenario.name}' has no seeded disturbance term (gusts)")
+
+    def seeded(t):
+        return t["kind"] == "gusts" or (t["kind"] == "wind" and t["turbulence"] == "dryden")
+
+    if not any(seeded(t) for t in terms):
+        raise ValueError(f"scenario '{scenario.name}' has no seeded disturbance term (gusts, "
+                         "or wind with turbulence = 'dryden')")
     T = scenario.config["duration_s"]
     built = []
     for seed in seeds:
         j, redrawn = 0, []
         for term in terms:
-            if term["kind"] == "gusts":
+            if seeded(term):
                 term = {**term, "seed": int(seed) + j}
                 j += 1
             redrawn.append(term)

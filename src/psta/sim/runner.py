@@ -192,6 +192,26 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
     return _unflatten(rows[:n], log_layout, batch=n)
 
 
+class ProtocolOnly:
+    """``plant`` seen only through the :class:`~psta.vehicles.plant.Plant` protocol.
+
+    :func:`rollout` then runs it in its generic Python loop (``plant.step`` and
+    the controller's step called one by one) even when the plant could run
+    split: the reference the split loop is checked and measured against.
+    """
+
+    jittable = False
+
+    def __init__(self, plant: Plant):
+        self.inner, self.dt, self.params = plant, plant.dt, plant.params
+
+    def step(self, state, cmd, t):
+        return self.inner.step(state, cmd, t)
+
+    def measure(self, state):
+        return self.inner.measure(state)
+
+
 def _layout(tree) -> tuple:
     """``((treedef, [(start, stop, shape)]), size)`` of a pytree of shapes flattened in order."""
     leaves, treedef = jax.tree_util.tree_flatten(tree)
