@@ -21,6 +21,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("sta_study.py", "| exact sliding (hummingbird circle) | PSMC |"),
     ("embed.py", "| psta.make_controller('psta').step |"),
     ("mujoco_loop.py", "| psta | 1000 Hz |"),
+    ("float32.py", "| implicit | 1 ms |"),
 ])
 def test_benchmark_smoke(script, marker):
     res = subprocess.run([sys.executable, str(BENCH / script), "--smoke"], capture_output=True,

@@ -231,6 +231,34 @@ def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
         treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
+def single_precision(controller: Controller) -> Controller:
+    """``controller`` computing in float32: its parameters, its state and every operation of
+    its step (traced with JAX's 64-bit mode off), fed the measurement and reference rounded
+    to float32; its command goes back to the float64 plant.  Compiled controllers only."""
+    import warnings
+
+    if not controller.jittable:
+        raise ValueError(f"controller {controller.name!r}: float32 needs a compiled controller")
+
+    def single(tree):
+        return jax.tree_util.tree_map(
+            lambda a: jnp.asarray(a, jnp.float32)
+            if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree)
+
+    inner = controller.step
+
+    def step(params, state, meas, ref):
+        meas, ref = single(meas), single(ref)
+        with jax.enable_x64(False), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+            state, cmd = inner(params, state, meas, ref)
+        return state, jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), cmd)
+
+    with jax.enable_x64(False):
+        params, state = single(controller.params), single(controller.state)
+    return controller._replace(params=params, state=state, step=step)
+
+
 def run_status(log: RunLog) -> dict:
     """``{"status": "ok" | "diverged", "reason", "stopped_at_s", "held_steps"}`` of a log."""
     f = log.flags.astype(int)
@@ -252,11 +280,14 @@ def _truncate(log: RunLog) -> RunLog:
 
 @in_x64
 def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
-            initial=None, progress=None) -> RunLog:
+            initial=None, progress=None, dtype: str = "float64") -> RunLog:
     """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
 
     ``progress`` (optional) is called with the number of steps done since its
-    last call.
+    last call.  ``dtype = "float32"`` runs the controller in single precision,
+    as a flight controller's FPU would, on the float64 plant
+    (:func:`single_precision`; ``benchmarks/float32.py`` measures what that
+    changes).
     """
     if plant is None:
         plant, default_x0 = make_plant(scenario)
@@ -264,6 +295,10 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
         default_x0 = scenario.initial
     x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
+    if dtype not in ("float64", "float32"):
+        raise ValueError(f"rollout dtype {dtype!r}; allowed: 'float64' or 'float32'")
+    if dtype == "float32":
+        controller = single_precision(controller)
     if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
         return _host_split_rollout(scenario, controller, plant, x0,
                                    scenario.config["abort_position_error_m"], progress)
