@@ -6,9 +6,11 @@ loop (one compiled call per control period -- reference, measurement,
 controller, motor lag, set points, disturbance, log row -- then the period's
 MuJoCo steps) and by its generic loop (``plant.step`` and the controller's step
 called one by one, :class:`psta.sim.runner.ProtocolOnly`), which is how every
-MuJoCo run went before.  Wall times include compilation; ``split, warm`` is a
-second split run of the same flight, whose program comes from JAX's persistent
-compilation cache (:func:`psta._jax.configure_process`).  The real-time factor
+MuJoCo run went before.  Wall times include tracing and compilation; the
+benchmark starts with an empty persistent compilation cache of its own, so
+``split`` compiles and ``split, warm`` (a second split run of the same flight)
+reads the program back from JAX's persistent cache
+(:func:`psta._jax.configure_process`), as any later run of that flight would.  The real-time factor
 is 13 s of flight over the wall time.  The physics is the same: the metrics
 columns must agree (the test suite checks the logs to 1e-9).
 
@@ -18,6 +20,8 @@ Run:  .venv/bin/python benchmarks/mujoco_loop.py [--out FILE] [--smoke]
 from __future__ import annotations
 
 import argparse
+import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -84,6 +88,7 @@ def table(data) -> str:
 
 
 def main(argv=None) -> None:
+    os.environ["PSTA_JAX_CACHE"] = tempfile.mkdtemp(prefix="psta-jax-cache-")  # cold start
     configure_process()
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, help="also write the table to this file")
