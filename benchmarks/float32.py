@@ -8,10 +8,10 @@ float64 and float32, same inputs:
   d = 2, target 1, 20 s), law and plant in float32 (parameters rounded,
   traced with JAX's 64-bit mode off): the steady output's peak-to-peak
   (chattering), the largest output and position differences.
-* **The cascade** (``rollout(..., dtype="float32")``: the controller's
-  parameters, state and arithmetic in float32, fed the rounded measurement,
-  on the float64 plant): tracking RMSE, the largest position difference and
-  the moment total variation (chattering) over each scenario's window.
+* **The cascade** (``rollout(..., dtype="float32")``: the whole compiled loop,
+  controller, reference and rigid-body plant, in float32): tracking RMSE, the
+  largest position difference and the moment total variation (chattering)
+  over each scenario's window.
 
 Run:  .venv/bin/python benchmarks/float32.py [--out FILE] [--smoke]
 """
@@ -103,7 +103,7 @@ def tables(smoke: bool) -> str:
     for scheme, h, pp64, pp32, du, dp in law_rows(smoke):
         out.append(f"| {scheme} | {h * 1e3:g} ms | {pp64:.1e} / {pp32:.1e} | {du:.1e} | "
                    f"{dp:.1e} |")
-    out += ["", "The cascade (controller in float32 on the float64 plant):", "",
+    out += ["", "The cascade (the whole loop in float32):", "",
             "| scenario | rate | controller | pos RMSE float64 / float32 [mm] | max Δp [mm] | "
             "TV moment float64 / float32 [N m/s] | float32 status |",
             "|---|---:|---|---:|---:|---:|---|"]

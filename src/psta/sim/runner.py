@@ -231,32 +231,31 @@ def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
         treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
-def single_precision(controller: Controller) -> Controller:
-    """``controller`` computing in float32: its parameters, its state and every operation of
-    its step (traced with JAX's 64-bit mode off), fed the measurement and reference rounded
-    to float32; its command goes back to the float64 plant.  Compiled controllers only."""
-    import warnings
+def _rollout_float32(scenario: Scenario, controller: Controller, plant: Plant, x0) -> RunLog:
+    """The fused loop of :func:`rollout` in float32 (its docstring).
 
-    if not controller.jittable:
-        raise ValueError(f"controller {controller.name!r}: float32 needs a compiled controller")
+    Traced, lowered and run entirely with JAX's 64-bit mode off, so every value
+    is canonicalised to float32 the same way (a trace that switches modes midway
+    can give one NumPy constant two types).
+    """
+    import warnings
 
     def single(tree):
         return jax.tree_util.tree_map(
-            lambda a: jnp.asarray(a, jnp.float32)
-            if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree)
+            lambda a: np.asarray(a, np.float32)
+            if np.issubdtype(np.asarray(a).dtype, np.floating) else a, tree)
 
-    inner = controller.step
-
-    def step(params, state, meas, ref):
-        meas, ref = single(meas), single(ref)
-        with jax.enable_x64(False), warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
-            state, cmd = inner(params, state, meas, ref)
-        return state, jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), cmd)
-
-    with jax.enable_x64(False):
-        params, state = single(controller.params), single(controller.state)
-    return controller._replace(params=params, state=state, step=step)
+    ctrl = controller._replace(params=single(controller.params))
+    carry = ((single(x0), single(controller.state)), np.asarray(False))
+    with jax.enable_x64(False), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+        step = _with_stop(_body(plant, ctrl, scenario.trajectory, scenario.dt),
+                          np.float32(scenario.config["abort_position_error_m"]))
+        log = jax.jit(lambda c: jax.lax.scan(step, c, jnp.arange(scenario.n_steps))[1])(carry)
+        if log.p.dtype != jnp.float32:  # pragma: no cover - a JAX change would show here
+            raise RuntimeError(f"float32 rollout computed in {log.p.dtype}")
+        log = RunLog(*(np.asarray(x, dtype=np.float64) for x in log))
+    return _truncate(log)
 
 
 def run_status(log: RunLog) -> dict:
@@ -284,10 +283,11 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
     """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
 
     ``progress`` (optional) is called with the number of steps done since its
-    last call.  ``dtype = "float32"`` runs the controller in single precision,
-    as a flight controller's FPU would, on the float64 plant
-    (:func:`single_precision`; ``benchmarks/float32.py`` measures what that
-    changes).
+    last call.  ``dtype = "float32"`` runs the whole compiled loop (controller,
+    reference and rigid-body plant) in single precision, as a flight
+    controller's FPU would compute: parameters and states rounded to float32,
+    the loop traced with JAX's 64-bit mode off (``benchmarks/float32.py``
+    measures what that changes); the log is returned in float64.
     """
     if plant is None:
         plant, default_x0 = make_plant(scenario)
@@ -295,10 +295,11 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
         default_x0 = scenario.initial
     x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
-    if dtype not in ("float64", "float32"):
-        raise ValueError(f"rollout dtype {dtype!r}; allowed: 'float64' or 'float32'")
+    if dtype not in ("float64", "float32") or (dtype == "float32" and not fused):
+        raise ValueError(f"rollout dtype {dtype!r}; allowed: 'float64', or 'float32' with a "
+                         "compiled plant and controller (the rigid body)")
     if dtype == "float32":
-        controller = single_precision(controller)
+        return _rollout_float32(scenario, controller, plant, x0)
     if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
         return _host_split_rollout(scenario, controller, plant, x0,
                                    scenario.config["abort_position_error_m"], progress)
