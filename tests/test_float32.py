@@ -1,41 +1,64 @@
-"""The float32 mode of the compiled loop (``rollout(..., dtype="float32")``): single precision,
-within a stated bound of float64 where the float32 study says it is safe."""
+"""The float32 loop (``psta.sim.runner.rollout_float32``): single precision, within a stated
+bound of float64 where the float32 study (``benchmarks/float32.py``) says it is safe.
+
+The float32 runs happen in a fresh interpreter, as the function's docstring asks (JAX's
+tracing caches do not tell a 32-bit trace of a function from a 64-bit one)."""
+
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from psta.scenarios.loader import load_scenario
 from psta.sim.assembly import build_run
-from psta.sim.runner import rollout
+from psta.sim.runner import rollout, rollout_float32
 
 SC = ["control_rate_hz=100", "duration_s=6", "metrics_window_s=[4, 6]"]
-
-
-@pytest.mark.parametrize("name", ["psta", "psta-obs", "geometric"])
-def test_float32_tracks_like_float64_at_100_hz(name):
-    """GIVEN hummingbird-circle at 100 Hz
-    WHEN a controller flies it in float64 and in float32
-    THEN the float32 flight differs (it is single precision) by less than 0.5 mm (measured
-    0.18 mm at most, over the whole 6 s), and tracks within 2 mm."""
-    sc = load_scenario("hummingbird-circle", SC)
+NAMES = ("psta", "psta-obs", "geometric")
+FLOAT32_RUNS = f"""
+import sys, numpy as np
+from psta._jax import configure_process
+configure_process()
+from psta.scenarios.loader import load_scenario
+from psta.sim.assembly import build_run
+from psta.sim.runner import rollout_float32
+sc = load_scenario("hummingbird-circle", {SC!r})
+out = {{}}
+for name in {NAMES!r}:
     run = build_run(sc, name)
-    a, b = (rollout(sc, run.guarded, run.plant, run.initial, dtype=d)
-            for d in ("float64", "float32"))
-    assert len(a.t) == len(b.t) == sc.n_steps
-    diff = np.abs(a.p - b.p).max()
-    assert 0.0 < diff < 5e-4
-    w = b.t >= 4.0
-    assert np.all(np.isfinite(b.p)) and np.linalg.norm(b.p - b.ref_p, axis=1)[w].max() < 2e-3
+    log = rollout_float32(sc, run.guarded, run.plant, run.initial)
+    out[name + "_p"], out[name + "_ref"] = log.p, log.ref_p
+np.savez(sys.argv[1], **out)
+"""
 
 
-def test_float32_is_refused_where_it_cannot_run():
+def test_float32_tracks_like_float64_at_100_hz(tmp_path):
+    """GIVEN hummingbird-circle at 100 Hz
+    WHEN PSTA, PSTA-obs and the geometric controller fly it in float64 and (in a process of
+    its own) in float32
+    THEN each float32 flight differs, being single precision, by less than 0.5 mm (measured
+    0.18 mm at most over the 6 s) and tracks within 2 mm after 4 s."""
+    out = tmp_path / "f32.npz"
+    subprocess.run([sys.executable, "-c", FLOAT32_RUNS, str(out)], check=True, timeout=600,
+                   env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    f32 = np.load(out)
     sc = load_scenario("hummingbird-circle", SC)
-    run = build_run(sc, "psta")
-    with pytest.raises(ValueError, match="'float16'"):
-        rollout(sc, run.guarded, run.plant, run.initial, dtype="float16")
+    for name in NAMES:
+        run = build_run(sc, name)
+        a = rollout(sc, run.guarded, run.plant, run.initial)
+        p32 = f32[name + "_p"]
+        assert p32.shape == a.p.shape
+        assert 0.0 < np.abs(a.p - p32).max() < 5e-4, name
+        w = a.t >= 4.0
+        assert np.linalg.norm(p32 - f32[name + "_ref"], axis=1)[w].max() < 2e-3, name
+
+
+def test_float32_needs_the_compiled_loop():
     man = load_scenario("manipulator-ellipse", ["duration_s=1", "metrics_window_s=[0.5, 1]",
                                                 "metrics_periods_s.arm_still=[0.5, 0.7]",
                                                 "metrics_periods_s.arm_moving=[0.7, 1]"])
-    mrun = build_run(man, "psta")
+    run = build_run(man, "psta")
     with pytest.raises(ValueError, match="rigid body"):
-        rollout(man, mrun.guarded, mrun.plant, mrun.initial, dtype="float32")
+        rollout_float32(man, run.guarded, run.plant, run.initial)

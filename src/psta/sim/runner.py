@@ -231,14 +231,28 @@ def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
         treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
-def _rollout_float32(scenario: Scenario, controller: Controller, plant: Plant, x0) -> RunLog:
-    """The fused loop of :func:`rollout` in float32 (its docstring).
+def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | None = None,
+                    initial=None) -> RunLog:
+    """:func:`rollout`'s compiled loop (controller, reference, rigid-body plant) in float32.
 
-    Traced, lowered and run entirely with JAX's 64-bit mode off, so every value
-    is canonicalised to float32 the same way (a trace that switches modes midway
-    can give one NumPy constant two types).
+    Single precision as a flight controller's FPU computes: parameters and
+    states rounded to float32, the loop traced, lowered and run with JAX's
+    64-bit mode off; the log is returned in float64 (``benchmarks/float32.py``
+    measures what float32 changes).  **Run it in a process that traces no
+    float64 rollout**: JAX's tracing caches do not tell a 32-bit trace of a
+    function from a 64-bit one, and a process that traced the loop both ways
+    failed intermittently (mismatched element types at lowering).
     """
     import warnings
+
+    if plant is None:
+        plant, default_x0 = make_plant(scenario)
+    else:
+        default_x0 = scenario.initial
+    x0 = default_x0 if initial is None else initial
+    if not (plant.jittable and controller.jittable):
+        raise ValueError("rollout_float32 needs a compiled plant and controller (the rigid "
+                         "body)")
 
     def single(tree):
         return jax.tree_util.tree_map(
@@ -279,15 +293,11 @@ def _truncate(log: RunLog) -> RunLog:
 
 @in_x64
 def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
-            initial=None, progress=None, dtype: str = "float64") -> RunLog:
+            initial=None, progress=None) -> RunLog:
     """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
 
     ``progress`` (optional) is called with the number of steps done since its
-    last call.  ``dtype = "float32"`` runs the whole compiled loop (controller,
-    reference and rigid-body plant) in single precision, as a flight
-    controller's FPU would compute: parameters and states rounded to float32,
-    the loop traced with JAX's 64-bit mode off (``benchmarks/float32.py``
-    measures what that changes); the log is returned in float64.
+    last call (:func:`rollout_float32`: the same loop in single precision).
     """
     if plant is None:
         plant, default_x0 = make_plant(scenario)
@@ -295,11 +305,6 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
         default_x0 = scenario.initial
     x0 = default_x0 if initial is None else initial
     fused = plant.jittable and controller.jittable
-    if dtype not in ("float64", "float32") or (dtype == "float32" and not fused):
-        raise ValueError(f"rollout dtype {dtype!r}; allowed: 'float64', or 'float32' with a "
-                         "compiled plant and controller (the rigid body)")
-    if dtype == "float32":
-        return _rollout_float32(scenario, controller, plant, x0)
     if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
         return _host_split_rollout(scenario, controller, plant, x0,
                                    scenario.config["abort_position_error_m"], progress)
