@@ -195,3 +195,21 @@ def test_readme_api_example_runs():
                          timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "thrust" in res.stdout
+
+
+@pytest.mark.parametrize("n", [0, 1, 24, 48, 49, 78, 230])
+def test_split_small_cuts_only_long_vectors_and_loses_nothing(n):
+    """GIVEN a vector of n floats (NumPy or JAX)
+    WHEN psta._jax.split_small cuts it for a per-step program
+    THEN up to WHOLE_BUFFER floats it stays whole, beyond it every piece has at most
+    SMALL_BUFFER floats, and the pieces concatenate back to the vector."""
+    from psta._jax import SMALL_BUFFER, WHOLE_BUFFER, jnp, split_small
+
+    v = np.arange(float(n))
+    for vec in (v, jnp.asarray(v)):
+        pieces = split_small(vec)
+        if n <= WHOLE_BUFFER:
+            assert len(pieces) == 1
+        else:
+            assert all(0 < len(p) <= SMALL_BUFFER for p in pieces)
+        np.testing.assert_array_equal(np.concatenate([np.asarray(p) for p in pieces]), v)

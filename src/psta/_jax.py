@@ -52,6 +52,8 @@ no global JAX option.  Two ways in:
 import functools
 import os
 
+import numpy as np
+
 SMALL_LOOP_KEY = "xla_cpu_small_while_loop_byte_threshold"
 MAX_ISA_KEY = "xla_cpu_max_isa"
 
@@ -112,6 +114,24 @@ def configure_process() -> bool:
 
 DEFAULT_JAX_CACHE = "~/.cache/psta/jax"
 
+#: Vectors that psta's per-step programs take and return are cut into pieces of at most
+#: this many floats when longer than :data:`WHOLE_BUFFER` (``split_small``).  XLA:CPU runs a
+#: small program's kernels inline on the calling thread only while its buffers are small;
+#: with a larger buffer it spreads independent kernels over its thread pool and pays the
+#: hand-over.  Measured here (API step, median): PSTA-obs with its 78-float state as one
+#: vector 160-190 us, as four pieces of at most 24 floats 56 us; PSTA's 43-float state is
+#: fastest whole (33 us, 50 us in two pieces).
+SMALL_BUFFER = 24
+WHOLE_BUFFER = 48
+
+
+def split_small(vec) -> tuple:
+    """``vec`` (1-D, NumPy or JAX) whole, or as consecutive pieces of at most
+    :data:`SMALL_BUFFER` floats when longer than :data:`WHOLE_BUFFER`."""
+    n = vec.shape[0]
+    cuts = list(range(SMALL_BUFFER, n, SMALL_BUFFER)) if n > WHOLE_BUFFER else []
+    return tuple(np.split(vec, cuts) if isinstance(vec, np.ndarray) else jnp.split(vec, cuts))
+
 
 def enable_compilation_cache(path: str | None) -> None:
     """JAX's persistent compilation cache in ``path`` (``~`` expanded), once per process.
@@ -153,5 +173,16 @@ def in_x64(fn):
     return wrapper
 
 
-__all__ = ["DEFAULT_JAX_CACHE", "configure_process", "enable_compilation_cache", "in_x64", "jax",
-           "jnp", "x64", "xla_configured"]
+__all__ = [
+    "DEFAULT_JAX_CACHE",
+    "SMALL_BUFFER",
+    "WHOLE_BUFFER",
+    "configure_process",
+    "enable_compilation_cache",
+    "in_x64",
+    "jax",
+    "jnp",
+    "split_small",
+    "x64",
+    "xla_configured",
+]

@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp, x64
+from psta._jax import jax, jnp, split_small, x64
 from psta.controllers.base import ControllerContext
 from psta.controllers.base import make_controller as _make_controller
 from psta.controllers.design import LATENCY_BUDGET_S
@@ -206,12 +206,12 @@ class Controller:
             from jax.flatten_util import ravel_pytree
 
             s0, unravel = ravel_pytree(ctrl.state)
-            self._s0 = np.asarray(s0)
+            self._s0 = split_small(np.asarray(s0))  # small buffers: XLA runs them inline
             params, model = ctrl.params, vehicle.params
             has_rotors = bool(vehicle.rotors)
 
-            def flat(svec, u, retimed: bool):
-                st = unravel(svec)
+            def flat(pieces, u, retimed: bool):
+                st = unravel(jnp.concatenate(pieces))
                 R = jnp.where(u[37] > 0.5, so3.from_quaternion(u[33:37]), u[6:15].reshape(3, 3))
                 meas = Measurement(p=u[0:3], v=u[3:6], R=R, w=u[15:18])
                 ref = Reference(p=u[18:21], v=u[21:24], a=u[24:27], j=u[27:30], yaw=u[30],
@@ -221,7 +221,7 @@ class Controller:
                 vec = jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
                 speeds = (rotor_speed_command(model.allocation_inv, vec, model.rotor_speed_max)
                           if has_rotors else jnp.zeros(0))
-                return ravel_pytree(st)[0], jnp.concatenate([vec, speeds])
+                return split_small(ravel_pytree(st)[0]), jnp.concatenate([vec, speeds])
 
             # two programs: the control period as a compile-time constant (periodic calls,
             # about half the cost) and as an input (time-stamped calls off the period)
@@ -234,7 +234,7 @@ class Controller:
 
     def reset(self) -> None:
         """Back to the state before the first step."""
-        self._state = self._s0.copy()
+        self._state = tuple(piece.copy() for piece in self._s0)
         self._t_prev: float | None = None
 
     def step(self, position, velocity, attitude, angular_velocity, ref_position,

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64, jax, jnp
+from psta._jax import SMALL_BUFFER, in_x64, jax, jnp, split_small
 from psta.controllers.base import Controller
 from psta.controllers.safety import GuardState
 from psta.scenarios.loader import Scenario
@@ -156,19 +156,22 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
 
     c0, c_unravel = ravel_pytree(controller.state)
     f0, f_unravel = ravel_pytree(plant.forcing_data)  # the disturbance's arrays: an input
+    c0 = split_small(np.asarray(c0))  # small buffers run inline (psta._jax.SMALL_BUFFER)
+    f0 = f0 if f0.size > 20 * SMALL_BUFFER else split_small(np.asarray(f0))
     layouts = {}
 
-    def program(c_flat, xvec, k, f_flat):
+    def program(c_pieces, xvec, k, f_pieces):
         def actuate(xs, cmd, t):
-            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(f_flat))
+            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(_joined(f_pieces)))
             return act, act.applied
 
         (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
                                       controller.step, controller.params, actuate, scenario.dt,
-                                      (plant.unpack(xvec), c_unravel(c_flat)), k)
+                                      (plant.unpack(xvec), c_unravel(_joined(c_pieces))), k)
         sample, stop = _stop_flags(sample, abort_m)
         layouts["act"], layouts["log"] = _layout(act), _layout(sample)  # when traced
-        return ravel_pytree(cs)[0], ravel_pytree((act, sample, stop * 1.0))[0]
+        return (split_small(ravel_pytree(cs)[0]),
+                split_small(ravel_pytree((act, sample, stop * 1.0))[0]))
 
     xvec0 = plant.pack(x0)
     # the gains are compile-time constants: as inputs the step costs about 3 times as much
@@ -179,7 +182,7 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
     x, c, n = x0, c0, 0
     for k in range(scenario.n_steps):
         c, out = run(c, plant.pack(x), float(k), f0)
-        out = np.asarray(out)
+        out = np.concatenate(out)
         rows[k] = out[n_act:n_act + n_log]
         n = k + 1
         if progress and n % 100 == 0:
@@ -210,6 +213,11 @@ class ProtocolOnly:
 
     def measure(self, state):
         return self.inner.measure(state)
+
+
+def _joined(pieces):
+    """The vector :func:`psta._jax.split_small` cut (a single array passes through)."""
+    return pieces if isinstance(pieces, jax.Array) else jnp.concatenate(pieces)
 
 
 def _layout(tree) -> tuple:
