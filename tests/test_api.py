@@ -197,19 +197,20 @@ def test_readme_api_example_runs():
     assert "thrust" in res.stdout
 
 
-@pytest.mark.parametrize("n", [0, 1, 24, 48, 49, 78, 230])
+@pytest.mark.parametrize("n", [0, 1, 24, 48, 49, 78, 230, 480, 481, 5000])
 def test_split_small_cuts_only_long_vectors_and_loses_nothing(n):
     """GIVEN a vector of n floats (NumPy or JAX)
     WHEN psta._jax.split_small cuts it for a per-step program
-    THEN up to WHOLE_BUFFER floats it stays whole, beyond it every piece has at most
-    SMALL_BUFFER floats, and the pieces concatenate back to the vector."""
-    from psta._jax import SMALL_BUFFER, WHOLE_BUFFER, jnp, split_small
+    THEN up to WHOLE_BUFFER floats, and beyond MAX_PIECES pieces, it stays whole; in between
+    every piece has at most SMALL_BUFFER floats; join_small puts the pieces back together."""
+    from psta._jax import MAX_PIECES, SMALL_BUFFER, WHOLE_BUFFER, jnp, join_small, split_small
 
     v = np.arange(float(n))
     for vec in (v, jnp.asarray(v)):
         pieces = split_small(vec)
-        if n <= WHOLE_BUFFER:
+        if n <= WHOLE_BUFFER or n > MAX_PIECES * SMALL_BUFFER:
             assert len(pieces) == 1
         else:
+            assert 1 < len(pieces) <= MAX_PIECES
             assert all(0 < len(p) <= SMALL_BUFFER for p in pieces)
-        np.testing.assert_array_equal(np.concatenate([np.asarray(p) for p in pieces]), v)
+        np.testing.assert_array_equal(np.asarray(join_small(pieces)), v)

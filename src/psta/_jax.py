@@ -121,16 +121,26 @@ DEFAULT_JAX_CACHE = "~/.cache/psta/jax"
 #: hand-over.  Measured here (API step, median): PSTA-obs with its 78-float state as one
 #: vector 160-190 us, as four pieces of at most 24 floats 56 us; PSTA's 43-float state is
 #: fastest whole (33 us, 50 us in two pieces).
+#: Beyond :data:`MAX_PIECES` pieces a vector stays whole too (a table, not a state): each
+#: piece is one more argument to hand over, about 1 us.
 SMALL_BUFFER = 24
 WHOLE_BUFFER = 48
+MAX_PIECES = 20
 
 
 def split_small(vec) -> tuple:
-    """``vec`` (1-D, NumPy or JAX) whole, or as consecutive pieces of at most
-    :data:`SMALL_BUFFER` floats when longer than :data:`WHOLE_BUFFER`."""
+    """``vec`` (1-D, NumPy or JAX) as a tuple: whole, or as consecutive pieces of at most
+    :data:`SMALL_BUFFER` floats when longer than :data:`WHOLE_BUFFER` and at most
+    :data:`MAX_PIECES` pieces long.  :func:`join_small` is the inverse."""
     n = vec.shape[0]
-    cuts = list(range(SMALL_BUFFER, n, SMALL_BUFFER)) if n > WHOLE_BUFFER else []
+    cut = WHOLE_BUFFER < n <= MAX_PIECES * SMALL_BUFFER
+    cuts = list(range(SMALL_BUFFER, n, SMALL_BUFFER)) if cut else []
     return tuple(np.split(vec, cuts) if isinstance(vec, np.ndarray) else jnp.split(vec, cuts))
+
+
+def join_small(pieces):
+    """The vector :func:`split_small` cut, inside a compiled program."""
+    return jnp.concatenate(pieces)
 
 
 def enable_compilation_cache(path: str | None) -> None:
@@ -175,6 +185,7 @@ def in_x64(fn):
 
 __all__ = [
     "DEFAULT_JAX_CACHE",
+    "MAX_PIECES",
     "SMALL_BUFFER",
     "WHOLE_BUFFER",
     "configure_process",
@@ -182,6 +193,7 @@ __all__ = [
     "in_x64",
     "jax",
     "jnp",
+    "join_small",
     "split_small",
     "x64",
     "xla_configured",

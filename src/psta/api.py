@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp, split_small, x64
+from psta._jax import jax, jnp, join_small, split_small, x64
 from psta.controllers.base import ControllerContext
 from psta.controllers.base import make_controller as _make_controller
 from psta.controllers.design import LATENCY_BUDGET_S
@@ -111,8 +111,9 @@ class Vehicle:
     def rotor_speeds(self, thrust_N, moment_Nm) -> np.ndarray:
         """Rotor speeds (rad/s) for a wrench: ``sqrt(clip(A^+ [T; M], 0, Omega_max^2))``."""
         vec = np.concatenate([[float(thrust_N)], np.asarray(moment_Nm, float)])
-        sq = np.asarray(self.params.allocation_inv) @ vec
-        return np.sqrt(np.clip(sq, 0.0, float(self.params.rotor_speed_max) ** 2))
+        with x64():
+            return np.asarray(rotor_speed_command(self.params.allocation_inv, vec,
+                                                  self.params.rotor_speed_max))
 
     def wrench(self, rotor_speeds_rad_s) -> tuple[float, np.ndarray]:
         """``(thrust N, moment N m)`` the rotors make at ``rotor_speeds_rad_s``."""
@@ -211,7 +212,7 @@ class Controller:
             has_rotors = bool(vehicle.rotors)
 
             def flat(pieces, u, retimed: bool):
-                st = unravel(jnp.concatenate(pieces))
+                st = unravel(join_small(pieces))
                 R = jnp.where(u[37] > 0.5, so3.from_quaternion(u[33:37]), u[6:15].reshape(3, 3))
                 meas = Measurement(p=u[0:3], v=u[3:6], R=R, w=u[15:18])
                 ref = Reference(p=u[18:21], v=u[21:24], a=u[24:27], j=u[27:30], yaw=u[30],

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import SMALL_BUFFER, in_x64, jax, jnp, split_small
+from psta._jax import in_x64, jax, jnp, join_small, split_small
 from psta.controllers.base import Controller
 from psta.controllers.safety import GuardState
 from psta.scenarios.loader import Scenario
@@ -156,18 +156,18 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
 
     c0, c_unravel = ravel_pytree(controller.state)
     f0, f_unravel = ravel_pytree(plant.forcing_data)  # the disturbance's arrays: an input
-    c0 = split_small(np.asarray(c0))  # small buffers run inline (psta._jax.SMALL_BUFFER)
-    f0 = f0 if f0.size > 20 * SMALL_BUFFER else split_small(np.asarray(f0))
+    # small buffers run inline (psta._jax.SMALL_BUFFER)
+    c0, f0 = split_small(np.asarray(c0)), split_small(np.asarray(f0))
     layouts = {}
 
     def program(c_pieces, xvec, k, f_pieces):
         def actuate(xs, cmd, t):
-            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(_joined(f_pieces)))
+            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(join_small(f_pieces)))
             return act, act.applied
 
         (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
                                       controller.step, controller.params, actuate, scenario.dt,
-                                      (plant.unpack(xvec), c_unravel(_joined(c_pieces))), k)
+                                      (plant.unpack(xvec), c_unravel(join_small(c_pieces))), k)
         sample, stop = _stop_flags(sample, abort_m)
         layouts["act"], layouts["log"] = _layout(act), _layout(sample)  # when traced
         return (split_small(ravel_pytree(cs)[0]),
@@ -215,11 +215,6 @@ class ProtocolOnly:
         return self.inner.measure(state)
 
 
-def _joined(pieces):
-    """The vector :func:`psta._jax.split_small` cut (a single array passes through)."""
-    return pieces if isinstance(pieces, jax.Array) else jnp.concatenate(pieces)
-
-
 def _layout(tree) -> tuple:
     """``((treedef, [(start, stop, shape)]), size)`` of a pytree of shapes flattened in order."""
     leaves, treedef = jax.tree_util.tree_flatten(tree)
@@ -253,11 +248,7 @@ def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | N
     """
     import warnings
 
-    if plant is None:
-        plant, default_x0 = make_plant(scenario)
-    else:
-        default_x0 = scenario.initial
-    x0 = default_x0 if initial is None else initial
+    plant, x0 = _plant_and_start(scenario, plant, initial)
     if not (plant.jittable and controller.jittable):
         raise ValueError("rollout_float32 needs a compiled plant and controller (the rigid "
                          "body)")
@@ -267,17 +258,31 @@ def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | N
             lambda a: np.asarray(a, np.float32)
             if np.issubdtype(np.asarray(a).dtype, np.floating) else a, tree)
 
-    ctrl = controller._replace(params=single(controller.params))
-    carry = ((single(x0), single(controller.state)), np.asarray(False))
+    ctrl = controller._replace(params=single(controller.params), state=single(controller.state))
     with jax.enable_x64(False), warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
-        step = _with_stop(_body(plant, ctrl, scenario.trajectory, scenario.dt),
-                          np.float32(scenario.config["abort_position_error_m"]))
-        log = jax.jit(lambda c: jax.lax.scan(step, c, jnp.arange(scenario.n_steps))[1])(carry)
+        log = _fused_log(scenario, plant, ctrl, single(x0),
+                         np.float32(scenario.config["abort_position_error_m"]))
         if log.p.dtype != jnp.float32:  # pragma: no cover - a JAX change would show here
             raise RuntimeError(f"float32 rollout computed in {log.p.dtype}")
         log = RunLog(*(np.asarray(x, dtype=np.float64) for x in log))
     return _truncate(log)
+
+
+def _plant_and_start(scenario: Scenario, plant: Plant | None, initial):
+    """``(plant, initial state)``: the given ones, else the scenario's (:func:`make_plant`)."""
+    if plant is None:
+        plant, default_x0 = make_plant(scenario)
+    else:
+        default_x0 = scenario.initial
+    return plant, default_x0 if initial is None else initial
+
+
+def _fused_log(scenario: Scenario, plant: Plant, controller: Controller, x0, abort_m):
+    """The raw log of the loop compiled end to end (``jax.jit`` + ``lax.scan``)."""
+    step = _with_stop(_body(plant, controller, scenario.trajectory, scenario.dt), abort_m)
+    run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(scenario.n_steps))[1])
+    return run(((x0, controller.state), jnp.asarray(False)))
 
 
 def run_status(log: RunLog) -> dict:
@@ -307,24 +312,16 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
     ``progress`` (optional) is called with the number of steps done since its
     last call (:func:`rollout_float32`: the same loop in single precision).
     """
-    if plant is None:
-        plant, default_x0 = make_plant(scenario)
-    else:
-        default_x0 = scenario.initial
-    x0 = default_x0 if initial is None else initial
-    fused = plant.jittable and controller.jittable
-    if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
-        return _host_split_rollout(scenario, controller, plant, x0,
-                                   scenario.config["abort_position_error_m"], progress)
-    body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=not fused)
+    plant, x0 = _plant_and_start(scenario, plant, initial)
     abort = scenario.config["abort_position_error_m"]
-    if fused:
-        step = _with_stop(body, abort)
-        run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(scenario.n_steps))[1])
-        log = run(((x0, controller.state), jnp.asarray(False)))
+    if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
+        return _host_split_rollout(scenario, controller, plant, x0, abort, progress)
+    if plant.jittable and controller.jittable:
+        log = _fused_log(scenario, plant, controller, x0, abort)
         if progress:
             progress(scenario.n_steps)
         return _truncate(RunLog(*(np.asarray(x) for x in log)))
+    body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=True)
     carry, logs = (x0, controller.state), []
     for k in range(scenario.n_steps):
         carry, log = body(carry, float(k))
