@@ -25,8 +25,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from psta._jax import configure_process
 
 CONTROLLERS = ("psta", "psta-obs", "geometric", "smc")
@@ -34,6 +32,8 @@ GOAL_RTF_1KHZ = 20.0
 
 
 def _fly(sc, name, generic: bool):
+    """``(wall s, window RMSE mm, arm-moving max mm)`` of one flight."""
+    from psta.analysis.metrics import tracking_metrics
     from psta.sim.assembly import build_run
     from psta.sim.runner import ProtocolOnly, rollout
 
@@ -42,12 +42,9 @@ def _fly(sc, name, generic: bool):
     t0 = time.perf_counter()
     log = rollout(sc, run.guarded, plant, run.initial)
     wall = time.perf_counter() - t0
-    e = np.linalg.norm(log.p - log.ref_p, axis=1)
-    w0, w1 = sc.window_s
-    moving = sc.config["metrics_periods_s"]["arm_moving"]
-    win = (log.t >= w0) & (log.t <= w1)
-    mov = (log.t >= moving[0]) & (log.t <= moving[1])
-    return wall, float(np.sqrt(np.mean(e[win] ** 2)) * 1e3), float(e[mov].max() * 1e3)
+    window = tracking_metrics(log, sc.vehicle, sc.window_s)
+    moving = tracking_metrics(log, sc.vehicle, sc.config["metrics_periods_s"]["arm_moving"])
+    return wall, window["pos_rmse_m"] * 1e3, moving["pos_max_m"] * 1e3
 
 
 def rows(smoke: bool):
