@@ -1,9 +1,9 @@
 #!/bin/sh
 # Installs the Debian packages psta needs (offscreen OpenGL for MuJoCo rendering, headless
-# Chromium for the HTML report test)
+# Chromium for the HTML report test, a C++ compiler for the compiled MuJoCo loop)
 # when they are missing. Needs root or password-less sudo; otherwise it says what to install.
 set -eu
-PKGS="libegl1 libgl1-mesa-dri libosmesa6 chromium fonts-dejavu-core"
+PKGS="libegl1 libgl1-mesa-dri libosmesa6 chromium fonts-dejavu-core g++"
 missing=""
 for p in $PKGS; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

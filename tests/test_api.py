@@ -214,3 +214,24 @@ def test_split_small_cuts_only_long_vectors_and_loses_nothing(n):
             assert 1 < len(pieces) <= MAX_PIECES
             assert all(0 < len(p) <= SMALL_BUFFER for p in pieces)
         np.testing.assert_array_equal(np.asarray(join_small(pieces)), v)
+
+
+def test_unless_runs_the_function_once_or_gives_zeros():
+    """GIVEN a function of several arrays returning a pytree, a constant inside it
+    WHEN psta._jax.unless calls it inside a jitted scan, with skip False, then True
+    THEN it gives fn's values, then zeros of the same shapes and dtypes."""
+    from psta._jax import jax, jnp, unless
+
+    def fn(a, b, k):
+        return {"x": a * b + jnp.array([1.0, 2.0, 3.0]), "n": k + 1, "s": jnp.sum(a)}
+
+    def body(carry, skip):
+        out = unless(skip, fn, carry, jnp.full(3, 2.0), jnp.asarray(4))
+        return carry + 1.0, out
+
+    _, out = jax.jit(lambda c, s: jax.lax.scan(body, c, s))(jnp.ones(3),
+                                                         jnp.array([False, True]))
+    np.testing.assert_array_equal(np.asarray(out["x"]), [[3.0, 4.0, 5.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(np.asarray(out["n"]), [5, 0])
+    np.testing.assert_array_equal(np.asarray(out["s"]), [3.0, 0.0])
+    assert out["n"].dtype == jnp.asarray(4).dtype

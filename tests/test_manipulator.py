@@ -399,26 +399,99 @@ def test_rendered_frame_is_not_blank(plant, tmp_path):
     assert still.shape == (48, 64, 3) and still.std() > 5.0
 
 
-@pytest.mark.parametrize("rate", [100.0, 1000.0])
-def test_one_compiled_call_per_period_equals_the_generic_loop(rate):
-    """GIVEN manipulator-ellipse with the arm moving and a gust
-    WHEN it is flown by the runner's split loop (one compiled call per period, then MuJoCo)
-    and by its generic loop (plant.step and controller.step one by one)
-    THEN both logs agree to round-off."""
+def _short_ellipse(rate, extra=()):
     from psta.scenarios.loader import load_scenario
+
+    return load_scenario("manipulator-ellipse", [
+        f"control_rate_hz={rate}", "duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
+        "metrics_periods_s.arm_still=[0.5, 1]", "metrics_periods_s.arm_moving=[1, 1.5]",
+        "manipulator.start_s=0.5", "manipulator.fade_s=0.2", *extra])
+
+
+def _assert_logs_equal(a, b, atol):
+    assert len(a.t) == len(b.t)
+    for f in a._fields:
+        np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=atol, err_msg=f)
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_compiled_loops_equal_the_generic_loop(rate):
+    """GIVEN manipulator-ellipse with the arm moving and a gust
+    WHEN it is flown by the native loop (one compiled scan, MuJoCo as a custom call), by
+    the split loop (one compiled call per period, then MuJoCo from Python) and by the
+    generic loop (plant.step and controller.step one by one)
+    THEN the three logs agree to round-off."""
     from psta.sim.assembly import build_run
     from psta.sim.runner import ProtocolOnly, rollout
 
-    sc = load_scenario("manipulator-ellipse", [
-        f"control_rate_hz={rate}", "duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
-        "metrics_periods_s.arm_still=[0.5, 1]", "metrics_periods_s.arm_moving=[1, 1.5]",
-        "manipulator.start_s=0.5", "manipulator.fade_s=0.2",
-        'disturbance=[{kind = "step", time_s = 0.3, value = [0.5, -0.3, 0.8]}]'])
+    sc = _short_ellipse(rate, ['disturbance=[{kind = "step", time_s = 0.3, '
+                               'value = [0.5, -0.3, 0.8]}]'])
     run = build_run(sc, "psta")
-    fast = rollout(sc, run.guarded, run.plant, run.initial)
+    assert run.plant.compiled_handle()[0] is not None, run.plant.compiled_handle()[1]
+    native = rollout(sc, run.guarded, run.plant, run.initial)
+    run.plant.native_loop = False
+    split = rollout(sc, run.guarded, run.plant, run.initial)
     slow = rollout(sc, run.guarded, ProtocolOnly(run.plant), run.initial)
-    assert len(fast.t) == len(slow.t) == sc.n_steps
-    for f in fast._fields:
-        np.testing.assert_allclose(getattr(fast, f), getattr(slow, f), rtol=0, atol=1e-9,
-                                   err_msg=f)
-    assert np.abs(fast.p - fast.ref_p).max() > 1e-3  # the run did something
+    assert len(native.t) == sc.n_steps
+    _assert_logs_equal(native, split, 1e-9)
+    _assert_logs_equal(split, slow, 1e-9)
+    assert np.abs(native.p - native.ref_p).max() > 1e-3  # the run did something
+
+
+def test_native_loop_stops_where_the_split_loop_stops():
+    """GIVEN a force step far beyond the thrust (the vehicle is blown away)
+    WHEN the native and the split loop fly it with a 0.3 m abort bound
+    THEN both logs end at the same sample, flagged the same way."""
+    from psta.sim.assembly import build_run
+    from psta.sim.runner import rollout, run_status
+
+    sc = _short_ellipse(100.0, ["abort_position_error_m=0.3",
+                                'disturbance=[{kind = "step", time_s = 0.2, '
+                                'value = [40.0, 0.0, 0.0]}]'])
+    run = build_run(sc, "psta")
+    native = rollout(sc, run.guarded, run.plant, run.initial)
+    run.plant.native_loop = False
+    split = rollout(sc, run.guarded, run.plant, run.initial)
+    assert len(native.t) < sc.n_steps
+    _assert_logs_equal(native, split, 1e-9)
+    assert run_status(native) == run_status(split)
+    assert run_status(native)["status"] == "diverged"
+
+
+def test_custom_call_period_equals_advance():
+    """GIVEN a tilted, moving state, an actuation with a body moment and a world force
+    WHEN one period is stepped by the custom call inside a jitted function and by advance
+    THEN the states agree to round-off, and the log row lands in its row of the host array;
+    AND a non-finite thrust gives an all-NaN state, as advance does."""
+    from psta._jax import jax
+    from psta.vehicles import mujoco_ffi
+
+    ext = lambda t: (jnp.array([0.4, -0.2, 0.3]), jnp.array([0.002, -0.001, 0.003]))  # noqa: E731
+    pl = ManipulatorPlant(dt=0.005, start_s=0.0, fade_s=0.01, external=ext)
+    s0 = pl.initial_state(p=(0.1, 0.0, 1.5), v=(0.3, -0.1, 0.2), rpy=(0.2, -0.1, 0.5),
+                          w=(0.5, -0.3, 0.2))
+    cmd = Wrench(thrust=np.asarray(pl.total_mass * G * 1.1), moment=np.array([0.01, 0, 0]))
+    act = jax.tree_util.tree_map(np.asarray, pl.actuation(s0.rotor_speed, cmd, 0.02))
+    ref = pl.advance(s0, act, 0.02)
+    log = np.zeros((3, 2))
+    handle = pl.compiled_handle(log)[0]
+    step = jax.jit(lambda xs, act, row: pl.compiled_advance(
+        xs, act.speeds[-1], pl.mujoco_controls(act), 0.02, handle, row, 1))
+    out = step(jax.tree_util.tree_map(jnp.asarray, s0), act, jnp.array([7.0, 8.0]))
+    np.testing.assert_allclose(np.asarray(out.qpos), ref.qpos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(out.qvel), ref.qvel, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(log, [[0, 0], [7, 8], [0, 0]])
+    bad = act._replace(speeds=np.full_like(act.speeds, np.nan))
+    out = step(jax.tree_util.tree_map(jnp.asarray, s0), bad, jnp.zeros(2))
+    assert np.all(np.isnan(np.asarray(out.qpos))) and np.all(np.isnan(np.asarray(out.qvel)))
+    assert mujoco_ffi.available() == (True, "")
+
+
+def test_native_loop_needs_no_rotor_drag():
+    """GIVEN a plant with rotor drag (computed on the host at each MuJoCo step)
+    WHEN asked for its compiled handle THEN it declines and says why (the runner falls
+    back to the split loop)."""
+    handle, why = ManipulatorPlant(dt=0.01, rotor_drag=True).compiled_handle()
+    assert handle is None and "rotor drag" in why
+
+

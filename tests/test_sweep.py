@@ -262,6 +262,39 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
 
 
+def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts():
+    """GIVEN a sweep on the MuJoCo manipulator over a force step's size and time and the start
+    WHEN one worker call runs three samples (they share one compiled NativeLoop in the worker)
+    THEN each row equals the metrics of that sample flown on its own plant through rollout,
+    and one loop was built for the controller."""
+    from psta.controllers.base import make_controller
+    from psta.sweep import worker
+
+    spec = parse_sweep_spec({
+        "name": "mj", "scenario": "manipulator-ellipse", "controllers": ["psta"],
+        "samples": 3, "overrides": ["duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
+                                    "metrics_periods_s.arm_still=[0.5, 1]",
+                                    "metrics_periods_s.arm_moving=[1, 1.5]",
+                                    "manipulator.start_s=0.5"],
+        "disturbance": [{"kind": "step", "time_s": 0.5, "value": [1.0, -0.5, 0.8]}],
+        "parameters": {
+            "disturbance.0.amplitude_scale": {"dist": "uniform", "low": 0.0, "high": 1.5},
+            "disturbance.0.time_s": {"dist": "uniform", "low": 0.3, "high": 1.0},
+            "initial.position_offset_m.x": {"dist": "uniform", "low": -0.1, "high": 0.1}}})
+    vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
+    worker._LOOPS.clear()
+    got = worker.run_samples(spec.plan["scenario"], ["psta"], [0, 1, 2], vals, 3, 5.0)
+    assert len(worker._LOOPS) == 1
+    assert {r["status"] for r in got} == {"ok"}
+    _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
+    for v, row in zip(vals, got, strict=True):
+        ctrl = make_controller("psta", ctx, sc.gains("psta"))
+        m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
+        for k in ("pos_rmse_m", "pos_max_m", "tv_moment_Nm_per_s", "tilt_max_deg"):
+            assert m[k] == pytest.approx(row[k], rel=1e-12, abs=1e-15), k
+    assert np.ptp([r["pos_rmse_m"] for r in got]) > 1e-4  # the samples really differ
+
+
 # --- real clusters -------------------------------------------------------------------------
 
 def test_embedded_cluster_sweep_interrupted_and_resumed_without_recomputation(tmp_path, cache):

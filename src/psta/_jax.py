@@ -143,6 +143,36 @@ def join_small(pieces):
     return jnp.concatenate(pieces)
 
 
+def unless(skip, fn, *args):
+    """``fn(*args)`` inside a compiled loop body, or zeros of its shapes when ``skip``.
+
+    A ``lax.while_loop`` of one iteration (none when ``skip``).  Besides
+    skipping the work after a run stopped, it keeps ``fn`` one XLA:CPU kernel
+    in a loop body that cannot be one (it holds a custom call, such as
+    :func:`psta.vehicles.mujoco_ffi.period`): XLA:CPU compiles a while loop
+    whose buffers stay under ``xla_cpu_small_while_loop_byte_threshold``
+    (:func:`configure_process`) into one kernel, while the rest of such a body
+    runs as about a hundred separate kernels at about 0.15 µs each.  ``fn`` is
+    traced once; everything it reads must be in ``args`` (what it closes over
+    XLA moves out of the loop, and out of the kernel).
+    """
+    from jax.extend.core import jaxpr_as_fun
+
+    closed, shapes = jax.make_jaxpr(fn, return_shape=True)(*args)
+    flat_fn, treedef = jaxpr_as_fun(closed), jax.tree_util.tree_structure(shapes)
+    zeros = [jnp.zeros(s.shape, s.dtype) for s in jax.tree_util.tree_leaves(shapes)]
+
+    def body(c):
+        # the barrier ties the arguments to the iteration: XLA would otherwise hoist all of
+        # ``fn`` out of the loop as loop-invariant code, into the body around it
+        i, inputs = jax.lax.optimization_barrier((c[0], jax.tree_util.tree_leaves(args)))
+        return i + 1, list(flat_fn(*inputs))
+
+    _, out = jax.lax.while_loop(lambda c: c[0] < 1, body,
+                                (jnp.asarray(skip, dtype=jnp.int32), zeros))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
 def enable_compilation_cache(path: str | None) -> None:
     """JAX's persistent compilation cache in ``path`` (``~`` expanded), once per process.
 
@@ -195,6 +225,7 @@ __all__ = [
     "jnp",
     "join_small",
     "split_small",
+    "unless",
     "x64",
     "xla_configured",
 ]

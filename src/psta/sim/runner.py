@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64, jax, jnp, join_small, split_small
+from psta._jax import in_x64, jax, jnp, join_small, split_small, unless
 from psta.controllers.base import Controller
 from psta.controllers.safety import GuardState
 from psta.scenarios.loader import Scenario
@@ -195,6 +195,78 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
     return _unflatten(rows[:n], log_layout, batch=n)
 
 
+class NativeLoop:
+    """The closed loop compiled end to end around a plant whose host part is a custom call.
+
+    Such a plant (:meth:`~psta.vehicles.manipulator.ManipulatorPlant.compiled_advance`)
+    steps MuJoCo from inside the program (:mod:`psta.vehicles.mujoco_ffi`), so
+    the whole run is one ``lax.scan`` as on the rigid body.  Each period is
+    :func:`loop_step` with the plant's actuation as its plant step (as in
+    :func:`_host_split_rollout`), compiled as one kernel (:func:`psta._jax.unless`;
+    skipped after a stop, the log is cut there), then the custom call, which
+    also copies the period's log row to a host array.  So the loop touches no
+    buffer over 512 bytes (the controller state goes in pieces,
+    :func:`psta._jax.split_small`), and XLA:CPU runs its few kernels one after
+    the other on the calling thread: with the log as the scan's output it
+    handed them to its thread pool, 8-15 µs more per period.
+
+    Calling it with ``(x0, forcing_data)`` runs one flight from the plant state
+    ``x0`` with the disturbance's arrays ``forcing_data`` (the plant's
+    :attr:`~psta.vehicles.manipulator.ManipulatorPlant.forcing_data` structure):
+    both are inputs, so flights that differ only in them (sweep samples) share
+    one traced and compiled program, compiled at the first call of each shape.
+    """
+
+    def __init__(self, scenario: Scenario, controller: Controller, plant, abort_m: float):
+        from jax.flatten_util import ravel_pytree
+
+        self.n_steps, self._plant = scenario.n_steps, plant
+        c0, c_unravel = ravel_pytree(controller.state)
+        c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
+        self._layouts, self._programs = {}, {}
+
+        def step(data, handle, carry, _):
+            xs, c, k, stopped = carry
+
+            def period(xs, c, k, data):
+                def actuate(xs, cmd, t):
+                    act = plant.actuation(xs.rotor_speed, cmd, t, data)
+                    return act, act.applied
+
+                (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
+                                              controller.step, controller.params, actuate,
+                                              scenario.dt, (xs, c_unravel(join_small(c))), k)
+                sample, stop = _stop_flags(sample, abort_m)
+                self._layouts["log"] = _layout(sample)  # when traced
+                return (act.speeds[-1], plant.mujoco_controls(act),
+                        split_small(ravel_pytree(cs)[0]), ravel_pytree(sample)[0], stop)
+
+            speed, controls, c1, row, stop = unless(stopped, period, xs, c, k, data)
+            xs1 = plant.compiled_advance(xs, speed, controls, k * scenario.dt, handle, row, k)
+            return (xs1, c1, k + 1, stopped | stop), None
+
+        def run(xs, data, handle):
+            body = functools.partial(step, data, handle)
+            init = (xs, c0, jnp.asarray(0), jnp.asarray(False))
+            return jax.lax.scan(body, init, length=scenario.n_steps)[0][3]
+
+        self._run = jax.jit(run)
+
+    @in_x64
+    def __call__(self, x0, forcing_data=None) -> RunLog:
+        xs0 = jax.tree_util.tree_map(jnp.asarray, x0)
+        leaves, tree = jax.tree_util.tree_flatten((xs0, forcing_data))
+        sig = (tree, tuple((np.shape(a), str(np.asarray(a).dtype)) for a in leaves))
+        if sig not in self._programs:
+            probe = self._plant.compiled_handle()[0]
+            self._programs[sig] = self._run.lower(xs0, forcing_data, probe).compile()
+        log_layout, n_log = self._layouts["log"]
+        rows = np.zeros((self.n_steps, n_log))
+        handle = self._plant.compiled_handle(rows)[0]
+        self._programs[sig](xs0, forcing_data, handle).block_until_ready()
+        return _truncate(_unflatten(rows, log_layout, batch=self.n_steps))
+
+
 class ProtocolOnly:
     """``plant`` seen only through the :class:`~psta.vehicles.plant.Plant` protocol.
 
@@ -314,6 +386,12 @@ def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = No
     """
     plant, x0 = _plant_and_start(scenario, plant, initial)
     abort = scenario.config["abort_position_error_m"]
+    native = hasattr(plant, "compiled_handle") and plant.compiled_handle()[0] is not None
+    if controller.jittable and native:
+        log = NativeLoop(scenario, controller, plant, abort)(x0, plant.forcing_data)
+        if progress:
+            progress(scenario.n_steps)
+        return log
     if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
         return _host_split_rollout(scenario, controller, plant, x0, abort, progress)
     if plant.jittable and controller.jittable:

@@ -16,6 +16,9 @@ one row per rollout:
   ``mpc``, the MuJoCo plant) run one by one through
   :func:`psta.sim.runner.rollout` on the same variant of the scenario, and
   their metrics come from :func:`psta.analysis.metrics.tracking_metrics`
+  (the MuJoCo plant's samples of one controller and gains, which differ
+  only in data -- the disturbance's arrays and the start --, share one
+  compiled :class:`psta.sim.runner.NativeLoop`, kept per worker process)
   (plus ``window_samples``, ``finite`` and ``orthonormality_error_max`` as
   the batch defines them).  With a :class:`~psta.sim.faults.FaultyPlant` the
   controller sees the noisy, delayed measurement and the metrics the true
@@ -65,7 +68,7 @@ from psta.sim import batch
 from psta.sim.assembly import controller_context
 from psta.sim.health import classify, tilt_deg
 from psta.sim.plants import NO_FAULTS, make_plant
-from psta.sim.runner import rollout
+from psta.sim.runner import NativeLoop, rollout
 from psta.sweep.samples import chunk_bounds, draw_sample
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
 
@@ -78,6 +81,7 @@ GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct sh
 
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
+_LOOPS: OrderedDict = OrderedDict()  #: (scenario, controller, gains) -> (plant, NativeLoop)
 
 
 # --- worker set-up and caches --------------------------------------------------------------
@@ -271,6 +275,12 @@ def _orthonormality(R) -> float:
     return float(np.max(np.abs(RtR - np.eye(3)))) if len(R) else math.nan
 
 
+def _variant_scenario(sc: Scenario, var: Variant) -> Scenario:
+    cfg = {**sc.config, "faults": var.faults, "seed": var.seed}
+    return dataclasses.replace(sc, config=cfg, vehicle=var.vehicle, disturbance=var.disturbance,
+                               initial=var.initial)
+
+
 def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
     """Metrics of one sample through :func:`~psta.sim.runner.rollout` (module docstring).
 
@@ -280,11 +290,37 @@ def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
     ``finite = 0`` (status ``diverged``), and metrics only when its window
     still holds two samples.
     """
-    cfg = {**sc.config, "faults": var.faults, "seed": var.seed}
-    vsc = dataclasses.replace(sc, config=cfg, vehicle=var.vehicle, disturbance=var.disturbance,
-                              initial=var.initial)
+    vsc = _variant_scenario(sc, var)
     plant, x0 = make_plant(vsc)
-    log = rollout(vsc, ctrl, plant=plant, initial=x0)
+    return log_metrics(sc, var, rollout(vsc, ctrl, plant=plant, initial=x0))
+
+
+def native_metrics(scenario_key: str, gains_key: str, sc: Scenario, ctrl: Controller,
+                   var: Variant) -> dict | None:
+    """:func:`rollout_metrics` of a MuJoCo sample through a shared :class:`NativeLoop`.
+
+    One loop (plant and compiled program) per scenario, controller and gains
+    in this process (8 at most): a sample changes only its inputs, the
+    disturbance's arrays and the initial state.  None when the native loop
+    does not apply (faults, a host-only controller or plant option).
+    """
+    if sc.config["plant"] != "manipulator" or not ctrl.jittable or var.faults != NO_FAULTS:
+        return None
+    key = (scenario_key, ctrl.name, gains_key)
+    if key not in _LOOPS:
+        plant, _ = make_plant(_variant_scenario(sc, var))
+        if plant.compiled_handle()[0] is None:
+            return None
+        _LOOPS[key] = (plant, NativeLoop(sc, ctrl, plant, sc.config["abort_position_error_m"]))
+        while len(_LOOPS) > 8:
+            _LOOPS.popitem(last=False)
+    plant, loop = _LOOPS[key]
+    data = None if plant.forcing_data is None else var.disturbance
+    return log_metrics(sc, var, loop(plant.initial_state(var.initial), data))
+
+
+def log_metrics(sc: Scenario, var: Variant, log) -> dict:
+    """The row metrics of one sample's log (:func:`rollout_metrics`)."""
     mask = (log.t >= sc.window_s[0] - 1e-9) & (log.t <= sc.window_s[1] + 1e-9)
     m = (tracking_metrics(log, var.vehicle, sc.window_s) if np.sum(mask) >= 2
          else {"pos_rmse_m": math.nan, "pos_max_m": math.nan})
@@ -394,7 +430,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                 continue
             t0 = time.perf_counter()
             try:
-                m = rollout_metrics(sc, ctrl, var)
+                m = native_metrics(key, _digest(over), sc, ctrl, var)
+                m = rollout_metrics(sc, ctrl, var) if m is None else m
                 rows[(k, name)] = _row(i, name, "rollout", vals, m, diverged_error_m,
                                        wall=time.perf_counter() - t0)
             except Exception as exc:

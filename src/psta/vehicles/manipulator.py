@@ -89,6 +89,8 @@ select_gl_backend()
 
 import mujoco  # noqa: E402  (after the GL back-end choice on purpose)
 
+from psta.vehicles import mujoco_ffi  # noqa: E402  (imports mujoco)
+
 MODEL_PATH = Path(__file__).with_name("models") / "hummingbird_arm.xml"
 #: the base's nominal inertia about its CoM, body frame, kg m^2 (RotorS, section B)
 NOMINAL_INERTIA = (0.007, 0.007, 0.012)
@@ -247,6 +249,10 @@ class ManipulatorPlant:
         The base's nominal inertia the controllers know, kg m^2.
     model_path : path
         MJCF file.
+    native_loop : bool
+        Let compiled loops step MuJoCo from inside the program
+        (:meth:`compiled_advance`, when its library builds); False keeps the
+        Python loop around :meth:`advance` (same physics, slower).
 
     Attributes
     ----------
@@ -268,8 +274,8 @@ class ManipulatorPlant:
                  external: ExternalWrench | None = None, wind: WindVelocity | None = None,
                  forcing_data=None, home=None,
                  rotors: RotorSpec = HUMMINGBIRD_ROTORS, nominal_inertia=NOMINAL_INERTIA,
-                 model_path=MODEL_PATH):
-        self.dt = float(dt)
+                 model_path=MODEL_PATH, native_loop: bool = True):
+        self.dt, self.native_loop = float(dt), bool(native_loop)
         h = float(timestep_s)
         if not 0.0 < h <= 0.001:
             raise ValueError(f"manipulator 'timestep_s' must be in (0, 0.001] s, got {h}")
@@ -295,6 +301,7 @@ class ManipulatorPlant:
         self.wind, self.forcing_data = wind, forcing_data
 
         self._base = m.body(BASE_BODY).id
+        self._base_quat = int(m.jnt_qposadr[m.body_jntadr[self._base]]) + 3  # free joint
         self._rotor_act = np.array([m.actuator(a).id for a in ROTOR_NAMES])
         self._servo_act = np.array([m.actuator(a).id for a in SERVO_NAMES])
         self._arm_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in ARM_JOINTS])
@@ -459,6 +466,50 @@ class ManipulatorPlant:
             np.asarray(state.rotor_speed, dtype=float), cmd, float(t), self.forcing_data))
         return self.advance(state, act, t), act.applied
 
+    def compiled_handle(self, log: np.ndarray | None = None) -> tuple[np.ndarray | None, str]:
+        """``(handle, "")`` for :meth:`compiled_advance`, or ``(None, why not)``.
+
+        The period runs inside compiled programs through
+        :func:`psta.vehicles.mujoco_ffi.period` when its library builds and the
+        plant has no rotor drag (the drag is sampled at each MuJoCo step's state
+        by :func:`rotor_drag_wrench` on the host; it has no compiled twin).
+        ``log``: the array the periods' log rows go to (:func:`~psta.vehicles.mujoco_ffi.handles`).
+        """
+        if not self.native_loop:
+            return None, "native_loop is off"
+        if self.rotor_drag:
+            return None, "rotor drag is computed on the host"
+        ok, why = mujoco_ffi.available()
+        return (mujoco_ffi.handles(self.model, self._data, log), "") if ok else (None, why)
+
+    def mujoco_controls(self, act: Actuation) -> tuple:
+        """``(thrust (n, 4) N, set points (n, 6) rad, wrench (n, 6))`` of ``act``; pure JAX.
+
+        What :meth:`advance` writes at each MuJoCo step: the rotor thrusts
+        ``kf Omega^2``, the servo set points and the base's external force
+        (N, world) and moment (N m, body); for :meth:`compiled_advance`.
+        """
+        return (self.spec.kf * act.speeds * act.speeds, act.setpoints,
+                jnp.concatenate([act.f_ext, act.m_ext], axis=1))
+
+    def compiled_advance(self, state: ManipulatorState, rotor_speed, controls, t, handle,
+                         row=None, k=0) -> ManipulatorState:
+        """:meth:`advance` in pure JAX, MuJoCo as a custom call (:mod:`~psta.vehicles.mujoco_ffi`).
+
+        ``rotor_speed`` (rad/s) at the period's end and ``controls`` from
+        :meth:`mujoco_controls`; ``handle`` from :meth:`compiled_handle`, whose
+        log gets ``row`` at index ``k``.  A failed period is all NaN, as in
+        :meth:`advance`.
+        """
+        thrust, setpoint, wrench = controls
+        row = jnp.zeros(0) if row is None else row
+        qpos, qvel = mujoco_ffi.period(handle, t, state.qpos, state.qvel, thrust, setpoint,
+                                       wrench, row, k, thrust_act=self._rotor_act,
+                                       setpoint_act=self._servo_act, body=self._base,
+                                       quat_adr=self._base_quat, bad_warnings=_BAD_WARNINGS)
+        return ManipulatorState(t=t + self.n_substeps * self.timestep, qpos=qpos, qvel=qvel,
+                                act=state.act, rotor_speed=rotor_speed)
+
     def advance(self, state: ManipulatorState, act: Actuation, t) -> ManipulatorState:
         """MuJoCo over one control period from ``state`` at ``t`` (s) with ``act`` (NumPy)."""
         m, d, n, h = self.model, self._data, self.n_substeps, self.timestep
@@ -490,8 +541,12 @@ class ManipulatorPlant:
         return new
 
     def pack(self, state: ManipulatorState) -> np.ndarray:
-        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops)."""
-        return np.concatenate([state.qpos, state.qvel, state.rotor_speed])
+        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops).
+
+        NumPy for a NumPy state, JAX inside a trace.
+        """
+        xp = jnp if isinstance(state.qpos, jax.core.Tracer) else np
+        return xp.concatenate([state.qpos, state.qvel, state.rotor_speed])
 
     def unpack(self, vec) -> ManipulatorState:
         """The inverse of :meth:`pack` (time and activations not included); pure JAX."""
