@@ -13,8 +13,14 @@ float64 and float32, same inputs:
   RMSE, the largest position difference and the moment total variation
   (chattering) over each scenario's window.
 
+* **Speed**: the same compiled loop (``paper-circle``, PSTA, 1 kHz, 1 s,
+  no metrics: the summed tracking error is the only output) vmapped over
+  4096 start offsets, vehicle-steps per second in float64 and in float32,
+  best of three, one thread.
+
 Every float32 run happens in a second process that runs nothing in float64
-(``rollout_float32``'s docstring says why).
+(``rollout_float32``'s docstring says why); the speed runs each have a
+process of their own.
 
 Run:  .venv/bin/python benchmarks/float32.py [--out FILE] [--smoke]
 """
@@ -26,6 +32,7 @@ import functools
 import subprocess
 import sys
 import tempfile
+import time
 import warnings
 from pathlib import Path
 
@@ -108,6 +115,54 @@ def _float32_logs(smoke: bool) -> dict:
     return logs
 
 
+def _batch_speed(single: bool, smoke: bool) -> float:
+    """Vehicle-steps per second of the bare batched loop (module docstring, "Speed")."""
+    import jax
+    import jax.numpy as jnp
+
+    from psta.sim import runner
+    from psta.sim.assembly import build_run
+    from psta.sim.speed import _scenario
+
+    B, n = (64, 100) if smoke else (4096, 1000)
+    sc = _scenario(n)[0]
+    run = build_run(sc, "psta")
+    ctrl, x0 = run.guarded, run.initial
+    real = np.float32 if single else np.float64
+    cast = functools.partial(jax.tree_util.tree_map, lambda a: np.asarray(a, real)
+                             if np.issubdtype(np.asarray(a).dtype, np.floating) else a)
+    with jax.enable_x64(not single), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+        ctrl = ctrl._replace(params=cast(ctrl.params), state=cast(ctrl.state))
+        x0 = cast(x0)
+        body = runner._with_stop(runner._body(run.plant, ctrl, sc.trajectory, sc.dt), 100.0)
+
+        def error_only(carry, k):
+            carry, s = body(carry, k)
+            return carry, jnp.sum(jnp.abs(s.p - s.ref_p))
+
+        def fly(offset):
+            start = ((x0._replace(p=x0.p + offset), ctrl.state), jnp.asarray(False))
+            return jnp.sum(jax.lax.scan(error_only, start, jnp.arange(n))[1])
+
+        offsets = np.random.default_rng(0).uniform(-0.5, 0.5, (B, 3)).astype(real)
+        program = jax.jit(jax.vmap(fly))
+        program(offsets).block_until_ready()
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            program(offsets).block_until_ready()
+            best = min(best, time.perf_counter() - t0)
+    return B * n / best
+
+
+def _speed_in_process(single: bool, smoke: bool) -> float:
+    res = subprocess.run([sys.executable, __file__, "--batch-speed",
+                          "float32" if single else "float64"] + (["--smoke"] if smoke else []),
+                         check=True, capture_output=True, text=True)
+    return float(res.stdout.split()[-1])
+
+
 def tables(smoke: bool) -> str:
     from psta.analysis.law_study import GAINS
     from psta.analysis.metrics import tracking_metrics
@@ -146,6 +201,12 @@ def tables(smoke: bool) -> str:
                        f"{m[1]['pos_rmse_m'] * 1e3:.3f} | {dp * 1e3:.3f} | "
                        f"{m[0]['tv_moment_Nm_per_s']:.4g} / {m[1]['tv_moment_Nm_per_s']:.4g} | "
                        f"{status} |")
+    speed = [_speed_in_process(single, smoke) for single in (False, True)]
+    out += ["", "Speed (the bare batched loop, `paper-circle`, PSTA, 1 kHz, "
+            f"{64 if smoke else 4096} vehicles, one thread, a process each):", "",
+            "| precision | vehicle-steps/s |", "|---|---:|",
+            f"| float64 | {speed[0]:.3g} |", f"| float32 | {speed[1]:.3g} "
+            f"({speed[1] / speed[0]:.2f}x) |"]
     return "\n".join(out)
 
 
@@ -155,7 +216,11 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, help="also write the tables to this file")
     ap.add_argument("--smoke", action="store_true", help="short runs, one controller (CI)")
     ap.add_argument("--float32-logs", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--batch-speed", choices=("float32", "float64"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.batch_speed:  # a speed process: one number
+        print(_batch_speed(args.batch_speed == "float32", args.smoke))
+        return
     if args.float32_logs:  # the float32 process: every log to an .npz
         logs = _all_logs(args.smoke, single=True)
         np.savez(args.float32_logs, **{f"{case}|{field}": arr for case, fields in logs.items()
