@@ -438,6 +438,27 @@ def test_compiled_loops_equal_the_generic_loop(rate):
     assert np.abs(native.p - native.ref_p).max() > 1e-3  # the run did something
 
 
+def test_native_loop_with_latency_and_noise_equals_the_python_loop():
+    """GIVEN the MuJoCo hummingbird with 20 ms of measurement latency and position noise
+    (a FaultyPlant around the manipulator)
+    WHEN it is flown by the native loop and by the Python loop (native_loop off)
+    THEN the logs (true state, commands) agree to round-off."""
+    from psta.scenarios.loader import load_scenario
+    from psta.sim.assembly import build_run
+    from psta.sim.runner import rollout
+
+    sc = load_scenario("limits-mujoco", ["faults.latency_steps=2",
+                                         "faults.position_noise_m=0.002", "duration_s=2",
+                                         "metrics_window_s=[1, 2]"])
+    run = build_run(sc, "psta")
+    assert run.plant.compiled_handle()[0] is not None
+    native = rollout(sc, run.guarded, run.plant, run.initial)
+    run.plant.inner.native_loop = False
+    slow = rollout(sc, run.guarded, run.plant, run.initial)
+    _assert_logs_equal(native, slow, 1e-9)
+    assert len(native.t) == sc.n_steps
+
+
 def test_native_loop_stops_where_the_split_loop_stops():
     """GIVEN a force step far beyond the thrust (the vehicle is blown away)
     WHEN the native and the split loop fly it with a 0.3 m abort bound

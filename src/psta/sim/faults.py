@@ -84,11 +84,46 @@ class FaultyPlant:
                                     inner.substeps, inner.external)
         else:
             x1, applied = self.inner.step(state.inner, cmd, t)
+        return self._observed(state, x1, self.inner.measure), applied
+
+    def _observed(self, state: FaultyState, x1, measure) -> FaultyState:
+        """The state after the inner plant reached ``x1``: its noisy measurement queued."""
         key, sub = jax.random.split(state.key)
-        new = self._noisy(self.inner.measure(x1), sub)
+        new = self._noisy(measure(x1), sub)
         buffer = jax.tree_util.tree_map(lambda b, m: jnp.concatenate([b[1:], m[None]]),
                                         state.buffer, new)
-        return FaultyState(inner=x1, key=key, buffer=buffer), applied
+        return FaultyState(inner=x1, key=key, buffer=buffer)
+
+    # --- the compiled MuJoCo loop (psta.sim.runner.NativeLoop), noise and latency only ---
+
+    @property
+    def forcing_data(self):
+        return getattr(self.inner, "forcing_data", None)
+
+    def compiled_handle(self, log=None):
+        """The inner plant's handle (noise and latency wrap any native plant), or why not."""
+        if self._varies:
+            return None, "rotor loss and payload faults change the rigid plant only"
+        if not hasattr(self.inner, "compiled_handle"):
+            return None, "the inner plant has no compiled loop"
+        return self.inner.compiled_handle(log)
+
+    def native_actuation(self, state: FaultyState, cmd: Wrench, t, data):
+        return self.inner.native_actuation(state.inner, cmd, t, data)
+
+    def mujoco_controls(self, act):
+        return self.inner.mujoco_controls(act)
+
+    def measure_traced(self, state: FaultyState) -> Measurement:
+        return self.measure(state)
+
+    def truth_traced(self, state: FaultyState) -> Measurement:
+        return self.inner.measure_traced(state.inner)
+
+    def compiled_advance(self, state: FaultyState, rotor_speed, controls, t, handle, row=None,
+                         k=0) -> FaultyState:
+        x1 = self.inner.compiled_advance(state.inner, rotor_speed, controls, t, handle, row, k)
+        return self._observed(state, x1, self.inner.measure_traced)
 
     def _noisy(self, m: Measurement, key) -> Measurement:
         n = jax.random.normal(key, (4, 3)) * self.noise[:, None]

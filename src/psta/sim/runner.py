@@ -198,9 +198,13 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
 class NativeLoop:
     """The closed loop compiled end to end around a plant whose host part is a custom call.
 
-    Such a plant (:meth:`~psta.vehicles.manipulator.ManipulatorPlant.compiled_advance`)
-    steps MuJoCo from inside the program (:mod:`psta.vehicles.mujoco_ffi`), so
-    the whole run is one ``lax.scan`` as on the rigid body.  Each period is
+    Such a plant (:class:`~psta.vehicles.manipulator.ManipulatorPlant`, or a
+    :class:`~psta.sim.faults.FaultyPlant` with noise or latency around it) has
+    ``compiled_handle``, ``native_actuation``, ``mujoco_controls``,
+    ``compiled_advance`` and ``measure_traced`` (and ``truth_traced`` when the
+    controller sees something else than the truth) and steps MuJoCo from inside
+    the program (:mod:`psta.vehicles.mujoco_ffi`), so the whole run is one
+    ``lax.scan`` as on the rigid body.  Each period is
     :func:`loop_step` with the plant's actuation as its plant step (as in
     :func:`_host_split_rollout`), compiled as one kernel (:func:`psta._jax.unless`;
     skipped after a stop, the log is cut there), then the custom call, which
@@ -230,12 +234,13 @@ class NativeLoop:
 
             def period(xs, c, k, data):
                 def actuate(xs, cmd, t):
-                    act = plant.actuation(xs.rotor_speed, cmd, t, data)
+                    act = plant.native_actuation(xs, cmd, t, data)
                     return act, act.applied
 
                 (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
                                               controller.step, controller.params, actuate,
-                                              scenario.dt, (xs, c_unravel(join_small(c))), k)
+                                              scenario.dt, (xs, c_unravel(join_small(c))), k,
+                                              truth=getattr(plant, "truth_traced", None))
                 sample, stop = _stop_flags(sample, abort_m)
                 self._layouts["log"] = _layout(sample)  # when traced
                 return (act.speeds[-1], plant.mujoco_controls(act),
@@ -256,7 +261,7 @@ class NativeLoop:
     def __call__(self, x0, forcing_data=None) -> RunLog:
         xs0 = jax.tree_util.tree_map(jnp.asarray, x0)
         leaves, tree = jax.tree_util.tree_flatten((xs0, forcing_data))
-        sig = (tree, tuple((np.shape(a), str(np.asarray(a).dtype)) for a in leaves))
+        sig = (tree, tuple((jnp.shape(a), str(jnp.asarray(a).dtype)) for a in leaves))
         if sig not in self._programs:
             probe = self._plant.compiled_handle()[0]
             self._programs[sig] = self._run.lower(xs0, forcing_data, probe).compile()

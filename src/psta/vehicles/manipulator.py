@@ -482,6 +482,11 @@ class ManipulatorPlant:
         ok, why = mujoco_ffi.available()
         return (mujoco_ffi.handles(self.model, self._data, log), "") if ok else (None, why)
 
+    def native_actuation(self, state: ManipulatorState, cmd: Wrench, t,
+                         forcing_data) -> Actuation:
+        """:meth:`actuation` from ``state`` (its rotor speeds), for :class:`~psta.sim.runner.NativeLoop`."""
+        return self.actuation(state.rotor_speed, cmd, t, forcing_data)
+
     def mujoco_controls(self, act: Actuation) -> tuple:
         """``(thrust (n, 4) N, set points (n, 6) rad, wrench (n, 6))`` of ``act``; pure JAX.
 
