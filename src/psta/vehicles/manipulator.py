@@ -484,7 +484,7 @@ class ManipulatorPlant:
 
     def native_actuation(self, state: ManipulatorState, cmd: Wrench, t,
                          forcing_data) -> Actuation:
-        """:meth:`actuation` from ``state`` (its rotor speeds), for :class:`~psta.sim.runner.NativeLoop`."""
+        """:meth:`actuation` from ``state``'s rotor speeds (for the native loop)."""
         return self.actuation(state.rotor_speed, cmd, t, forcing_data)
 
     def mujoco_controls(self, act: Actuation) -> tuple:
