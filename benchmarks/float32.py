@@ -40,8 +40,10 @@ import numpy as np
 
 from psta._jax import configure_process
 
-CASES = (("psta", {}), ("psta", {"angular_acceleration_ff": False}), ("psta-obs", {}),
-         ("geometric", {}))
+CASES = (("psta", {}), ("psta", {"angular_acceleration_ff": False}),
+         ("psta", {"omega_d_source": "reference", "omega_d_method": "analytic"}),
+         ("psta-obs", {}), ("psta-obs", {"omega_d_method": "analytic"}), ("geometric", {}),
+         ("geometric", {"desired_rates": "analytic"}))
 
 
 def _law_log(scheme: str, h: float, single: bool, T: float):

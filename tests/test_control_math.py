@@ -16,6 +16,7 @@ from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, make_controller
+from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_params, psta_step
 from psta.vehicles.presets import preset
@@ -208,6 +209,59 @@ def test_omega_d_source(source):
         w_d.append(np.asarray(st.w_d))
     same = np.allclose(w_d[0], w_d[1], rtol=0, atol=1e-12)
     assert same == (source == "reference")
+
+
+@given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
+       st.floats(-2.0, 2.0))
+@settings(max_examples=30, deadline=None)
+def test_attitude_rate_is_the_derivative_of_the_attitude(ax, ay, jx, jy, yaw_rate):
+    """GIVEN a desired acceleration a(t) = a0 + j t and a yaw psi(t) = 0.4 + r t
+    WHEN attitude_and_rate gives the body rate of desired_attitude along (j, r)
+    THEN it equals the central difference (log of R(-h)^T R(h)) / 2h to 1e-7."""
+    a0, j = jnp.array([ax, ay, G]), jnp.array([jx, jy, 0.5])
+    R, w = cm.attitude_and_rate(cm.desired_attitude, (a0, jnp.asarray(0.4)),
+                                (j, jnp.asarray(yaw_rate)))
+    h = 1e-5
+    R_at = [cm.desired_attitude(a0 + j * s, jnp.asarray(0.4 + yaw_rate * s)) for s in (-h, h)]
+    fd = so3.log(R_at[0].T @ R_at[1]) / (2 * h)
+    np.testing.assert_allclose(np.asarray(R), np.asarray(cm.desired_attitude(a0, 0.4)),
+                               atol=1e-15)
+    np.testing.assert_allclose(np.asarray(w), np.asarray(fd), atol=1e-7)
+
+
+def test_pure_yaw_rate_is_a_body_z_rate():
+    """GIVEN hover thrust and a yaw rate r, WHEN attitude_and_rate, THEN omega = (0, 0, r)."""
+    _, w = cm.attitude_and_rate(cm.desired_attitude, (jnp.array([0.0, 0.0, G]),
+                                                      jnp.asarray(1.1)),
+                                (jnp.zeros(3), jnp.asarray(0.7)))
+    np.testing.assert_allclose(np.asarray(w), [0.0, 0.0, 0.7], atol=1e-14)
+
+
+def test_analytic_omega_d_equals_the_difference_on_a_smooth_reference():
+    """GIVEN the cascade on a circle reference (with its jerk) at 1 kHz
+    WHEN omega_d is taken analytically and by finite difference of the reference attitude
+    THEN after a few steps both agree to the difference's O(dt) lag (1e-3 rad/s); and
+    analytic with the 'command' source is refused, naming the field."""
+    from psta.schema import SchemaError
+
+    ctx = ControllerContext(model=preset("hummingbird"), dt=0.001)
+    w_d = {}
+    for method in ("difference", "analytic"):
+        c = make_controller("psta", ctx, {"omega_d_method": method})
+        step, st = jax.jit(c.step), c.state
+        for k in range(50):
+            t, om = 0.001 * k, 2.0
+            ref = Reference(p=jnp.array([jnp.cos(om * t), jnp.sin(om * t), 0.0]),
+                            v=om * jnp.array([-jnp.sin(om * t), jnp.cos(om * t), 0.0]),
+                            a=-om ** 2 * jnp.array([jnp.cos(om * t), jnp.sin(om * t), 0.0]),
+                            j=om ** 3 * jnp.array([jnp.sin(om * t), -jnp.cos(om * t), 0.0]),
+                            yaw=jnp.asarray(0.3 * t), yaw_rate=jnp.asarray(0.3))
+            st, _ = step(c.params, st, measure(quad_state(p=(1.0, 0.0, 0.0))), ref)
+        w_d[method] = np.asarray(st.w_d)
+    assert np.linalg.norm(w_d["analytic"]) > 0.1
+    np.testing.assert_allclose(w_d["analytic"], w_d["difference"], atol=1e-3)
+    with pytest.raises(SchemaError, match="omega_d_method"):
+        make_controller("psta", ctx, {"omega_d_method": "analytic", "omega_d_source": "command"})
 
 
 # --- the default-gain rule ------------------------------------------------------------------

@@ -23,7 +23,11 @@ run-time saturation, so their conditioned integrators see it (no wind-up).
 Desired attitude (Lee et al. 2010): ``b_3d = a_des/|a_des|``,
 ``b_1d = (cos psi_d, sin psi_d, 0)``, ``b_2d = b_3d x b_1d / |.|``,
 ``R_d = [b_2d x b_3d, b_2d, b_3d]``; ``omega_d`` from the finite difference
-of ``R_d`` between control steps, clipped and low-passed (``omega_d_filter_s``).
+of ``R_d`` between control steps (``omega_d_method = "difference"``), or, for
+the reference's attitude, exactly from the reference's jerk and yaw rate
+(``"analytic"``, :func:`psta.controllers.control_math.attitude_and_rate`: no
+rounding of ``R_d`` divided by the step, what float32 at 1 kHz needs), then
+clipped and low-passed (``omega_d_filter_s``).
 
 Inner loop (attitude, body frame), per body axis:
 
@@ -54,7 +58,7 @@ from psta.controllers.base import Controller, ControllerContext, register
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
-from psta.schema import Field
+from psta.schema import Field, SchemaError
 from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
@@ -85,6 +89,7 @@ class CascadeParams(NamedTuple):
     omega_d_max: jnp.ndarray  #: rad/s, clip of the finite-difference omega_d
     omega_d_alpha: jnp.ndarray  #: smoothing factor of omega_d, dt / (tau + dt)
     omega_d_source: jnp.ndarray  #: (2,) [from a feed-forward attitude, include the estimate]
+    omega_d_analytic: jnp.ndarray  #: 1.0: omega_d of the feed-forward attitude from its rates
     braking: jnp.ndarray  #: (4,) braking share of the range for x, y, z, attitude
     horizontal_reserve: jnp.ndarray  #: share of the hover tilt budget z may not take from xy
     approach_ratio: jnp.ndarray  #: descent speed-up at most this times the braking capability
@@ -174,7 +179,12 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     # reference plus a cancelled wrench estimate ("feedforward")
     a_ff = ref.a + p.g * E3 - p.omega_d_source[1] * f_ff / p.mass
     R_ff = jnp.where(p.omega_d_source[0] > 0.5, cm.desired_attitude(a_ff, ref.yaw), R_d)
-    raw = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
+    # "analytic": the feed-forward attitude's exact rate along (jerk, yaw rate); the
+    # estimate's own rate is unknown and left out
+    _, w_ff = cm.attitude_and_rate(cm.desired_attitude, (a_ff, jnp.asarray(ref.yaw, a_ff.dtype)),
+                                   (ref.j, jnp.asarray(ref.yaw_rate, a_ff.dtype)))
+    diff = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
+    raw = jnp.where(p.omega_d_analytic > 0.5, w_ff, diff)
     raw = raw * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(raw), 1e-12))
     w_d = state.w_d + p.omega_d_alpha * (raw - state.w_d)  # first-order low-pass
     e_R = so3.attitude_error(meas.R, R_d)
@@ -238,6 +248,11 @@ COMMON_SCHEMA = {
                                 "rotation too, amplifies sensor noise), the reference's own "
                                 "attitude (noise-free), or the reference plus a cancelled "
                                 "wrench estimate (psta-obs; passes the estimate's noise)"),
+    "omega_d_method": Field("str", "difference", choices=("difference", "analytic"),
+                            doc="omega_d as the finite difference of the source attitude, or "
+                                "(reference and feedforward sources) exactly from the "
+                                "reference's jerk and yaw rate: no 1/dt amplification of "
+                                "rounding (float32 at 1 kHz)"),
     "omega_d_filter_s": Field("float", 0.0, low=0.0,
                               doc="time constant of the low-pass on the finite-difference "
                                   "omega_d (sensor noise on p would otherwise reach the "
@@ -263,6 +278,11 @@ COMMON_SCHEMA = {
 }
 
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
+    if g["omega_d_method"] == "analytic" and g["omega_d_source"] == "command":
+        raise SchemaError("cascade gains", "omega_d_method",
+                          "analytic", "'difference' with omega_d_source = 'command' (the "
+                          "commanded attitude's rate has no closed form); 'analytic' with "
+                          "'reference' or 'feedforward'")
     m = ctx.model
     mass = g["mass_kg"] if g["mass_kg"] is not None else float(m.mass)
     floor = cm.thrust_floor(mass * float(m.g), float(m.rotors) > 0.5, g["thrust_floor_fraction"])
@@ -279,6 +299,7 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
         omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
                           "feedforward": [1.0, 1.0]}[g["omega_d_source"]]),
+        omega_d_analytic=f(1.0 if g["omega_d_method"] == "analytic" else 0.0),
         braking=f([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),

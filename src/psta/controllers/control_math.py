@@ -31,6 +31,9 @@ The pieces, in the order a position loop uses them:
     the radial projection of the horizontal command onto that disk.
 ``desired_attitude``
     Lee et al. 2010: ``R_d = [b_2d x b_3d, b_2d, b_3d]`` from the desired force.
+``attitude_and_rate``
+    an attitude map and its exact body-frame angular velocity along given
+    input rates (forward-mode differentiation).
 ``braking_shape``
     square-root shaping of large errors so that the sliding surface never
     asks for more deceleration than the vehicle can brake with.
@@ -45,7 +48,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from psta._jax import jnp
+from psta._jax import jax, jnp
+from psta.geometry import so3
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
@@ -220,6 +224,23 @@ def desired_attitude(force, yaw):
     b2 = jnp.cross(b3, b1)
     b2 = b2 / jnp.linalg.norm(b2)
     return jnp.stack([jnp.cross(b2, b3), b2, b3], axis=-1)
+
+
+def attitude_and_rate(fn, primals, tangents):
+    r"""``(R, omega)``: the attitude ``R = fn(*primals)`` and its body-frame angular velocity.
+
+    .. math::
+
+        \omega = \left(R^T \dot R\right)^\vee, \qquad
+        \dot R = \sum_i \frac{\partial\, fn}{\partial x_i} \dot x_i
+
+    with ``tangents`` the rates ``\dot x_i`` of ``primals`` (each in its own
+    unit per second), the directional derivative computed exactly by
+    ``jax.jvp``: no finite difference of ``R`` between control steps, whose
+    rounding a division by the step amplifies (float32 at 1 kHz).
+    """
+    R, R_dot = jax.jvp(fn, primals, tangents)
+    return R, so3.vee(R.T @ R_dot)
 
 
 def braking_shape(e, e0):

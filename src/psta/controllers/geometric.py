@@ -104,7 +104,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp
+from psta._jax import jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import Controller, ControllerContext, register
@@ -183,11 +183,6 @@ def thrust_vector(p: GeometricParams, e_x, e_v, a_d):
     return jnp.where(small, p.mass * p.g * E3, A)
 
 
-def _desired(p: GeometricParams, e_x, e_v, a_d, yaw):
-    A = thrust_vector(p, e_x, e_v, a_d)
-    return desired_attitude(A, yaw), A
-
-
 def geometric_step(params: GeometricParams, state: GeometricState, meas: Measurement,
                    ref: Reference):
     """One control step: ``(state, Wrench)`` (module docstring)."""
@@ -201,10 +196,10 @@ def geometric_step(params: GeometricParams, state: GeometricState, meas: Measure
     e_a = thrust / p.mass * b3 - p.g * E3 - ref.a
     # desired attitude and its exact time derivative along (e_x', e_v', a_d', psi_d')
     yaw = jnp.asarray(ref.yaw, A.dtype)
-    (R_d, _), (R_d_dot, _) = jax.jvp(
-        lambda ex, ev, ad, y: _desired(p, ex, ev, ad, y), (e_x, e_v, ref.a, yaw),
+    R_d, w_an = cm.attitude_and_rate(
+        lambda ex, ev, ad, y: desired_attitude(thrust_vector(p, ex, ev, ad), y),
+        (e_x, e_v, ref.a, yaw),
         (e_v, e_a, ref.j, jnp.asarray(ref.yaw_rate, A.dtype)))
-    w_an = so3.vee(R_d.T @ R_d_dot)
     have_prev = state.steps >= 1.0
     w_fd = jnp.where(have_prev, so3.log(state.R_d.T @ R_d) / p.dt, jnp.zeros(3))
     analytic = p.analytic > 0.5
