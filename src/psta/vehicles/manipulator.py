@@ -67,6 +67,14 @@ warm start, so :meth:`ManipulatorPlant.step` is a function of
 ``(state, cmd, t)`` and reruns are bit-identical.  A non-finite command or
 state, or a MuJoCo instability warning, yields an all-NaN state (never a
 silently reset one).
+
+Where the MuJoCo steps run.  :meth:`ManipulatorPlant.advance` steps them from
+Python; :meth:`ManipulatorPlant.compiled_advance` is the same period as an XLA
+custom call (:mod:`psta.vehicles.mujoco_ffi`, C++ built once with the host's
+compiler), so that a closed loop on this plant compiles end to end
+(:class:`psta.sim.runner.NativeLoop`; not with rotor drag, which is sampled on
+the host).  Both write the same controls and forces and give the same states
+to round-off.
 """
 
 from __future__ import annotations
