@@ -39,7 +39,11 @@ ffi::Error Period(ffi::Buffer<ffi::S64> handles, ffi::Buffer<ffi::F64> t0,
                   ffi::ResultBuffer<ffi::F64> qvel_out, ffi::Span<const int64_t> thrust_act,
                   ffi::Span<const int64_t> setpoint_act, int64_t body, int64_t quat_adr,
                   int64_t bad_warnings) {
+  if (handles.element_count() != 4) {
+    return ffi::Error::InvalidArgument("mujoco_period: handles must be [model, data, log, rows]");
+  }
   const int64_t* h = handles.typed_data();
+  if (!h[0] || !h[1]) return ffi::Error::InvalidArgument("mujoco_period: null model or data");
   const mjModel* m = reinterpret_cast<const mjModel*>(h[0]);
   mjData* d = reinterpret_cast<mjData*>(h[1]);
   const int64_t nq = m->nq, nv = m->nv;
