@@ -516,3 +516,24 @@ def test_native_loop_needs_no_rotor_drag():
     assert handle is None and "rotor drag" in why
 
 
+
+
+def test_without_a_compiler_the_native_loop_says_why_and_steps_back(tmp_path, monkeypatch):
+    """GIVEN no C++ compiler (CXX names a missing program) and an empty native cache
+    WHEN the custom call is built THEN it is unavailable with the reason, a RuntimeWarning
+    says so once, and the plant declines its compiled handle (the runner's Python loop)."""
+    from psta.vehicles import mujoco_ffi
+
+    monkeypatch.setenv("CXX", "no-such-compiler-psta")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    mujoco_ffi._register.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="compiled MuJoCo loop is unavailable"):
+            ok, why = mujoco_ffi.available()
+        assert not ok and "no-such-compiler-psta" in why
+        handle, reason = ManipulatorPlant(dt=0.01).compiled_handle()
+        assert handle is None and "no-such-compiler-psta" in reason
+    finally:
+        mujoco_ffi._register.cache_clear()
+    monkeypatch.undo()
+    assert mujoco_ffi.available() == (True, "")

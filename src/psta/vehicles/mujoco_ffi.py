@@ -26,6 +26,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +84,9 @@ def _register() -> str:
         jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.PstaMujocoPeriod),
                                     platform="cpu")
     except (OSError, RuntimeError, AttributeError) as exc:
+        warnings.warn(f"psta: the compiled MuJoCo loop is unavailable ({exc}); MuJoCo steps "
+                      "from Python instead (same results, about 3x slower)", RuntimeWarning,
+                      stacklevel=3)
         return str(exc)
     return ""
 
