@@ -263,10 +263,12 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
 
 
 def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts():
-    """GIVEN a sweep on the MuJoCo manipulator over a force step's size and time and the start
-    WHEN one worker call runs three samples (they share one compiled NativeLoop in the worker)
-    THEN each row equals the metrics of that sample flown on its own plant through rollout,
-    and one loop was built for the controller."""
+    """GIVEN a sweep on the MuJoCo manipulator over a force step's size and time, the start
+    and a gain of the controller
+    WHEN one worker call runs three samples (they share one compiled NativeLoop in the worker,
+    the gains an input)
+    THEN each row equals the metrics of that sample flown on its own plant through rollout
+    (gains as constants: one rounding apart, amplified by the loop), and one loop was built."""
     from psta.controllers.base import make_controller
     from psta.sweep import worker
 
@@ -280,7 +282,9 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
         "parameters": {
             "disturbance.0.amplitude_scale": {"dist": "uniform", "low": 0.0, "high": 1.5},
             "disturbance.0.time_s": {"dist": "uniform", "low": 0.3, "high": 1.0},
-            "initial.position_offset_m.x": {"dist": "uniform", "low": -0.1, "high": 0.1}}})
+            "initial.position_offset_m.x": {"dist": "uniform", "low": -0.1, "high": 0.1},
+            "controllers.psta.horizontal_reserve": {"dist": "uniform", "low": 0.5,
+                                                    "high": 0.9}}})
     vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
     worker._LOOPS.clear()
     got = worker.run_samples(spec.plan["scenario"], ["psta"], [0, 1, 2], vals, 3, 5.0)
@@ -288,10 +292,12 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
     assert {r["status"] for r in got} == {"ok"}
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
     for v, row in zip(vals, got, strict=True):
-        ctrl = make_controller("psta", ctx, sc.gains("psta"))
+        gains = {**sc.gains("psta"),
+                 "horizontal_reserve": v["controllers.psta.horizontal_reserve"]}
+        ctrl = make_controller("psta", ctx, gains)
         m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
         for k in ("pos_rmse_m", "pos_max_m", "tv_moment_Nm_per_s", "tilt_max_deg"):
-            assert m[k] == pytest.approx(row[k], rel=1e-12, abs=1e-15), k
+            assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
     assert np.ptp([r["pos_rmse_m"] for r in got]) > 1e-4  # the samples really differ
 
 

@@ -219,26 +219,35 @@ class NativeLoop:
     :attr:`~psta.vehicles.manipulator.ManipulatorPlant.forcing_data` structure):
     both are inputs, so flights that differ only in them (sweep samples) share
     one traced and compiled program, compiled at the first call of each shape.
+    With ``params_input`` the controller's ``params`` are an input too (in pieces
+    of at most 24 floats): ``params=`` then flies other gains of the same
+    controller and structure (tuning trials) in the same program, each period
+    recomputing what the gains determine (one rounding apart from constants).
     """
 
-    def __init__(self, scenario: Scenario, controller: Controller, plant, abort_m: float):
+    def __init__(self, scenario: Scenario, controller: Controller, plant, abort_m: float,
+                 params_input: bool = False):
         from jax.flatten_util import ravel_pytree
 
-        self.n_steps, self._plant = scenario.n_steps, plant
+        self.n_steps, self._plant, self._params_input = scenario.n_steps, plant, params_input
         c0, c_unravel = ravel_pytree(controller.state)
-        c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
+        self._c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
+        p0, p_unravel = ravel_pytree(controller.params)
+        self._p0 = split_small(np.asarray(p0)) if params_input else ()
         self._layouts, self._programs = {}, {}
 
-        def step(data, handle, carry, _):
+        def step(data, handle, pv, carry, _):
             xs, c, k, stopped = carry
 
-            def period(xs, c, k, data):
+            def period(xs, c, k, data, pv):
+                params = p_unravel(join_small(pv)) if params_input else controller.params
+
                 def actuate(xs, cmd, t):
                     act = plant.native_actuation(xs, cmd, t, data)
                     return act, act.applied
 
                 (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
-                                              controller.step, controller.params, actuate,
+                                              controller.step, params, actuate,
                                               scenario.dt, (xs, c_unravel(join_small(c))), k,
                                               truth=getattr(plant, "truth_traced", None))
                 sample, stop = _stop_flags(sample, abort_m)
@@ -246,29 +255,34 @@ class NativeLoop:
                 return (act.speeds[-1], plant.mujoco_controls(act),
                         split_small(ravel_pytree(cs)[0]), ravel_pytree(sample)[0], stop)
 
-            speed, controls, c1, row, stop = unless(stopped, period, xs, c, k, data)
+            speed, controls, c1, row, stop = unless(stopped, period, xs, c, k, data, pv)
             xs1 = plant.compiled_advance(xs, speed, controls, k * scenario.dt, handle, row, k)
             return (xs1, c1, k + 1, stopped | stop), None
 
-        def run(xs, data, handle):
-            body = functools.partial(step, data, handle)
-            init = (xs, c0, jnp.asarray(0), jnp.asarray(False))
+        def run(xs, data, handle, c, pv):
+            body = functools.partial(step, data, handle, pv)
+            init = (xs, c, jnp.asarray(0), jnp.asarray(False))
             return jax.lax.scan(body, init, length=scenario.n_steps)[0][3]
 
         self._run = jax.jit(run)
 
     @in_x64
-    def __call__(self, x0, forcing_data=None) -> RunLog:
-        xs0 = jax.tree_util.tree_map(jnp.asarray, x0)
-        leaves, tree = jax.tree_util.tree_flatten((xs0, forcing_data))
+    def __call__(self, x0, forcing_data=None, params=None) -> RunLog:
+        if params is not None and not self._params_input:
+            raise ValueError("NativeLoop: params= needs params_input=True")
+        from jax.flatten_util import ravel_pytree
+
+        pv = self._p0 if params is None else split_small(np.asarray(ravel_pytree(params)[0]))
+        args = (jax.tree_util.tree_map(jnp.asarray, x0), forcing_data)
+        leaves, tree = jax.tree_util.tree_flatten((args, pv))
         sig = (tree, tuple((jnp.shape(a), str(jnp.asarray(a).dtype)) for a in leaves))
         if sig not in self._programs:
             probe = self._plant.compiled_handle()[0]
-            self._programs[sig] = self._run.lower(xs0, forcing_data, probe).compile()
+            self._programs[sig] = self._run.lower(*args, probe, self._c0, pv).compile()
         log_layout, n_log = self._layouts["log"]
         rows = np.zeros((self.n_steps, n_log))
         handle = self._plant.compiled_handle(rows)[0]
-        self._programs[sig](xs0, forcing_data, handle).block_until_ready()
+        self._programs[sig](*args, handle, self._c0, pv).block_until_ready()
         return _truncate(_unflatten(rows, log_layout, batch=self.n_steps))
 
 

@@ -16,9 +16,9 @@ one row per rollout:
   ``mpc``, the MuJoCo plant) run one by one through
   :func:`psta.sim.runner.rollout` on the same variant of the scenario, and
   their metrics come from :func:`psta.analysis.metrics.tracking_metrics`
-  (the MuJoCo plant's samples of one controller and gains, which differ
-  only in data -- the disturbance's arrays and the start --, share one
-  compiled :class:`psta.sim.runner.NativeLoop`, kept per worker process)
+  (the MuJoCo plant's samples and tuning trials of one controller differ
+  only in data -- the disturbance's arrays, the start, the gains -- and share
+  one compiled :class:`psta.sim.runner.NativeLoop`, kept per worker process)
   (plus ``window_samples``, ``finite`` and ``orthonormality_error_max`` as
   the batch defines them).  With a :class:`~psta.sim.faults.FaultyPlant` the
   controller sees the noisy, delayed measurement and the metrics the true
@@ -81,7 +81,7 @@ GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct sh
 
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
-_LOOPS: OrderedDict = OrderedDict()  #: (scenario, controller, gains) -> (plant, NativeLoop)
+_LOOPS: OrderedDict = OrderedDict()  #: (scenario, static_key) -> (plant, NativeLoop)
 
 
 # --- worker set-up and caches --------------------------------------------------------------
@@ -295,28 +295,29 @@ def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
     return log_metrics(sc, var, rollout(vsc, ctrl, plant=plant, initial=x0))
 
 
-def native_metrics(scenario_key: str, gains_key: str, sc: Scenario, ctrl: Controller,
-                   var: Variant) -> dict | None:
+def native_metrics(scenario_key: str, sc: Scenario, ctrl: Controller, var: Variant) -> dict | None:
     """:func:`rollout_metrics` of a MuJoCo sample through a shared :class:`NativeLoop`.
 
-    One loop (plant and compiled program) per scenario, controller and gains
-    in this process (8 at most): a sample changes only its inputs, the
-    disturbance's arrays and the initial state.  None when the native loop
-    does not apply (faults, a host-only controller or plant option).
+    One loop (plant and compiled program, the controller's params an input)
+    per scenario and controller structure (:func:`static_key`) in this process
+    (8 at most): a sample or a tuning trial changes only its inputs -- the
+    disturbance's arrays, the initial state and the gains.  None when the
+    native loop does not apply (faults, a host-only controller or plant option).
     """
     if sc.config["plant"] != "manipulator" or not ctrl.jittable or var.faults != NO_FAULTS:
         return None
-    key = (scenario_key, ctrl.name, gains_key)
+    key = (scenario_key, static_key(ctrl))
     if key not in _LOOPS:
         plant, _ = make_plant(_variant_scenario(sc, var))
         if plant.compiled_handle()[0] is None:
             return None
-        _LOOPS[key] = (plant, NativeLoop(sc, ctrl, plant, sc.config["abort_position_error_m"]))
+        _LOOPS[key] = (plant, NativeLoop(sc, ctrl, plant, sc.config["abort_position_error_m"],
+                                         params_input=True))
         while len(_LOOPS) > 8:
             _LOOPS.popitem(last=False)
     plant, loop = _LOOPS[key]
     data = None if plant.forcing_data is None else var.disturbance
-    return log_metrics(sc, var, loop(plant.initial_state(var.initial), data))
+    return log_metrics(sc, var, loop(plant.initial_state(var.initial), data, ctrl.params))
 
 
 def log_metrics(sc: Scenario, var: Variant, log) -> dict:
@@ -430,7 +431,7 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                 continue
             t0 = time.perf_counter()
             try:
-                m = native_metrics(key, _digest(over), sc, ctrl, var)
+                m = native_metrics(key, sc, ctrl, var)
                 m = rollout_metrics(sc, ctrl, var) if m is None else m
                 rows[(k, name)] = _row(i, name, "rollout", vals, m, diverged_error_m,
                                        wall=time.perf_counter() - t0)
