@@ -108,8 +108,8 @@ class FaultyPlant:
             return None, "the inner plant has no compiled loop"
         return self.inner.compiled_handle(log)
 
-    def native_actuation(self, state: FaultyState, cmd: Wrench, t, data):
-        return self.inner.native_actuation(state.inner, cmd, t, data)
+    def actuation_at(self, state: FaultyState, cmd: Wrench, t, data):
+        return self.inner.actuation_at(state.inner, cmd, t, data)
 
     def mujoco_controls(self, act):
         return self.inner.mujoco_controls(act)

@@ -24,6 +24,7 @@ import functools
 from typing import NamedTuple
 
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from psta._jax import in_x64, jax, jnp, join_small, split_small, unless
 from psta.controllers.base import Controller
@@ -140,20 +141,40 @@ def _with_stop(body, abort_m):
     return step
 
 
+def _actuated_period(scenario: Scenario, controller: Controller, params, plant, abort_m: float,
+                     xs, cs, k, data) -> tuple:
+    """``(actuation, controller state, sample, stop)`` of period ``k`` from ``(xs, cs)``.
+
+    :func:`loop_step` with the plant's actuation (motor lag, set points,
+    forcing from ``data``) as its plant step, and the divergence flags: the
+    compiled part of a MuJoCo period, shared by :func:`_host_split_rollout`
+    and :class:`NativeLoop`.  The log's pose is ``plant.truth_traced`` when the
+    plant has one (a :class:`~psta.sim.faults.FaultyPlant`).
+    """
+
+    def actuate(xs, cmd, t):
+        act = plant.actuation_at(xs, cmd, t, data)
+        return act, act.applied
+
+    (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced, controller.step,
+                                  params, actuate, scenario.dt, (xs, cs), k,
+                                  truth=getattr(plant, "truth_traced", None))
+    sample, stop = _stop_flags(sample, abort_m)
+    return act, cs, sample, stop
+
+
 def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, abort_m: float,
                         progress=None) -> RunLog:
     """The loop for a plant whose period is a compiled part and a host part (MuJoCo).
 
     Such a plant (:class:`~psta.vehicles.manipulator.ManipulatorPlant`) has a
-    pure ``actuation(rotor_speed, cmd, t)`` (motor lag, set points, forcing,
+    pure ``actuation_at(state, cmd, t, data)`` (motor lag, set points, forcing,
     applied wrench) and a host ``advance(state, actuation, t)`` (the MuJoCo
     steps).  Each period is then one compiled call, :func:`loop_step` with the
     actuation as its plant step (reference, measurement, controller, actuation
     and the log row, its state and outputs one flat vector each), and one
     ``advance``: about 40 µs of Python and JAX per period instead of about 600.
     """
-    from jax.flatten_util import ravel_pytree
-
     c0, c_unravel = ravel_pytree(controller.state)
     f0, f_unravel = ravel_pytree(plant.forcing_data)  # the disturbance's arrays: an input
     # small buffers run inline (psta._jax.SMALL_BUFFER)
@@ -161,14 +182,9 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
     layouts = {}
 
     def program(c_pieces, xvec, k, f_pieces):
-        def actuate(xs, cmd, t):
-            act = plant.actuation(xs.rotor_speed, cmd, t, f_unravel(join_small(f_pieces)))
-            return act, act.applied
-
-        (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
-                                      controller.step, controller.params, actuate, scenario.dt,
-                                      (plant.unpack(xvec), c_unravel(join_small(c_pieces))), k)
-        sample, stop = _stop_flags(sample, abort_m)
+        act, cs, sample, stop = _actuated_period(
+            scenario, controller, controller.params, plant, abort_m, plant.unpack(xvec),
+            c_unravel(join_small(c_pieces)), k, f_unravel(join_small(f_pieces)))
         layouts["act"], layouts["log"] = _layout(act), _layout(sample)  # when traced
         return (split_small(ravel_pytree(cs)[0]),
                 split_small(ravel_pytree((act, sample, stop * 1.0))[0]))
@@ -200,7 +216,7 @@ class NativeLoop:
 
     Such a plant (:class:`~psta.vehicles.manipulator.ManipulatorPlant`, or a
     :class:`~psta.sim.faults.FaultyPlant` with noise or latency around it) has
-    ``compiled_handle``, ``native_actuation``, ``mujoco_controls``,
+    ``compiled_handle``, ``actuation_at``, ``mujoco_controls``,
     ``compiled_advance`` and ``measure_traced`` (and ``truth_traced`` when the
     controller sees something else than the truth) and steps MuJoCo from inside
     the program (:mod:`psta.vehicles.mujoco_ffi`), so the whole run is one
@@ -227,8 +243,6 @@ class NativeLoop:
 
     def __init__(self, scenario: Scenario, controller: Controller, plant, abort_m: float,
                  params_input: bool = False):
-        from jax.flatten_util import ravel_pytree
-
         self.n_steps, self._plant, self._params_input = scenario.n_steps, plant, params_input
         c0, c_unravel = ravel_pytree(controller.state)
         self._c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
@@ -241,16 +255,9 @@ class NativeLoop:
 
             def period(xs, c, k, data, pv):
                 params = p_unravel(join_small(pv)) if params_input else controller.params
-
-                def actuate(xs, cmd, t):
-                    act = plant.native_actuation(xs, cmd, t, data)
-                    return act, act.applied
-
-                (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced,
-                                              controller.step, params, actuate,
-                                              scenario.dt, (xs, c_unravel(join_small(c))), k,
-                                              truth=getattr(plant, "truth_traced", None))
-                sample, stop = _stop_flags(sample, abort_m)
+                act, cs, sample, stop = _actuated_period(
+                    scenario, controller, params, plant, abort_m, xs,
+                    c_unravel(join_small(c)), k, data)
                 self._layouts["log"] = _layout(sample)  # when traced
                 return (act.speeds[-1], plant.mujoco_controls(act),
                         split_small(ravel_pytree(cs)[0]), ravel_pytree(sample)[0], stop)
@@ -270,8 +277,6 @@ class NativeLoop:
     def __call__(self, x0, forcing_data=None, params=None) -> RunLog:
         if params is not None and not self._params_input:
             raise ValueError("NativeLoop: params= needs params_input=True")
-        from jax.flatten_util import ravel_pytree
-
         pv = self._p0 if params is None else split_small(np.asarray(ravel_pytree(params)[0]))
         args = (jax.tree_util.tree_map(jnp.asarray, x0), forcing_data)
         leaves, tree = jax.tree_util.tree_flatten((args, pv))

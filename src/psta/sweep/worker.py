@@ -81,7 +81,7 @@ GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct sh
 
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
-_LOOPS: OrderedDict = OrderedDict()  #: (scenario, static_key) -> (plant, NativeLoop)
+_LOOPS: OrderedDict = OrderedDict()  #: (scenario, static_key) -> (plant, NativeLoop) or None
 
 
 # --- worker set-up and caches --------------------------------------------------------------
@@ -309,12 +309,14 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: Controller, var: Varia
     key = (scenario_key, static_key(ctrl))
     if key not in _LOOPS:
         plant, _ = make_plant(_variant_scenario(sc, var))
-        if plant.compiled_handle()[0] is None:
-            return None
-        _LOOPS[key] = (plant, NativeLoop(sc, ctrl, plant, sc.config["abort_position_error_m"],
-                                         params_input=True))
+        # no native loop (no compiler, rotor drag): remembered, so that the fallback does not
+        # build a second plant for every sample
+        _LOOPS[key] = None if plant.compiled_handle()[0] is None else (plant, NativeLoop(
+            sc, ctrl, plant, sc.config["abort_position_error_m"], params_input=True))
         while len(_LOOPS) > 8:
             _LOOPS.popitem(last=False)
+    if _LOOPS[key] is None:
+        return None
     plant, loop = _LOOPS[key]
     data = None if plant.forcing_data is None else var.disturbance
     return log_metrics(sc, var, loop(plant.initial_state(var.initial), data, ctrl.params))

@@ -490,9 +490,9 @@ class ManipulatorPlant:
         ok, why = mujoco_ffi.available()
         return (mujoco_ffi.handles(self.model, self._data, log), "") if ok else (None, why)
 
-    def native_actuation(self, state: ManipulatorState, cmd: Wrench, t,
-                         forcing_data) -> Actuation:
-        """:meth:`actuation` from ``state``'s rotor speeds (for the native loop)."""
+    def actuation_at(self, state: ManipulatorState, cmd: Wrench, t,
+                     forcing_data) -> Actuation:
+        """:meth:`actuation` from ``state``'s rotor speeds (the compiled loops' plant step)."""
         return self.actuation(state.rotor_speed, cmd, t, forcing_data)
 
     def mujoco_controls(self, act: Actuation) -> tuple:
@@ -502,8 +502,12 @@ class ManipulatorPlant:
         ``kf Omega^2``, the servo set points and the base's external force
         (N, world) and moment (N m, body); for :meth:`compiled_advance`.
         """
-        return (self.spec.kf * act.speeds * act.speeds, act.setpoints,
+        return (self.rotor_thrusts(act.speeds), act.setpoints,
                 jnp.concatenate([act.f_ext, act.m_ext], axis=1))
+
+    def rotor_thrusts(self, speeds):
+        """Rotor thrusts ``kf Omega^2`` (N) at rotor speeds ``speeds`` (rad/s; NumPy or JAX)."""
+        return self.spec.kf * speeds * speeds
 
     def compiled_advance(self, state: ManipulatorState, rotor_speed, controls, t, handle,
                          row=None, k=0) -> ManipulatorState:
@@ -539,7 +543,7 @@ class ManipulatorPlant:
         d.ctrl[:] = 0.0
         d.qfrc_applied[:] = 0.0
         d.xfrc_applied[:] = 0.0
-        thrusts = self.spec.kf * act.speeds * act.speeds  # (n, 4) N
+        thrusts = self.rotor_thrusts(act.speeds)  # (n, 4) N
         forcing = self.external is not None or self.rotor_drag
         for i in range(n):
             d.ctrl[self._rotor_act] = thrusts[i]
