@@ -1,9 +1,11 @@
 """Per-call cost of psta's controllers embedded in a user's Python loop.
 
 Measures, in one run on this machine: construction and first-call time of
-``psta.make_controller`` (the programs are compiled at construction, so the
+``psta.make_controller`` (the step is compiled at construction, so the
 first call has no compile stall), the median and 99th percentile of
 ``Controller.step`` for ``psta`` and ``psta-obs`` on rotorpy's hummingbird,
+with each backend (``native``: the step's jaxpr translated to C++ by
+:mod:`psta._cgen`; ``xla``: a compiled XLA program),
 the same through :class:`psta.integrations.rotorpy.PstaControl`, the 1-D law
 wrapper ``psta.PSTA.step``, and, beside them, rotorpy's own ``SE3Control``
 (NumPy) on the same state.  Each call is timed alone with
@@ -89,9 +91,10 @@ def _rows(n_calls):
         vehicle = psta.Vehicle(mass_kg=0.5, inertia_kgm2=[3.65e-3, 3.68e-3, 7.03e-3],
                                rotors="quadx", arm_m=0.12, kf=5.57e-6, km=0.0136,
                                rotor_speed_max_rad_s=1500.0, motor_time_constant_s=0.005)
-    for name in ("psta", "psta-obs"):
+    for name, backend in (("psta", "native"), ("psta", "xla"), ("psta-obs", "native"),
+                          ("psta-obs", "xla")):
         t0 = time.perf_counter()
-        ctrl = psta.make_controller(name, vehicle, rate_hz=100.0)
+        ctrl = psta.make_controller(name, vehicle, rate_hz=100.0, backend=backend)
         build = time.perf_counter() - t0
 
         def call(t, st, fl, ctrl=ctrl):
@@ -101,7 +104,7 @@ def _rows(n_calls):
                              ref_velocity=fl["x_dot"], ref_acceleration=fl["x_ddot"],
                              ref_yaw=fl["yaw"], t=t)
 
-        rows.append((f"psta.make_controller({name!r}).step", build,
+        rows.append((f"psta.make_controller({name!r}, backend={backend!r}).step", build,
                      *_time_calls(call, states), "controller"))
     if qp is not None:
         from rotorpy.controllers.quadrotor_control import SE3Control

@@ -29,6 +29,8 @@ the controller's own schema (``psta list``; errors name the field).
 
 from __future__ import annotations
 
+import functools
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -178,14 +180,17 @@ def _pack_attitude(u: np.ndarray, attitude) -> None:
 class Controller:
     """A compiled, stateful controller for a host loop; built by :func:`make_controller`.
 
-    One call is one compiled program with one input vector and the flat
-    controller state in, the new state and ``[T, M, Omega]`` out (the
-    quaternion's rotation and the rotor speeds are computed inside it), so
-    the Python side is a few slice assignments.
+    One call runs the step on one input vector and the flat controller state,
+    giving the new state and ``[T, M, Omega]`` (the quaternion's rotation and
+    the rotor speeds are computed inside it), so the Python side is a few
+    slice assignments.  :attr:`backend` says how the step runs: ``"native"``
+    (code translated from the step's JAX functions by :mod:`psta._cgen`,
+    state updated in place) or ``"xla"`` (two compiled XLA programs, the
+    period a constant or an input).
     """
 
     def __init__(self, name: str, vehicle: Vehicle, rate_hz: float, latency_s: float,
-                 gains: dict):
+                 backend: str, gains: dict):
         self.name, self.vehicle = name, vehicle
         try:
             self.rate_hz = float(rate_hz)
@@ -228,13 +233,19 @@ class Controller:
             # about half the cost) and as an input (time-stamped calls off the period)
             u0 = np.zeros(N_IN)
             u0[33] = u0[37] = 1.0
-            self._step = jax.jit(lambda s, u: flat(s, u, False)).lower(self._s0, u0).compile()
-            self._step_dt = jax.jit(lambda s, u: flat(s, u, True)).lower(self._s0, u0).compile()
-        self._u = np.zeros(N_IN)
+            self._u = np.zeros(N_IN)
+            self._native = _native_step(backend, flat, self._s0, self._u, name)
+            if self._native is None:
+                self._step = jax.jit(lambda s, u: flat(s, u, False)).lower(self._s0, u0).compile()
+                self._step_dt = jax.jit(lambda s, u: flat(s, u, True)).lower(self._s0,
+                                                                              u0).compile()
+        self.backend = "xla" if self._native is None else "native"
         self.reset()
 
     def reset(self) -> None:
         """Back to the state before the first step."""
+        if self._native is not None:
+            self._native.ins[0][:] = np.concatenate(self._s0)
         self._state = tuple(piece.copy() for piece in self._s0)
         self._t_prev: float | None = None
 
@@ -257,11 +268,54 @@ class Controller:
                 dt = min(max(t - self._t_prev, 0.25 * self.dt), 4.0 * self.dt)
             self._t_prev = t
         u[32] = dt
-        step = self._step if abs(dt - self.dt) <= 1e-9 * self.dt else self._step_dt
-        with x64():
-            self._state, out = step(self._state, u)
-        out = np.asarray(out)
+        if self._native is not None:
+            self._native()
+            out = self._native.outs[1].copy()
+        else:
+            step = self._step if abs(dt - self.dt) <= 1e-9 * self.dt else self._step_dt
+            with x64():
+                self._state, out = step(self._state, u)
+            out = np.asarray(out)
         return Command(thrust_N=float(out[0]), moment_Nm=out[1:4], rotor_speeds_rad_s=out[4:])
+
+
+BACKENDS = ("auto", "native", "xla")
+
+
+def _native_step(backend: str, flat, s0_pieces, u: np.ndarray, name: str):
+    """The step as native code (:mod:`psta._cgen`) bound to ``u``, or None for XLA's.
+
+    The native function is the time-stamped program (the period an input), so
+    one translation serves periodic and jittered calls alike.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"make_controller backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if backend == "xla":
+        return None
+    from psta import _cgen
+
+    s0 = np.concatenate(s0_pieces)
+
+    def whole(s, u):
+        st, out = flat(split_small(s), u, True)
+        return join_small(st), out
+
+    n_out = jax.eval_shape(whole, s0, u)[1].shape[0]
+    state = s0.copy()
+    try:
+        return _cgen.NativeStep(whole, [state, u], [state, np.zeros(n_out)],
+                                stem=f"controller-{name}")
+    except (_cgen.TranslationError, _cgen.BuildError, OSError) as exc:
+        if backend == "native":
+            raise ValueError(f"make_controller backend 'native': unavailable ({exc})") from None
+        _warn_once(f"psta: native controller steps are unavailable ({exc}); XLA programs run "
+                   "instead (same results, about 20 us more per call)")
+        return None
+
+
+@functools.cache
+def _warn_once(message: str) -> None:
+    warnings.warn(message, RuntimeWarning, stacklevel=4)
 
 
 def _retime(params, dt):
@@ -277,14 +331,20 @@ def _retime(params, dt):
 
 
 def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
-                    latency_s: float = LATENCY_BUDGET_S, **gains) -> Controller:
+                    latency_s: float = LATENCY_BUDGET_S, backend: str = "auto",
+                    **gains) -> Controller:
     """A compiled controller for ``vehicle`` at ``rate_hz`` (module docstring).
 
     ``latency_s`` is the measurement latency the default gains are designed
     to tolerate (:mod:`psta.controllers.design`); ``gains`` override the
     defaults in the controller's schema, e.g. ``position={"K": 30.0}``.
+    ``backend``: ``"native"`` runs each step as native code translated from
+    the step's own JAX functions (:mod:`psta._cgen`, about 1 µs; needs a C++
+    compiler, ``$CXX`` or ``g++``), ``"xla"`` as a compiled XLA program (about
+    20 µs), ``"auto"`` (default) native when it can be built, else XLA with a
+    warning.
     """
     if not isinstance(vehicle, Vehicle):
         raise ValueError(f"make_controller vehicle: {type(vehicle).__name__}; allowed: a "
                          "psta.Vehicle")
-    return Controller(name, vehicle, rate_hz, latency_s, gains)
+    return Controller(name, vehicle, rate_hz, latency_s, backend, gains)

@@ -15,6 +15,7 @@ and repeats its last output (see :func:`psta.laws.psta.psta_step`);
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 from jax.flatten_util import ravel_pytree
@@ -47,7 +48,7 @@ class _StatefulLaw:
 
     @params.setter
     def params(self, value) -> None:
-        self._params, self._programs = value, {}
+        self._params, self._programs, self._natives = value, {}, {}
 
     @property
     def state(self):
@@ -89,8 +90,49 @@ class _StatefulLaw:
             self._programs[key] = jax.jit(flat_step)
         return self._programs[key]
 
+    def _native(self):
+        """The scalar step (no extra bounds) as native code (:mod:`psta._cgen`), or None.
+
+        Built on the first scalar call and cached with the programs; None
+        when there is no C++ compiler (the XLA program serves instead).
+        """
+        key = self._flat.size
+        if key not in self._natives:
+            from psta import _cgen
+
+            params, raw, unravel = self._params, self._raw_step, self._unravel
+
+            def flat_step(flat, sigma):
+                st, u = raw(params, unravel(flat), sigma[0], None, None)
+                return ravel_pytree(st)[0], jnp.reshape(u, (1,))
+
+            buf, sig, out = np.array(self._flat, dtype=np.float64), np.zeros(1), np.zeros(1)
+            try:
+                with x64():
+                    shapes = jax.eval_shape(flat_step, buf, sig)
+                    native = (_cgen.NativeStep(flat_step, [buf, sig], [buf, out], stem="law")
+                              if shapes[0].shape == buf.shape and shapes[1].shape == (1,)
+                              else None)
+            except (_cgen.TranslationError, _cgen.BuildError, OSError):
+                native = None
+            self._natives[key] = native
+        return self._natives[key]
+
     def step(self, sigma, lo=None, hi=None):
         """Advance one control step with sliding variable ``sigma``; return ``u*``."""
+        if lo is None and hi is None and isinstance(sigma, (float, int, np.floating)):
+            native = self._native()
+            if native is not None:  # the scalar fast path: about 1 µs
+                x = float(sigma)
+                if not math.isfinite(x):
+                    self.nonfinite_inputs += 1
+                buf = native.ins[0]
+                if self._flat is not buf:
+                    buf[:] = self._flat
+                    self._flat = buf
+                native.ins[1][0] = x
+                native()
+                return float(native.outs[1][0])
         sigma = np.asarray(sigma, dtype=np.float64)
         if not np.isfinite(sigma).all():
             self.nonfinite_inputs += 1

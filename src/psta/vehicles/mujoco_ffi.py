@@ -6,8 +6,8 @@ closed loop on it pays a compiled call and Python glue every period.  This
 module compiles ``native/mujoco_period.cc`` -- the same period: state in,
 each MuJoCo step's actuator controls and the base's external wrench, then
 ``mj_step`` -- into a small shared library with the host's C++ compiler
-(``$CXX``, default ``g++``; about 2 s, once per source and library versions,
-kept in ``$PSTA_NATIVE_CACHE``, default ``~/.cache/psta/native``), registers
+(:func:`psta._native.build_shared`: ``$CXX``, about 2 s, once per source and
+library versions), registers
 it with JAX as the custom call ``psta_mujoco_period`` and exposes it as
 :func:`period`, a JAX function that a ``lax.scan`` can call like any other.
 The whole loop -- reference, controller, motor lag, MuJoCo -- is then one
@@ -21,25 +21,16 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from psta._jax import jax, jnp
+from psta._native import BuildError, build_shared
 
 TARGET = "psta_mujoco_period"
 SOURCE = Path(__file__).with_name("native") / "mujoco_period.cc"
-
-
-def _cache_dir() -> Path:
-    root = os.environ.get("PSTA_NATIVE_CACHE") or Path.home() / ".cache" / "psta" / "native"
-    return Path(root)
 
 
 def _build() -> Path:
@@ -47,33 +38,15 @@ def _build() -> Path:
     import jaxlib
     import mujoco
 
-    cxx = os.environ.get("CXX", "g++")
-    if shutil.which(cxx) is None:
-        raise RuntimeError(f"no C++ compiler {cxx!r} on PATH (set CXX or install g++)")
     mj_dir = Path(mujoco.__file__).parent
     libs = sorted(mj_dir.glob("libmujoco.so*"))
     if not libs:
-        raise RuntimeError(f"no libmujoco.so in {mj_dir}")
+        raise BuildError(f"no libmujoco.so in {mj_dir}")
     flags = ["-O2", "-std=c++17", "-shared", "-fPIC", "-isystem", jax.ffi.include_dir(),
-             "-isystem", str(mj_dir / "include"), str(SOURCE), f"-L{mj_dir}",
-             f"-l:{libs[0].name}", f"-Wl,-rpath,{mj_dir}"]
-    key = hashlib.sha256("\n".join([SOURCE.read_text(), jaxlib.__version__, mujoco.__version__,
-                                    cxx, *flags]).encode()).hexdigest()[:16]
-    out = _cache_dir() / f"mujoco_period-{key}.so"
-    if out.exists():
-        return out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
-    os.close(fd)
-    try:
-        res = subprocess.run([cxx, *flags, "-o", tmp], capture_output=True, text=True)
-        if res.returncode:
-            raise RuntimeError(f"{cxx} failed on {SOURCE.name}: {res.stderr.strip()[-400:]}")
-        os.replace(tmp, out)  # atomic: concurrent builders (sweep workers) agree
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+             "-isystem", str(mj_dir / "include"), f"-L{mj_dir}", f"-l:{libs[0].name}",
+             f"-Wl,-rpath,{mj_dir}"]
+    return build_shared("mujoco_period", SOURCE.read_text(), flags,
+                        key=f"{jaxlib.__version__} {mujoco.__version__}")
 
 
 @functools.cache

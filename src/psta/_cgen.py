@@ -1,0 +1,601 @@
+"""A JAX step function as straight-line C++: native per-call steps for host loops.
+
+A compiled JAX program called once per control period from Python costs
+about 20 µs here, most of it XLA's per-call bookkeeping (one allocation per
+constant and per reduction's scratch buffer, about a hundred in a cascade
+step), not arithmetic: the same step inside a compiled loop takes 1-2 µs.
+For the per-step wrappers (:class:`psta.api.Controller`, the 1-D law wrappers
+in :mod:`psta.laws.stateful`) this module translates the step's own jaxpr --
+the same JAX functions, so every equation keeps one source -- into one C++
+function of scalar statements, compiles it with the host's compiler
+(:func:`psta._native.build_shared`, cached) and calls it through ``ctypes``
+on NumPy buffers: about 1 µs per call.
+
+Translation.  Every array of the jaxpr is a NumPy object array of its static
+shape whose elements are C++ expressions (a local's name or a literal):
+shape operations (reshape, broadcast, slice, transpose, concatenate, gather
+with indices known at translation time, ...) only rearrange those elements,
+and each arithmetic element becomes one ``const`` local.  Sub-jaxprs (``jit``,
+custom derivatives, ``cond``) are inlined; a ``cond`` on a run-time index
+evaluates every branch and selects, which the branch-free step functions
+allow.  Equations whose inputs are all known are evaluated at translation
+time by JAX itself.  A primitive without a rule raises :class:`TranslationError`;
+callers then keep the XLA program.
+
+Semantics follow XLA's: IEEE float64 without contraction into fused
+multiply-adds (``-ffp-contract=off``, as psta's own XLA programs run), NaN
+propagating ``max``/``min``, ``argmax`` taking the first NaN or maximum,
+reductions in index order, ``integer_pow`` by JAX's own square-and-multiply.
+The math library's transcendental functions may round differently from
+XLA's in the last place; the tests bound the difference over closed loops.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from jax.extend.core import Literal
+
+from psta._jax import jax, jnp
+from psta._native import BuildError, build_shared, cache_dir
+
+__all__ = ["BuildError", "NativeStep", "TranslationError", "translate"]
+
+
+class TranslationError(Exception):
+    """The jaxpr uses a primitive or dtype this translator has no rule for."""
+
+
+_CTYPE = {np.dtype("float64"): "double", np.dtype("int32"): "long long",
+          np.dtype("int64"): "long long", np.dtype("uint32"): "long long",
+          np.dtype("bool"): "bool"}
+
+_PRELUDE = r"""#include <cmath>
+#include <cstdint>
+namespace {
+inline double p_max(double a, double b) { return (a != a || b != b) ? a + b : (a > b ? a : b); }
+inline double p_min(double a, double b) { return (a != a || b != b) ? a + b : (a < b ? a : b); }
+inline long long p_max(long long a, long long b) { return a > b ? a : b; }
+inline long long p_min(long long a, long long b) { return a < b ? a : b; }
+inline double p_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
+inline long long p_sign(long long a) { return (a > 0) - (a < 0); }
+inline double p_round_even(double a) { return std::nearbyint(a); }
+}  // namespace
+"""
+
+_UNARY = {
+    "neg": "(-{0})", "abs": "std::fabs({0})", "sqrt": "std::sqrt({0})",
+    "rsqrt": "(1.0 / std::sqrt({0}))", "cbrt": "std::cbrt({0})", "exp": "std::exp({0})",
+    "exp2": "std::exp2({0})", "log": "std::log({0})", "log1p": "std::log1p({0})",
+    "expm1": "std::expm1({0})", "sin": "std::sin({0})", "cos": "std::cos({0})",
+    "tan": "std::tan({0})", "asin": "std::asin({0})", "acos": "std::acos({0})",
+    "atan": "std::atan({0})", "sinh": "std::sinh({0})", "cosh": "std::cosh({0})",
+    "tanh": "std::tanh({0})", "asinh": "std::asinh({0})", "acosh": "std::acosh({0})",
+    "atanh": "std::atanh({0})", "floor": "std::floor({0})", "ceil": "std::ceil({0})",
+    "is_finite": "std::isfinite({0})", "sign": "p_sign({0})", "square": "({0} * {0})",
+    "logistic": "(1.0 / (1.0 + std::exp(-{0})))", "erf": "std::erf({0})",
+    "erfc": "std::erfc({0})", "copy": "{0}", "copy_p": "{0}",
+}
+_BINARY = {
+    "add": "({0} + {1})", "add_any": "({0} + {1})", "sub": "({0} - {1})",
+    "mul": "({0} * {1})", "div": "({0} / {1})", "pow": "std::pow({0}, {1})",
+    "atan2": "std::atan2({0}, {1})", "max": "p_max({0}, {1})", "min": "p_min({0}, {1})",
+    "rem": "std::fmod({0}, {1})", "nextafter": "std::nextafter({0}, {1})",
+    "eq": "({0} == {1})", "ne": "({0} != {1})", "lt": "({0} < {1})", "le": "({0} <= {1})",
+    "gt": "({0} > {1})", "ge": "({0} >= {1})",
+}
+_LOGICAL = {"and": ("({0} && {1})", "({0} & {1})"), "or": ("({0} || {1})", "({0} | {1})"),
+            "xor": ("({0} != {1})", "({0} ^ {1})")}
+_REDUCE = {"reduce_sum": "({0} + {1})", "reduce_prod": "({0} * {1})",
+           "reduce_max": "p_max({0}, {1})", "reduce_min": "p_min({0}, {1})",
+           "reduce_and": "({0} && {1})", "reduce_or": "({0} || {1})"}
+_INLINE = {"pjit": "jaxpr", "jit": "jaxpr", "closed_call": "call_jaxpr",
+           "core_call": "call_jaxpr", "custom_jvp_call": "call_jaxpr",
+           "custom_vjp_call": "call_jaxpr", "custom_vjp_call_jaxpr": "fun_jaxpr",
+           "remat": "jaxpr", "checkpoint": "jaxpr"}
+
+
+def _literal(value, dtype) -> str:
+    """A C++ literal of ``value`` as ``dtype`` (exact: hexadecimal floating point)."""
+    dtype = np.dtype(dtype)
+    if dtype == np.bool_:
+        return "true" if bool(value) else "false"
+    if dtype.kind in "iu":
+        return f"{int(value)}LL"
+    v = float(value)
+    if math.isnan(v):
+        return "NAN"
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "(-INFINITY)"
+    return f"({v.hex()})" if v < 0 or (v == 0.0 and math.copysign(1.0, v) < 0) else v.hex()
+
+
+class _Known:
+    """An element whose value is known at translation time."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value):
+        self.value = value
+
+
+class _Translator:
+    def __init__(self):
+        self.lines: list[str] = []
+        self.count = 0
+
+    # -- elements -------------------------------------------------------------------------
+    def local(self, ctype: str, expr: str) -> str:
+        name = f"t{self.count}"
+        self.count += 1
+        self.lines.append(f"  const {ctype} {name} = {expr};")
+        return name
+
+    @staticmethod
+    def text(elem, dtype) -> str:
+        return _literal(elem.value, dtype) if isinstance(elem, _Known) else elem
+
+    def elementwise(self, fmt: str, arrays: list[np.ndarray], dtypes, out_dtype) -> np.ndarray:
+        arrays = np.broadcast_arrays(*arrays)
+        out = np.empty(arrays[0].shape, dtype=object)
+        ctype = _ctype(out_dtype)
+        for idx in np.ndindex(out.shape):
+            args = [self.text(a[idx], d) for a, d in zip(arrays, dtypes, strict=True)]
+            out[idx] = self.local(ctype, fmt.format(*args))
+        return out
+
+    # -- arrays ---------------------------------------------------------------------------
+    def read(self, env, atom) -> np.ndarray:
+        if isinstance(atom, Literal):
+            return _known_array(np.asarray(atom.val, dtype=atom.aval.dtype))
+        return env[atom]
+
+    def run(self, jaxpr, consts, args) -> list[np.ndarray]:
+        env = {}
+        for var, val in zip(jaxpr.constvars, consts, strict=True):
+            env[var] = val
+        for var, val in zip(jaxpr.invars, args, strict=True):
+            env[var] = val
+        for eqn in jaxpr.eqns:
+            ins = [self.read(env, v) for v in eqn.invars]
+            outs = self.equation(eqn, ins)
+            for var, val in zip(eqn.outvars, outs, strict=True):
+                env[var] = val
+        return [self.read(env, v) for v in jaxpr.outvars]
+
+    def equation(self, eqn, ins) -> list[np.ndarray]:
+        name, params = eqn.primitive.name, eqn.params
+        if name in _INLINE:
+            sub = params[_INLINE[name]]
+            if hasattr(sub, "jaxpr"):
+                return self.run(sub.jaxpr, [_known_array(np.asarray(c)) for c in sub.consts],
+                                ins)
+            return self.run(sub, [], ins)
+        if name == "cond":
+            return self.cond(params["branches"], ins[0], ins[1:])
+        if name == "optimization_barrier":
+            return list(ins)
+        if name == "platform_index":
+            return [_known_array(np.asarray(_cpu_index(params["platforms"]), np.int32))]
+        for v in (*eqn.invars, *eqn.outvars):
+            if np.dtype(v.aval.dtype) not in _CTYPE:
+                raise TranslationError(f"{name}: dtype {v.aval.dtype}")
+        if all(_all_known(a) for a in ins):  # iota too: no inputs
+            return self.evaluate(eqn, ins)
+        rule = getattr(self, "p_" + name, None)
+        dtypes = [v.aval.dtype for v in eqn.invars]
+        out_dtype = eqn.outvars[0].aval.dtype
+        if rule is not None:
+            out = rule(ins, dtypes, out_dtype, **params)
+            return out if isinstance(out, list) else [out]
+        if name in _UNARY:
+            return [self.elementwise(_UNARY[name], ins, dtypes, out_dtype)]
+        if name in _BINARY:
+            return [self.elementwise(_BINARY[name], ins, dtypes, out_dtype)]
+        if name in _LOGICAL:
+            fmt = _LOGICAL[name][0 if np.dtype(out_dtype) == np.bool_ else 1]
+            return [self.elementwise(fmt, ins, dtypes, out_dtype)]
+        if name in _REDUCE:
+            return [self.reduce(_REDUCE[name], ins[0], dtypes[0], out_dtype, params["axes"])]
+        raise TranslationError(f"primitive {name!r}")
+
+    def evaluate(self, eqn, ins) -> list[np.ndarray]:
+        """An equation whose inputs are all known, evaluated by JAX at translation time."""
+        vals = [jnp.asarray(_values(a), dtype=v.aval.dtype)
+                for a, v in zip(ins, eqn.invars, strict=True)]
+        out = eqn.primitive.bind(*vals, **eqn.params)
+        outs = out if eqn.primitive.multiple_results else [out]
+        return [_known_array(np.asarray(o)) for o in outs]
+
+    def cond(self, branches, index, operands) -> list[np.ndarray]:
+        (idx,) = index.reshape(-1)
+        if isinstance(idx, _Known):
+            b = branches[int(np.clip(idx.value, 0, len(branches) - 1))]
+            return self.run(b.jaxpr, [_known_array(np.asarray(c)) for c in b.consts], operands)
+        results = [self.run(b.jaxpr, [_known_array(np.asarray(c)) for c in b.consts], operands)
+                   for b in branches]
+        outs = []
+        for k, avals in enumerate(branches[0].out_avals):
+            chosen = results[-1][k]
+            for j in range(len(branches) - 2, -1, -1):
+                cand = results[j][k]
+                sel = np.empty(cand.shape, dtype=object)
+                for i in np.ndindex(cand.shape):
+                    sel[i] = self.local(_ctype(avals.dtype),
+                                        f"({idx} <= {j} ? {self.text(cand[i], avals.dtype)} : "
+                                        f"{self.text(chosen[i], avals.dtype)})")
+                chosen = sel
+            outs.append(chosen)
+        return outs
+
+    def reduce(self, fmt, x, dtype, out_dtype, axes) -> np.ndarray:
+        axes = tuple(a % x.ndim for a in axes)
+        keep = [d for d in range(x.ndim) if d not in axes]
+        moved = np.transpose(x, keep + list(axes))
+        out_shape = tuple(x.shape[d] for d in keep)
+        flat = moved.reshape(int(np.prod(out_shape, dtype=int)), -1)
+        out = np.empty(flat.shape[0], dtype=object)
+        ctype = _ctype(out_dtype)
+        for r in range(flat.shape[0]):
+            acc = self.text(flat[r, 0], dtype)
+            for k in range(1, flat.shape[1]):
+                acc = self.local(ctype, fmt.format(acc, self.text(flat[r, k], dtype)))
+            out[r] = acc if flat.shape[1] != 1 else self.local(ctype, acc)
+        return out.reshape(out_shape)
+
+    # -- rules with parameters ------------------------------------------------------------
+    def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype, **_):
+        ctype = _ctype(new_dtype)
+        fmt = "({0} != 0)" if ctype == "bool" else f"static_cast<{ctype}>({{0}})"
+        return self.elementwise(fmt, ins, dtypes, new_dtype)
+
+    def p_integer_pow(self, ins, dtypes, out_dtype, y):
+        (x,) = ins
+        ctype = _ctype(out_dtype)
+        out = np.empty(x.shape, dtype=object)
+        for i in np.ndindex(x.shape):
+            base, acc, n = self.text(x[i], dtypes[0]), None, abs(y)
+            if n == 0:
+                out[i] = _Known(1)
+                continue
+            while n > 0:  # JAX's own square-and-multiply (lax._integer_pow)
+                if n & 1:
+                    acc = base if acc is None else self.local(ctype, f"({acc} * {base})")
+                n >>= 1
+                if n > 0:
+                    base = self.local(ctype, f"({base} * {base})")
+            out[i] = self.local(ctype, f"(1.0 / {acc})") if y < 0 else self.local(ctype, acc)
+        return out
+
+    def p_select_n(self, ins, dtypes, out_dtype):
+        which, *cases = np.broadcast_arrays(*ins)
+        ctype = _ctype(out_dtype)
+        out = np.empty(which.shape, dtype=object)
+        for i in np.ndindex(which.shape):
+            w = self.text(which[i], dtypes[0])
+            expr = self.text(cases[-1][i], out_dtype)
+            for j in range(len(cases) - 2, -1, -1):
+                test = f"!{w}" if np.dtype(dtypes[0]) == np.bool_ else f"{w} <= {j}"
+                expr = f"({test} ? {self.text(cases[j][i], out_dtype)} : {expr})"
+            out[i] = self.local(ctype, expr)
+        return out
+
+    def p_clamp(self, ins, dtypes, out_dtype):
+        lo, x, hi = ins
+        return self.elementwise("p_min(p_max({1}, {0}), {2})", [lo, x, hi], dtypes, out_dtype)
+
+    def p_round(self, ins, dtypes, out_dtype, rounding_method):
+        fmt = "std::round({0})" if int(rounding_method) == 0 else "p_round_even({0})"
+        return self.elementwise(fmt, ins, dtypes, out_dtype)
+
+    def p_not(self, ins, dtypes, out_dtype):
+        fmt = "(!{0})" if np.dtype(out_dtype) == np.bool_ else "(~{0})"
+        return self.elementwise(fmt, ins, dtypes, out_dtype)
+
+    def p_reshape(self, ins, dtypes, out_dtype, new_sizes, dimensions=None, **_):
+        if dimensions is not None:
+            raise TranslationError("reshape with dimensions")
+        return ins[0].reshape(new_sizes)
+
+    def p_broadcast_in_dim(self, ins, dtypes, out_dtype, shape, broadcast_dimensions, **_):
+        x = ins[0]
+        full = [1] * len(shape)
+        for src, dst in enumerate(broadcast_dimensions):
+            full[dst] = x.shape[src]
+        return np.broadcast_to(x.reshape(full), shape).copy()
+
+    def p_squeeze(self, ins, dtypes, out_dtype, dimensions):
+        return np.squeeze(ins[0], axis=tuple(dimensions))
+
+    def p_expand_dims(self, ins, dtypes, out_dtype, dimensions):
+        return np.expand_dims(ins[0], tuple(dimensions))
+
+    def p_transpose(self, ins, dtypes, out_dtype, permutation):
+        return np.transpose(ins[0], permutation)
+
+    def p_rev(self, ins, dtypes, out_dtype, dimensions):
+        return np.flip(ins[0], axis=tuple(dimensions))
+
+    def p_slice(self, ins, dtypes, out_dtype, start_indices, limit_indices, strides):
+        strides = strides or (1,) * len(start_indices)
+        return ins[0][tuple(slice(a, b, s) for a, b, s in
+                            zip(start_indices, limit_indices, strides, strict=True))]
+
+    def p_concatenate(self, ins, dtypes, out_dtype, dimension):
+        return np.concatenate(ins, axis=dimension)
+
+    def p_stack(self, ins, dtypes, out_dtype, axis):
+        return np.stack(ins, axis=axis)
+
+    def p_split(self, ins, dtypes, out_dtype, sizes, axis):
+        return list(np.split(ins[0], np.cumsum(sizes)[:-1], axis=axis))
+
+    def p_reduce_precision(self, ins, dtypes, out_dtype, exponent_bits, mantissa_bits):
+        if (exponent_bits, mantissa_bits) != (11, 52):
+            raise TranslationError("reduce_precision below float64")
+        return ins[0]
+
+    def p_dynamic_slice(self, ins, dtypes, out_dtype, slice_sizes):
+        x, *starts = ins
+        if not all(isinstance(s.reshape(-1)[0], _Known) for s in starts):
+            raise TranslationError("dynamic_slice with run-time start")
+        lo = [int(np.clip(s.reshape(-1)[0].value, 0, n - k))
+              for s, n, k in zip(starts, x.shape, slice_sizes, strict=True)]
+        return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
+
+    def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers, **_):
+        lhs, rhs = ins
+        (lc, rc), (lb, rb) = dimension_numbers
+        lf = [d for d in range(lhs.ndim) if d not in (*lc, *lb)]
+        rf = [d for d in range(rhs.ndim) if d not in (*rc, *rb)]
+        size = lambda x, ds: int(np.prod([x.shape[d] for d in ds], dtype=int))  # noqa: E731
+        B, M, N, K = size(lhs, lb), size(lhs, lf), size(rhs, rf), size(lhs, lc)
+        L = np.transpose(lhs, [*lb, *lf, *lc]).reshape(B, M, K)
+        R = np.transpose(rhs, [*rb, *rf, *rc]).reshape(B, N, K)
+        ctype = _ctype(out_dtype)
+        out = np.empty((B, M, N), dtype=object)
+        for b, m, n in np.ndindex(B, M, N):
+            terms = [f"({self.text(L[b, m, k], dtypes[0])} * {self.text(R[b, n, k], dtypes[1])})"
+                     for k in range(K)]
+            acc = terms[0] if terms else _literal(0, out_dtype)
+            for term in terms[1:]:
+                acc = f"({acc} + {term})"
+            out[b, m, n] = self.local(ctype, acc)
+        shape = ([lhs.shape[d] for d in lb] + [lhs.shape[d] for d in lf]
+                 + [rhs.shape[d] for d in rf])
+        return out.reshape(shape)
+
+    def _arg(self, ins, dtypes, out_dtype, axes, index_dtype, better):
+        (x,) = ins
+        (axis,) = axes
+        moved = np.moveaxis(x, axis, -1)
+        out = np.empty(moved.shape[:-1], dtype=object)
+        for i in np.ndindex(out.shape):
+            row = moved[i]
+            best, idx = self.text(row[0], dtypes[0]), "0LL"
+            for k in range(1, row.shape[0]):
+                xk = self.text(row[k], dtypes[0])
+                c = self.local("bool", better.format(xk, best))
+                best = self.local(_ctype(dtypes[0]), f"({c} ? {xk} : {best})")
+                idx = self.local("long long", f"({c} ? {k}LL : {idx})")
+            out[i] = idx if row.shape[0] > 1 else _Known(0)
+        return out
+
+    def p_argmax(self, ins, dtypes, out_dtype, axes, index_dtype):
+        return self._arg(ins, dtypes, out_dtype, axes, index_dtype,
+                         "({0} > {1} || ({0} != {0} && {1} == {1}))")
+
+    def p_argmin(self, ins, dtypes, out_dtype, axes, index_dtype):
+        return self._arg(ins, dtypes, out_dtype, axes, index_dtype,
+                         "({0} < {1} || ({0} != {0} && {1} == {1}))")
+
+    def p_scatter(self, ins, dtypes, out_dtype, **params):
+        """``x.at[i].set(v)`` with ``i`` known: where each element comes from, found by
+        scattering markers (operand elements ``k >= 0``, updates ``-1 - k``) with JAX."""
+        operand, indices, updates = ins
+        if not _all_known(indices):
+            raise TranslationError("scatter at run-time indices")
+        marks = jax.lax.scatter_p.bind(
+            jnp.arange(operand.size, dtype=jnp.float64).reshape(operand.shape),
+            jnp.asarray(_values(indices)),
+            -1.0 - jnp.arange(updates.size, dtype=jnp.float64).reshape(updates.shape), **params)
+        flat_op, flat_up = operand.reshape(-1), updates.reshape(-1)
+        out = np.empty(operand.size, dtype=object)
+        for k, m in enumerate(np.asarray(marks).reshape(-1)):
+            out[k] = flat_op[int(m)] if m >= 0 else flat_up[int(-1 - m)]
+        return out.reshape(operand.shape)
+
+    def p_gather(self, ins, dtypes, out_dtype, dimension_numbers, slice_sizes, mode,
+                 fill_value, **_):
+        return _gather(self, ins[0], ins[1], dtypes, out_dtype, dimension_numbers,
+                       slice_sizes, mode, fill_value)
+
+
+def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill_value):
+    """XLA's gather (index vector in the last dimension of ``indices``), element by element.
+
+    A start index known at translation time picks its element directly; one
+    known only at run time becomes a chain of selects over the valid starts.
+    """
+    offset_dims, collapsed = tuple(dn.offset_dims), tuple(dn.collapsed_slice_dims)
+    start_map, op_batch = tuple(dn.start_index_map), tuple(dn.operand_batching_dims)
+    idx_batch = tuple(dn.start_indices_batching_dims)
+    batch_shape = indices.shape[:-1]
+    kept = [d for d in range(operand.ndim) if d not in collapsed and d not in op_batch]
+    offset_shape = [slice_sizes[d] for d in kept]
+    out_rank = len(batch_shape) + len(offset_shape)
+    batch_pos = [d for d in range(out_rank) if d not in offset_dims]
+    out_shape = [0] * out_rank
+    for p, n in zip(batch_pos, batch_shape, strict=True):
+        out_shape[p] = n
+    for p, n in zip(offset_dims, offset_shape, strict=True):
+        out_shape[p] = n
+    fill = _literal(np.nan if fill_value is None else fill_value, out_dtype)
+    clip = "CLIP" in str(mode) or "PROMISE" in str(mode)
+    out = np.empty(out_shape, dtype=object)
+    for o in np.ndindex(*out_shape):
+        b = tuple(o[p] for p in batch_pos)
+        off = [o[p] for p in offset_dims]
+        vec = indices[b]
+        starts = [0] * operand.ndim  # per operand dim: int or run-time expression
+        for k, d in enumerate(start_map):
+            e = vec[k]
+            starts[d] = int(e.value) if isinstance(e, _Known) else tr.text(e, dtypes[1])
+        for od, idd in zip(op_batch, idx_batch, strict=True):
+            starts[od] = b[idd]
+        choices = [[]]
+        for d in range(operand.ndim):  # enumerate the run-time starts
+            n_valid = operand.shape[d] - slice_sizes[d] + 1
+            if isinstance(starts[d], str):
+                choices = [[*c, (d, v)] for c in choices for v in range(n_valid)]
+        expr = fill if not clip else None
+        for combo in reversed(choices):
+            s = list(starts)
+            for d, v in combo:
+                s[d] = v
+            pos, inb = [], True
+            for d in range(operand.ndim):
+                lim = operand.shape[d] - slice_sizes[d]
+                start = s[d]
+                if not 0 <= start <= lim:
+                    inb = False
+                    start = min(max(start, 0), lim)
+                pos.append(start)
+            for j, d in enumerate(kept):
+                pos[d] += off[j]
+            val = tr.text(operand[tuple(pos)], dtypes[0]) if (inb or clip) else fill
+            if expr is None:
+                expr = val
+                continue
+            test = " && ".join(f"({starts[d]} == {v}LL)" for d, v in combo) or "true"
+            expr = f"({test} ? {val} : {expr})"
+        out[o] = tr.local(_ctype(out_dtype), expr)
+    return out
+
+
+def _ctype(dtype) -> str:
+    try:
+        return _CTYPE[np.dtype(dtype)]
+    except KeyError:
+        raise TranslationError(f"dtype {dtype}") from None
+
+
+def _cpu_index(platforms) -> int:
+    for i, names in enumerate(platforms):
+        if names is not None and "cpu" in names:
+            return i
+    for i, names in enumerate(platforms):
+        if names is None:
+            return i
+    raise TranslationError("platform_index without a CPU branch")
+
+
+def _known_array(value: np.ndarray) -> np.ndarray:
+    out = np.empty(value.shape, dtype=object)
+    for i in np.ndindex(value.shape):
+        out[i] = _Known(value[i].item())
+    return out
+
+
+def _all_known(a: np.ndarray) -> bool:
+    return all(isinstance(e, _Known) for e in a.reshape(-1))
+
+
+def _values(a: np.ndarray) -> np.ndarray:
+    return np.array([e.value for e in a.reshape(-1)]).reshape(a.shape)
+
+
+def translate(fn: Callable, example_args, symbol: str) -> str:
+    """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
+
+    ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
+    tuple of 1-D float64 arrays; the C++ function reads every input before it
+    writes any output, so an output may share memory with an input (a state
+    updated in place).  Raises :class:`TranslationError`.
+    """
+    closed = jax.make_jaxpr(fn)(*example_args)
+    jaxpr = closed.jaxpr
+    for v in (*jaxpr.invars, *jaxpr.outvars):
+        if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
+            raise TranslationError("inputs and outputs must be 1-D float64 arrays")
+    tr = _Translator()
+    args = []
+    for j, v in enumerate(jaxpr.invars):
+        a = np.empty(v.aval.shape, dtype=object)
+        for i in range(v.aval.shape[0]):
+            a[i] = tr.local("double", f"in[{j}][{i}]")
+        args.append(a)
+    consts = [_known_array(np.asarray(c)) for c in closed.consts]
+    outs = tr.run(jaxpr, consts, args)
+    writes = [f"  out[{j}][{i}] = {tr.text(o[i], np.float64)};"
+              for j, o in enumerate(outs) for i in range(o.shape[0])]
+    body = "\n".join(tr.lines + writes)
+    return (f"{_PRELUDE}\nextern \"C\" void {symbol}(const double* const* in, "
+            f"double* const* out) {{\n{body}\n}}\n")
+
+
+def _library(fn: Callable, example_args, stem: str) -> Path:
+    """The compiled library of ``fn``, found by its jaxpr's hash before translating it.
+
+    Tracing takes a fraction of a second; translating a cascade step about
+    two seconds: a step traced to the same jaxpr and constants as before
+    (the same controller at the same gains) is loaded from the cache.
+    """
+    closed = jax.make_jaxpr(fn)(*example_args)
+    h = hashlib.sha256(str(closed).encode())
+    for c in closed.consts:
+        h.update(np.ascontiguousarray(c).tobytes())
+    index = cache_dir() / f"{stem}-jaxpr-{h.hexdigest()[:20]}.path"
+    try:
+        path = Path(index.read_text())
+        if path.exists():
+            return path
+    except OSError:
+        pass
+    path = build_shared(stem, translate(fn, example_args, "psta_step"), FLAGS)
+    try:
+        tmp = index.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(str(path))
+        os.replace(tmp, index)
+    except OSError:  # pragma: no cover - an unwritable cache only costs translation time
+        pass
+    return path
+
+
+FLAGS = ["-O1", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
+
+
+class NativeStep:
+    """``fn`` compiled to native code and bound to fixed NumPy buffers.
+
+    ``ins`` and ``outs`` are float64 vectors shaped like ``fn``'s arguments and
+    results; :meth:`__call__` computes ``outs = fn(*ins)`` in place.  An entry
+    of ``outs`` may be the same array as one of ``ins``.
+
+    Raises :class:`TranslationError` (a primitive without a rule) or
+    :class:`BuildError` (no compiler); callers keep their XLA program.
+    """
+
+    def __init__(self, fn: Callable, ins: list[np.ndarray], outs: list[np.ndarray],
+                 stem: str = "step"):
+        for a in (*ins, *outs):
+            if a.dtype != np.float64 or a.ndim != 1 or not a.flags.c_contiguous:
+                raise ValueError("NativeStep buffers must be contiguous 1-D float64 arrays")
+        self.path = _library(fn, [np.zeros_like(a) for a in ins], stem)
+        lib = ctypes.CDLL(str(self.path))
+        self._fn = lib.psta_step
+        self._fn.restype = None
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.ins, self.outs = ins, outs  # keep the buffers alive with the pointers
+        self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
+        self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
+        self._args = (ctypes.addressof(self._in), ctypes.addressof(self._out))
+
+    def __call__(self) -> None:
+        self._fn(*self._args)

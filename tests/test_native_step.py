@@ -1,0 +1,133 @@
+"""Native per-call steps (psta._cgen): the step's own jaxpr as C++, against XLA's program."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import psta
+from psta import _cgen
+from psta._jax import jax, jnp, x64
+from psta.geometry import so3
+
+
+def _native_equals_jit(fn, *args, tol=1e-12):
+    """Run ``fn`` natively and as a jitted XLA program on the same inputs; max abs difference."""
+    with x64():
+        shapes = jax.eval_shape(fn, *args)
+        outs = [np.zeros(s.shape) for s in shapes]
+        step = _cgen.NativeStep(fn, [np.ascontiguousarray(a, float) for a in args], outs,
+                                stem="test")
+        step()
+        ref = jax.jit(fn)(*args)
+    diff = max(float(np.max(np.abs(np.asarray(r) - o), initial=0.0))
+               for r, o in zip(ref, outs, strict=True))
+    assert diff <= tol, diff
+    return outs
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_geometry_translates_exactly(seed):
+    """GIVEN rotations (generic, near pi) WHEN so3's log, quaternion conversions and products
+    run natively THEN they equal XLA's to round-off."""
+    rng = np.random.default_rng(seed)
+    phi = rng.normal(size=3)
+    near_pi = phi / np.linalg.norm(phi) * (np.pi - 1e-4)
+    _native_equals_jit(lambda r: (so3.log(so3.exp(r)),), phi)
+    _native_equals_jit(lambda r: (so3.log(so3.exp(r)),), near_pi, tol=1e-9)
+    _native_equals_jit(lambda r: (so3.to_quaternion(so3.exp(r)),), phi)
+    _native_equals_jit(lambda q: (so3.from_quaternion(q).reshape(-1),), rng.normal(size=4))
+    _native_equals_jit(lambda m: (m[:9].reshape(3, 3) @ m[9:],
+                                  jnp.trace(m[:9].reshape(3, 3))[None]),
+                       rng.normal(size=12))
+
+
+def test_primitives_with_run_time_choices():
+    """GIVEN argmax with ties and NaN, a gather at a run-time index, a cond on a run-time
+    branch, integer powers and an n-way select WHEN run natively THEN they equal XLA's."""
+    x = np.array([0.5, 2.0, 2.0, -1.0, 0.25])
+
+    def fn(x):
+        i = jnp.argmax(x)
+        j = jnp.argmin(x)
+        pick = jnp.take(x, i) + jnp.take(x, (j + 1) % 5)
+        branch = jax.lax.cond(x[0] > 0.0, lambda v: v * 2.0, lambda v: v - 1.0, x)
+        sel = jax.lax.select_n(jnp.clip(i, 0, 2).astype(jnp.int32), x, -x, x * x)
+        return (jnp.stack([i, j]).astype(float), pick[None], branch, sel,
+                jax.lax.integer_pow(x, 3), jax.lax.integer_pow(x, -2),
+                jnp.array([jnp.max(x), jnp.min(x), jnp.sum(x), jnp.prod(x)]))
+
+    _native_equals_jit(fn, x)
+    _native_equals_jit(fn, -x)
+    nan_first = _native_equals_jit(lambda x: (jnp.argmax(x).astype(float)[None],),
+                                   np.array([1.0, np.nan, 3.0]))
+    assert nan_first[0][0] == 1.0  # argmax takes the first NaN, as XLA does
+
+
+def test_unsupported_primitive_is_refused():
+    """GIVEN a step with a primitive without a rule (a sort) WHEN translated THEN it is refused."""
+    with x64(), pytest.raises(_cgen.TranslationError, match="sort"):
+        _cgen.translate(lambda x: (jnp.sort(x),), [np.zeros(3)], "f")
+
+
+@pytest.mark.parametrize("name", ["psta", "psmc", "psta-obs", "geometric", "pid", "smc"])
+def test_controller_native_equals_xla(name):
+    """GIVEN a controller built twice, native and XLA WHEN both are stepped with the same
+    smooth flight (a slow circle with small tracking errors, some calls time-stamped off the
+    period) THEN every command agrees to 1e-8 relative."""
+    vehicle = psta.Vehicle.from_preset("hummingbird")
+    native = psta.make_controller(name, vehicle, rate_hz=100.0, backend="native")
+    xla = psta.make_controller(name, vehicle, rate_hz=100.0, backend="xla")
+    assert (native.backend, xla.backend) == ("native", "xla")
+    for k in range(300):
+        t = 0.01 * k + (0.002 if k % 7 == 3 else 0.0)
+        c, s = np.cos(0.5 * t), np.sin(0.5 * t)
+        half = 0.02 * np.sin(t)
+        args = dict(position=[c + 0.01 * s, s, 1.0 + 0.02 * c], velocity=[-0.5 * s, 0.5 * c, 0.0],
+                    attitude=[np.cos(half), 0.01 * s, 0.0, np.sin(half)],
+                    angular_velocity=[0.01 * c, -0.01, 0.02 * s], ref_position=[c, s, 1.0],
+                    ref_velocity=[-0.5 * s, 0.5 * c, 0.0], t=t)
+        a, b = native.step(**args), xla.step(**args)
+        got = np.r_[a.thrust_N, a.moment_Nm, a.rotor_speeds_rad_s]
+        want = np.r_[b.thrust_N, b.moment_Nm, b.rotor_speeds_rad_s]
+        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9, err_msg=f"step {k}")
+    native.reset()
+    xla.reset()
+    a, b = native.step(**args), xla.step(**args)
+    np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-8, atol=1e-9)
+
+
+def test_law_native_fast_path_equals_xla():
+    """GIVEN two PSTA laws WHEN one gets Python floats (the native path) and the other 0-d
+    arrays (the XLA program), through saturation and a NaN THEN outputs, states and the
+    non-finite count agree."""
+    kw = dict(K=20.0, B=8.0, H=0.4, F1=10.0, F2=5.0, F=20.0, h=1e-3)
+    fast, ref = psta.PSTA(**kw), psta.PSTA(**kw)
+    for k in range(2000):
+        x = 0.3 * np.sin(0.01 * k) + (3.0 if k % 600 == 5 else 0.0)
+        x = float("nan") if k == 1000 else x
+        a, b = fast.step(x), ref.step(np.asarray(x))
+        assert isinstance(a, float)
+        assert abs(a - b) <= 1e-12 * (1.0 + abs(b)), k
+    assert fast.nonfinite_inputs == ref.nonfinite_inputs == 1
+    for f, g in zip(fast.state, ref.state, strict=True):
+        assert abs(float(f) - float(g)) <= 1e-12
+    assert fast.step(0.1, hi=0.5) == ref.step(0.1, hi=0.5)  # bounds: the XLA program
+
+
+def test_no_compiler_falls_back_to_xla(monkeypatch, tmp_path):
+    """GIVEN no C++ compiler and an empty native cache WHEN a controller is built with the
+    default backend THEN it warns once and runs XLA's program; backend='native' refuses
+    with one line; an unknown backend names the allowed ones."""
+    monkeypatch.setenv("CXX", "no-such-compiler-psta")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    vehicle = psta.Vehicle.from_preset("hummingbird")
+    with pytest.warns(RuntimeWarning, match="native controller steps are unavailable"):
+        ctrl = psta.make_controller("psta", vehicle, rate_hz=100.0)
+    assert ctrl.backend == "xla"
+    assert np.isfinite(ctrl.step([0, 0, 1], [0, 0, 0], [1, 0, 0, 0], [0, 0, 0],
+                                 [0, 0, 1]).thrust_N)
+    with pytest.raises(ValueError, match="backend 'native': unavailable"):
+        psta.make_controller("psta", vehicle, rate_hz=100.0, backend="native")
+    with pytest.raises(ValueError, match="allowed: auto, native, xla"):
+        psta.make_controller("psta", vehicle, rate_hz=100.0, backend="gpu")
