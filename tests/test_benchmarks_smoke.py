@@ -19,7 +19,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("soak.py", "soak: PASS"),
     ("limits.py", "| force | 40 % weight, diagonal up |"),
     ("sta_study.py", "| exact sliding (hummingbird circle) | PSMC |"),
-    ("embed.py", "| psta.make_controller('psta').step |"),
+    ("embed.py", "| psta.make_controller('psta', backend='native').step |"),
     ("mujoco_loop.py", "| psta | 1000 Hz |"),
     ("float32.py", "| implicit | 1 ms |"),
 ])
