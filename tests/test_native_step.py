@@ -97,6 +97,29 @@ def test_controller_native_equals_xla(name):
     np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-8, atol=1e-9)
 
 
+@pytest.mark.parametrize("rotors", ["hexa", "quad+", None])
+def test_native_on_other_vehicles(rotors):
+    """GIVEN a hexarotor, a + quadrotor and a wrench actuator built from physical parameters
+    WHEN PSTA and the geometric controller step natively and as XLA programs from a large
+    error THEN the commands agree (rotor speeds included, none for the wrench actuator)."""
+    kw = (dict(rotors=rotors, arm_m=0.25, kf=8e-6, km=0.02, rotor_speed_max_rad_s=1000.0,
+               motor_time_constant_s=0.03) if rotors else
+          dict(thrust_max_N=30.0, moment_max_Nm=[0.5, 0.5, 0.2]))
+    vehicle = psta.Vehicle(mass_kg=1.5, inertia_kgm2=[0.02, 0.021, 0.035], **kw)
+    for name in ("psta", "geometric"):
+        native = psta.make_controller(name, vehicle, rate_hz=250.0, backend="native")
+        xla = psta.make_controller(name, vehicle, rate_hz=250.0, backend="xla")
+        for k in range(50):
+            args = dict(position=[2.0 - 0.01 * k, -1.0, 0.5], velocity=[-0.5, 0.1, 0.0],
+                        attitude=np.eye(3), angular_velocity=[0.0, 0.1, -0.05],
+                        ref_position=[0.0, 0.0, 1.0])
+            a, b = native.step(**args), xla.step(**args)
+            assert a.rotor_speeds_rad_s.shape == b.rotor_speeds_rad_s.shape
+            np.testing.assert_allclose(np.r_[a.thrust_N, a.moment_Nm, a.rotor_speeds_rad_s],
+                                       np.r_[b.thrust_N, b.moment_Nm, b.rotor_speeds_rad_s],
+                                       rtol=1e-8, atol=1e-9, err_msg=f"{name} step {k}")
+
+
 def test_law_native_fast_path_equals_xla():
     """GIVEN two PSTA laws WHEN one gets Python floats (the native path) and the other 0-d
     arrays (the XLA program), through saturation and a NaN THEN outputs, states and the

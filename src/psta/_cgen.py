@@ -548,7 +548,7 @@ def _library(fn: Callable, example_args, stem: str) -> Path:
     (the same controller at the same gains) is loaded from the cache.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
-    h = hashlib.sha256(str(closed).encode())
+    h = hashlib.sha256("\n".join([str(closed), os.environ.get("CXX", "g++"), *FLAGS]).encode())
     for c in closed.consts:
         h.update(np.ascontiguousarray(c).tobytes())
     index = cache_dir() / f"{stem}-jaxpr-{h.hexdigest()[:20]}.path"
