@@ -18,7 +18,9 @@ installed is reported and skipped::
     python benchmarks/peers.py [--quick] [--json FILE]
 
 Prints the ratios psta / peer of real-time factors (single vehicle vs
-rotorpy) and of vehicle-steps per second (batched, vs crazyflow).
+rotorpy) and of vehicle-steps per second (batched, vs crazyflow; psta's batch both as its
+XLA program, one thread, and as its native loop, :func:`psta.sim.batch.run_native`, with one
+and two threads).
 Benchmarks never assert timings.
 """
 
@@ -54,11 +56,15 @@ def _worker_psta(quick: bool) -> dict:
     cb = prog_b.lower().compile()
     wall_b = speed._best(lambda: prog_b.run(cb), 2)
     res = prog.result(prog.run(compiled))
+    batch.run_native(prog_b, 2)  # trace, translate and build (or load) the native loop
+    native = {th: BATCH * n_b / speed._best(lambda th=th: batch.run_native(prog_b, th), 2)
+              for th in (1, 2)}
     return {"dt_s": sc.dt, "sim_s": sc.n_steps * sc.dt, "wall_s": wall,
             "rtf_single": sc.n_steps * sc.dt / wall,
             "pos_rmse_m": float(np.asarray(res.metrics["pos_rmse_m"])),
             "batch": BATCH, "batch_vehicle_steps_per_s": BATCH * n_b / wall_b,
-            "rtf_batch": BATCH * n_b * sc.dt / wall_b}
+            "rtf_batch": BATCH * n_b * sc.dt / wall_b,
+            "native_vehicle_steps_per_s": {str(k): v for k, v in native.items()}}
 
 
 def _worker_rotorpy(quick: bool) -> dict:
@@ -185,6 +191,10 @@ def main(argv=None) -> int:
               f"(real-time factor {cv['rtf']:.3g}) -> psta / crazyflow = "
               f"{p['batch_vehicle_steps_per_s'] / cv['vehicle_steps_per_s']:.2f}x in steps, "
               f"{p['rtf_batch'] / cv['rtf']:.2f}x in real-time factor")
+        for th, v in p["native_vehicle_steps_per_s"].items():
+            print(f"psta batched, native loop, {th} thread(s): {v:.3g} vehicle-steps/s -> "
+                  f"psta / crazyflow = {v / cv['vehicle_steps_per_s']:.2f}x in steps, "
+                  f"{v * p['dt_s'] / cv['rtf']:.2f}x in real-time factor")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(res, fh, indent=2)

@@ -154,3 +154,55 @@ def test_no_compiler_falls_back_to_xla(monkeypatch, tmp_path):
         psta.make_controller("psta", vehicle, rate_hz=100.0, backend="native")
     with pytest.raises(ValueError, match="allowed: auto, native, xla"):
         psta.make_controller("psta", vehicle, rate_hz=100.0, backend="gpu")
+
+
+def _small_batch(B=6, n=300):
+    from psta.sim import speed
+
+    sc, ctrl = speed._scenario(n)
+    return sc, ctrl, speed.batch_inputs(sc, B, seed=3)
+
+
+def test_native_batch_equals_xla_batch():
+    """GIVEN six vehicles (mass and inertia 0.8-1.2x, start offsets) on paper-circle at 1 kHz
+    WHEN the batch runs as XLA's program and as the native loop THEN every metric of every
+    vehicle agrees to 1e-8 relative."""
+    from psta.sim import batch
+
+    sc, ctrl, inputs = _small_batch()
+    xla = batch.batch_rollout(sc, ctrl, **inputs)
+    nat = batch.batch_rollout(sc, ctrl, backend="native", threads=2, **inputs)
+    assert set(xla.metrics) == set(nat.metrics)
+    for key, want in xla.metrics.items():
+        np.testing.assert_allclose(np.asarray(nat.metrics[key], float),
+                                   np.asarray(want, float), rtol=1e-8, atol=1e-10, err_msg=key)
+    np.testing.assert_allclose(np.asarray(nat.final[0].p), np.asarray(xla.final[0].p),
+                               rtol=1e-9, atol=1e-10)
+
+
+def test_native_batch_is_one_by_one_bit_for_bit():
+    """GIVEN the same batch WHEN run natively in one thread, in three shards and vehicle by
+    vehicle THEN the final states are identical bit for bit."""
+    from psta.sim import batch
+
+    sc, ctrl, inputs = _small_batch(B=5, n=120)
+    one = batch.batch_rollout(sc, ctrl, backend="native", threads=1, **inputs)
+    three = batch.batch_rollout(sc, ctrl, backend="native", threads=3, **inputs)
+    np.testing.assert_array_equal(np.asarray(one.final[0].p), np.asarray(three.final[0].p))
+    for i in range(5):
+        alone = {k: jax.tree_util.tree_map(lambda x, i=i: x[i:i + 1], v)
+                 for k, v in inputs.items()}
+        r = batch.batch_rollout(sc, ctrl, backend="native", **alone)
+        np.testing.assert_array_equal(np.asarray(r.final[0].p)[0], np.asarray(one.final[0].p)[i])
+
+
+def test_native_batch_refuses_logs_and_unknown_backends():
+    """GIVEN a batch WHEN a log is asked of the native loop, or an unknown backend THEN one
+    clear ValueError each."""
+    from psta.sim import batch
+
+    sc, ctrl, inputs = _small_batch(B=2, n=20)
+    with pytest.raises(ValueError, match="native batch keeps no log"):
+        batch.batch_rollout(sc, ctrl, backend="native", log_every=1, **inputs)
+    with pytest.raises(ValueError, match="allowed: xla, native"):
+        batch.batch_rollout(sc, ctrl, backend="gpu", **inputs)

@@ -16,7 +16,7 @@ shape whose elements are C++ expressions (a local's name or a literal):
 shape operations (reshape, broadcast, slice, transpose, concatenate, gather
 with indices known at translation time, ...) only rearrange those elements,
 and each arithmetic element becomes one ``const`` local.  Sub-jaxprs (``jit``,
-custom derivatives, ``cond``) are inlined; a ``cond`` on a run-time index
+custom derivatives, ``cond``, ``scan`` -- unrolled) are inlined; a ``cond`` on a run-time index
 evaluates every branch and selects, which the branch-free step functions
 allow.  Equations whose inputs are all known are evaluated at translation
 time by JAX itself.  A primitive without a rule raises :class:`TranslationError`;
@@ -40,6 +40,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from jax._src import source_info_util
 from jax.extend.core import Literal
 
 from psta._jax import jax, jnp
@@ -164,7 +165,13 @@ class _Translator:
             env[var] = val
         for eqn in jaxpr.eqns:
             ins = [self.read(env, v) for v in eqn.invars]
-            outs = self.equation(eqn, ins)
+            try:
+                outs = self.equation(eqn, ins)
+            except TranslationError as exc:
+                if " at " not in str(exc):  # name the innermost equation's source line
+                    where = source_info_util.summarize(eqn.source_info)
+                    raise TranslationError(f"{exc} at {where}") from None
+                raise
             for var, val in zip(eqn.outvars, outs, strict=True):
                 env[var] = val
         return [self.read(env, v) for v in jaxpr.outvars]
@@ -179,6 +186,8 @@ class _Translator:
             return self.run(sub, [], ins)
         if name == "cond":
             return self.cond(params["branches"], ins[0], ins[1:])
+        if name == "scan":
+            return self.scan(ins, **params)
         if name == "optimization_barrier":
             return list(ins)
         if name == "platform_index":
@@ -233,6 +242,20 @@ class _Translator:
                 chosen = sel
             outs.append(chosen)
         return outs
+
+    def scan(self, ins, jaxpr, num_consts, num_carry, length, reverse, **_):
+        """``lax.scan`` unrolled: the body once per iteration, the outputs stacked."""
+        consts, carry = ins[:num_consts], ins[num_consts:num_consts + num_carry]
+        xs = ins[num_consts + num_carry:]
+        body_consts = [_known_array(np.asarray(c)) for c in jaxpr.consts]
+        ys = [None] * length
+        for i in range(length):
+            j = length - 1 - i if reverse else i
+            outs = self.run(jaxpr.jaxpr, body_consts, [*consts, *carry, *(x[j] for x in xs)])
+            carry, ys[j] = outs[:num_carry], outs[num_carry:]
+        stacked = [np.stack([y[k] for y in ys]) if length else np.empty((0,), dtype=object)
+                   for k in range(len(jaxpr.out_avals) - num_carry)]
+        return [*carry, *stacked]
 
     def reduce(self, fmt, x, dtype, out_dtype, axes) -> np.ndarray:
         axes = tuple(a % x.ndim for a in axes)
@@ -342,12 +365,54 @@ class _Translator:
         return ins[0]
 
     def p_dynamic_slice(self, ins, dtypes, out_dtype, slice_sizes):
+        """A slice at starts clamped into range, as XLA does; a run-time start indexes a
+        table known at translation time (a static array) or selects among the valid
+        starts of a computed operand."""
         x, *starts = ins
-        if not all(isinstance(s.reshape(-1)[0], _Known) for s in starts):
-            raise TranslationError("dynamic_slice with run-time start")
-        lo = [int(np.clip(s.reshape(-1)[0].value, 0, n - k))
-              for s, n, k in zip(starts, x.shape, slice_sizes, strict=True)]
-        return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
+        starts = [s.reshape(-1)[0] for s in starts]
+        lims = [n - k for n, k in zip(x.shape, slice_sizes, strict=True)]
+        if all(isinstance(e, _Known) for e in starts):
+            lo = [int(np.clip(e.value, 0, m)) for e, m in zip(starts, lims, strict=True)]
+            return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
+        clamped = [int(np.clip(e.value, 0, m)) if isinstance(e, _Known) else
+                   self.local("long long", f"p_min(p_max(static_cast<long long>({e}), 0LL), "
+                                           f"{m}LL)")
+                   for e, m in zip(starts, lims, strict=True)]
+        out = np.empty(tuple(slice_sizes), dtype=object)
+        ctype = _ctype(out_dtype)
+        if _all_known(x):
+            table = f"c{self.count}"
+            self.count += 1
+            vals = ", ".join(_literal(e.value, dtypes[0]) for e in x.reshape(-1))
+            self.lines.append(f"  static const {ctype} {table}[] = {{{vals}}};")
+            strides = np.cumprod((1, *x.shape[:0:-1]))[::-1]
+            for o in np.ndindex(*slice_sizes):
+                terms = [f"({c} + {oi}LL) * {st}LL" for c, oi, st in
+                         zip(clamped, o, strides, strict=True)]
+                out[o] = self.local(ctype, f"{table}[{' + '.join(terms)}]")
+            return out
+        dyn = [d for d, c in enumerate(clamped) if isinstance(c, str)]
+        combos = [()]
+        for d in dyn:
+            combos = [(*c, v) for c in combos for v in range(lims[d] + 1)]
+        if len(combos) > 64:
+            raise TranslationError("dynamic_slice of a computed array at many run-time starts")
+        for o in np.ndindex(*slice_sizes):
+            expr = None
+            for combo in reversed(combos):
+                pos = list(clamped)
+                for d, v in zip(dyn, combo, strict=True):
+                    pos[d] = v
+                val = self.text(x[tuple(p + oi for p, oi in zip(pos, o, strict=True))],
+                                dtypes[0])
+                if expr is None:
+                    expr = val
+                    continue
+                test = " && ".join(f"({clamped[d]} == {v}LL)"
+                                   for d, v in zip(dyn, combo, strict=True))
+                expr = f"({test} ? {val} : {expr})"
+            out[o] = self.local(ctype, expr)
+        return out
 
     def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers, **_):
         lhs, rhs = ins
@@ -511,13 +576,14 @@ def _values(a: np.ndarray) -> np.ndarray:
     return np.array([e.value for e in a.reshape(-1)]).reshape(a.shape)
 
 
-def translate(fn: Callable, example_args, symbol: str) -> str:
+def translate(fn: Callable, example_args, symbol: str, inline: bool = False) -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
     tuple of 1-D float64 arrays; the C++ function reads every input before it
     writes any output, so an output may share memory with an input (a state
-    updated in place).  Raises :class:`TranslationError`.
+    updated in place).  ``inline``: a ``static inline`` function for a driver
+    in the same source (:class:`NativeBatch`).  Raises :class:`TranslationError`.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
     jaxpr = closed.jaxpr
@@ -536,11 +602,13 @@ def translate(fn: Callable, example_args, symbol: str) -> str:
     writes = [f"  out[{j}][{i}] = {tr.text(o[i], np.float64)};"
               for j, o in enumerate(outs) for i in range(o.shape[0])]
     body = "\n".join(tr.lines + writes)
-    return (f"{_PRELUDE}\nextern \"C\" void {symbol}(const double* const* in, "
+    linkage = "static inline" if inline else 'extern "C"'
+    return (f"{_PRELUDE}\n{linkage} void {symbol}(const double* const* in, "
             f"double* const* out) {{\n{body}\n}}\n")
 
 
-def _library(fn: Callable, example_args, stem: str) -> Path:
+def _library(fn: Callable, example_args, stem: str, driver: str = "",
+             flags: tuple = ()) -> Path:
     """The compiled library of ``fn``, found by its jaxpr's hash before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
@@ -548,7 +616,9 @@ def _library(fn: Callable, example_args, stem: str) -> Path:
     (the same controller at the same gains) is loaded from the cache.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
-    h = hashlib.sha256("\n".join([str(closed), os.environ.get("CXX", "g++"), *FLAGS]).encode())
+    flags = list(flags or FLAGS)
+    h = hashlib.sha256("\n".join([str(closed), driver, os.environ.get("CXX", "g++"),
+                                  *flags]).encode())
     for c in closed.consts:
         h.update(np.ascontiguousarray(c).tobytes())
     index = cache_dir() / f"{stem}-jaxpr-{h.hexdigest()[:20]}.path"
@@ -558,7 +628,8 @@ def _library(fn: Callable, example_args, stem: str) -> Path:
             return path
     except OSError:
         pass
-    path = build_shared(stem, translate(fn, example_args, "psta_step"), FLAGS)
+    source = translate(fn, example_args, "psta_step", inline=bool(driver)) + driver
+    path = build_shared(stem, source, flags)
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(str(path))
@@ -599,3 +670,54 @@ class NativeStep:
 
     def __call__(self) -> None:
         self._fn(*self._args)
+
+
+#: Batches run longer: optimise harder (no effect on results: no contraction, no fast math).
+BATCH_FLAGS = ("-O2", "-fno-trapping-math", *FLAGS[1:])
+
+
+class NativeBatch:
+    """A closed loop's step ``fn(carry, k, params) -> (carry,)`` run natively over a batch.
+
+    :meth:`run` advances each vehicle's row of ``carries`` (``(B, n)``, float64,
+    in place) by ``steps`` steps from step index ``k0``, with its row of
+    ``params`` (``(B, m)``); vehicles are independent, so shards of rows may
+    run in parallel threads (``ctypes`` releases the GIL).
+    """
+
+    def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
+                 stem: str = "batch"):
+        n, m = carry0.shape[0], params0.shape[0]
+        driver = f"""
+extern "C" void psta_run(double* carries, const double* params, long long rows,
+                         long long steps, long long k0) {{
+  for (long long r = 0; r < rows; ++r) {{
+    double* c = carries + r * {n}LL;
+    double k[1];
+    const double* in[3] = {{c, k, params + r * {m}LL}};
+    double* out[1] = {{c}};
+    for (long long j = 0; j < steps; ++j) {{
+      k[0] = static_cast<double>(k0 + j);
+      psta_step(in, out);
+    }}
+  }}
+}}
+"""
+        self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
+                             BATCH_FLAGS)
+        self._run = ctypes.CDLL(str(self.path)).psta_run
+        self._run.restype = None
+        self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,
+                              ctypes.c_longlong, ctypes.c_longlong]
+        self.shape = (n, m)
+
+    def run(self, carries: np.ndarray, params: np.ndarray, steps: int, k0: int = 0) -> None:
+        """Advance every row of ``carries`` (C-contiguous ``(B, n)``) in place."""
+        if (carries.dtype != np.float64 or not carries.flags.c_contiguous
+                or carries.shape[1:] != (self.shape[0],)
+                or params.shape != (carries.shape[0], self.shape[1])
+                or not params.flags.c_contiguous or params.dtype != np.float64):
+            raise ValueError("NativeBatch.run: carries (B, n) and params (B, m), contiguous "
+                             "float64")
+        self._run(carries.ctypes.data, params.ctypes.data, carries.shape[0], int(steps),
+                  int(k0))

@@ -3,7 +3,7 @@
 ``psta list``                                   scenarios and controllers
 ``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
 ``psta demo [--out results]``                    the paper's experiments (the main job)
-``psta bench speed [--json FILE] [--threads N]``  speed of compiled rollouts and batches
+``psta bench speed [--json FILE] [--threads N] [--backend xla|native]``  rollout and batch speed
 ``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N]``   Monte Carlo
 ``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N]``  gain tuning
 
@@ -281,7 +281,7 @@ def _bench_speed(args) -> int:
     from psta.atomic import write_json
     from psta.sim.speed import measure_speed, speed_table
 
-    result = measure_speed(smoke=args.smoke, threads=args.threads,
+    result = measure_speed(smoke=args.smoke, threads=args.threads, backend=args.backend,
                            progress=lambda text: print(f"psta bench speed: {text}",
                                                        file=sys.stderr, flush=True))
     print(speed_table(result))
@@ -350,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     speed.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     speed.add_argument("--threads", type=_positive_int, default=1,
                        help="shards of each batch run in parallel threads (default 1)")
+    speed.add_argument("--backend", choices=("xla", "native"), default="xla",
+                       help="compiled XLA programs (default) or native code translated from "
+                            "the same step (psta._cgen)")
     speed.set_defaults(func=_bench_speed)
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")

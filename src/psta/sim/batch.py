@@ -68,12 +68,14 @@ it measured no gain, the CPU client appearing to run them one at a time).
 from __future__ import annotations
 
 import functools
+import itertools
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
-from psta._jax import in_x64, jax, jnp
+from psta._jax import in_x64, jax, jnp, x64
 from psta.controllers.base import Controller
 from psta.scenarios import disturbances
 from psta.scenarios.disturbances import DisturbanceParams
@@ -215,9 +217,8 @@ class _Spec(NamedTuple):
     axes: tuple  #: vmap in_axes of (controller_params, vehicle, disturbance, initial)
 
 
-def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams,
-              x0: QuadState, cstate):
-    """One vehicle's closed loop: ``(final carry, accumulators or None, log or None)``."""
+def _advance(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams):
+    """One vehicle's control period with its metrics: ``((loop, acc), k) -> (carry, sample)``."""
 
     def plant_step(xs, cmd, t):  # = RigidBodyPlant.step with make_plant's disturbance
         return quad_step(vehicle, xs, cmd, t, spec.dt, spec.substeps,
@@ -233,7 +234,18 @@ def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams
             acc = _acc_update(acc, sample, vehicle, spec.window)
         return (loop, acc), sample
 
-    carry = ((x0, cstate), _acc_init() if spec.metrics else None)
+    return advance
+
+
+def _initial(spec: _Spec, x0: QuadState, cstate):
+    return (x0, cstate), _acc_init() if spec.metrics else None
+
+
+def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams,
+              x0: QuadState, cstate):
+    """One vehicle's closed loop: ``(final carry, accumulators or None, log or None)``."""
+    advance = _advance(spec, cparams, vehicle, dist)
+    carry = _initial(spec, x0, cstate)
     n, k = spec.n_steps, spec.log_every
     if k is None:
         carry, _ = jax.lax.scan(lambda c, i: (advance(c, i)[0], None), carry, jnp.arange(n))
@@ -408,7 +420,8 @@ def prepare(scenario: Scenario, controller: Controller, *, controller_params=Non
 def batch_rollout(scenario: Scenario, controller: Controller, *, controller_params=None,
                   vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
                   initial: QuadState | None = None, log_every: int | None = None,
-                  metrics: bool = True, window=None, threads: int = 1) -> BatchResult:
+                  metrics: bool = True, window=None, threads: int = 1,
+                  backend: str = "xla") -> BatchResult:
     """Run ``controller`` on ``scenario`` for a batch of parameters, compiled end to end.
 
     Parameters
@@ -431,6 +444,10 @@ def batch_rollout(scenario: Scenario, controller: Controller, *, controller_para
         Metrics window, s (default: the scenario's ``metrics_window_s``).
     threads : int
         Split the batch into this many shards run concurrently (CPU cores).
+    backend : {"xla", "native"}
+        ``"native"``: the loop as C++ translated from the same step
+        (:func:`run_native`; metrics only, about 2.6x faster here), the same
+        metrics to rounding; ``"xla"``: the compiled XLA program.
 
     Returns
     -------
@@ -442,6 +459,10 @@ def batch_rollout(scenario: Scenario, controller: Controller, *, controller_para
                    disturbance=disturbance, initial=initial, log_every=log_every,
                    metrics=metrics, window=window)
     B = prog.batch_size
+    if backend not in ("xla", "native"):
+        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: xla, native")
+    if backend == "native":
+        return prog.result(run_native(prog, threads))
     if threads <= 1 or B is None or 2 * threads > B:
         return prog.result(prog.run())
     return prog.result(run_sharded(prog, threads))
@@ -469,6 +490,68 @@ def run_sharded(prog: BatchProgram, threads: int):
     with ThreadPoolExecutor(threads) as pool:
         outs = list(pool.map(lambda a: prog.run(args=a), shards))
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:B], *outs)
+
+
+def run_native(prog: BatchProgram, threads: int = 1):
+    """Run ``prog`` as native code (:class:`psta._cgen.NativeBatch`); raw outputs as
+    :meth:`BatchProgram.run`.
+
+    One vehicle's control period -- the same :func:`_advance` the XLA program
+    scans, with the batched arguments as one input vector -- is translated to
+    C++ and looped over the steps and the vehicles (``threads`` shards of
+    vehicles in parallel).  Metrics only: ``log_every`` must be None.
+    """
+    spec, B = prog.spec, prog.batch_size
+    if spec.log_every is not None:
+        raise ValueError("the native batch keeps no log: log_every must be None")
+    with x64():
+        first = [jax.tree_util.tree_map(lambda x: x[0], a) for a in prog.args]
+        shapes = tuple((x.shape, str(x.dtype)) for x in jax.tree_util.tree_leaves(first))
+        key = (spec, prog.consts, jax.tree_util.tree_structure(first), shapes)
+        if key not in _NATIVE:
+            if len(_NATIVE) >= 16:
+                _NATIVE.pop(next(iter(_NATIVE)))
+            _NATIVE[key] = _native_batch(spec, prog.consts, first)
+        native, initial, unravel_c = _NATIVE[key]
+        params = (np.asarray(jax.vmap(lambda *a: ravel_pytree(list(a))[0])(*prog.args))
+                  if B is not None else np.zeros((1, 0)))
+        carries = np.array(initial(jnp.asarray(params)), dtype=np.float64)
+        rows = carries.shape[0]
+        cuts = np.linspace(0, rows, max(1, min(threads, rows)) + 1).astype(int)
+        shards = [(carries[a:b], params[a:b]) for a, b in itertools.pairwise(cuts)]
+        with ThreadPoolExecutor(len(shards)) as pool:
+            list(pool.map(lambda cp: native.run(*cp, spec.n_steps), shards))
+        final = unravel_c(jnp.asarray(carries))
+        if B is None:
+            final = jax.tree_util.tree_map(lambda x: x[0], final)
+    loop, acc = final
+    return loop, acc, None
+
+
+#: Native loops by (spec, constants, structure and shapes of the batched arguments).
+_NATIVE: dict = {}
+
+
+def _native_batch(spec: _Spec, consts: tuple, first: list):
+    """The native loop of :func:`run_native` for batched arguments shaped like ``first``
+    (one vehicle's), with its compiled initial-carry and unravel functions."""
+    from psta import _cgen
+
+    p0, unravel_p = ravel_pytree(first)
+
+    def arguments(p):
+        it = iter(unravel_p(p))
+        return [next(it) if c is None else c.value for c in consts]
+
+    c0, unravel_c = ravel_pytree(_initial(spec, *arguments(p0)[3:]))
+
+    def one(c, k, p):
+        carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
+        return (ravel_pytree(carry)[0],)
+
+    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch")
+    initial = jax.jit(jax.vmap(lambda p: ravel_pytree(_initial(spec, *arguments(p)[3:]))[0]))
+    return native, initial, jax.jit(jax.vmap(unravel_c))
 
 
 def stack(trees) -> Any:

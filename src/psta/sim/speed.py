@@ -86,7 +86,7 @@ def batch_inputs(scenario, B: int, seed: int = 0) -> dict:
 
 
 def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
-                  progress=None) -> dict:
+                  progress=None, backend: str = "xla") -> dict:
     """The benchmark of the module docstring.
 
     Parameters
@@ -100,6 +100,10 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
         Shards of each batch run concurrently (:func:`psta.sim.batch.run_sharded`).
     progress : callable, optional
         Called with one line of text as each measurement starts and ends.
+    backend : {"xla", "native"}
+        Compiled XLA programs, or the same loop as native code
+        (:func:`psta.sim.batch.run_native`; "compile" is then tracing,
+        translation and the C++ build, or the cache lookup).
 
     Returns
     -------
@@ -112,11 +116,16 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
         repeats = 1
     sc, ctrl = _scenario(50 if smoke else None)
     prog = batch.prepare(sc, ctrl)
-    say(f"compiling the {sc.n_steps}-step rollout")
+    say(f"compiling the {sc.n_steps}-step rollout ({backend})")
     t0 = time.perf_counter()
-    compiled = prog.lower().compile()
-    compile_s = time.perf_counter() - t0
-    single = sc.n_steps / _best(lambda: prog.run(compiled), repeats)
+    if backend == "native":
+        batch.run_native(prog)
+        compile_s = time.perf_counter() - t0
+        single = sc.n_steps / _best(lambda: batch.run_native(prog), repeats)
+    else:
+        compiled = prog.lower().compile()
+        compile_s = time.perf_counter() - t0
+        single = sc.n_steps / _best(lambda: prog.run(compiled), repeats)
     say(f"compiled in {compile_s:.2f} s; single rollout {single:,.0f} steps/s")
 
     per_size = {}
@@ -125,7 +134,9 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
         say(f"batch of {B} vehicles, {n} steps each ...")
         sc_b, ctrl_b = _scenario(n)
         prog_b = batch.prepare(sc_b, ctrl_b, **batch_inputs(sc_b, B))
-        if threads > 1 and 2 * threads <= B:
+        if backend == "native":
+            run = lambda p=prog_b: batch.run_native(p, threads)  # noqa: E731
+        elif threads > 1 and 2 * threads <= B:
             run = lambda p=prog_b: batch.run_sharded(p, threads)  # noqa: E731
         else:
             compiled_b = prog_b.lower().compile()
