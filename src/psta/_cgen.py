@@ -57,45 +57,114 @@ _CTYPE = {np.dtype("float64"): "double", np.dtype("int32"): "long long",
           np.dtype("int64"): "long long", np.dtype("uint32"): "long long",
           np.dtype("bool"): "bool"}
 
-_PRELUDE = r"""#include <cmath>
-#include <cstdint>
-namespace {
+#: One-argument math functions the generated code calls as ``m_NAME``.
+_MATH1 = ("fabs", "sqrt", "cbrt", "exp", "exp2", "log", "log1p", "expm1", "sin", "cos", "tan",
+          "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "floor",
+          "ceil", "round", "nearbyint", "erf", "erfc")
+_MATH2 = ("pow", "atan2", "fmod", "nextafter")
+
+_PRELUDE = ("#include <cmath>\n#include <cstdint>\nnamespace {\n"
+            + "".join(f"inline double m_{f}(double x) {{ return std::{f}(x); }}\n" for f in _MATH1)
+            + "".join(f"inline double m_{f}(double x, double y) {{ return std::{f}(x, y); }}\n"
+                      for f in _MATH2)
+            + r"""inline bool m_isfinite(double x) { return std::isfinite(x); }
 inline double p_max(double a, double b) { return (a != a || b != b) ? a + b : (a > b ? a : b); }
 inline double p_min(double a, double b) { return (a != a || b != b) ? a + b : (a < b ? a : b); }
 inline long long p_max(long long a, long long b) { return a > b ? a : b; }
 inline long long p_min(long long a, long long b) { return a < b ? a : b; }
 inline double p_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
 inline long long p_sign(long long a) { return (a > 0) - (a < 0); }
-inline double p_round_even(double a) { return std::nearbyint(a); }
+template <class T> inline T m_take(const T* table, long long i) { return table[i]; }
+inline double bcd(double x) { return x; }
+inline long long bci(long long x) { return x; }
+inline bool bcb(bool x) { return x; }
+inline double cvt_dd(double x) { return x; }
+inline long long cvt_di(double x) { return static_cast<long long>(x); }
+inline bool cvt_db(double x) { return x != 0.0; }
+inline double cvt_id(long long x) { return static_cast<double>(x); }
+inline long long cvt_ii(long long x) { return x; }
+inline bool cvt_ib(long long x) { return x != 0; }
+inline double cvt_bd(bool x) { return x ? 1.0 : 0.0; }
+inline long long cvt_bi(bool x) { return x ? 1 : 0; }
+inline bool cvt_bb(bool x) { return x; }
 }  // namespace
-"""
+""")
+
+#: The same names over ``VD`` (4 float64 lanes) and ``VI`` (4 int64 lanes, also the masks of
+#: comparisons: -1 true, 0 false), for the vehicle-parallel batch loop: glibc's vector math
+#: (libmvec, AVX2) where it has the function, else lane by lane.
+_VMATH = {"sin", "cos", "tan", "asin", "acos", "atan", "exp", "exp2", "log", "log1p", "expm1",
+          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc"}
+_VPRELUDE = ("#include <cmath>\n#include <cfloat>\n#include <cstdint>\n"
+             "typedef double VD __attribute__((vector_size(32)));\n"
+             "typedef long long VI __attribute__((vector_size(32)));\n"
+             + "".join(f'extern "C" VD _ZGVdN4v_{f}(VD);\n' for f in sorted(_VMATH))
+             + 'extern "C" VD _ZGVdN4vv_pow(VD, VD);\nextern "C" VD _ZGVdN4vv_atan2(VD, VD);\n'
+             + "namespace {\n"
+             + "".join(f"inline VD m_{f}(VD x) {{ return _ZGVdN4v_{f}(x); }}\n"
+                       for f in sorted(_VMATH))
+             + "".join(f"inline VD m_{f}(VD x) {{ VD r; for (int k = 0; k < 4; ++k) "
+                       f"r[k] = std::{f}(x[k]); return r; }}\n"
+                       for f in _MATH1 if f not in _VMATH and f != "fabs")
+             + "inline VD m_pow(VD x, VD y) { return _ZGVdN4vv_pow(x, y); }\n"
+             + "inline VD m_atan2(VD x, VD y) { return _ZGVdN4vv_atan2(x, y); }\n"
+             + "".join(f"inline VD m_{f}(VD x, VD y) {{ VD r; for (int k = 0; k < 4; ++k) "
+                       f"r[k] = std::{f}(x[k], y[k]); return r; }}\n"
+                       for f in ("fmod", "nextafter"))
+             + r"""inline VD bcd(double x) { return VD{x, x, x, x}; }
+inline VD bcd(VD x) { return x; }
+inline VI bci(long long x) { return VI{x, x, x, x}; }
+inline VI bci(VI x) { return x; }
+inline VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
+inline VI bcb(VI x) { return x; }
+inline VD m_fabs(VD x) { return (VD)((VI)x & bci(0x7fffffffffffffffLL)); }
+inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(DBL_MAX); }
+inline VD p_max(VD a, VD b) { return ((a != a) | (b != b)) ? a + b : (a > b ? a : b); }
+inline VD p_min(VD a, VD b) { return ((a != a) | (b != b)) ? a + b : (a < b ? a : b); }
+inline VI p_max(VI a, VI b) { return a > b ? a : b; }
+inline VI p_min(VI a, VI b) { return a < b ? a : b; }
+inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
+inline VI p_sign(VI a) { return (a > 0LL ? bci(1) : bci(0)) - (a < 0LL ? bci(1) : bci(0)); }
+inline VD m_take(const double* t, VI i) { return VD{t[i[0]], t[i[1]], t[i[2]], t[i[3]]}; }
+inline VI m_take(const long long* t, VI i) { return VI{t[i[0]], t[i[1]], t[i[2]], t[i[3]]}; }
+inline VD cvt_dd(VD x) { return x; }
+inline VI cvt_di(VD x) { return __builtin_convertvector(x, VI); }
+inline VI cvt_db(VD x) { return x != 0.0; }
+inline VD cvt_id(VI x) { return __builtin_convertvector(x, VD); }
+inline VI cvt_ii(VI x) { return x; }
+inline VI cvt_ib(VI x) { return x != 0LL; }
+inline VD cvt_bd(VI x) { return x ? bcd(1.0) : bcd(0.0); }
+inline VI cvt_bi(VI x) { return x ? bci(1) : bci(0); }
+inline VI cvt_bb(VI x) { return x; }
+}  // namespace
+""")
 
 _UNARY = {
-    "neg": "(-{0})", "abs": "std::fabs({0})", "sqrt": "std::sqrt({0})",
-    "rsqrt": "(1.0 / std::sqrt({0}))", "cbrt": "std::cbrt({0})", "exp": "std::exp({0})",
-    "exp2": "std::exp2({0})", "log": "std::log({0})", "log1p": "std::log1p({0})",
-    "expm1": "std::expm1({0})", "sin": "std::sin({0})", "cos": "std::cos({0})",
-    "tan": "std::tan({0})", "asin": "std::asin({0})", "acos": "std::acos({0})",
-    "atan": "std::atan({0})", "sinh": "std::sinh({0})", "cosh": "std::cosh({0})",
-    "tanh": "std::tanh({0})", "asinh": "std::asinh({0})", "acosh": "std::acosh({0})",
-    "atanh": "std::atanh({0})", "floor": "std::floor({0})", "ceil": "std::ceil({0})",
-    "is_finite": "std::isfinite({0})", "sign": "p_sign({0})", "square": "({0} * {0})",
-    "logistic": "(1.0 / (1.0 + std::exp(-{0})))", "erf": "std::erf({0})",
-    "erfc": "std::erfc({0})", "copy": "{0}", "copy_p": "{0}",
+    "neg": "(-{0})", "abs": "m_fabs({0})", "sqrt": "m_sqrt({0})",
+    "rsqrt": "(1.0 / m_sqrt({0}))", "cbrt": "m_cbrt({0})", "exp": "m_exp({0})",
+    "exp2": "m_exp2({0})", "log": "m_log({0})", "log1p": "m_log1p({0})",
+    "expm1": "m_expm1({0})", "sin": "m_sin({0})", "cos": "m_cos({0})",
+    "tan": "m_tan({0})", "asin": "m_asin({0})", "acos": "m_acos({0})",
+    "atan": "m_atan({0})", "sinh": "m_sinh({0})", "cosh": "m_cosh({0})",
+    "tanh": "m_tanh({0})", "asinh": "m_asinh({0})", "acosh": "m_acosh({0})",
+    "atanh": "m_atanh({0})", "floor": "m_floor({0})", "ceil": "m_ceil({0})",
+    "is_finite": "m_isfinite({0})", "sign": "p_sign({0})", "square": "({0} * {0})",
+    "logistic": "(1.0 / (1.0 + m_exp(-{0})))", "erf": "m_erf({0})",
+    "erfc": "m_erfc({0})", "copy": "{0}", "copy_p": "{0}",
 }
 _BINARY = {
     "add": "({0} + {1})", "add_any": "({0} + {1})", "sub": "({0} - {1})",
-    "mul": "({0} * {1})", "div": "({0} / {1})", "pow": "std::pow({0}, {1})",
-    "atan2": "std::atan2({0}, {1})", "max": "p_max({0}, {1})", "min": "p_min({0}, {1})",
-    "rem": "std::fmod({0}, {1})", "nextafter": "std::nextafter({0}, {1})",
+    "mul": "({0} * {1})", "div": "({0} / {1})", "pow": "m_pow({0}, {1})",
+    "atan2": "m_atan2({0}, {1})", "max": "p_max({0}, {1})", "min": "p_min({0}, {1})",
+    "rem": "m_fmod({0}, {1})", "nextafter": "m_nextafter({0}, {1})",
     "eq": "({0} == {1})", "ne": "({0} != {1})", "lt": "({0} < {1})", "le": "({0} <= {1})",
     "gt": "({0} > {1})", "ge": "({0} >= {1})",
 }
-_LOGICAL = {"and": ("({0} && {1})", "({0} & {1})"), "or": ("({0} || {1})", "({0} | {1})"),
-            "xor": ("({0} != {1})", "({0} ^ {1})")}
+_LOGICAL = {"and": ("({0} & {1})", "({0} & {1})"), "or": ("({0} | {1})", "({0} | {1})"),
+            "xor": ("({0} ^ {1})", "({0} ^ {1})")}
 _REDUCE = {"reduce_sum": "({0} + {1})", "reduce_prod": "({0} * {1})",
            "reduce_max": "p_max({0}, {1})", "reduce_min": "p_min({0}, {1})",
-           "reduce_and": "({0} && {1})", "reduce_or": "({0} || {1})"}
+           "reduce_and": "({0} & {1})", "reduce_or": "({0} | {1})"}
 _INLINE = {"pjit": "jaxpr", "jit": "jaxpr", "closed_call": "call_jaxpr",
            "core_call": "call_jaxpr", "custom_jvp_call": "call_jaxpr",
            "custom_vjp_call": "call_jaxpr", "custom_vjp_call_jaxpr": "fun_jaxpr",
@@ -127,25 +196,42 @@ class _Known:
 
 
 class _Translator:
-    def __init__(self):
+    def __init__(self, vector: bool = False):
         self.lines: list[str] = []
         self.count = 0
+        self.vector = vector  #: 4 vehicles per value (``VD``/``VI``), else scalars
+
+    def ctype(self, dtype) -> str:
+        scalar = _ctype(dtype)
+        if not self.vector:
+            return scalar
+        return "VD" if scalar == "double" else "VI"
+
+    def lit(self, value, dtype) -> str:
+        """A literal (broadcast to every lane in vector mode)."""
+        text = _literal(value, dtype)
+        if not self.vector:
+            return text
+        kind = np.dtype(dtype).kind
+        return f"bcb({text})" if kind == "b" else f"bci({text})" if kind in "iu" else \
+            f"bcd({text})"
 
     # -- elements -------------------------------------------------------------------------
     def local(self, ctype: str, expr: str) -> str:
         name = f"t{self.count}"
         self.count += 1
+        if self.vector:  # a scalar-valued expression (all literals) becomes a broadcast
+            expr = f"{'bcd' if ctype == 'VD' else 'bci'}({expr})"
         self.lines.append(f"  const {ctype} {name} = {expr};")
         return name
 
-    @staticmethod
-    def text(elem, dtype) -> str:
-        return _literal(elem.value, dtype) if isinstance(elem, _Known) else elem
+    def text(self, elem, dtype) -> str:
+        return self.lit(elem.value, dtype) if isinstance(elem, _Known) else elem
 
     def elementwise(self, fmt: str, arrays: list[np.ndarray], dtypes, out_dtype) -> np.ndarray:
         arrays = np.broadcast_arrays(*arrays)
         out = np.empty(arrays[0].shape, dtype=object)
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         for idx in np.ndindex(out.shape):
             args = [self.text(a[idx], d) for a, d in zip(arrays, dtypes, strict=True)]
             out[idx] = self.local(ctype, fmt.format(*args))
@@ -236,8 +322,9 @@ class _Translator:
                 cand = results[j][k]
                 sel = np.empty(cand.shape, dtype=object)
                 for i in np.ndindex(cand.shape):
-                    sel[i] = self.local(_ctype(avals.dtype),
-                                        f"({idx} <= {j} ? {self.text(cand[i], avals.dtype)} : "
+                    sel[i] = self.local(self.ctype(avals.dtype),
+                                        f"({idx} <= {self.lit(j, np.int64)} ? "
+                                        f"{self.text(cand[i], avals.dtype)} : "
                                         f"{self.text(chosen[i], avals.dtype)})")
                 chosen = sel
             outs.append(chosen)
@@ -264,7 +351,7 @@ class _Translator:
         out_shape = tuple(x.shape[d] for d in keep)
         flat = moved.reshape(int(np.prod(out_shape, dtype=int)), -1)
         out = np.empty(flat.shape[0], dtype=object)
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         for r in range(flat.shape[0]):
             acc = self.text(flat[r, 0], dtype)
             for k in range(1, flat.shape[1]):
@@ -274,13 +361,12 @@ class _Translator:
 
     # -- rules with parameters ------------------------------------------------------------
     def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype, **_):
-        ctype = _ctype(new_dtype)
-        fmt = "({0} != 0)" if ctype == "bool" else f"static_cast<{ctype}>({{0}})"
+        fmt = f"cvt_{_kind(dtypes[0])}{_kind(new_dtype)}({{0}})"
         return self.elementwise(fmt, ins, dtypes, new_dtype)
 
     def p_integer_pow(self, ins, dtypes, out_dtype, y):
         (x,) = ins
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         out = np.empty(x.shape, dtype=object)
         for i in np.ndindex(x.shape):
             base, acc, n = self.text(x[i], dtypes[0]), None, abs(y)
@@ -298,14 +384,19 @@ class _Translator:
 
     def p_select_n(self, ins, dtypes, out_dtype):
         which, *cases = np.broadcast_arrays(*ins)
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         out = np.empty(which.shape, dtype=object)
+        boolean = np.dtype(dtypes[0]) == np.bool_
         for i in np.ndindex(which.shape):
             w = self.text(which[i], dtypes[0])
-            expr = self.text(cases[-1][i], out_dtype)
-            for j in range(len(cases) - 2, -1, -1):
-                test = f"!{w}" if np.dtype(dtypes[0]) == np.bool_ else f"{w} <= {j}"
-                expr = f"({test} ? {self.text(cases[j][i], out_dtype)} : {expr})"
+            if boolean:  # select_n(p, false_case, true_case)
+                expr = (f"({w} ? {self.text(cases[1][i], out_dtype)} : "
+                        f"{self.text(cases[0][i], out_dtype)})")
+            else:
+                expr = self.text(cases[-1][i], out_dtype)
+                for j in range(len(cases) - 2, -1, -1):
+                    expr = (f"({w} <= {self.lit(j, dtypes[0])} ? "
+                            f"{self.text(cases[j][i], out_dtype)} : {expr})")
             out[i] = self.local(ctype, expr)
         return out
 
@@ -314,11 +405,11 @@ class _Translator:
         return self.elementwise("p_min(p_max({1}, {0}), {2})", [lo, x, hi], dtypes, out_dtype)
 
     def p_round(self, ins, dtypes, out_dtype, rounding_method):
-        fmt = "std::round({0})" if int(rounding_method) == 0 else "p_round_even({0})"
+        fmt = "m_round({0})" if int(rounding_method) == 0 else "m_nearbyint({0})"
         return self.elementwise(fmt, ins, dtypes, out_dtype)
 
     def p_not(self, ins, dtypes, out_dtype):
-        fmt = "(!{0})" if np.dtype(out_dtype) == np.bool_ else "(~{0})"
+        fmt = "(!{0})" if np.dtype(out_dtype) == np.bool_ and not self.vector else "(~{0})"
         return self.elementwise(fmt, ins, dtypes, out_dtype)
 
     def p_reshape(self, ins, dtypes, out_dtype, new_sizes, dimensions=None, **_):
@@ -375,21 +466,22 @@ class _Translator:
             lo = [int(np.clip(e.value, 0, m)) for e, m in zip(starts, lims, strict=True)]
             return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
         clamped = [int(np.clip(e.value, 0, m)) if isinstance(e, _Known) else
-                   self.local("long long", f"p_min(p_max(static_cast<long long>({e}), 0LL), "
-                                           f"{m}LL)")
-                   for e, m in zip(starts, lims, strict=True)]
+                   self.local(self.ctype(np.int64),
+                              f"p_min(p_max(cvt_{_kind(d)}i({e}), {self.lit(0, np.int64)}), "
+                              f"{self.lit(m, np.int64)})")
+                   for e, m, d in zip(starts, lims, dtypes[1:], strict=True)]
         out = np.empty(tuple(slice_sizes), dtype=object)
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         if _all_known(x):
             table = f"c{self.count}"
             self.count += 1
             vals = ", ".join(_literal(e.value, dtypes[0]) for e in x.reshape(-1))
-            self.lines.append(f"  static const {ctype} {table}[] = {{{vals}}};")
+            self.lines.append(f"  static const {_ctype(dtypes[0])} {table}[] = {{{vals}}};")
             strides = np.cumprod((1, *x.shape[:0:-1]))[::-1]
             for o in np.ndindex(*slice_sizes):
                 terms = [f"({c} + {oi}LL) * {st}LL" for c, oi, st in
                          zip(clamped, o, strides, strict=True)]
-                out[o] = self.local(ctype, f"{table}[{' + '.join(terms)}]")
+                out[o] = self.local(ctype, f"m_take({table}, {' + '.join(terms)})")
             return out
         dyn = [d for d, c in enumerate(clamped) if isinstance(c, str)]
         combos = [()]
@@ -408,8 +500,8 @@ class _Translator:
                 if expr is None:
                     expr = val
                     continue
-                test = " && ".join(f"({clamped[d]} == {v}LL)"
-                                   for d, v in zip(dyn, combo, strict=True))
+                test = " & ".join(f"({clamped[d]} == {self.lit(v, np.int64)})"
+                                  for d, v in zip(dyn, combo, strict=True))
                 expr = f"({test} ? {val} : {expr})"
             out[o] = self.local(ctype, expr)
         return out
@@ -423,12 +515,12 @@ class _Translator:
         B, M, N, K = size(lhs, lb), size(lhs, lf), size(rhs, rf), size(lhs, lc)
         L = np.transpose(lhs, [*lb, *lf, *lc]).reshape(B, M, K)
         R = np.transpose(rhs, [*rb, *rf, *rc]).reshape(B, N, K)
-        ctype = _ctype(out_dtype)
+        ctype = self.ctype(out_dtype)
         out = np.empty((B, M, N), dtype=object)
         for b, m, n in np.ndindex(B, M, N):
             terms = [f"({self.text(L[b, m, k], dtypes[0])} * {self.text(R[b, n, k], dtypes[1])})"
                      for k in range(K)]
-            acc = terms[0] if terms else _literal(0, out_dtype)
+            acc = terms[0] if terms else self.lit(0, out_dtype)
             for term in terms[1:]:
                 acc = f"({acc} + {term})"
             out[b, m, n] = self.local(ctype, acc)
@@ -443,22 +535,23 @@ class _Translator:
         out = np.empty(moved.shape[:-1], dtype=object)
         for i in np.ndindex(out.shape):
             row = moved[i]
-            best, idx = self.text(row[0], dtypes[0]), "0LL"
+            best, idx = self.text(row[0], dtypes[0]), self.lit(0, np.int64)
             for k in range(1, row.shape[0]):
                 xk = self.text(row[k], dtypes[0])
-                c = self.local("bool", better.format(xk, best))
-                best = self.local(_ctype(dtypes[0]), f"({c} ? {xk} : {best})")
-                idx = self.local("long long", f"({c} ? {k}LL : {idx})")
+                c = self.local(self.ctype(np.bool_), better.format(xk, best))
+                best = self.local(self.ctype(dtypes[0]), f"({c} ? {xk} : {best})")
+                idx = self.local(self.ctype(np.int64),
+                                 f"({c} ? {self.lit(k, np.int64)} : {idx})")
             out[i] = idx if row.shape[0] > 1 else _Known(0)
         return out
 
     def p_argmax(self, ins, dtypes, out_dtype, axes, index_dtype):
         return self._arg(ins, dtypes, out_dtype, axes, index_dtype,
-                         "({0} > {1} || ({0} != {0} && {1} == {1}))")
+                         "(({0} > {1}) | (({0} != {0}) & ({1} == {1})))")
 
     def p_argmin(self, ins, dtypes, out_dtype, axes, index_dtype):
         return self._arg(ins, dtypes, out_dtype, axes, index_dtype,
-                         "({0} < {1} || ({0} != {0} && {1} == {1}))")
+                         "(({0} < {1}) | (({0} != {0}) & ({1} == {1})))")
 
     def p_scatter(self, ins, dtypes, out_dtype, **params):
         """``x.at[i].set(v)`` with ``i`` known: where each element comes from, found by
@@ -501,7 +594,7 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
         out_shape[p] = n
     for p, n in zip(offset_dims, offset_shape, strict=True):
         out_shape[p] = n
-    fill = _literal(np.nan if fill_value is None else fill_value, out_dtype)
+    fill = tr.lit(np.nan if fill_value is None else fill_value, out_dtype)
     clip = "CLIP" in str(mode) or "PROMISE" in str(mode)
     out = np.empty(out_shape, dtype=object)
     for o in np.ndindex(*out_shape):
@@ -538,10 +631,17 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
             if expr is None:
                 expr = val
                 continue
-            test = " && ".join(f"({starts[d]} == {v}LL)" for d, v in combo) or "true"
+            test = (" & ".join(f"({starts[d]} == {tr.lit(v, np.int64)})" for d, v in combo)
+                    or tr.lit(True, np.bool_))
             expr = f"({test} ? {val} : {expr})"
-        out[o] = tr.local(_ctype(out_dtype), expr)
+        out[o] = tr.local(tr.ctype(out_dtype), expr)
     return out
+
+
+def _kind(dtype) -> str:
+    """``d``, ``i`` or ``b``: the conversion helpers' name for a dtype."""
+    kind = np.dtype(dtype).kind
+    return "b" if kind == "b" else "i" if kind in "iu" else "d"
 
 
 def _ctype(dtype) -> str:
@@ -576,26 +676,29 @@ def _values(a: np.ndarray) -> np.ndarray:
     return np.array([e.value for e in a.reshape(-1)]).reshape(a.shape)
 
 
-def translate(fn: Callable, example_args, symbol: str, inline: bool = False) -> str:
+def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
+              vector: bool = False) -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
     tuple of 1-D float64 arrays; the C++ function reads every input before it
     writes any output, so an output may share memory with an input (a state
     updated in place).  ``inline``: a ``static inline`` function for a driver
-    in the same source (:class:`NativeBatch`).  Raises :class:`TranslationError`.
+    in the same source (:class:`NativeBatch`).  ``vector``: every value is four
+    lanes (``VD``, GCC vector extensions; ``in`` and ``out`` point to arrays of
+    ``VD``), four independent evaluations at once.  Raises :class:`TranslationError`.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
     jaxpr = closed.jaxpr
     for v in (*jaxpr.invars, *jaxpr.outvars):
         if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
             raise TranslationError("inputs and outputs must be 1-D float64 arrays")
-    tr = _Translator()
+    tr = _Translator(vector)
     args = []
     for j, v in enumerate(jaxpr.invars):
         a = np.empty(v.aval.shape, dtype=object)
         for i in range(v.aval.shape[0]):
-            a[i] = tr.local("double", f"in[{j}][{i}]")
+            a[i] = tr.local(tr.ctype(np.float64), f"in[{j}][{i}]")
         args.append(a)
     consts = [_known_array(np.asarray(c)) for c in closed.consts]
     outs = tr.run(jaxpr, consts, args)
@@ -603,12 +706,14 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False) -> 
               for j, o in enumerate(outs) for i in range(o.shape[0])]
     body = "\n".join(tr.lines + writes)
     linkage = "static inline" if inline else 'extern "C"'
-    return (f"{_PRELUDE}\n{linkage} void {symbol}(const double* const* in, "
-            f"double* const* out) {{\n{body}\n}}\n")
+    value = "VD" if vector else "double"
+    prelude = _VPRELUDE if vector else _PRELUDE
+    return (f"{prelude}\n{linkage} void {symbol}(const {value}* const* in, "
+            f"{value}* const* out) {{\n{body}\n}}\n")
 
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
-             flags: tuple = ()) -> Path:
+             flags: tuple = (), vector: bool = False) -> Path:
     """The compiled library of ``fn``, found by its jaxpr's hash before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
@@ -628,7 +733,8 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
             return path
     except OSError:
         pass
-    source = translate(fn, example_args, "psta_step", inline=bool(driver)) + driver
+    source = translate(fn, example_args, "psta_step", inline=bool(driver),
+                       vector=vector) + driver
     path = build_shared(stem, source, flags)
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
@@ -682,29 +788,23 @@ class NativeBatch:
     :meth:`run` advances each vehicle's row of ``carries`` (``(B, n)``, float64,
     in place) by ``steps`` steps from step index ``k0``, with its row of
     ``params`` (``(B, m)``); vehicles are independent, so shards of rows may
-    run in parallel threads (``ctypes`` releases the GIL).
+    run in parallel threads (``ctypes`` releases the GIL).  With ``lanes = 4``
+    (default where the CPU has AVX2 and glibc its vector math) four vehicles
+    run in the lanes of one vector (:func:`translate` with ``vector``); rows
+    are padded to a multiple of four.
     """
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
-                 stem: str = "batch"):
+                 stem: str = "batch", lanes: int | None = None):
         n, m = carry0.shape[0], params0.shape[0]
-        driver = f"""
-extern "C" void psta_run(double* carries, const double* params, long long rows,
-                         long long steps, long long k0) {{
-  for (long long r = 0; r < rows; ++r) {{
-    double* c = carries + r * {n}LL;
-    double k[1];
-    const double* in[3] = {{c, k, params + r * {m}LL}};
-    double* out[1] = {{c}};
-    for (long long j = 0; j < steps; ++j) {{
-      k[0] = static_cast<double>(k0 + j);
-      psta_step(in, out);
-    }}
-  }}
-}}
-"""
+        self.lanes = (4 if _has_avx2() else 1) if lanes is None else int(lanes)
+        if self.lanes not in (1, 4):
+            raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed: 1, 4")
+        driver = _VECTOR_DRIVER if self.lanes == 4 else _SCALAR_DRIVER
+        driver = driver.replace("NN", str(n)).replace("MM", str(m))
+        flags = (*BATCH_FLAGS, "-mavx2", "-lmvec") if self.lanes == 4 else BATCH_FLAGS
         self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
-                             BATCH_FLAGS)
+                             flags, vector=self.lanes == 4)
         self._run = ctypes.CDLL(str(self.path)).psta_run
         self._run.restype = None
         self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,
@@ -719,5 +819,60 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
                 or not params.flags.c_contiguous or params.dtype != np.float64):
             raise ValueError("NativeBatch.run: carries (B, n) and params (B, m), contiguous "
                              "float64")
-        self._run(carries.ctypes.data, params.ctypes.data, carries.shape[0], int(steps),
-                  int(k0))
+        rows = carries.shape[0]
+        pad = -rows % self.lanes
+        if pad:  # whole vectors: repeat the last vehicle, drop it afterwards
+            c = np.concatenate([carries, np.repeat(carries[-1:], pad, 0)])
+            p = np.ascontiguousarray(np.concatenate([params, np.repeat(params[-1:], pad, 0)]))
+            self._run(c.ctypes.data, p.ctypes.data, c.shape[0], int(steps), int(k0))
+            carries[:] = c[:rows]
+            return
+        self._run(carries.ctypes.data, params.ctypes.data, rows, int(steps), int(k0))
+
+
+_SCALAR_DRIVER = """
+extern "C" void psta_run(double* carries, const double* params, long long rows,
+                         long long steps, long long k0) {
+  for (long long r = 0; r < rows; ++r) {
+    double* c = carries + r * NNLL;
+    double k[1];
+    const double* in[3] = {c, k, params + r * MMLL};
+    double* out[1] = {c};
+    for (long long j = 0; j < steps; ++j) {
+      k[0] = static_cast<double>(k0 + j);
+      psta_step(in, out);
+    }
+  }
+}
+"""
+
+#: Four rows at a time, transposed into lanes (``rows`` a multiple of 4).
+_VECTOR_DRIVER = """
+extern "C" void psta_run(double* carries, const double* params, long long rows,
+                         long long steps, long long k0) {
+  for (long long r = 0; r < rows; r += 4) {
+    VD c[NN + 1], p[MM + 1], k[1];
+    for (long long i = 0; i < NN; ++i)
+      for (int l = 0; l < 4; ++l) c[i][l] = carries[(r + l) * NN + i];
+    for (long long i = 0; i < MM; ++i)
+      for (int l = 0; l < 4; ++l) p[i][l] = params[(r + l) * MM + i];
+    const VD* in[3] = {c, k, p};
+    VD* out[1] = {c};
+    for (long long j = 0; j < steps; ++j) {
+      k[0] = bcd(static_cast<double>(k0 + j));
+      psta_step(in, out);
+    }
+    for (long long i = 0; i < NN; ++i)
+      for (int l = 0; l < 4; ++l) carries[(r + l) * NN + i] = c[i][l];
+  }
+}
+"""
+
+
+def _has_avx2() -> bool:
+    """Whether this CPU has AVX2 (Linux ``/proc/cpuinfo``) for the four-lane batch loop."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            return " avx2" in f.read(1 << 16)
+    except OSError:
+        return False
