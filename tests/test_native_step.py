@@ -163,11 +163,17 @@ def _small_batch(B=6, n=300):
     return sc, ctrl, speed.batch_inputs(sc, B, seed=3)
 
 
-def test_native_batch_equals_xla_batch():
+@pytest.mark.parametrize("lanes", [1, 4, 8])
+def test_native_batch_equals_xla_batch(lanes, monkeypatch):
     """GIVEN six vehicles (mass and inertia 0.8-1.2x, start offsets) on paper-circle at 1 kHz
-    WHEN the batch runs as XLA's program and as the native loop THEN every metric of every
-    vehicle agrees to 1e-8 relative."""
+    WHEN the batch runs as XLA's program and as the native loop, one vehicle per value or
+    4 or 8 per vector (where the CPU has them) THEN every metric of every vehicle agrees to
+    1e-8 relative."""
     from psta.sim import batch
+
+    if lanes > _cgen.cpu_lanes():
+        pytest.skip(f"this CPU has no {lanes}-lane float64 vectors")
+    monkeypatch.setenv("PSTA_NATIVE_LANES", str(lanes))
 
     sc, ctrl, inputs = _small_batch()
     xla = batch.batch_rollout(sc, ctrl, **inputs)

@@ -90,30 +90,40 @@ inline bool cvt_bb(bool x) { return x; }
 }  // namespace
 """)
 
-#: The same names over ``VD`` (4 float64 lanes) and ``VI`` (4 int64 lanes, also the masks of
-#: comparisons: -1 true, 0 false), for the vehicle-parallel batch loop: glibc's vector math
-#: (libmvec, AVX2) where it has the function, else lane by lane.
-_VMATH = {"sin", "cos", "tan", "asin", "acos", "atan", "exp", "exp2", "log", "log1p", "expm1",
-          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc"}
-_VPRELUDE = ("#include <cmath>\n#include <cfloat>\n#include <cstdint>\n"
-             "typedef double VD __attribute__((vector_size(32)));\n"
-             "typedef long long VI __attribute__((vector_size(32)));\n"
-             + "".join(f'extern "C" VD _ZGVdN4v_{f}(VD);\n' for f in sorted(_VMATH))
-             + 'extern "C" VD _ZGVdN4vv_pow(VD, VD);\nextern "C" VD _ZGVdN4vv_atan2(VD, VD);\n'
-             + "namespace {\n"
-             + "".join(f"inline VD m_{f}(VD x) {{ return _ZGVdN4v_{f}(x); }}\n"
-                       for f in sorted(_VMATH))
-             + "".join(f"inline VD m_{f}(VD x) {{ VD r; for (int k = 0; k < 4; ++k) "
-                       f"r[k] = std::{f}(x[k]); return r; }}\n"
-                       for f in _MATH1 if f not in _VMATH and f != "fabs")
-             + "inline VD m_pow(VD x, VD y) { return _ZGVdN4vv_pow(x, y); }\n"
-             + "inline VD m_atan2(VD x, VD y) { return _ZGVdN4vv_atan2(x, y); }\n"
-             + "".join(f"inline VD m_{f}(VD x, VD y) {{ VD r; for (int k = 0; k < 4; ++k) "
-                       f"r[k] = std::{f}(x[k], y[k]); return r; }}\n"
-                       for f in ("fmod", "nextafter"))
-             + r"""inline VD bcd(double x) { return VD{x, x, x, x}; }
-inline VD bcd(VD x) { return x; }
-inline VI bci(long long x) { return VI{x, x, x, x}; }
+#: glibc's vector math (libmvec) names, by lanes: AVX2 ("d", 4 float64) and AVX-512 ("e", 8).
+_VMATH = ("sin", "cos", "tan", "asin", "acos", "atan", "exp", "exp2", "log", "log1p", "expm1",
+          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc")
+_ISA = {4: ("d", "-mavx2"), 8: ("e", "-mavx512f")}
+
+
+def _vprelude(lanes: int) -> str:
+    """The generated code's helpers over ``VD`` (``lanes`` float64) and ``VI`` (``lanes``
+    int64, also the masks of comparisons: -1 true, 0 false), for the vehicle-parallel batch
+    loop: libmvec where glibc has the function, else lane by lane."""
+    isa = _ISA[lanes][0]
+    each = ", ".join(["x"] * lanes)
+    take = ", ".join(f"t[i[{k}]]" for k in range(lanes))
+    loop = f"VD r; for (int k = 0; k < {lanes}; ++k)"
+    return ("#include <cmath>\n#include <cfloat>\n#include <cstdint>\n"
+            f"typedef double VD __attribute__((vector_size({8 * lanes})));\n"
+            f"typedef long long VI __attribute__((vector_size({8 * lanes})));\n"
+            + "".join(f'extern "C" VD _ZGV{isa}N{lanes}v_{f}(VD);\n' for f in _VMATH)
+            + f'extern "C" VD _ZGV{isa}N{lanes}vv_pow(VD, VD);\n'
+            + f'extern "C" VD _ZGV{isa}N{lanes}vv_atan2(VD, VD);\n'
+            + "namespace {\n"
+            + "".join(f"inline VD m_{f}(VD x) {{ return _ZGV{isa}N{lanes}v_{f}(x); }}\n"
+                      for f in _VMATH)
+            + "".join(f"inline VD m_{f}(VD x) {{ {loop} r[k] = std::{f}(x[k]); return r; }}\n"
+                      for f in _MATH1 if f not in _VMATH and f != "fabs")
+            + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_pow(x, y); }}\n"
+            + f"inline VD m_atan2(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_atan2(x, y); }}\n"
+            + "".join(f"inline VD m_{f}(VD x, VD y) {{ {loop} r[k] = std::{f}(x[k], y[k]); "
+                      "return r; }\n" for f in ("fmod", "nextafter"))
+            + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
+            + f"inline VI bci(long long x) {{ return VI{{{each}}}; }}\n"
+            + f"inline VD m_take(const double* t, VI i) {{ return VD{{{take}}}; }}\n"
+            + f"inline VI m_take(const long long* t, VI i) {{ return VI{{{take}}}; }}\n"
+            + r"""inline VD bcd(VD x) { return x; }
 inline VI bci(VI x) { return x; }
 inline VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
 inline VI bcb(VI x) { return x; }
@@ -125,8 +135,6 @@ inline VI p_max(VI a, VI b) { return a > b ? a : b; }
 inline VI p_min(VI a, VI b) { return a < b ? a : b; }
 inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
 inline VI p_sign(VI a) { return (a > 0LL ? bci(1) : bci(0)) - (a < 0LL ? bci(1) : bci(0)); }
-inline VD m_take(const double* t, VI i) { return VD{t[i[0]], t[i[1]], t[i[2]], t[i[3]]}; }
-inline VI m_take(const long long* t, VI i) { return VI{t[i[0]], t[i[1]], t[i[2]], t[i[3]]}; }
 inline VD cvt_dd(VD x) { return x; }
 inline VI cvt_di(VD x) { return __builtin_convertvector(x, VI); }
 inline VI cvt_db(VD x) { return x != 0.0; }
@@ -138,6 +146,7 @@ inline VI cvt_bi(VI x) { return x ? bci(1) : bci(0); }
 inline VI cvt_bb(VI x) { return x; }
 }  // namespace
 """)
+
 
 _UNARY = {
     "neg": "(-{0})", "abs": "m_fabs({0})", "sqrt": "m_sqrt({0})",
@@ -199,7 +208,7 @@ class _Translator:
     def __init__(self, vector: bool = False):
         self.lines: list[str] = []
         self.count = 0
-        self.vector = vector  #: 4 vehicles per value (``VD``/``VI``), else scalars
+        self.vector = vector  #: one vehicle per lane of ``VD``/``VI`` values, else scalars
 
     def ctype(self, dtype) -> str:
         scalar = _ctype(dtype)
@@ -677,22 +686,24 @@ def _values(a: np.ndarray) -> np.ndarray:
 
 
 def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
-              vector: bool = False) -> str:
+              lanes: int = 1) -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
     tuple of 1-D float64 arrays; the C++ function reads every input before it
     writes any output, so an output may share memory with an input (a state
     updated in place).  ``inline``: a ``static inline`` function for a driver
-    in the same source (:class:`NativeBatch`).  ``vector``: every value is four
-    lanes (``VD``, GCC vector extensions; ``in`` and ``out`` point to arrays of
-    ``VD``), four independent evaluations at once.  Raises :class:`TranslationError`.
+    in the same source (:class:`NativeBatch`).  ``lanes`` 4 or 8: every value is a
+    vector of that many float64 lanes (``VD``, GCC vector extensions; ``in`` and
+    ``out`` point to arrays of ``VD``), as many independent evaluations at once.
+    Raises :class:`TranslationError`.
     """
     closed = jax.make_jaxpr(fn)(*example_args)
     jaxpr = closed.jaxpr
     for v in (*jaxpr.invars, *jaxpr.outvars):
         if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
             raise TranslationError("inputs and outputs must be 1-D float64 arrays")
+    vector = lanes > 1
     tr = _Translator(vector)
     args = []
     for j, v in enumerate(jaxpr.invars):
@@ -707,13 +718,13 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     body = "\n".join(tr.lines + writes)
     linkage = "static inline" if inline else 'extern "C"'
     value = "VD" if vector else "double"
-    prelude = _VPRELUDE if vector else _PRELUDE
+    prelude = _vprelude(lanes) if vector else _PRELUDE
     return (f"{prelude}\n{linkage} void {symbol}(const {value}* const* in, "
             f"{value}* const* out) {{\n{body}\n}}\n")
 
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
-             flags: tuple = (), vector: bool = False) -> Path:
+             flags: tuple = (), lanes: int = 1) -> Path:
     """The compiled library of ``fn``, found by its jaxpr's hash before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
@@ -734,7 +745,7 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
     except OSError:
         pass
     source = translate(fn, example_args, "psta_step", inline=bool(driver),
-                       vector=vector) + driver
+                       lanes=lanes) + driver
     path = build_shared(stem, source, flags)
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
@@ -788,23 +799,24 @@ class NativeBatch:
     :meth:`run` advances each vehicle's row of ``carries`` (``(B, n)``, float64,
     in place) by ``steps`` steps from step index ``k0``, with its row of
     ``params`` (``(B, m)``); vehicles are independent, so shards of rows may
-    run in parallel threads (``ctypes`` releases the GIL).  With ``lanes = 4``
-    (default where the CPU has AVX2 and glibc its vector math) four vehicles
-    run in the lanes of one vector (:func:`translate` with ``vector``); rows
-    are padded to a multiple of four.
+    run in parallel threads (``ctypes`` releases the GIL).  ``lanes`` vehicles
+    run in the lanes of one vector (:func:`translate`; default: 8 with AVX-512,
+    4 with AVX2, else 1); rows are padded to a multiple of ``lanes``.
     """
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
                  stem: str = "batch", lanes: int | None = None):
         n, m = carry0.shape[0], params0.shape[0]
-        self.lanes = (4 if _has_avx2() else 1) if lanes is None else int(lanes)
-        if self.lanes not in (1, 4):
-            raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed: 1, 4")
-        driver = _VECTOR_DRIVER if self.lanes == 4 else _SCALAR_DRIVER
-        driver = driver.replace("NN", str(n)).replace("MM", str(m))
-        flags = (*BATCH_FLAGS, "-mavx2", "-lmvec") if self.lanes == 4 else BATCH_FLAGS
+        self.lanes = cpu_lanes() if lanes is None else int(lanes)
+        if self.lanes not in (1, *_ISA):
+            raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed: 1, 4, 8")
+        driver = _VECTOR_DRIVER if self.lanes > 1 else _SCALAR_DRIVER
+        driver = (driver.replace("NN", str(n)).replace("MM", str(m))
+                  .replace("LANES", str(self.lanes)))
+        flags = ((*BATCH_FLAGS, _ISA[self.lanes][1], "-lmvec") if self.lanes > 1
+                 else BATCH_FLAGS)
         self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
-                             flags, vector=self.lanes == 4)
+                             flags, lanes=self.lanes)
         self._run = ctypes.CDLL(str(self.path)).psta_run
         self._run.restype = None
         self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,
@@ -846,16 +858,16 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
 }
 """
 
-#: Four rows at a time, transposed into lanes (``rows`` a multiple of 4).
+#: ``LANES`` rows at a time, transposed into lanes (``rows`` a multiple of ``LANES``).
 _VECTOR_DRIVER = """
 extern "C" void psta_run(double* carries, const double* params, long long rows,
                          long long steps, long long k0) {
-  for (long long r = 0; r < rows; r += 4) {
+  for (long long r = 0; r < rows; r += LANES) {
     VD c[NN + 1], p[MM + 1], k[1];
     for (long long i = 0; i < NN; ++i)
-      for (int l = 0; l < 4; ++l) c[i][l] = carries[(r + l) * NN + i];
+      for (int l = 0; l < LANES; ++l) c[i][l] = carries[(r + l) * NN + i];
     for (long long i = 0; i < MM; ++i)
-      for (int l = 0; l < 4; ++l) p[i][l] = params[(r + l) * MM + i];
+      for (int l = 0; l < LANES; ++l) p[i][l] = params[(r + l) * MM + i];
     const VD* in[3] = {c, k, p};
     VD* out[1] = {c};
     for (long long j = 0; j < steps; ++j) {
@@ -863,16 +875,21 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
       psta_step(in, out);
     }
     for (long long i = 0; i < NN; ++i)
-      for (int l = 0; l < 4; ++l) carries[(r + l) * NN + i] = c[i][l];
+      for (int l = 0; l < LANES; ++l) carries[(r + l) * NN + i] = c[i][l];
   }
 }
 """
 
 
-def _has_avx2() -> bool:
-    """Whether this CPU has AVX2 (Linux ``/proc/cpuinfo``) for the four-lane batch loop."""
+def cpu_lanes() -> int:
+    """float64 lanes of this CPU's widest vectors that glibc's vector math serves: 8 with
+    AVX-512, 4 with AVX2, else 1 (Linux ``/proc/cpuinfo``; ``PSTA_NATIVE_LANES`` overrides)."""
+    forced = os.environ.get("PSTA_NATIVE_LANES")
+    if forced:
+        return int(forced)
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
-            return " avx2" in f.read(1 << 16)
+            flags = f.read(1 << 16)
     except OSError:
-        return False
+        return 1
+    return 8 if " avx512f" in flags else 4 if " avx2" in flags else 1

@@ -501,13 +501,16 @@ def run_native(prog: BatchProgram, threads: int = 1):
     C++ and looped over the steps and the vehicles (``threads`` shards of
     vehicles in parallel).  Metrics only: ``log_every`` must be None.
     """
+    from psta import _cgen
+
     spec, B = prog.spec, prog.batch_size
     if spec.log_every is not None:
         raise ValueError("the native batch keeps no log: log_every must be None")
     with x64():
         first = [jax.tree_util.tree_map(lambda x: x[0], a) for a in prog.args]
         shapes = tuple((x.shape, str(x.dtype)) for x in jax.tree_util.tree_leaves(first))
-        key = (spec, prog.consts, jax.tree_util.tree_structure(first), shapes)
+        key = (spec, prog.consts, jax.tree_util.tree_structure(first), shapes,
+               _cgen.cpu_lanes())
         if key not in _NATIVE:
             if len(_NATIVE) >= 16:
                 _NATIVE.pop(next(iter(_NATIVE)))
