@@ -48,7 +48,7 @@ def test_out_that_is_a_file_or_under_a_file_is_refused_at_once(tmp_path):
         assert res.returncode == 2
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and "--out" in lines[0] and says in lines[0]
-        assert took < 2.0  # before any simulation (measured 0.1 s)
+        assert took < 2.0  # before JAX is imported (measured 0.1-0.2 s)
     assert f.read_text() == "x"
 
 

@@ -80,11 +80,26 @@ def preflight_out(out: Path) -> Path:
     ``--out`` when it is a file, lies under a file, is not writable or its
     file system has less than 50 MB free.
     """
-    import shutil
-
     from psta.atomic import new_sibling_dir
 
     out = Path(out)
+    check_out_path(out)
+    try:
+        tmp = new_sibling_dir(out)
+        _PENDING.append(tmp)
+        (tmp / ".write-test").write_bytes(b"psta")
+        (tmp / ".write-test").unlink()
+    except OSError as exc:
+        raise ValueError(f"--out {str(out)!r}: cannot be written ({exc.strerror or exc}); "
+                         "allowed: a writable folder") from None
+    return tmp
+
+
+def check_out_path(out: Path) -> None:
+    """The checks of :func:`preflight_out` that need no writing: not a file, not under a
+    file, 50 MB free.  ``main`` runs them before JAX is imported (an answer within 2 s)."""
+    import shutil
+
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {str(out)!r}: is a file; allowed: a folder (created if missing)")
     for parent in out.parents:
@@ -97,15 +112,19 @@ def preflight_out(out: Path) -> Path:
                 raise ValueError(f"--out {str(out)!r}: {free / 1e6:.0f} MB free on its file "
                                  f"system; allowed: at least {MIN_FREE_BYTES / 1e6:.0f} MB")
             break
-    try:
-        tmp = new_sibling_dir(out)
-        _PENDING.append(tmp)
-        (tmp / ".write-test").write_bytes(b"psta")
-        (tmp / ".write-test").unlink()
-    except OSError as exc:
-        raise ValueError(f"--out {str(out)!r}: cannot be written ({exc.strerror or exc}); "
-                         "allowed: a writable folder") from None
-    return tmp
+
+
+def _early_out(argv) -> str | None:
+    """``--out``'s value when the command line is ``run`` or ``demo`` with one, else None."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] not in ("run", "demo"):
+        return None
+    for i, a in enumerate(args):
+        if a == "--out" and i + 1 < len(args):
+            return args[i + 1]
+        if a.startswith("--out="):
+            return a[len("--out="):]
+    return None
 
 
 def _check_controllers(controllers) -> list[str]:
@@ -388,6 +407,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    early = _early_out(argv)
+    if early:
+        try:
+            check_out_path(Path(early))
+        except ValueError as exc:
+            print(f"psta: error: {exc}", file=sys.stderr)
+            return 2
     from psta._jax import configure_process
 
     configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
