@@ -210,13 +210,15 @@ def test_a_batch_of_4096_short_rollouts_runs():
     assert np.ptp(res.metrics["pos_rmse_m"]) > 0.01
 
 
-def test_bench_speed_smoke_writes_the_documented_keys(tmp_path, capsys):
-    """``psta bench speed --smoke --threads 2 --json F``: progress, a table, the JSON file."""
+@pytest.mark.parametrize("backend", ["xla", "native"])
+def test_bench_speed_smoke_writes_the_documented_keys(backend, tmp_path, capsys):
+    """``psta bench speed --smoke --threads 2 --backend B --json F``: progress, a table,
+    the JSON file, for XLA's programs and the native loop."""
     import json
 
     from psta.cli import main
 
-    assert main(["bench", "speed", "--smoke", "--threads", "2",
+    assert main(["bench", "speed", "--smoke", "--threads", "2", "--backend", backend,
                  "--json", str(tmp_path / "s.json")]) == 0
     out = json.loads((tmp_path / "s.json").read_text())
     printed = capsys.readouterr()
