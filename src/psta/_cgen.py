@@ -16,11 +16,17 @@ shape whose elements are C++ expressions (a local's name or a literal):
 shape operations (reshape, broadcast, slice, transpose, concatenate, gather
 with indices known at translation time, ...) only rearrange those elements,
 and each arithmetic element becomes one ``const`` local.  Sub-jaxprs (``jit``,
-custom derivatives, ``cond``, ``scan`` -- unrolled) are inlined; a ``cond`` on a run-time index
-evaluates every branch and selects, which the branch-free step functions
-allow.  Equations whose inputs are all known are evaluated at translation
-time by JAX itself.  A primitive without a rule raises :class:`TranslationError`;
-callers then keep the XLA program.
+custom derivatives, ``cond``, ``scan`` -- unrolled) are inlined; a ``cond`` on a
+run-time index evaluates every branch and selects, which the branch-free step
+functions allow.  Equations whose inputs are all known are evaluated at
+translation time by JAX itself.  A primitive without a rule raises
+:class:`TranslationError` (naming the source line); callers then keep the XLA
+program.
+
+Vector mode (:class:`NativeBatch`, batched rollouts): the same rules with every
+value a GCC vector of 4 or 8 float64 lanes, one vehicle per lane; comparisons
+give lane masks, selects blend, and transcendental functions are glibc's
+vector math (libmvec).
 
 Semantics follow XLA's: IEEE float64 without contraction into fused
 multiply-adds (``-ffp-contract=off``, as psta's own XLA programs run), NaN
@@ -435,9 +441,6 @@ class _Translator:
 
     def p_squeeze(self, ins, dtypes, out_dtype, dimensions):
         return np.squeeze(ins[0], axis=tuple(dimensions))
-
-    def p_expand_dims(self, ins, dtypes, out_dtype, dimensions):
-        return np.expand_dims(ins[0], tuple(dimensions))
 
     def p_transpose(self, ins, dtypes, out_dtype, permutation):
         return np.transpose(ins[0], permutation)
