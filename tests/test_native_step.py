@@ -44,7 +44,8 @@ def test_geometry_translates_exactly(seed):
 
 def test_primitives_with_run_time_choices():
     """GIVEN argmax with ties and NaN, a gather at a run-time index, a cond on a run-time
-    branch, integer powers and an n-way select WHEN run natively THEN they equal XLA's."""
+    branch, integer powers, an n-way select and slices at run-time starts (of a computed
+    array and of a table) WHEN run natively THEN they equal XLA's."""
     x = np.array([0.5, 2.0, 2.0, -1.0, 0.25])
 
     def fn(x):
@@ -53,7 +54,10 @@ def test_primitives_with_run_time_choices():
         pick = jnp.take(x, i) + jnp.take(x, (j + 1) % 5)
         branch = jax.lax.cond(x[0] > 0.0, lambda v: v * 2.0, lambda v: v - 1.0, x)
         sel = jax.lax.select_n(jnp.clip(i, 0, 2).astype(jnp.int32), x, -x, x * x)
-        return (jnp.stack([i, j]).astype(float), pick[None], branch, sel,
+        table = jnp.array([3.0, 1.0, 4.0, 1.0, 5.0, 9.0])
+        window = jax.lax.dynamic_slice(x * 2.0, (i,), (2,))  # computed: a select chain
+        looked_up = jax.lax.dynamic_slice(table, (j + 2,), (3,))  # known: a static array
+        return (jnp.stack([i, j]).astype(float), pick[None], branch, sel, window, looked_up,
                 jax.lax.integer_pow(x, 3), jax.lax.integer_pow(x, -2),
                 jnp.array([jnp.max(x), jnp.min(x), jnp.sum(x), jnp.prod(x)]))
 

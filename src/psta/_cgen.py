@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import itertools
 import math
 import os
 from collections.abc import Callable
@@ -174,9 +175,10 @@ _BINARY = {
     "rem": "m_fmod({0}, {1})", "nextafter": "m_nextafter({0}, {1})",
     "eq": "({0} == {1})", "ne": "({0} != {1})", "lt": "({0} < {1})", "le": "({0} <= {1})",
     "gt": "({0} > {1})", "ge": "({0} >= {1})",
+    # bitwise on integers, and on booleans too: no short-circuit branch, and a lane mask's
+    # -1 / 0 combine the same way in vector mode
+    "and": "({0} & {1})", "or": "({0} | {1})", "xor": "({0} ^ {1})",
 }
-_LOGICAL = {"and": ("({0} & {1})", "({0} & {1})"), "or": ("({0} | {1})", "({0} | {1})"),
-            "xor": ("({0} ^ {1})", "({0} ^ {1})")}
 _REDUCE = {"reduce_sum": "({0} + {1})", "reduce_prod": "({0} * {1})",
            "reduce_max": "p_max({0}, {1})", "reduce_min": "p_min({0}, {1})",
            "reduce_and": "({0} & {1})", "reduce_or": "({0} | {1})"}
@@ -277,14 +279,17 @@ class _Translator:
                 env[var] = val
         return [self.read(env, v) for v in jaxpr.outvars]
 
+    def run_closed(self, closed, args) -> list[np.ndarray]:
+        """:meth:`run` on a closed jaxpr (its constants known), or on an open one."""
+        if not hasattr(closed, "jaxpr"):
+            return self.run(closed, [], args)
+        return self.run(closed.jaxpr, [_known_array(np.asarray(c)) for c in closed.consts],
+                        args)
+
     def equation(self, eqn, ins) -> list[np.ndarray]:
         name, params = eqn.primitive.name, eqn.params
         if name in _INLINE:
-            sub = params[_INLINE[name]]
-            if hasattr(sub, "jaxpr"):
-                return self.run(sub.jaxpr, [_known_array(np.asarray(c)) for c in sub.consts],
-                                ins)
-            return self.run(sub, [], ins)
+            return self.run_closed(params[_INLINE[name]], ins)
         if name == "cond":
             return self.cond(params["branches"], ins[0], ins[1:])
         if name == "scan":
@@ -308,9 +313,6 @@ class _Translator:
             return [self.elementwise(_UNARY[name], ins, dtypes, out_dtype)]
         if name in _BINARY:
             return [self.elementwise(_BINARY[name], ins, dtypes, out_dtype)]
-        if name in _LOGICAL:
-            fmt = _LOGICAL[name][0 if np.dtype(out_dtype) == np.bool_ else 1]
-            return [self.elementwise(fmt, ins, dtypes, out_dtype)]
         if name in _REDUCE:
             return [self.reduce(_REDUCE[name], ins[0], dtypes[0], out_dtype, params["axes"])]
         raise TranslationError(f"primitive {name!r}")
@@ -326,34 +328,27 @@ class _Translator:
     def cond(self, branches, index, operands) -> list[np.ndarray]:
         (idx,) = index.reshape(-1)
         if isinstance(idx, _Known):
-            b = branches[int(np.clip(idx.value, 0, len(branches) - 1))]
-            return self.run(b.jaxpr, [_known_array(np.asarray(c)) for c in b.consts], operands)
-        results = [self.run(b.jaxpr, [_known_array(np.asarray(c)) for c in b.consts], operands)
-                   for b in branches]
+            return self.run_closed(branches[int(np.clip(idx.value, 0, len(branches) - 1))],
+                                   operands)
+        results = [self.run_closed(b, operands) for b in branches]
         outs = []
-        for k, avals in enumerate(branches[0].out_avals):
-            chosen = results[-1][k]
-            for j in range(len(branches) - 2, -1, -1):
-                cand = results[j][k]
-                sel = np.empty(cand.shape, dtype=object)
-                for i in np.ndindex(cand.shape):
-                    sel[i] = self.local(self.ctype(avals.dtype),
-                                        f"({idx} <= {self.lit(j, np.int64)} ? "
-                                        f"{self.text(cand[i], avals.dtype)} : "
-                                        f"{self.text(chosen[i], avals.dtype)})")
-                chosen = sel
-            outs.append(chosen)
+        for k, aval in enumerate(branches[0].out_avals):
+            sel = np.empty(aval.shape, dtype=object)
+            for i in np.ndindex(aval.shape):
+                sel[i] = self.local(self.ctype(aval.dtype), _select_chain(
+                    [(f"({idx} <= {self.lit(j, np.int64)})", self.text(r[k][i], aval.dtype))
+                     for j, r in enumerate(results)]))
+            outs.append(sel)
         return outs
 
     def scan(self, ins, jaxpr, num_consts, num_carry, length, reverse, **_):
         """``lax.scan`` unrolled: the body once per iteration, the outputs stacked."""
         consts, carry = ins[:num_consts], ins[num_consts:num_consts + num_carry]
         xs = ins[num_consts + num_carry:]
-        body_consts = [_known_array(np.asarray(c)) for c in jaxpr.consts]
         ys = [None] * length
         for i in range(length):
             j = length - 1 - i if reverse else i
-            outs = self.run(jaxpr.jaxpr, body_consts, [*consts, *carry, *(x[j] for x in xs)])
+            outs = self.run_closed(jaxpr, [*consts, *carry, *(x[j] for x in xs)])
             carry, ys[j] = outs[:num_carry], outs[num_carry:]
         stacked = [np.stack([y[k] for y in ys]) if length else np.empty((0,), dtype=object)
                    for k in range(len(jaxpr.out_avals) - num_carry)]
@@ -404,14 +399,12 @@ class _Translator:
         boolean = np.dtype(dtypes[0]) == np.bool_
         for i in np.ndindex(which.shape):
             w = self.text(which[i], dtypes[0])
+            vals = [self.text(c[i], out_dtype) for c in cases]
             if boolean:  # select_n(p, false_case, true_case)
-                expr = (f"({w} ? {self.text(cases[1][i], out_dtype)} : "
-                        f"{self.text(cases[0][i], out_dtype)})")
+                expr = _select_chain([(w, vals[1]), (None, vals[0])])
             else:
-                expr = self.text(cases[-1][i], out_dtype)
-                for j in range(len(cases) - 2, -1, -1):
-                    expr = (f"({w} <= {self.lit(j, dtypes[0])} ? "
-                            f"{self.text(cases[j][i], out_dtype)} : {expr})")
+                expr = _select_chain([(f"({w} <= {self.lit(j, dtypes[0])})", v)
+                                      for j, v in enumerate(vals)])
             out[i] = self.local(ctype, expr)
         return out
 
@@ -495,27 +488,15 @@ class _Translator:
                          zip(clamped, o, strides, strict=True)]
                 out[o] = self.local(ctype, f"m_take({table}, {' + '.join(terms)})")
             return out
-        dyn = [d for d, c in enumerate(clamped) if isinstance(c, str)]
-        combos = [()]
-        for d in dyn:
-            combos = [(*c, v) for c in combos for v in range(lims[d] + 1)]
+        combos = _start_choices(self, clamped, [m + 1 for m in lims])
         if len(combos) > 64:
             raise TranslationError("dynamic_slice of a computed array at many run-time starts")
         for o in np.ndindex(*slice_sizes):
-            expr = None
-            for combo in reversed(combos):
-                pos = list(clamped)
-                for d, v in zip(dyn, combo, strict=True):
-                    pos[d] = v
-                val = self.text(x[tuple(p + oi for p, oi in zip(pos, o, strict=True))],
-                                dtypes[0])
-                if expr is None:
-                    expr = val
-                    continue
-                test = " & ".join(f"({clamped[d]} == {self.lit(v, np.int64)})"
-                                  for d, v in zip(dyn, combo, strict=True))
-                expr = f"({test} ? {val} : {expr})"
-            out[o] = self.local(ctype, expr)
+            cases = []
+            for test, pos in combos:
+                pos = [p + oi for p, oi in zip(pos, o, strict=True)]
+                cases.append((test, self.text(x[tuple(pos)], dtypes[0])))
+            out[o] = self.local(ctype, _select_chain(cases))
         return out
 
     def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers, **_):
@@ -619,16 +600,9 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
             starts[d] = int(e.value) if isinstance(e, _Known) else tr.text(e, dtypes[1])
         for od, idd in zip(op_batch, idx_batch, strict=True):
             starts[od] = b[idd]
-        choices = [[]]
-        for d in range(operand.ndim):  # enumerate the run-time starts
-            n_valid = operand.shape[d] - slice_sizes[d] + 1
-            if isinstance(starts[d], str):
-                choices = [[*c, (d, v)] for c in choices for v in range(n_valid)]
-        expr = fill if not clip else None
-        for combo in reversed(choices):
-            s = list(starts)
-            for d, v in combo:
-                s[d] = v
+        cases = []
+        n_valid = [n - k + 1 for n, k in zip(operand.shape, slice_sizes, strict=True)]
+        for test, s in _start_choices(tr, starts, n_valid):
             pos, inb = [], True
             for d in range(operand.ndim):
                 lim = operand.shape[d] - slice_sizes[d]
@@ -640,14 +614,36 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
             for j, d in enumerate(kept):
                 pos[d] += off[j]
             val = tr.text(operand[tuple(pos)], dtypes[0]) if (inb or clip) else fill
-            if expr is None:
-                expr = val
-                continue
-            test = (" & ".join(f"({starts[d]} == {tr.lit(v, np.int64)})" for d, v in combo)
-                    or tr.lit(True, np.bool_))
-            expr = f"({test} ? {val} : {expr})"
-        out[o] = tr.local(tr.ctype(out_dtype), expr)
+            cases.append((test or tr.lit(True, np.bool_), val))
+        if not clip:  # a run-time start out of range: the fill value
+            cases.append((None, fill))
+        out[o] = tr.local(tr.ctype(out_dtype), _select_chain(cases))
     return out
+
+
+def _start_choices(tr, starts, n_valid) -> list:
+    """Every combination of the run-time entries of ``starts`` (C++ expressions; the
+    known ones ints) over their ``n_valid`` values: ``[(test, starts with those values)]``,
+    ``test`` the C++ condition selecting it (``""`` when nothing is run-time)."""
+    dyn = [d for d, s in enumerate(starts) if isinstance(s, str)]
+    out = []
+    for combo in itertools.product(*(range(n_valid[d]) for d in dyn)):
+        chosen = list(starts)
+        for d, v in zip(dyn, combo, strict=True):
+            chosen[d] = v
+        test = " & ".join(f"({starts[d]} == {tr.lit(v, np.int64)})"
+                          for d, v in zip(dyn, combo, strict=True))
+        out.append((test, chosen))
+    return out
+
+
+def _select_chain(cases) -> str:
+    """``(t_1 ? v_1 : (t_2 ? v_2 : ... v_n))`` from ``[(t_1, v_1), ..., (t_n, v_n)]``:
+    the last value is the default (its test is not read)."""
+    expr = cases[-1][1]
+    for test, val in reversed(cases[:-1]):
+        expr = f"({test} ? {val} : {expr})"
+    return expr
 
 
 def _kind(dtype) -> str:
@@ -689,7 +685,7 @@ def _values(a: np.ndarray) -> np.ndarray:
 
 
 def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
-              lanes: int = 1) -> str:
+              lanes: int = 1, closed=None) -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
@@ -699,9 +695,10 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     in the same source (:class:`NativeBatch`).  ``lanes`` 4 or 8: every value is a
     vector of that many float64 lanes (``VD``, GCC vector extensions; ``in`` and
     ``out`` point to arrays of ``VD``), as many independent evaluations at once.
+    ``closed``: ``fn``'s jaxpr when the caller has traced it already.
     Raises :class:`TranslationError`.
     """
-    closed = jax.make_jaxpr(fn)(*example_args)
+    closed = jax.make_jaxpr(fn)(*example_args) if closed is None else closed
     jaxpr = closed.jaxpr
     for v in (*jaxpr.invars, *jaxpr.outvars):
         if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
@@ -747,8 +744,8 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
             return path
     except OSError:
         pass
-    source = translate(fn, example_args, "psta_step", inline=bool(driver),
-                       lanes=lanes) + driver
+    source = translate(fn, example_args, "psta_step", inline=bool(driver), lanes=lanes,
+                       closed=closed) + driver
     path = build_shared(stem, source, flags)
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
