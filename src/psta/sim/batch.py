@@ -455,12 +455,12 @@ def batch_rollout(scenario: Scenario, controller: Controller, *, controller_para
         Metrics, decimated log and final states; without any batched
         argument, one run without the batch axis.
     """
+    if backend not in ("xla", "native"):
+        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: xla, native")
     prog = prepare(scenario, controller, controller_params=controller_params, vehicle=vehicle,
                    disturbance=disturbance, initial=initial, log_every=log_every,
                    metrics=metrics, window=window)
     B = prog.batch_size
-    if backend not in ("xla", "native"):
-        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: xla, native")
     if backend == "native":
         return prog.result(run_native(prog, threads))
     if threads <= 1 or B is None or 2 * threads > B:
@@ -507,15 +507,10 @@ def run_native(prog: BatchProgram, threads: int = 1):
     if spec.log_every is not None:
         raise ValueError("the native batch keeps no log: log_every must be None")
     with x64():
-        first = [jax.tree_util.tree_map(lambda x: x[0], a) for a in prog.args]
-        shapes = tuple((x.shape, str(x.dtype)) for x in jax.tree_util.tree_leaves(first))
-        key = (spec, prog.consts, jax.tree_util.tree_structure(first), shapes,
-               _cgen.cpu_lanes())
-        if key not in _NATIVE:
-            if len(_NATIVE) >= 16:
-                _NATIVE.pop(next(iter(_NATIVE)))
-            _NATIVE[key] = _native_batch(spec, prog.consts, first)
-        native, initial, unravel_c = _NATIVE[key]
+        leaves, treedef = jax.tree_util.tree_flatten(prog.args)
+        shapes = tuple((x.shape[1:], str(x.dtype)) for x in leaves)  # one vehicle's
+        native, initial, unravel_c = _native_batch(spec, prog.consts, treedef, shapes,
+                                                   _cgen.cpu_lanes())
         params = (np.asarray(jax.vmap(lambda *a: ravel_pytree(list(a))[0])(*prog.args))
                   if B is not None else np.zeros((1, 0)))
         carries = np.array(initial(jnp.asarray(params)), dtype=np.float64)
@@ -531,15 +526,15 @@ def run_native(prog: BatchProgram, threads: int = 1):
     return loop, acc, None
 
 
-#: Native loops by (spec, constants, structure and shapes of the batched arguments).
-_NATIVE: dict = {}
-
-
-def _native_batch(spec: _Spec, consts: tuple, first: list):
-    """The native loop of :func:`run_native` for batched arguments shaped like ``first``
-    (one vehicle's), with its compiled initial-carry and unravel functions."""
+@functools.lru_cache(maxsize=16)
+def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int):
+    """The native loop of :func:`run_native` for batched arguments of structure ``treedef``
+    and one vehicle's ``shapes``, with its compiled initial-carry and unravel functions
+    (cached like :func:`_program`)."""
     from psta import _cgen
 
+    first = jax.tree_util.tree_unflatten(treedef, [jnp.zeros(shape, dtype)
+                                                   for shape, dtype in shapes])
     p0, unravel_p = ravel_pytree(first)
 
     def arguments(p):
@@ -552,7 +547,7 @@ def _native_batch(spec: _Spec, consts: tuple, first: list):
         carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
         return (ravel_pytree(carry)[0],)
 
-    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch")
+    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch", lanes=lanes)
     initial = jax.jit(jax.vmap(lambda p: ravel_pytree(_initial(spec, *arguments(p)[3:]))[0]))
     return native, initial, jax.jit(jax.vmap(unravel_c))
 
