@@ -558,12 +558,8 @@ class ManipulatorPlant:
         return new
 
     def pack(self, state: ManipulatorState) -> np.ndarray:
-        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops).
-
-        NumPy for a NumPy state, JAX inside a trace.
-        """
-        xp = jnp if isinstance(state.qpos, jax.core.Tracer) else np
-        return xp.concatenate([state.qpos, state.qvel, state.rotor_speed])
+        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops)."""
+        return np.concatenate([state.qpos, state.qvel, state.rotor_speed])
 
     def unpack(self, vec) -> ManipulatorState:
         """The inverse of :meth:`pack` (time and activations not included); pure JAX."""
