@@ -7,7 +7,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: demo test test-fast bench lint clean
+.PHONY: demo test test-fast bench lint docs cf2 clean
 
 $(STAMP): pyproject.toml scripts/setup-system.sh
 	@echo "set-up: Debian packages, then .venv with pip (its progress below; a few minutes)"
@@ -32,8 +32,17 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/laws.py
 
+# the documentation site into site/ (git-ignored), warnings as errors
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
+
+# psta's out-of-tree Crazyflie app into cf2.bin, against the vendored firmware
+# (docs/firmware/crazyflie.md); about 70 s on an idle 2-core machine
+cf2: $(STAMP)
+	$(PY) -m psta.crazyflie.oot --build results/crazyflie-app
+
 lint: $(STAMP)
 	$(PY) -m ruff check src tests benchmarks
 
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results site

@@ -27,7 +27,7 @@ Gain sets (column "gain set"):
     vehicle variant at 100 Hz or 1 kHz).  The 1 kHz rows use the same gains.
 ``L=...``
     PSTA with the design rule's integral gain ``position.L = K B / 8``
-    (``psta.controllers.cascade._psta_defaults``) on the paper scenarios, whose
+    (``psta.controllers.cascade.psta_default_gains``) on the paper scenarios, whose
     files set the paper's ``L = 0``.
 
 Columns: "status" is ``diverged`` when ``|p - p_d|`` exceeds 5 m in the
@@ -74,11 +74,12 @@ from pathlib import Path
 
 import numpy as np
 
+import docs_page
 from psta._jax import configure_process, jax, jnp
 from psta.analysis.tables import COLUMNS, RATES, comparison_table, diverged, gain_overrides
 from psta.atomic import write_text
 from psta.controllers.base import ControllerContext, controller_names, make_controller
-from psta.controllers.cascade import _psta_defaults
+from psta.controllers.cascade import psta_default_gains
 from psta.controllers.mpc import solve_stats
 from psta.sim.assembly import controller_context
 from psta.sim.plants import make_plant
@@ -117,7 +118,7 @@ def psta_L(scenario: str) -> float:
     paper's 0)."""
     from psta.scenarios.loader import load_scenario
 
-    pos = _psta_defaults(controller_context(load_scenario(scenario)))["position"]
+    pos = psta_default_gains(controller_context(load_scenario(scenario)))["position"]
     return float(pos["K"] * pos["B"] / 8.0)
 
 
@@ -256,7 +257,7 @@ def compare(smoke: bool = False, controllers=None, tuned: dict | None = None):
     """``(markdown table, resolved gains of every row)``."""
     tuned = load_tuned() if tuned is None else tuned
     names = controllers or [n for n in ORDER if n in controller_names()]
-    names += [n for n in controller_names() if n not in names and controllers is None]
+    names += [n for n in controller_names("hummingbird") if n not in names and controllers is None]
     scenarios = SMOKE["scenarios"] if smoke else SCENARIOS
     rates = SMOKE["rates"] if smoke else RATES
     gain_sets = make_gain_sets(tuned, smoke)
@@ -287,7 +288,9 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=None, help="comma-separated (default: all)")
     ap.add_argument("--out", type=Path, default=None, help="also write the markdown here")
     ap.add_argument("--gains", action="store_true", help="also print every row's full gains")
+    docs_page.add_argument(ap, "results/baselines.md", "compare")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     t0 = time.perf_counter()
     names = args.controllers.split(",") if args.controllers else (
         list(SMOKE["controllers"]) if args.smoke else None)
@@ -304,6 +307,7 @@ def main(argv=None) -> int:
     print(text, end="")
     if args.out:
         write_text(args.out, text)
+    docs_page.publish(args.docs, table)
     return 0
 
 

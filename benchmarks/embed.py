@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+import docs_page
 from psta._jax import configure_process
 
 GOALS_US = {"controller": (20.0, 100.0), "law": (5.0, None)}
@@ -158,7 +159,9 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, help="also write the table to this file")
     ap.add_argument("--smoke", action="store_true", help="a few calls per row (CI)")
     ap.add_argument("--only", choices=sorted(SETUPS), help=argparse.SUPPRESS)
+    docs_page.add_argument(ap, "results/embed.md", "embed")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     n = 20 if args.smoke else max(args.calls, 10)
     if args.only:  # one process, one set-up: rows as JSON on stdout
         if args.only == "psta":
@@ -172,6 +175,7 @@ def main(argv=None) -> None:
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
+    docs_page.publish(args.docs, text)
 
 
 if __name__ == "__main__":

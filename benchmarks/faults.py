@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+import docs_page
 from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.controllers.base import controller_names
@@ -37,25 +38,31 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="short runs (CI)")
     ap.add_argument("--controllers", default=None, help="default: all (smoke: psta, smc)")
+    docs_page.add_argument(ap, "results/faults.md", "faults")
     args = ap.parse_args(argv)
-    default = "psta,smc" if args.smoke else ",".join(controller_names())
+    docs_page.check(ap, args)
+    default = "psta,smc" if args.smoke else ",".join(controller_names("hummingbird"))
     names = (args.controllers or default).split(",")
     short = ["duration_s=6", "metrics_window_s=[5, 6]"] if args.smoke else []
-    print(f"Keeps tracking = no divergence and max |p - p_d| < {BOUND_M * 100:.0f} cm over "
-          "the window.\n")
-    print("| fault | controller | pos RMSE [mm] | pos max [mm] | TV moment [N m/s] | "
-          "keeps tracking |")
-    print("|---|---|---:|---:|---:|:---:|")
+    lines = [f"Keeps tracking = no divergence and max |p - p_d| < {BOUND_M * 100:.0f} cm over "
+             "the window.\n",
+             "| fault | controller | pos RMSE [mm] | pos max [mm] | TV moment [N m/s] | "
+             "keeps tracking |",
+             "|---|---|---:|---:|---:|:---:|"]
+    print("\n".join(lines), flush=True)
     for fault, over in FAULTS.items():
         sc = load_scenario("hummingbird-circle", [*over, *short])
         _, metrics = run_controllers(sc, names, show_progress=False)
         for n, m in metrics.items():
             if m["status"] != "ok":
-                print(f"| {fault} | {n} | - | - | - | no ({m['reason']}) |")
+                lines.append(f"| {fault} | {n} | - | - | - | no ({m['reason']}) |")
+                print(lines[-1], flush=True)
                 continue
             ok = "yes" if m["pos_max_m"] < BOUND_M else "no"
-            print(f"| {fault} | {n} | {m['pos_rmse_m'] * 1e3:.1f} | {m['pos_max_m'] * 1e3:.1f} "
-                  f"| {m['tv_moment_Nm_per_s']:.2f} | {ok} |")
+            lines.append(f"| {fault} | {n} | {m['pos_rmse_m'] * 1e3:.1f} | "
+                         f"{m['pos_max_m'] * 1e3:.1f} | {m['tv_moment_Nm_per_s']:.2f} | {ok} |")
+            print(lines[-1], flush=True)
+    docs_page.publish(args.docs, "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,13 @@ float64 and float32, same inputs:
   RMSE, the largest position difference and the moment total variation
   (chattering) over each scenario's window.
 
+* **The C core** (``firmware/core``, :mod:`psta.firmware.sil`: ``psta-c`` and
+  ``psta-obs-c``, the float32 controller a flight computer runs, software in the loop on
+  psta's float64 plants, the MuJoCo manipulator included) against the float64 Python
+  controller at 100 Hz, 500 Hz and 1 kHz on hummingbird-circle, paper-circle and
+  manipulator-ellipse at their defaults: the goal is moment TV at most 1.5x float64 and
+  tracking within 1 mm (``--sil`` runs this study alone).
+
 * **Speed**: the same compiled loop (``paper-circle``, PSTA, 1 kHz, 1 s,
   no metrics: the summed tracking error is the only output) vmapped over
   4096 start offsets, vehicle-steps per second in float64 and in float32,
@@ -22,7 +29,7 @@ Every float32 run happens in a second process that runs nothing in float64
 (``rollout_float32``'s docstring says why); the speed runs each have a
 process of their own.
 
-Run:  .venv/bin/python benchmarks/float32.py [--out FILE] [--smoke]
+Run:  .venv/bin/python benchmarks/float32.py [--out FILE] [--smoke] [--sil]
 """
 
 from __future__ import annotations
@@ -38,12 +45,17 @@ from pathlib import Path
 
 import numpy as np
 
+import docs_page
 from psta._jax import configure_process
 
 CASES = (("psta", {}), ("psta", {"angular_acceleration_ff": False}),
          ("psta", {"omega_d_source": "reference", "omega_d_method": "analytic"}),
+         ("psta", {"omega_d_source": "reference", "omega_d_method": "difference"}),
          ("psta-obs", {}), ("psta-obs", {"omega_d_method": "analytic"}), ("geometric", {}),
          ("geometric", {"desired_rates": "analytic"}))
+SIL_SCENARIOS = ("hummingbird-circle", "paper-circle", "manipulator-ellipse")
+SIL_RATES = (100, 500, 1000)
+SIL_NAMES = ("psta", "psta-obs")
 
 
 def _law_log(scheme: str, h: float, single: bool, T: float):
@@ -165,6 +177,48 @@ def _speed_in_process(single: bool, smoke: bool) -> float:
     return float(res.stdout.split()[-1])
 
 
+def sil_table(smoke: bool) -> str:
+    """The C core (float32) against the Python controller (float64), software in the loop."""
+    from psta.analysis.metrics import tracking_metrics
+    from psta.scenarios.loader import load_scenario
+    from psta.sim.assembly import build_run
+    from psta.sim.health import flight_status
+    from psta.sim.runner import rollout, run_status
+
+    out = ["| scenario | rate | controller | omega_d | pos RMSE float64 / C [mm] | max Δp [mm] "
+           "| TV moment float64 / C [N m/s] | TV ratio | C status |",
+           "|---|---:|---|---|---:|---:|---:|---:|---|"]
+    for scen in SIL_SCENARIOS[:1] if smoke else SIL_SCENARIOS:
+        for rate in SIL_RATES[::2] if smoke else SIL_RATES:
+            over = [f"control_rate_hz={rate}"]
+            if smoke:
+                over += ["duration_s=3", "metrics_window_s=[2, 3]"]
+            sc = load_scenario(scen, over)
+            for name in SIL_NAMES:
+                logs, metrics = [], []
+                for n in (name, name + "-c"):
+                    run = build_run(sc, n)
+                    logs.append(rollout(sc, run.guarded, run.plant, run.initial))
+                    metrics.append(tracking_metrics(logs[-1], sc.vehicle, sc.window_s))
+                c = run.controller.params.c
+                how = ("analytic" if c.omega_d_analytic else "difference") + " of the " + (
+                    ("reference + estimate" if c.omega_d_include_estimate else "reference")
+                    if c.omega_d_from_reference else "command")
+                w = (logs[0].t >= sc.window_s[0]) & (logs[0].t <= sc.window_s[1])
+                n_ = min(len(logs[0].t), len(logs[1].t))
+                dp = float(np.linalg.norm(logs[0].p[:n_] - logs[1].p[:n_], axis=1)[w[:n_]].max())
+                status = flight_status(run_status(logs[1]), logs[1], sc.window_s,
+                                       sc.config["tracking_bound_m"],
+                                       sc.config["tilt_bound_deg"])["status"]
+                tv = [m["tv_moment_Nm_per_s"] for m in metrics]
+                out.append(f"| {scen} | {rate} Hz | {name} | {how} | "
+                           f"{metrics[0]['pos_rmse_m'] * 1e3:.3f} / "
+                           f"{metrics[1]['pos_rmse_m'] * 1e3:.3f} | {dp * 1e3:.3f} | "
+                           f"{tv[0]:.4g} / {tv[1]:.4g} | {tv[1] / tv[0]:.2f}x | {status} |")
+                print(out[-1], flush=True)
+    return "\n".join(out)
+
+
 def tables(smoke: bool) -> str:
     from psta.analysis.law_study import GAINS
     from psta.analysis.metrics import tracking_metrics
@@ -203,6 +257,8 @@ def tables(smoke: bool) -> str:
                        f"{m[1]['pos_rmse_m'] * 1e3:.3f} | {dp * 1e3:.3f} | "
                        f"{m[0]['tv_moment_Nm_per_s']:.4g} / {m[1]['tv_moment_Nm_per_s']:.4g} | "
                        f"{status} |")
+    out += ["", "The C core (`firmware/core`, float32, software in the loop on the float64 "
+            "plants; defaults of each scenario):", "", sil_table(smoke)]
     speed = [_speed_in_process(single, smoke) for single in (False, True)]
     out += ["", "Speed (the bare batched loop, `paper-circle`, PSTA, 1 kHz, "
             f"{64 if smoke else 4096} vehicles, one thread, a process each):", "",
@@ -217,9 +273,12 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, help="also write the tables to this file")
     ap.add_argument("--smoke", action="store_true", help="short runs, one controller (CI)")
+    ap.add_argument("--sil", action="store_true", help="only the C core's study (printed)")
     ap.add_argument("--float32-logs", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--batch-speed", choices=("float32", "float64"), help=argparse.SUPPRESS)
+    docs_page.add_argument(ap, "results/float32.md", "float32")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     if args.batch_speed:  # a speed process: one number
         print(_batch_speed(args.batch_speed == "float32", args.smoke))
         return
@@ -228,10 +287,14 @@ def main(argv=None) -> None:
         np.savez(args.float32_logs, **{f"{case}|{field}": arr for case, fields in logs.items()
                                        for field, arr in fields.items()})
         return
+    if args.sil:  # the C core's study alone, not published
+        sil_table(args.smoke)
+        return
     text = tables(args.smoke)
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
+    docs_page.publish(args.docs, text)
 
 
 if __name__ == "__main__":

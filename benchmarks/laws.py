@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+import docs_page
 import psta
 from psta._jax import configure_process, jax, jnp
 from psta.analysis.law_study import GAINS, chattering_markdown, chattering_table
@@ -58,20 +59,25 @@ def main(argv=None) -> None:
     configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
+    docs_page.add_argument(ap, "results/laws.md", "laws-bench")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     n1, nb, steps_b, calls = (1000, 1000, 2, 100) if args.smoke else (200_000, 1_000_000, 20, 5000)
-    print(f"jax {jax.__version__}, {jax.devices()[0].platform}, float64\n")
-    print("| scheme | 1 channel, steps/s (scan) | "
-          f"{nb:.0e} channels, channel-steps/s | wall per batched step |")
-    print("|---|---:|---:|---:|")
+    lines = [f"jax {jax.__version__}, {jax.devices()[0].platform}, float64\n",
+             "| scheme | 1 channel, steps/s (scan) | "
+             f"{nb:.0e} channels, channel-steps/s | wall per batched step |",
+             "|---|---:|---:|---:|"]
     for s in SCHEMES:
         r1 = scan_rate(s, 1, n1)
         rb = scan_rate(s, nb, steps_b)
-        print(f"| {s} | {r1:.3g} | {rb:.3g} | {nb / rb * 1e3:.1f} ms |")
-    print(f"\nstateful wrapper psta.PSTA.step from Python: {wrapper_rate(calls):.3g} calls/s\n")
+        lines.append(f"| {s} | {r1:.3g} | {rb:.3g} | {nb / rb * 1e3:.1f} ms |")
+    lines.append(f"\nStateful wrapper `psta.PSTA.step` from Python: {wrapper_rate(calls):.3g} "
+                 "calls/s.\n")
     steps = (1e-3, 2e-2) if args.smoke else (1e-3, 5e-3, 1e-2, 2e-2)
-    print("Steady-state peak-to-peak of u on p'' = u + 2 (20 s, last 5 s):\n")
-    print(chattering_markdown(chattering_table(steps)))
+    lines += ["Steady-state peak-to-peak of u on p'' = u + 2 (20 s, last 5 s):\n",
+              chattering_markdown(chattering_table(steps))]
+    print("\n".join(lines))
+    docs_page.publish(args.docs, "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+import docs_page
 from psta._jax import configure_process
 from psta.analysis.report import run_controllers
 from psta.atomic import write_text
@@ -170,19 +171,23 @@ def main(argv=None) -> None:
     ap.add_argument("--smoke", action="store_true", help="two short cases (CI)")
     ap.add_argument("--controllers", default=None, help="default: all (smoke: psta, geometric)")
     ap.add_argument("--details", default=None, help="also write the per-run table here")
+    docs_page.add_argument(ap, "results/limits.md", "limits-table")
     args = ap.parse_args(argv)
-    default = "psta,geometric" if args.smoke else ",".join(controller_names())
+    docs_page.check(ap, args)
+    default = "psta,geometric" if args.smoke else ",".join(controller_names("hummingbird"))
     names = (args.controllers or default).split(",")
     order = [n for n in ("psta", "psta-obs", "psmc", "smc", "geometric", "pid", "mpc")
              if n in names] + [n for n in names if n not in
                                ("psta", "psta-obs", "psmc", "smc", "geometric", "pid", "mpc")]
     t0 = time.perf_counter()
     rows = run_cases(SMOKE if args.smoke else CASES, order)
-    print(f"\nCell: max |p - p_d| over the window [mm] / force steps: peak after the step, "
+    head = (f"Cell: max |p - p_d| over the window [mm] / force steps: peak after the step, "
           f"recoveries: overshoot or horizontal growth when above 5 mm; then passes "
           f"(status ok with a {BOUND_M * 100:.0f} cm bound, moment saturated < "
-          f"{SAT_MAX * 100:.0f} % of the window).  {time.perf_counter() - t0:.0f} s.\n")
-    print(matrix(rows, order))
+          f"{SAT_MAX * 100:.0f} % of the window).  {time.perf_counter() - t0:.0f} s.")
+    text = f"{head}\n\n{matrix(rows, order)}"
+    print(f"\n{text}")
+    docs_page.publish(args.docs, text)
     if args.details:
         write_text(args.details, details(rows) + "\n")
 

@@ -31,6 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import docs_page
 from psta._jax import configure_process
 
 CONTROLLERS = ("psta", "psta-obs", "geometric", "smc")
@@ -103,7 +104,9 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, help="also write the table to this file")
     ap.add_argument("--smoke", action="store_true", help="1 s flights, one controller (CI)")
+    docs_page.add_argument(ap, "results/mujoco-loop.md", "mujoco-loop")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     from psta.vehicles import mujoco_ffi
 
     t0 = time.perf_counter()
@@ -115,6 +118,7 @@ def main(argv=None) -> None:
     print(text)
     if args.out:
         args.out.write_text(text + "\n")
+    docs_page.publish(args.docs, text)
 
 
 if __name__ == "__main__":

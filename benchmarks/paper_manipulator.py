@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 
+import docs_page
 from psta._jax import configure_process
 from psta.analysis.tables import COLUMNS, comparison_table, gains_markdown, period_columns
 
@@ -21,7 +22,9 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="short run (CI)")
     ap.add_argument("--controllers", default="psta,smc,mpc")
+    docs_page.add_argument(ap, "results/paper.md", "paper-manipulator")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     extra = (["duration_s=3", "metrics_window_s=[2, 3]",
               "metrics_periods_s={arm_still=[2, 2.5], arm_moving=[2.5, 3]}",
               "manipulator.start_s=2.5"] if args.smoke else [])
@@ -30,6 +33,7 @@ def main(argv=None) -> None:
     table, gains = comparison_table(("manipulator-ellipse",), args.controllers.split(","),
                                     columns=cols, extra=extra)
     print(table)
+    docs_page.publish(args.docs, table)
     print("\nGains used:\n")
     print(gains_markdown(gains))
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 
+import docs_page
 from psta._jax import configure_process
 from psta.analysis.tables import comparison_table, gains_markdown
 
@@ -20,11 +21,14 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="2 s runs (CI)")
     ap.add_argument("--controllers", default="psta,smc")
+    docs_page.add_argument(ap, "results/paper.md", "paper-numerical")
     args = ap.parse_args(argv)
+    docs_page.check(ap, args)
     extra = ["duration_s=2", "metrics_window_s=[1, 2]"] if args.smoke else []
     table, gains = comparison_table(("paper-circle", "paper-circle-platform"),
                                     args.controllers.split(","), extra=extra)
     print(table)
+    docs_page.publish(args.docs, table)
     print("\nGains used:\n")
     print(gains_markdown(gains))
 

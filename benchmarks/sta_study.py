@@ -27,9 +27,10 @@ import argparse
 
 import numpy as np
 
+import docs_page
 from psta._jax import configure_process
 from psta.analysis.report import run_controllers
-from psta.controllers.cascade import _psta_defaults
+from psta.controllers.cascade import psta_default_gains
 from psta.scenarios.loader import load_scenario
 from psta.sim.assembly import controller_context
 
@@ -48,7 +49,7 @@ SMOKE_OVER = ["duration_s=2", "metrics_window_s=[1, 2]"]
 
 def scaled_gains(sc, k: float) -> dict:
     """The scenario's PSTA defaults with ``F2 * k`` and ``F1 * sqrt(k)`` in both loops."""
-    d = _psta_defaults(controller_context(sc))
+    d = psta_default_gains(controller_context(sc))
     out = {}
     for loop in ("position", "attitude"):
         F1, F2 = np.asarray(d[loop]["F1"]), np.asarray(d[loop]["F2"])
@@ -109,8 +110,12 @@ def main(argv=None) -> None:
     configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="two short cases (CI)")
+    docs_page.add_argument(ap, "results/sta-study.md", "sta-study")
     args = ap.parse_args(argv)
-    print(table(rows(args.smoke)))
+    docs_page.check(ap, args)
+    text = table(rows(args.smoke))
+    print(text)
+    docs_page.publish(args.docs, text)
 
 
 if __name__ == "__main__":

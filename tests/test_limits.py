@@ -10,6 +10,7 @@ inside the bound.
 import numpy as np
 import pytest
 
+from linear_loop import disturbance_error
 from psta.analysis.metrics import tracking_metrics
 from psta.scenarios.loader import load_scenario
 from psta.sim.assembly import build_run
@@ -66,12 +67,15 @@ def test_one_g_circle():
 def test_recovery_from_10m_without_horizontal_excursion(source):
     """From 10 m above the circle (thrust/weight 1.07, the paper's 10 N disturbance): the
     horizontal error never grows beyond its initial 1 m by more than 0.45 m (measured 0 and
-    0.35 m; 2.7 and 3.8 m before the descent was limited), the window keeps the Section IV
-    numbers (measured 89.5 and 89.6 mm RMSE; bound 95 mm)."""
-    _, log, m = fly(source)
+    0.35 m; 2.7 and 3.8 m before the descent was limited), and once down the window's error is
+    the linear loop's under the rotating 10 N (:mod:`linear_loop`, with the scenario's gains:
+    its L = 0), within 15 %."""
+    sc, log, m = fly(source)
     h = np.linalg.norm((log.p - log.ref_p)[:, :2], axis=1)
     assert h.max() - h[0] < 0.45
-    assert m["pos_rmse_m"] < 0.095
+    predicted = disturbance_error(build_run(sc, "psta").controller, 2 * np.pi * 0.25,
+                                  10.0 / float(sc.vehicle.mass))
+    assert 0.85 * predicted < m["pos_rmse_m"] < 1.15 * predicted, (m["pos_rmse_m"], predicted)
 
 
 def test_recovery_from_6m_does_not_overshoot():

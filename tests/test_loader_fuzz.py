@@ -1,11 +1,23 @@
 """Fuzzing the scenario loader: any file content gives a scenario or a SchemaError."""
 
+import copy
 import tomllib
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from psta.scenarios.loader import apply_overrides, build_scenario, load_scenario, read_source
+from psta.scenarios.loader import build_scenario, load_scenario
+from psta.scenarios.schema import (
+    DISTURBANCE_KINDS,
+    FAULTS,
+    INITIAL,
+    MANIPULATOR,
+    START,
+    TOP,
+    TRAJECTORY_KINDS,
+    VEHICLE,
+)
+from psta.scenarios.sources import apply_overrides, read_source
 from spec_checks import accepted_or_schema_error, values
 
 KEYS = ["name", "duration_s", "control_rate_hz", "plant_substeps", "metrics_window_s", "seed",
@@ -62,3 +74,52 @@ def test_overrides_never_crash_on_nested_paths():
     base = tomllib.loads("a = 1\n[b]\nc = [1, 2]")
     for item in ("a.x=1", "b.c.5=1", "b.c.x=1", "=1", "b..c=1"):
         accepted_or_schema_error(lambda item=item: apply_overrides(base, [item]))
+
+
+def _schema_paths(tree: dict, prefix: str = ""):
+    for key, spec in tree.items():
+        yield prefix + key
+        if isinstance(spec, dict):
+            yield from _schema_paths(spec, f"{prefix}{key}.")
+
+
+#: every field and table of the scenario schema, with one trajectory and disturbance term
+FIELD_PATHS = sorted({*_schema_paths({**TOP, "vehicle": VEHICLE, "initial": INITIAL,
+                                      "manipulator": MANIPULATOR, "faults": FAULTS}),
+                      *(f"trajectory.{k}" for kind in TRAJECTORY_KINDS.values()
+                        for k in (*kind, *START, "kind")),
+                      *(f"disturbance.0.{k}" for kind in DISTURBANCE_KINDS.values()
+                        for k in (*kind, "kind"))})
+
+
+def _put(tree: dict, path: str, value) -> dict:
+    """``tree`` with ``value`` at ``path``, creating tables (list items by index)."""
+    out = copy.deepcopy(tree)
+    node, parts = out, path.split(".")
+    for part in parts[:-1]:
+        node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+    if isinstance(node, list):
+        node[int(parts[-1])] = value
+    else:
+        node[parts[-1]] = value
+    return out
+
+
+@settings(max_examples=200)
+@given(path=st.sampled_from(FIELD_PATHS), value=values)
+def test_any_value_in_any_field_is_accepted_or_named(path, value):
+    """A table, list, string or number where a scalar or string is expected (the shape that
+    found `[trajectory] kind = {...}`), in every field, tables and arrays of tables too."""
+    base, _ = read_source("hummingbird-circle")
+    base = {**base, "disturbance": [{"kind": "constant"}]}
+    accepted_or_schema_error(lambda: build_scenario(_put(base, path, value)))
+
+
+@settings(max_examples=150)
+@given(path=st.sampled_from(FIELD_PATHS),
+       tail=st.lists(st.sampled_from(["0", "1", "2", "kind", "x"]), max_size=3),
+       value=st.sampled_from(["3", "{a = 1}", "[1]", "[[1, 2]]", '"x"', "true", "[{kind=[1]}]"]))
+def test_set_paths_through_scalars_and_lists_are_accepted_or_named(path, tail, value):
+    """`--set` keys running through scalars and into lists (`initial.position_m.0.1=3`)."""
+    key = ".".join([path, *tail])
+    accepted_or_schema_error(lambda: load_scenario("hummingbird-circle", [f"{key}={value}"]))

@@ -15,7 +15,7 @@ SHORT = ["duration_s=3", "metrics_window_s=[2, 3]", "metrics_periods_s={still=[2
          "moving=[2.5, 3]}", "manipulator.start_s=2.5", "manipulator.fade_s=0.2"]
 
 
-@pytest.mark.parametrize("name", controller_names())
+@pytest.mark.parametrize("name", controller_names("hummingbird"))
 def test_every_registered_controller_runs_on_the_manipulator(name):
     sc = load_scenario("manipulator-ellipse", SHORT)
     logs, metrics = run_controllers(sc, [name], show_progress=False)

@@ -286,10 +286,14 @@ def test_solve_stats_and_fallback_counter(hover_runs):
     assert s["steps"] == len(log.t)
     assert s["fallbacks"] == 0 and s["observer_resets"] == 0
     assert s["statuses"] == {"solved": len(log.t)}
-    t = np.asarray(c.params.stats.solve_time_s)
+    # one solve time and one step time per step; the summary is their median and 99th
+    # percentile (no bound on how long they take: the machine decides that)
+    t, step = np.asarray(c.params.stats.solve_time_s), np.asarray(c.params.stats.step_time_s)
+    assert t.shape == step.shape == (len(log.t),)
     assert np.all(np.isfinite(t)) and np.all(t > 0.0)
-    assert 0.0 < s["solve_median_s"] <= s["solve_p99_s"] <= t.max() < 1.0
-    assert np.all(t <= np.asarray(c.params.stats.step_time_s))  # the solve is part of the step
+    assert s["solve_median_s"] == np.percentile(t, 50) and s["solve_p99_s"] == np.percentile(t, 99)
+    assert s["step_median_s"] == np.percentile(step, 50)
+    assert np.all(t <= step)  # the solve is timed inside the step
 
     # one OSQP iteration never converges: every step falls back to the LQR, which still holds
     vehicle = preset("hummingbird")

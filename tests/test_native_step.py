@@ -74,16 +74,15 @@ def test_unsupported_primitive_is_refused():
         _cgen.translate(lambda x: (jnp.sort(x),), [np.zeros(3)], "f")
 
 
-@pytest.mark.parametrize("name", ["psta", "psmc", "psta-obs", "geometric", "pid", "smc"])
-def test_controller_native_equals_xla(name):
-    """GIVEN a controller built twice, native and XLA WHEN both are stepped with the same
-    smooth flight (a slow circle with small tracking errors, some calls time-stamped off the
-    period) THEN every command agrees to 1e-8 relative."""
+def _fly_both(name, steps=300, **gains):
+    """A controller built twice, native and XLA, stepped with the same smooth flight (a slow
+    circle with small tracking errors, some calls time-stamped off the period): every
+    command agrees to 1e-8 relative, also after a reset."""
     vehicle = psta.Vehicle.from_preset("hummingbird")
-    native = psta.make_controller(name, vehicle, rate_hz=100.0, backend="native")
-    xla = psta.make_controller(name, vehicle, rate_hz=100.0, backend="xla")
+    native = psta.make_controller(name, vehicle, rate_hz=100.0, backend="native", **gains)
+    xla = psta.make_controller(name, vehicle, rate_hz=100.0, backend="xla", **gains)
     assert (native.backend, xla.backend) == ("native", "xla")
-    for k in range(300):
+    for k in range(steps):
         t = 0.01 * k + (0.002 if k % 7 == 3 else 0.0)
         c, s = np.cos(0.5 * t), np.sin(0.5 * t)
         half = 0.02 * np.sin(t)
@@ -99,6 +98,38 @@ def test_controller_native_equals_xla(name):
     xla.reset()
     a, b = native.step(**args), xla.step(**args)
     np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["psta", "psmc", "psta-obs", "geometric", "pid", "smc"])
+def test_controller_native_equals_xla(name):
+    """GIVEN a controller built twice, native and XLA WHEN both are stepped with the same
+    smooth flight THEN every command agrees to 1e-8 relative."""
+    _fly_both(name)
+
+
+#: every option that changes the translated step: the law's discretisation, omega_d's
+#: source, method and filter, the feed-forward, and the observer's settings
+OPTIONS = [
+    ("psta", dict(scheme="printed")),
+    ("psta", dict(scheme="explicit")),
+    ("psta", dict(omega_d_method="analytic")),
+    ("psta", dict(omega_d_source="command", omega_d_filter_s=0.02,
+                  angular_acceleration_ff=False)),
+    ("psta-obs", dict(omega_d_source="feedforward", omega_d_method="analytic")),
+    ("psta-obs", dict(scheme="printed", observer={"force_gain_per_s": 5.0,
+                                                  "moment_gain_per_s": 40.0})),
+    ("psta-obs", dict(omega_d_source="command", scheme="explicit")),
+]
+
+
+@pytest.mark.parametrize(("name", "gains"), OPTIONS,
+                         ids=[f"{n}-{'-'.join(g)}" for n, g in OPTIONS])
+def test_controller_options_native_equal_xla(name, gains):
+    """GIVEN a controller option that changes the step's jaxpr (printed or explicit scheme,
+    analytic omega_d, omega_d from the command with a filter and no feed-forward, each
+    observer setting) WHEN built native and XLA and flown the same way THEN every command
+    agrees to 1e-8 relative."""
+    _fly_both(name, steps=120, **gains)
 
 
 @pytest.mark.parametrize("rotors", ["hexa", "quad+", None])
@@ -216,3 +247,26 @@ def test_native_batch_refuses_logs_and_unknown_backends():
         batch.batch_rollout(sc, ctrl, backend="native", log_every=1, **inputs)
     with pytest.raises(ValueError, match="allowed: xla, native"):
         batch.batch_rollout(sc, ctrl, backend="gpu", **inputs)
+
+
+def test_law_without_compiler_warns_and_runs_xla(monkeypatch, tmp_path):
+    """GIVEN no C++ compiler and an empty native cache WHEN a PSTA law gets a Python float
+    (its native fast path) THEN it warns that XLA runs instead, and its outputs equal a
+    law stepped through the XLA program; psta imports the translator only at that call."""
+    import subprocess
+    import sys
+
+    code = ("import sys, psta; psta.PSTA(K=20, B=8, H=0.4, F1=10, F2=5, F=20, h=1e-3); "
+            "print('psta._cgen' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
+    monkeypatch.setenv("CXX", "no-such-compiler-psta")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    kw = dict(K=20.0, B=8.0, H=0.4, F1=10.0, F2=5.0, F=20.0, h=1e-3)
+    law, ref = psta.PSTA(**kw), psta.PSTA(**kw)
+    with pytest.warns(RuntimeWarning, match="native law steps are unavailable"):
+        first = law.step(0.2)
+    assert first == ref.step(np.asarray(0.2))
+    for x in (0.1, -0.3, 2.0):
+        assert law.step(x) == ref.step(np.asarray(x))

@@ -27,15 +27,24 @@ SHORT = ["--set", "duration_s=2", "--set", "metrics_window_s=[1, 2]"]
 
 
 def psta_cli(*args, timeout=300):
-    t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, "-m", "psta.cli", *args], capture_output=True,
-                         text=True, timeout=timeout, env=ENV)
-    return res, time.perf_counter() - t0
+    return subprocess.run([sys.executable, "-m", "psta.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env=ENV)
+
+
+def modules_after(*args) -> tuple[int, set]:
+    """``psta.main(args)`` in a fresh interpreter: its exit code and the modules it imported."""
+    code = ("import json, sys\nfrom psta.cli import main\nrc = main(json.loads(sys.argv[1]))\n"
+            "print(json.dumps(sorted(sys.modules)))\nsys.exit(rc)")
+    res = subprocess.run([sys.executable, "-c", code, json.dumps(list(args))],
+                         capture_output=True, text=True, timeout=120, env=ENV)
+    return res.returncode, set(json.loads(res.stdout.strip().splitlines()[-1]))
 
 
 def tree_digest(root: Path) -> dict:
+    """The results under ``root``: a killed run's temporary folder (``psta.outdir``) is not one."""
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+            for p in sorted(root.rglob("*")) if p.is_file()
+            and not p.relative_to(root).parts[0].startswith(".psta-tmp-")}
 
 
 # --- preflight ------------------------------------------------------------------------------
@@ -44,11 +53,13 @@ def test_out_that_is_a_file_or_under_a_file_is_refused_at_once(tmp_path):
     f = tmp_path / "afile"
     f.write_text("x")
     for out, says in ((f, "is a file"), (f / "sub", "is a file")):
-        res, took = psta_cli("run", "paper-circle", "--out", str(out))
+        res = psta_cli("run", "paper-circle", "--out", str(out))
         assert res.returncode == 2
         lines = res.stderr.strip().splitlines()
         assert len(lines) == 1 and "--out" in lines[0] and says in lines[0]
-        assert took < 2.0  # before JAX is imported (measured 0.1-0.2 s)
+        # refused before any simulation: neither JAX nor the scenario loader was imported
+        rc, modules = modules_after("run", "paper-circle", "--out", str(out))
+        assert rc == 2 and "jax" not in modules and "psta.scenarios.loader" not in modules
     assert f.read_text() == "x"
 
 
@@ -74,11 +85,11 @@ def test_full_file_system_is_refused(tmp_path, monkeypatch, capsys):
     (["--set", "vehicle.mass_kg=1e-30"], "vehicle.mass_kg", ">= 0.0001"),
     (["--set", "vehicle.mass_kg=1e308"], "vehicle.mass_kg", "<= 10000"),
     (["--set", "duration_s=86400", "--set", "control_rate_hz=100000"], "duration_s", "--force"),
-    (["--set", "metrics_window_s=[1, 1.005]"], "metrics_window_s", "two control steps"),
+    (["--set", "metrics_window_s=[1, 1.005]"], "metrics_window_s", "two log samples"),
     (["--set", 'name=""'], "name", "non-empty"),
 ])
 def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, field, hint):
-    # in-process (the subprocess path, its exit code and its timing are checked above)
+    # in-process (the subprocess path and its exit code are checked above)
     assert main(["run", "paper-circle", *args, "--out", str(tmp_path / "out")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1, lines
@@ -100,10 +111,10 @@ def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path, capsys):
 def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
     out = tmp_path / "out"
     assert psta_cli("run", "paper-circle", "--controller", "psta", "--controller", "smc",
-                    *SHORT, "--out", str(out))[0].returncode == 0
+                    *SHORT, "--out", str(out)).returncode == 0
     assert (out / "smc").is_dir()
     assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
-                    "--out", str(out))[0].returncode == 0
+                    "--out", str(out)).returncode == 0
     assert not (out / "smc").exists()
     assert list(json.loads((out / "metrics.json").read_text())["controllers"]) == ["psta"]
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary sibling left
@@ -114,7 +125,7 @@ def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
 def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig):
     out = tmp_path / "out"
     assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
-                    "--out", str(out))[0].returncode == 0
+                    "--out", str(out)).returncode == 0
     before = tree_digest(out)
     cmd = [sys.executable, "-m", "psta.cli", "run", "paper-circle", "--controller", "psta",
            "--controller", "smc", "--set", "duration_s=20", "--out", str(out)]
@@ -146,7 +157,7 @@ def test_lost_and_flipped_flights_are_not_ok():
 
 @pytest.mark.slow
 def test_strict_exit_code_and_the_status_on_the_summary_line(tmp_path):
-    res, _ = psta_cli("run", "paper-circle", "--controller", "smc", *SHORT,
+    res = psta_cli("run", "paper-circle", "--controller", "smc", *SHORT,
                       "--set", "tracking_bound_m=0.05", "--strict", "--out", str(tmp_path / "o"))
     assert res.returncode == 1
     assert "lost-track" in res.stdout and "not ok" in res.stderr

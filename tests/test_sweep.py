@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dask_procs import dask_processes, jax_cache
+from psta import cli
 from psta.cli import main
 from psta.schema import SchemaError
 from psta.sweep import samples
@@ -317,12 +318,17 @@ def test_embedded_cluster_sweep_interrupted_and_resumed_without_recomputation(tm
 
         def interrupt(chunk, path):
             written.append(path)
-            if len(written) == 2:
-                raise KeyboardInterrupt  # as Ctrl-C at a chunk boundary
+            if len(written) == 2:  # a real SIGHUP at a chunk boundary (a closed terminal)
+                os.kill(os.getpid(), signal.SIGHUP)
 
-        with pytest.raises(KeyboardInterrupt):
-            run_sweep(spec, b, client=client, progress=False, jax_cache=cache,
-                      on_chunk=interrupt)
+        saved = signal.getsignal(signal.SIGHUP)
+        cli._install_stop_handlers("sweep")
+        try:
+            with pytest.raises(cli.Stopped):
+                run_sweep(spec, b, client=client, progress=False, jax_cache=cache,
+                          on_chunk=interrupt)
+        finally:
+            signal.signal(signal.SIGHUP, saved)
         files = sorted((b / "chunks").glob("chunk-*.parquet"))
         assert files == sorted(written)
         before = {p: (p.stat().st_ino, p.stat().st_mtime_ns) for p in files}

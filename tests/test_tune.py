@@ -9,6 +9,7 @@ exported best gains load as a scenario fragment and as ``--set`` options.
 
 import os
 import re
+import signal
 
 import optuna
 import pytest
@@ -17,6 +18,7 @@ from hypothesis import strategies as st
 from optuna.trial import TrialState
 
 from dask_procs import dask_processes, jax_cache
+from psta import cli
 from psta.cli import main
 from psta.controllers.base import make_controller
 from psta.scenarios.loader import load_scenario
@@ -87,12 +89,17 @@ def test_tuning_on_a_real_cluster_is_interrupted_and_resumed(tmp_path, real_clus
     first = {t.number: t.value for t in _study(out).get_trials(states=(TrialState.COMPLETE,))}
     assert sorted(first) == [0, 1]
 
-    def stop(trial):
-        raise KeyboardInterrupt  # the driver stops with a trial still in flight
+    def stop(trial):  # SIGTERM, as timeout, docker stop or a scheduler sends it
+        os.kill(os.getpid(), signal.SIGTERM)  # the driver stops with a trial still in flight
 
-    with pytest.raises(KeyboardInterrupt):
-        run_tune(spec, out, scheduler=real_cluster.address, trials=6, progress=False,
-                 jax_cache=cache, on_trial=stop)
+    saved = signal.getsignal(signal.SIGTERM)
+    cli._install_stop_handlers("tune")
+    try:
+        with pytest.raises(cli.Stopped):
+            run_tune(spec, out, scheduler=real_cluster.address, trials=6, progress=False,
+                     jax_cache=cache, on_trial=stop)
+    finally:
+        signal.signal(signal.SIGTERM, saved)
     study = _study(out)
     assert len(study.get_trials(states=(TrialState.COMPLETE,))) == 3
     waiting = study.get_trials(states=(TrialState.WAITING,))

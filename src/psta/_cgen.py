@@ -39,7 +39,10 @@ XLA's in the last place; the tests bound the difference over closed loops.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
+import importlib.metadata
+import inspect
 import itertools
 import math
 import os
@@ -47,145 +50,83 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from jax._src import source_info_util
-from jax.extend.core import Literal
+from jax.extend import source_info_util
+from jax.extend.core import ClosedJaxpr, Jaxpr, Literal
 
+from psta import _cgen_prelude as prelude
 from psta._jax import jax, jnp
-from psta._native import BuildError, build_shared, cache_dir
+from psta._native import BuildError, build_shared, cache_dir, compiler_version
 
 __all__ = ["BuildError", "NativeStep", "TranslationError", "translate"]
 
 
 class TranslationError(Exception):
-    """The jaxpr uses a primitive or dtype this translator has no rule for."""
+    """The jaxpr uses a primitive, dtype or parameter this translator has no rule for."""
 
 
-_CTYPE = {np.dtype("float64"): "double", np.dtype("int32"): "long long",
-          np.dtype("int64"): "long long", np.dtype("uint32"): "long long",
-          np.dtype("bool"): "bool"}
+#: Most statements one unrolled ``scan`` may emit; a longer scan is refused (the caller
+#: keeps the XLA program) instead of handing the compiler a function of that size.
+MAX_SCAN_STATEMENTS = 20_000
 
-#: One-argument math functions the generated code calls as ``m_NAME``.
-_MATH1 = ("fabs", "sqrt", "cbrt", "exp", "exp2", "log", "log1p", "expm1", "sin", "cos", "tan",
-          "asin", "acos", "atan", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "floor",
-          "ceil", "round", "nearbyint", "erf", "erfc")
-_MATH2 = ("pow", "atan2", "fmod", "nextafter")
+_ISA = prelude.ISA
+_INT = "i"  #: the kind of every integer dtype in the rule tables (``d``, ``b``: its own)
 
-_PRELUDE = ("#include <cmath>\n#include <cstdint>\nnamespace {\n"
-            + "".join(f"inline double m_{f}(double x) {{ return std::{f}(x); }}\n" for f in _MATH1)
-            + "".join(f"inline double m_{f}(double x, double y) {{ return std::{f}(x, y); }}\n"
-                      for f in _MATH2)
-            + r"""inline bool m_isfinite(double x) { return std::isfinite(x); }
-inline double p_max(double a, double b) { return (a != a || b != b) ? a + b : (a > b ? a : b); }
-inline double p_min(double a, double b) { return (a != a || b != b) ? a + b : (a < b ? a : b); }
-inline long long p_max(long long a, long long b) { return a > b ? a : b; }
-inline long long p_min(long long a, long long b) { return a < b ? a : b; }
-inline double p_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
-inline long long p_sign(long long a) { return (a > 0) - (a < 0); }
-template <class T> inline T m_take(const T* table, long long i) { return table[i]; }
-inline double bcd(double x) { return x; }
-inline long long bci(long long x) { return x; }
-inline bool bcb(bool x) { return x; }
-inline double cvt_dd(double x) { return x; }
-inline long long cvt_di(double x) { return static_cast<long long>(x); }
-inline bool cvt_db(double x) { return x != 0.0; }
-inline double cvt_id(long long x) { return static_cast<double>(x); }
-inline long long cvt_ii(long long x) { return x; }
-inline bool cvt_ib(long long x) { return x != 0; }
-inline double cvt_bd(bool x) { return x ? 1.0 : 0.0; }
-inline long long cvt_bi(bool x) { return x ? 1 : 0; }
-inline bool cvt_bb(bool x) { return x; }
-}  // namespace
-""")
-
-#: glibc's vector math (libmvec) names, by lanes: AVX2 ("d", 4 float64) and AVX-512 ("e", 8).
-_VMATH = ("sin", "cos", "tan", "asin", "acos", "atan", "exp", "exp2", "log", "log1p", "expm1",
-          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc")
-_ISA = {4: ("d", "-mavx2"), 8: ("e", "-mavx512f")}
-
-
-def _vprelude(lanes: int) -> str:
-    """The generated code's helpers over ``VD`` (``lanes`` float64) and ``VI`` (``lanes``
-    int64, also the masks of comparisons: -1 true, 0 false), for the vehicle-parallel batch
-    loop: libmvec where glibc has the function, else lane by lane."""
-    isa = _ISA[lanes][0]
-    each = ", ".join(["x"] * lanes)
-    take = ", ".join(f"t[i[{k}]]" for k in range(lanes))
-    loop = f"VD r; for (int k = 0; k < {lanes}; ++k)"
-    return ("#include <cmath>\n#include <cfloat>\n#include <cstdint>\n"
-            f"typedef double VD __attribute__((vector_size({8 * lanes})));\n"
-            f"typedef long long VI __attribute__((vector_size({8 * lanes})));\n"
-            + "".join(f'extern "C" VD _ZGV{isa}N{lanes}v_{f}(VD);\n' for f in _VMATH)
-            + f'extern "C" VD _ZGV{isa}N{lanes}vv_pow(VD, VD);\n'
-            + f'extern "C" VD _ZGV{isa}N{lanes}vv_atan2(VD, VD);\n'
-            + "namespace {\n"
-            + "".join(f"inline VD m_{f}(VD x) {{ return _ZGV{isa}N{lanes}v_{f}(x); }}\n"
-                      for f in _VMATH)
-            + "".join(f"inline VD m_{f}(VD x) {{ {loop} r[k] = std::{f}(x[k]); return r; }}\n"
-                      for f in _MATH1 if f not in _VMATH and f != "fabs")
-            + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_pow(x, y); }}\n"
-            + f"inline VD m_atan2(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_atan2(x, y); }}\n"
-            + "".join(f"inline VD m_{f}(VD x, VD y) {{ {loop} r[k] = std::{f}(x[k], y[k]); "
-                      "return r; }\n" for f in ("fmod", "nextafter"))
-            + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
-            + f"inline VI bci(long long x) {{ return VI{{{each}}}; }}\n"
-            + f"inline VD m_take(const double* t, VI i) {{ return VD{{{take}}}; }}\n"
-            + f"inline VI m_take(const long long* t, VI i) {{ return VI{{{take}}}; }}\n"
-            + r"""inline VD bcd(VD x) { return x; }
-inline VI bci(VI x) { return x; }
-inline VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
-inline VI bcb(VI x) { return x; }
-inline VD m_fabs(VD x) { return (VD)((VI)x & bci(0x7fffffffffffffffLL)); }
-inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(DBL_MAX); }
-inline VD p_max(VD a, VD b) { return ((a != a) | (b != b)) ? a + b : (a > b ? a : b); }
-inline VD p_min(VD a, VD b) { return ((a != a) | (b != b)) ? a + b : (a < b ? a : b); }
-inline VI p_max(VI a, VI b) { return a > b ? a : b; }
-inline VI p_min(VI a, VI b) { return a < b ? a : b; }
-inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
-inline VI p_sign(VI a) { return (a > 0LL ? bci(1) : bci(0)) - (a < 0LL ? bci(1) : bci(0)); }
-inline VD cvt_dd(VD x) { return x; }
-inline VI cvt_di(VD x) { return __builtin_convertvector(x, VI); }
-inline VI cvt_db(VD x) { return x != 0.0; }
-inline VD cvt_id(VI x) { return __builtin_convertvector(x, VD); }
-inline VI cvt_ii(VI x) { return x; }
-inline VI cvt_ib(VI x) { return x != 0LL; }
-inline VD cvt_bd(VI x) { return x ? bcd(1.0) : bcd(0.0); }
-inline VI cvt_bi(VI x) { return x ? bci(1) : bci(0); }
-inline VI cvt_bb(VI x) { return x; }
-}  // namespace
-""")
-
-
-_UNARY = {
-    "neg": "(-{0})", "abs": "m_fabs({0})", "sqrt": "m_sqrt({0})",
-    "rsqrt": "(1.0 / m_sqrt({0}))", "cbrt": "m_cbrt({0})", "exp": "m_exp({0})",
-    "exp2": "m_exp2({0})", "log": "m_log({0})", "log1p": "m_log1p({0})",
-    "expm1": "m_expm1({0})", "sin": "m_sin({0})", "cos": "m_cos({0})",
-    "tan": "m_tan({0})", "asin": "m_asin({0})", "acos": "m_acos({0})",
-    "atan": "m_atan({0})", "sinh": "m_sinh({0})", "cosh": "m_cosh({0})",
-    "tanh": "m_tanh({0})", "asinh": "m_asinh({0})", "acosh": "m_acosh({0})",
-    "atanh": "m_atanh({0})", "floor": "m_floor({0})", "ceil": "m_ceil({0})",
-    "is_finite": "m_isfinite({0})", "sign": "p_sign({0})", "square": "({0} * {0})",
-    "logistic": "(1.0 / (1.0 + m_exp(-{0})))", "erf": "m_erf({0})",
-    "erfc": "m_erfc({0})", "copy": "{0}", "copy_p": "{0}",
-}
-_BINARY = {
-    "add": "({0} + {1})", "add_any": "({0} + {1})", "sub": "({0} - {1})",
-    "mul": "({0} * {1})", "div": "({0} / {1})", "pow": "m_pow({0}, {1})",
-    "atan2": "m_atan2({0}, {1})", "max": "p_max({0}, {1})", "min": "p_min({0}, {1})",
-    "rem": "m_fmod({0}, {1})", "nextafter": "m_nextafter({0}, {1})",
-    "eq": "({0} == {1})", "ne": "({0} != {1})", "lt": "({0} < {1})", "le": "({0} <= {1})",
-    "gt": "({0} > {1})", "ge": "({0} >= {1})",
+#: Elementwise rules, by primitive and operand kind (``d`` float64, ``i`` integers, ``b``
+#: bool); ``{s}`` is the integer helpers' dtype tag (:mod:`psta._cgen_prelude`).  A kind
+#: without a rule is refused.
+_ELEMENTWISE = {
+    "neg": {"d": "(-{0})", "i": "i_neg_{s}({0})"},
+    "abs": {"d": "m_fabs({0})", "i": "i_abs_{s}({0})"},
+    "sign": {"d": "p_sign({0})", "i": "i_sign_{s}({0})"},
+    "square": {"d": "({0} * {0})", "i": "i_mul_{s}({0}, {0})"},
+    "copy": {"d": "{0}", "i": "{0}", "b": "{0}"},
+    "not": {"i": "i_not_{s}({0})", "b": "b_not({0})"},
+    **{name: {"d": fmt} for name, fmt in {
+        "sqrt": "m_sqrt({0})", "rsqrt": "(1.0 / m_sqrt({0}))", "cbrt": "m_cbrt({0})",
+        "exp": "m_exp({0})", "exp2": "m_exp2({0})", "log": "m_log({0})",
+        "log1p": "m_log1p({0})", "expm1": "m_expm1({0})", "sin": "m_sin({0})",
+        "cos": "m_cos({0})", "tan": "m_tan({0})", "asin": "m_asin({0})",
+        "acos": "m_acos({0})", "atan": "m_atan({0})", "sinh": "m_sinh({0})",
+        "cosh": "m_cosh({0})", "tanh": "m_tanh({0})", "asinh": "m_asinh({0})",
+        "acosh": "m_acosh({0})", "atanh": "m_atanh({0})", "floor": "m_floor({0})",
+        "ceil": "m_ceil({0})", "is_finite": "m_isfinite({0})",
+        "logistic": "(1.0 / (1.0 + m_exp(-{0})))", "erf": "m_erf({0})",
+        "erfc": "m_erfc({0})", "pow": "m_pow({0}, {1})", "atan2": "m_atan2({0}, {1})",
+        "nextafter": "m_nextafter({0}, {1})"}.items()},
+    **{name: {"d": f"({{0}} {op} {{1}})", "i": f"i_{fn}_{{s}}({{0}}, {{1}})"}
+       for name, op, fn in (("add", "+", "add"), ("add_any", "+", "add"),
+                            ("sub", "-", "sub"), ("mul", "*", "mul"), ("div", "/", "div"))},
+    "rem": {"d": "m_fmod({0}, {1})", "i": "i_rem_{s}({0}, {1})"},
+    "max": {"d": "p_max({0}, {1})", "i": "i_max_{s}({0}, {1})", "b": "({0} | {1})"},
+    "min": {"d": "p_min({0}, {1})", "i": "i_min_{s}({0}, {1})", "b": "({0} & {1})"},
+    **{name: dict.fromkeys("dib", f"({{0}} {op} {{1}})")
+       for name, op in (("eq", "=="), ("ne", "!="), ("lt", "<"), ("le", "<="), ("gt", ">"),
+                        ("ge", ">="))},
     # bitwise on integers, and on booleans too: no short-circuit branch, and a lane mask's
     # -1 / 0 combine the same way in vector mode
-    "and": "({0} & {1})", "or": "({0} | {1})", "xor": "({0} ^ {1})",
+    **{name: dict.fromkeys("ib", f"({{0}} {op} {{1}})")
+       for name, op in (("and", "&"), ("or", "|"), ("xor", "^"))},
+    "shift_left": {"i": "i_shl_{s}({0}, {1})"},
+    "shift_right_logical": {"i": "i_srl_{s}({0}, {1})"},
+    "shift_right_arithmetic": {"i": "i_sra_{s}({0}, {1})"},
 }
-_REDUCE = {"reduce_sum": "({0} + {1})", "reduce_prod": "({0} * {1})",
-           "reduce_max": "p_max({0}, {1})", "reduce_min": "p_min({0}, {1})",
-           "reduce_and": "({0} & {1})", "reduce_or": "({0} | {1})"}
-_INLINE = {"pjit": "jaxpr", "jit": "jaxpr", "closed_call": "call_jaxpr",
-           "core_call": "call_jaxpr", "custom_jvp_call": "call_jaxpr",
-           "custom_vjp_call": "call_jaxpr", "custom_vjp_call_jaxpr": "fun_jaxpr",
-           "remat": "jaxpr", "checkpoint": "jaxpr"}
+#: Reductions, in index order: the binary rule that folds two elements.
+_REDUCE = {"reduce_sum": "add", "reduce_prod": "mul", "reduce_max": "max",
+           "reduce_min": "min", "reduce_and": "and", "reduce_or": "or", "reduce_xor": "xor"}
+#: Primitives that call their one sub-jaxpr: inlined.  Their other parameters steer
+#: compilation, sharding or differentiation, none of which changes a value.
+_CALLS = frozenset({"pjit", "jit", "closed_call", "core_call", "call", "custom_jvp_call",
+                    "custom_vjp_call", "custom_vjp_call_jaxpr", "remat", "checkpoint"})
+#: Parameters that never change an equation's values on one CPU device (placement,
+#: promises about the indices, dtype weakness, unrolling hints).
+_NO_EFFECT = frozenset({"sharding", "out_sharding", "weak_type", "unroll", "linear",
+                        "_split_transpose", "indices_are_sorted", "unique_indices",
+                        "precision"})
+#: Parameters accepted only at these values (a JAX option this translator does not model).
+_DEFAULT_ONLY = {"accuracy": None, "out_dtype": None}
+#: Where JAX records a scan's layout (0.10: counts; 0.12: trees): read from the avals
+#: instead (:func:`_scan_layout`).
+_SCAN_LAYOUT = frozenset({"num_consts", "num_carry", "ft_in", "ft_out"})
 
 
 def _literal(value, dtype) -> str:
@@ -194,13 +135,100 @@ def _literal(value, dtype) -> str:
     if dtype == np.bool_:
         return "true" if bool(value) else "false"
     if dtype.kind in "iu":
-        return f"{int(value)}LL"
+        v = int(value)
+        return "(-9223372036854775807LL - 1)" if v == -2 ** 63 else f"{v}LL"
     v = float(value)
     if math.isnan(v):
         return "NAN"
     if math.isinf(v):
         return "INFINITY" if v > 0 else "(-INFINITY)"
     return f"({v.hex()})" if v < 0 or (v == 0.0 and math.copysign(1.0, v) < 0) else v.hex()
+
+
+def _parts(jaxpr) -> tuple:
+    """``(open jaxpr, its constants)`` of a sub-jaxpr: a ``ClosedJaxpr`` (JAX 0.10), a
+    ``Jaxpr`` carrying its constants (0.12, where ``ClosedJaxpr`` is ``Jaxpr``) or an
+    open ``Jaxpr`` (no constants)."""
+    inner = getattr(jaxpr, "jaxpr", jaxpr)
+    consts = list(getattr(jaxpr, "consts", ()) or ())
+    return inner, consts
+
+
+def _sub_jaxprs(params) -> list:
+    """The jaxprs among an equation's parameter values (tuples searched), in order."""
+    out = []
+    for val in params.values():
+        for v in val if isinstance(val, tuple) else (val,):
+            if isinstance(v, ClosedJaxpr | Jaxpr):
+                out.append(v)
+    return out
+
+
+def _scan_layout(eqn, body) -> tuple[int, int]:
+    """``(constants, carries)`` of a ``scan`` from the avals alone.
+
+    The body reads ``consts + carry + x`` and returns ``carry + y``; the
+    equation reads ``consts + carry + xs`` and returns ``carry + ys``, ``xs``
+    and ``ys`` stacked ``length`` deep.  The one split that fits is the scan's
+    layout; none or several: :class:`TranslationError`.
+    """
+    length = eqn.params["length"]
+    b_in = [v.aval for v in body.invars]
+    b_out = [v.aval for v in body.outvars]
+    e_in = [v.aval for v in eqn.invars]
+    e_out = [v.aval for v in eqn.outvars]
+    same = lambda a, b: a.shape == b.shape and a.dtype == b.dtype  # noqa: E731
+    stacked = lambda a, b: a.shape == (length, *b.shape) and a.dtype == b.dtype  # noqa: E731
+    fits = []
+    for n_carry in range(len(b_out) + 1):
+        for n_const in range(len(b_in) - n_carry + 1):
+            k = n_const + n_carry
+            if (all(same(e, b) for e, b in zip(e_in[:k], b_in[:k], strict=True))
+                    and all(stacked(e, b) for e, b in zip(e_in[k:], b_in[k:], strict=True))
+                    and all(same(b_out[i], b_in[n_const + i]) and same(e_out[i], b_out[i])
+                            for i in range(n_carry))
+                    and all(stacked(e, b) for e, b in zip(e_out[n_carry:], b_out[n_carry:],
+                                                         strict=True))):
+                fits.append((n_const, n_carry))
+    if len(fits) != 1:
+        raise TranslationError(f"scan: {len(fits)} layouts of constants, carry and xs fit")
+    return fits[0]
+
+
+def _rule_params(rule) -> frozenset:
+    """The parameter names a ``p_`` rule reads (``None``: it hands all of them to JAX)."""
+    sig = inspect.signature(rule).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.values()):
+        return None
+    return frozenset(sig) - {"ins", "dtypes", "out_dtype"}
+
+
+def _check_params(name: str, params, known) -> None:
+    """Refuse an equation with a parameter the rule does not read and that may change its
+    values: a new JAX parameter then falls back to XLA instead of being ignored."""
+    for key, val in params.items():
+        if key in known or key in _NO_EFFECT:
+            continue
+        if key in _DEFAULT_ONLY and val is _DEFAULT_ONLY[key]:
+            continue
+        raise TranslationError(f"{name}: parameter {key}={val!r} unknown to the translator")
+
+
+def _tag(dtype) -> str:
+    try:
+        return prelude.TAGS[np.dtype(dtype)]
+    except KeyError:
+        raise TranslationError(f"dtype {dtype}") from None
+
+
+def _kind(dtype) -> str:
+    """``d``, ``i`` or ``b``: a dtype's kind in the rule tables."""
+    tag = _tag(dtype)
+    return tag if tag in "db" else _INT
+
+
+def _ctype(dtype) -> str:
+    return prelude.CTYPES[_tag(dtype)]
 
 
 class _Known:
@@ -245,6 +273,13 @@ class _Translator:
     def text(self, elem, dtype) -> str:
         return self.lit(elem.value, dtype) if isinstance(elem, _Known) else elem
 
+    def fmt(self, name: str, dtype) -> str:
+        """The elementwise rule of ``name`` for operands of ``dtype``, or refused."""
+        fmt = _ELEMENTWISE[name].get(_kind(dtype))
+        if fmt is None:
+            raise TranslationError(f"{name} on {np.dtype(dtype)}")
+        return fmt.replace("{s}", _tag(dtype))
+
     def elementwise(self, fmt: str, arrays: list[np.ndarray], dtypes, out_dtype) -> np.ndarray:
         arrays = np.broadcast_arrays(*arrays)
         out = np.empty(arrays[0].shape, dtype=object)
@@ -280,26 +315,32 @@ class _Translator:
         return [self.read(env, v) for v in jaxpr.outvars]
 
     def run_closed(self, closed, args) -> list[np.ndarray]:
-        """:meth:`run` on a closed jaxpr (its constants known), or on an open one."""
-        if not hasattr(closed, "jaxpr"):
-            return self.run(closed, [], args)
-        return self.run(closed.jaxpr, [_known_array(np.asarray(c)) for c in closed.consts],
-                        args)
+        """:meth:`run` on a sub-jaxpr, its constants known (:func:`_parts`)."""
+        inner, consts = _parts(closed)
+        return self.run(inner, [_known_array(np.asarray(c)) for c in consts], args)
 
     def equation(self, eqn, ins) -> list[np.ndarray]:
         name, params = eqn.primitive.name, eqn.params
-        if name in _INLINE:
-            return self.run_closed(params[_INLINE[name]], ins)
+        if name in _CALLS:
+            (sub,) = _sub_jaxprs(params)
+            return self.run_closed(sub, ins)
         if name == "cond":
-            return self.cond(params["branches"], ins[0], ins[1:])
+            _check_params(name, params, {"branches", "branches_platforms"})
+            branches = _sub_jaxprs(params)
+            if params.get("branches_platforms") is not None:  # lowered for the CPU alone
+                return self.run_closed(branches[_cpu_index(params["branches_platforms"])],
+                                       ins[1:])
+            return self.cond(branches, ins[0], ins[1:])
         if name == "scan":
-            return self.scan(ins, **params)
+            _check_params(name, params, {"jaxpr", "length", "reverse", *_SCAN_LAYOUT})
+            return self.scan(eqn, ins)
         if name == "optimization_barrier":
             return list(ins)
         if name == "platform_index":
+            _check_params(name, params, {"platforms", "has_default"})
             return [_known_array(np.asarray(_cpu_index(params["platforms"]), np.int32))]
         for v in (*eqn.invars, *eqn.outvars):
-            if np.dtype(v.aval.dtype) not in _CTYPE:
+            if np.dtype(v.aval.dtype) not in prelude.TAGS:
                 raise TranslationError(f"{name}: dtype {v.aval.dtype}")
         if all(_all_known(a) for a in ins):  # iota too: no inputs
             return self.evaluate(eqn, ins)
@@ -307,14 +348,20 @@ class _Translator:
         dtypes = [v.aval.dtype for v in eqn.invars]
         out_dtype = eqn.outvars[0].aval.dtype
         if rule is not None:
-            out = rule(ins, dtypes, out_dtype, **params)
+            known = _rule_params(rule)
+            if known is not None:
+                _check_params(name, params, known)
+            self.primitive = eqn.primitive
+            out = rule(ins, dtypes, out_dtype, **{k: v for k, v in params.items()
+                                                   if known is None or k in known})
             return out if isinstance(out, list) else [out]
-        if name in _UNARY:
-            return [self.elementwise(_UNARY[name], ins, dtypes, out_dtype)]
-        if name in _BINARY:
-            return [self.elementwise(_BINARY[name], ins, dtypes, out_dtype)]
+        if name in _ELEMENTWISE:
+            _check_params(name, params, ())
+            return [self.elementwise(self.fmt(name, dtypes[0]), ins, dtypes, out_dtype)]
         if name in _REDUCE:
-            return [self.reduce(_REDUCE[name], ins[0], dtypes[0], out_dtype, params["axes"])]
+            _check_params(name, params, {"axes"})
+            return [self.reduce(self.fmt(_REDUCE[name], dtypes[0]), ins[0], dtypes[0],
+                                out_dtype, params["axes"])]
         raise TranslationError(f"primitive {name!r}")
 
     def evaluate(self, eqn, ins) -> list[np.ndarray]:
@@ -332,7 +379,8 @@ class _Translator:
                                    operands)
         results = [self.run_closed(b, operands) for b in branches]
         outs = []
-        for k, aval in enumerate(branches[0].out_avals):
+        for k, var in enumerate(_parts(branches[0])[0].outvars):
+            aval = var.aval
             sel = np.empty(aval.shape, dtype=object)
             for i in np.ndindex(aval.shape):
                 sel[i] = self.local(self.ctype(aval.dtype), _select_chain(
@@ -341,17 +389,28 @@ class _Translator:
             outs.append(sel)
         return outs
 
-    def scan(self, ins, jaxpr, num_consts, num_carry, length, reverse, **_):
-        """``lax.scan`` unrolled: the body once per iteration, the outputs stacked."""
+    def scan(self, eqn, ins) -> list[np.ndarray]:
+        """``lax.scan`` unrolled: the body once per iteration, the outputs stacked; refused
+        when it would emit more than :data:`MAX_SCAN_STATEMENTS` statements."""
+        (body,) = _sub_jaxprs(eqn.params)
+        length, reverse = int(eqn.params["length"]), bool(eqn.params["reverse"])
+        num_consts, num_carry = _scan_layout(eqn, _parts(body)[0])
         consts, carry = ins[:num_consts], ins[num_consts:num_consts + num_carry]
         xs = ins[num_consts + num_carry:]
         ys = [None] * length
+        first = len(self.lines)
         for i in range(length):
             j = length - 1 - i if reverse else i
-            outs = self.run_closed(jaxpr, [*consts, *carry, *(x[j] for x in xs)])
+            outs = self.run_closed(body, [*consts, *carry, *(x[j, ...] for x in xs)])
             carry, ys[j] = outs[:num_carry], outs[num_carry:]
-        stacked = [np.stack([y[k] for y in ys]) if length else np.empty((0,), dtype=object)
-                   for k in range(len(jaxpr.out_avals) - num_carry)]
+            if (len(self.lines) - first) * length > MAX_SCAN_STATEMENTS * (i + 1):
+                raise TranslationError(
+                    f"scan of length {length}: unrolled, about "
+                    f"{(len(self.lines) - first) * length // (i + 1)} statements, more than "
+                    f"MAX_SCAN_STATEMENTS = {MAX_SCAN_STATEMENTS}")
+        stacked = [np.stack([y[k] for y in ys]) if length else
+                   np.empty((0, *v.aval.shape), dtype=object)
+                   for k, v in enumerate(eqn.outvars[num_carry:])]
         return [*carry, *stacked]
 
     def reduce(self, fmt, x, dtype, out_dtype, axes) -> np.ndarray:
@@ -360,6 +419,8 @@ class _Translator:
         moved = np.transpose(x, keep + list(axes))
         out_shape = tuple(x.shape[d] for d in keep)
         flat = moved.reshape(int(np.prod(out_shape, dtype=int)), -1)
+        if flat.shape[1] == 0:
+            raise TranslationError("reduction over no elements")
         out = np.empty(flat.shape[0], dtype=object)
         ctype = self.ctype(out_dtype)
         for r in range(flat.shape[0]):
@@ -370,13 +431,16 @@ class _Translator:
         return out.reshape(out_shape)
 
     # -- rules with parameters ------------------------------------------------------------
-    def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype, **_):
-        fmt = f"cvt_{_kind(dtypes[0])}{_kind(new_dtype)}({{0}})"
+    def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype):
+        fmt = f"cvt_{_tag(dtypes[0])}_{_tag(new_dtype)}({{0}})"
         return self.elementwise(fmt, ins, dtypes, new_dtype)
 
     def p_integer_pow(self, ins, dtypes, out_dtype, y):
         (x,) = ins
         ctype = self.ctype(out_dtype)
+        if _kind(out_dtype) == "b" or (_kind(out_dtype) == _INT and y < 0):
+            raise TranslationError(f"integer_pow of {np.dtype(out_dtype)} to the power {y}")
+        mul = self.fmt("mul", out_dtype)
         out = np.empty(x.shape, dtype=object)
         for i in np.ndindex(x.shape):
             base, acc, n = self.text(x[i], dtypes[0]), None, abs(y)
@@ -385,10 +449,10 @@ class _Translator:
                 continue
             while n > 0:  # JAX's own square-and-multiply (lax._integer_pow)
                 if n & 1:
-                    acc = base if acc is None else self.local(ctype, f"({acc} * {base})")
+                    acc = base if acc is None else self.local(ctype, mul.format(acc, base))
                 n >>= 1
                 if n > 0:
-                    base = self.local(ctype, f"({base} * {base})")
+                    base = self.local(ctype, mul.format(base, base))
             out[i] = self.local(ctype, f"(1.0 / {acc})") if y < 0 else self.local(ctype, acc)
         return out
 
@@ -410,22 +474,23 @@ class _Translator:
 
     def p_clamp(self, ins, dtypes, out_dtype):
         lo, x, hi = ins
-        return self.elementwise("p_min(p_max({1}, {0}), {2})", [lo, x, hi], dtypes, out_dtype)
+        fmt = self.fmt("min", out_dtype).format(self.fmt("max", out_dtype).format("{1}", "{0}"),
+                                                "{2}")
+        return self.elementwise(fmt, [lo, x, hi], dtypes, out_dtype)
 
     def p_round(self, ins, dtypes, out_dtype, rounding_method):
-        fmt = "m_round({0})" if int(rounding_method) == 0 else "m_nearbyint({0})"
+        if _kind(out_dtype) != "d":
+            raise TranslationError(f"round on {np.dtype(out_dtype)}")
+        away = jax.lax.RoundingMethod(int(rounding_method)) == jax.lax.RoundingMethod.AWAY_FROM_ZERO
+        fmt = "m_round({0})" if away else "m_nearbyint({0})"
         return self.elementwise(fmt, ins, dtypes, out_dtype)
 
-    def p_not(self, ins, dtypes, out_dtype):
-        fmt = "(!{0})" if np.dtype(out_dtype) == np.bool_ and not self.vector else "(~{0})"
-        return self.elementwise(fmt, ins, dtypes, out_dtype)
-
-    def p_reshape(self, ins, dtypes, out_dtype, new_sizes, dimensions=None, **_):
+    def p_reshape(self, ins, dtypes, out_dtype, new_sizes, dimensions=None):
         if dimensions is not None:
             raise TranslationError("reshape with dimensions")
         return ins[0].reshape(new_sizes)
 
-    def p_broadcast_in_dim(self, ins, dtypes, out_dtype, shape, broadcast_dimensions, **_):
+    def p_broadcast_in_dim(self, ins, dtypes, out_dtype, shape, broadcast_dimensions):
         x = ins[0]
         full = [1] * len(shape)
         for src, dst in enumerate(broadcast_dimensions):
@@ -472,8 +537,8 @@ class _Translator:
             return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
         clamped = [int(np.clip(e.value, 0, m)) if isinstance(e, _Known) else
                    self.local(self.ctype(np.int64),
-                              f"p_min(p_max(cvt_{_kind(d)}i({e}), {self.lit(0, np.int64)}), "
-                              f"{self.lit(m, np.int64)})")
+                              f"i_min_s64(i_max_s64(cvt_{_tag(d)}_s64({e}), "
+                              f"{self.lit(0, np.int64)}), {self.lit(m, np.int64)})")
                    for e, m, d in zip(starts, lims, dtypes[1:], strict=True)]
         out = np.empty(tuple(slice_sizes), dtype=object)
         ctype = self.ctype(out_dtype)
@@ -499,8 +564,12 @@ class _Translator:
             out[o] = self.local(ctype, _select_chain(cases))
         return out
 
-    def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers, **_):
+    def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers,
+                      preferred_element_type=None):
         lhs, rhs = ins
+        if not np.dtype(dtypes[0]) == np.dtype(dtypes[1]) == np.dtype(out_dtype):
+            raise TranslationError(f"dot_general of {dtypes[0]} and {dtypes[1]} to {out_dtype}")
+        mul, add = self.fmt("mul", out_dtype), self.fmt("add", out_dtype)
         (lc, rc), (lb, rb) = dimension_numbers
         lf = [d for d in range(lhs.ndim) if d not in (*lc, *lb)]
         rf = [d for d in range(rhs.ndim) if d not in (*rc, *rb)]
@@ -511,11 +580,11 @@ class _Translator:
         ctype = self.ctype(out_dtype)
         out = np.empty((B, M, N), dtype=object)
         for b, m, n in np.ndindex(B, M, N):
-            terms = [f"({self.text(L[b, m, k], dtypes[0])} * {self.text(R[b, n, k], dtypes[1])})"
+            terms = [mul.format(self.text(L[b, m, k], dtypes[0]), self.text(R[b, n, k], dtypes[1]))
                      for k in range(K)]
             acc = terms[0] if terms else self.lit(0, out_dtype)
             for term in terms[1:]:
-                acc = f"({acc} + {term})"
+                acc = add.format(acc, term)
             out[b, m, n] = self.local(ctype, acc)
         shape = ([lhs.shape[d] for d in lb] + [lhs.shape[d] for d in lf]
                  + [rhs.shape[d] for d in rf])
@@ -528,13 +597,13 @@ class _Translator:
         out = np.empty(moved.shape[:-1], dtype=object)
         for i in np.ndindex(out.shape):
             row = moved[i]
-            best, idx = self.text(row[0], dtypes[0]), self.lit(0, np.int64)
+            best, idx = self.text(row[0], dtypes[0]), self.lit(0, out_dtype)
             for k in range(1, row.shape[0]):
                 xk = self.text(row[k], dtypes[0])
                 c = self.local(self.ctype(np.bool_), better.format(xk, best))
                 best = self.local(self.ctype(dtypes[0]), f"({c} ? {xk} : {best})")
-                idx = self.local(self.ctype(np.int64),
-                                 f"({c} ? {self.lit(k, np.int64)} : {idx})")
+                idx = self.local(self.ctype(out_dtype),
+                                 f"({c} ? {self.lit(k, out_dtype)} : {idx})")
             out[i] = idx if row.shape[0] > 1 else _Known(0)
         return out
 
@@ -552,7 +621,7 @@ class _Translator:
         operand, indices, updates = ins
         if not _all_known(indices):
             raise TranslationError("scatter at run-time indices")
-        marks = jax.lax.scatter_p.bind(
+        marks = self.primitive.bind(
             jnp.arange(operand.size, dtype=jnp.float64).reshape(operand.shape),
             jnp.asarray(_values(indices)),
             -1.0 - jnp.arange(updates.size, dtype=jnp.float64).reshape(updates.shape), **params)
@@ -563,7 +632,7 @@ class _Translator:
         return out.reshape(operand.shape)
 
     def p_gather(self, ins, dtypes, out_dtype, dimension_numbers, slice_sizes, mode,
-                 fill_value, **_):
+                 fill_value):
         return _gather(self, ins[0], ins[1], dtypes, out_dtype, dimension_numbers,
                        slice_sizes, mode, fill_value)
 
@@ -587,8 +656,12 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
         out_shape[p] = n
     for p, n in zip(offset_dims, offset_shape, strict=True):
         out_shape[p] = n
-    fill = tr.lit(np.nan if fill_value is None else fill_value, out_dtype)
-    clip = "CLIP" in str(mode) or "PROMISE" in str(mode)
+    modes = jax.lax.GatherScatterMode
+    mode = modes.from_any(mode)
+    if mode not in (modes.CLIP, modes.PROMISE_IN_BOUNDS, modes.FILL_OR_DROP):
+        raise TranslationError(f"gather mode {mode}")
+    clip = mode != modes.FILL_OR_DROP  # XLA's own gather clamps a promised index too
+    fill = tr.lit(_gather_fill(fill_value, out_dtype), out_dtype)
     out = np.empty(out_shape, dtype=object)
     for o in np.ndindex(*out_shape):
         b = tuple(o[p] for p in batch_pos)
@@ -596,8 +669,15 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
         vec = indices[b]
         starts = [0] * operand.ndim  # per operand dim: int or run-time expression
         for k, d in enumerate(start_map):
-            e = vec[k]
-            starts[d] = int(e.value) if isinstance(e, _Known) else tr.text(e, dtypes[1])
+            e, lim = vec[k], operand.shape[d] - slice_sizes[d]
+            if isinstance(e, _Known):
+                starts[d] = int(e.value)
+            elif clip:  # clamped into range first, as XLA does: then one valid start matches
+                starts[d] = tr.local(tr.ctype(np.int64), (
+                    f"i_min_s64(i_max_s64(cvt_{_tag(dtypes[1])}_s64({e}), "
+                    f"{tr.lit(0, np.int64)}), {tr.lit(lim, np.int64)})"))
+            else:
+                starts[d] = tr.text(e, dtypes[1])
         for od, idd in zip(op_batch, idx_batch, strict=True):
             starts[od] = b[idd]
         cases = []
@@ -619,6 +699,20 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
             cases.append((None, fill))
         out[o] = tr.local(tr.ctype(out_dtype), _select_chain(cases))
     return out
+
+
+def _gather_fill(fill_value, dtype):
+    """A gather's value out of bounds (``mode="fill"``): JAX's default when ``None`` -- NaN,
+    the most negative signed, the largest unsigned integer, ``True``."""
+    if fill_value is not None:
+        return fill_value
+    dtype = np.dtype(dtype)
+    if dtype.kind == "f":
+        return np.nan
+    if dtype.kind in "iu":
+        info = np.iinfo(dtype)
+        return info.min if dtype.kind == "i" else info.max
+    return True
 
 
 def _start_choices(tr, starts, n_valid) -> list:
@@ -644,19 +738,6 @@ def _select_chain(cases) -> str:
     for test, val in reversed(cases[:-1]):
         expr = f"({test} ? {val} : {expr})"
     return expr
-
-
-def _kind(dtype) -> str:
-    """``d``, ``i`` or ``b``: the conversion helpers' name for a dtype."""
-    kind = np.dtype(dtype).kind
-    return "b" if kind == "b" else "i" if kind in "iu" else "d"
-
-
-def _ctype(dtype) -> str:
-    try:
-        return _CTYPE[np.dtype(dtype)]
-    except KeyError:
-        raise TranslationError(f"dtype {dtype}") from None
 
 
 def _cpu_index(platforms) -> int:
@@ -699,7 +780,7 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     Raises :class:`TranslationError`.
     """
     closed = jax.make_jaxpr(fn)(*example_args) if closed is None else closed
-    jaxpr = closed.jaxpr
+    jaxpr, consts = _parts(closed)
     for v in (*jaxpr.invars, *jaxpr.outvars):
         if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
             raise TranslationError("inputs and outputs must be 1-D float64 arrays")
@@ -711,21 +792,54 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
         for i in range(v.aval.shape[0]):
             a[i] = tr.local(tr.ctype(np.float64), f"in[{j}][{i}]")
         args.append(a)
-    consts = [_known_array(np.asarray(c)) for c in closed.consts]
-    outs = tr.run(jaxpr, consts, args)
+    outs = tr.run(jaxpr, [_known_array(np.asarray(c)) for c in consts], args)
     writes = [f"  out[{j}][{i}] = {tr.text(o[i], np.float64)};"
               for j, o in enumerate(outs) for i in range(o.shape[0])]
     body = "\n".join(tr.lines + writes)
     linkage = "static inline" if inline else 'extern "C"'
     value = "VD" if vector else "double"
-    prelude = _vprelude(lanes) if vector else _PRELUDE
-    return (f"{prelude}\n{linkage} void {symbol}(const {value}* const* in, "
+    return (f"{_prelude(lanes)}\n{linkage} void {symbol}(const {value}* const* in, "
             f"{value}* const* out) {{\n{body}\n}}\n")
+
+
+def _prelude(lanes: int) -> str:
+    return prelude.vector_prelude(lanes) if lanes > 1 else prelude.scalar_prelude()
+
+
+@functools.cache
+def translator_version() -> str:
+    """A digest of the translator's own source (this module and its C++ prelude's): any
+    change to a rule gives new cache keys, so no library of an older translator is loaded."""
+    h = hashlib.sha256()
+    for mod in (__file__, prelude.__file__):
+        h.update(Path(mod).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_key(closed, driver: str, flags, lanes: int) -> str:
+    """What a translated library depends on: the jaxpr and its constants, the driver, the
+    translator (:func:`translator_version`) and its prelude, JAX's and jaxlib's versions,
+    and the compiler (its ``--version``) with its flags."""
+    versions = [f"{d}=={_version(d)}" for d in ("jax", "jaxlib")]
+    h = hashlib.sha256("\n".join([str(closed), driver, translator_version(), _prelude(lanes),
+                                  *versions, compiler_version(), *flags]).encode())
+    for c in _parts(closed)[1]:
+        c = np.asarray(c)
+        h.update(f"{c.dtype}{c.shape}".encode())
+        h.update(np.ascontiguousarray(c).tobytes())
+    return h.hexdigest()[:20]
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a source tree
+        return getattr(jax, "__version__", "?") if dist == "jax" else "?"
 
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
              flags: tuple = (), lanes: int = 1) -> Path:
-    """The compiled library of ``fn``, found by its jaxpr's hash before translating it.
+    """The compiled library of ``fn``, found by :func:`cache_key` before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
     two seconds: a step traced to the same jaxpr and constants as before
@@ -733,11 +847,7 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
     """
     closed = jax.make_jaxpr(fn)(*example_args)
     flags = list(flags or FLAGS)
-    h = hashlib.sha256("\n".join([str(closed), driver, os.environ.get("CXX", "g++"),
-                                  *flags]).encode())
-    for c in closed.consts:
-        h.update(np.ascontiguousarray(c).tobytes())
-    index = cache_dir() / f"{stem}-jaxpr-{h.hexdigest()[:20]}.path"
+    index = cache_dir() / f"{stem}-jaxpr-{cache_key(closed, driver, flags, lanes)}.path"
     try:
         path = Path(index.read_text())
         if path.exists():

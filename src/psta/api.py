@@ -29,18 +29,18 @@ the controller's own schema (``psta list``; errors name the field).
 
 from __future__ import annotations
 
-import functools
-import warnings
 from typing import NamedTuple
 
 import numpy as np
 
 from psta._jax import jax, jnp, join_small, split_small, x64
-from psta.controllers.base import ControllerContext
+from psta._native import warn_once
+from psta.controllers.base import ControllerContext, controller_names
 from psta.controllers.base import make_controller as _make_controller
 from psta.controllers.design import LATENCY_BUDGET_S
 from psta.controllers.safety import guarded
 from psta.geometry import so3
+from psta.schema import shown, suggestion
 from psta.vehicles.physical import PhysicalError, Rotor, physical_params
 from psta.vehicles.presets import preset
 from psta.vehicles.rotors import rotor_speed_command
@@ -308,14 +308,9 @@ def _native_step(backend: str, flat, s0_pieces, u: np.ndarray, name: str):
     except (_cgen.TranslationError, _cgen.BuildError, OSError) as exc:
         if backend == "native":
             raise ValueError(f"make_controller backend 'native': unavailable ({exc})") from None
-        _warn_once(f"psta: native controller steps are unavailable ({exc}); XLA programs run "
-                   "instead (same results, about 20 us more per call)")
+        warn_once(f"psta: native controller steps are unavailable ({exc}); XLA programs run "
+                  "instead (same results, about 20 us more per call)")
         return None
-
-
-@functools.cache
-def _warn_once(message: str) -> None:
-    warnings.warn(message, RuntimeWarning, stacklevel=4)
 
 
 def _retime(params, dt):
@@ -337,7 +332,9 @@ def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
 
     ``latency_s`` is the measurement latency the default gains are designed
     to tolerate (:mod:`psta.controllers.design`); ``gains`` override the
-    defaults in the controller's schema, e.g. ``position={"K": 30.0}``.
+    defaults in the controller's schema, e.g. ``position={"K": 30.0}``; what the
+    design rule derives from a given gain is derived again from it (the
+    cascades' ``H = B/K``, ``F1`` and ``L = K B / 8``) unless given too.
     ``backend``: ``"native"`` runs each step as native code translated from
     the step's own JAX functions (:mod:`psta._cgen`, about 1 µs; needs a C++
     compiler, ``$CXX`` or ``g++``), ``"xla"`` as a compiled XLA program (about
@@ -347,4 +344,9 @@ def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
     if not isinstance(vehicle, Vehicle):
         raise ValueError(f"make_controller vehicle: {type(vehicle).__name__}; allowed: a "
                          "psta.Vehicle")
+    names = controller_names()
+    if not isinstance(name, str) or name not in names:
+        raise ValueError(f"make_controller name: {shown(name)} (unknown controller); allowed: "
+                         f"one of {names}"
+                         + suggestion(name, names))
     return Controller(name, vehicle, rate_hz, latency_s, backend, gains)

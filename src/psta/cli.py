@@ -50,81 +50,48 @@ def _render(scenario, logs, out: Path) -> None:
                    still_time=scenario.config["manipulator"]["start_s"] + 1.5)
 
 
-MIN_FREE_BYTES = 50_000_000  #: free space an output folder's file system must have
-_PENDING: list = []  #: temporary results folders of the runs in progress (SIGINT removes them)
+#: the signals a command stops at like Ctrl-C, and how its one line names them
+STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
+                signal.SIGHUP: "stopped (SIGHUP)"}
+OUT_KIND = {"run": "run", "demo": "demo", "sweep": "sweep", "tune": "tune"}  #: kind of --out
 
 
-def _on_sigint(signum, frame) -> None:  # pragma: no cover - exercised by a subprocess test
-    """SIGINT during a run: remove its temporary folder, say so in one line, exit 130.
+def _stop_now(signum, frame) -> None:  # pragma: no cover - exercised by subprocess tests
+    """``run``/``demo`` at a stop signal: drop unfinished results, one line, exit 128 + signum.
 
     ``os._exit`` rather than an exception: a ``KeyboardInterrupt`` raised inside
     a JAX call or an XLA compilation does not unwind cleanly (measured: the
-    process then died with SIGSEGV at shutdown).  The previous results folder
-    has not been touched: runs only swap theirs in at the very end.
+    process then died with SIGSEGV at shutdown).  Results folders are swapped in
+    only at the very end with these signals held (:mod:`psta.outdir`), so the
+    previous results are as they were.
     """
-    import shutil
+    from psta.outdir import close_active
 
-    for tmp in _PENDING:
-        shutil.rmtree(tmp, ignore_errors=True)
-    out = getattr(_on_sigint, "out", None)
-    kept = f"; {out} is as it was" if out else ""
-    os.write(2, f"\npsta: interrupted{kept}\n".encode())  # a line of its own, off any bar
-    os._exit(130)
-
-
-def preflight_out(out: Path) -> Path:
-    """Check that ``out`` can receive a results folder, before any simulation.
-
-    Returns the temporary sibling folder the run writes into
-    (:func:`psta.atomic.new_sibling_dir`); raises ``ValueError`` naming
-    ``--out`` when it is a file, lies under a file, is not writable or its
-    file system has less than 50 MB free.
-    """
-    from psta.atomic import new_sibling_dir
-
-    out = Path(out)
-    check_out_path(out)
-    try:
-        tmp = new_sibling_dir(out)
-        _PENDING.append(tmp)
-        (tmp / ".write-test").write_bytes(b"psta")
-        (tmp / ".write-test").unlink()
-    except OSError as exc:
-        raise ValueError(f"--out {str(out)!r}: cannot be written ({exc.strerror or exc}); "
-                         "allowed: a writable folder") from None
-    return tmp
+    close_active()
+    out = getattr(_stop_now, "out", None)
+    kept = f"; {out}: earlier results are as they were" if out else ""
+    os.write(2, f"\npsta: {STOP_SIGNALS[signum]}{kept}\n".encode())  # a line of its own
+    os._exit(128 + signum)
 
 
-def check_out_path(out: Path) -> None:
-    """The checks of :func:`preflight_out` that need no writing: not a file, not under a
-    file, 50 MB free.  ``main`` runs them before JAX is imported (an answer within 2 s)."""
-    import shutil
+class Stopped(KeyboardInterrupt):
+    """A stop signal in ``sweep``/``tune``: unwinds like Ctrl-C, remembers the signal."""
 
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r}: is a file; allowed: a folder (created if missing)")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"--out {str(out)!r}: {str(parent)!r} is a file; allowed: a "
-                                 "path whose parents are folders")
-            free = shutil.disk_usage(parent).free
-            if free < MIN_FREE_BYTES:
-                raise ValueError(f"--out {str(out)!r}: {free / 1e6:.0f} MB free on its file "
-                                 f"system; allowed: at least {MIN_FREE_BYTES / 1e6:.0f} MB")
-            break
+    def __init__(self, signum: int):
+        super().__init__(STOP_SIGNALS[signum])
+        self.signum = signum
 
 
-def _early_out(argv) -> str | None:
-    """``--out``'s value when the command line is ``run`` or ``demo`` with one, else None."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] not in ("run", "demo"):
-        return None
-    for i, a in enumerate(args):
-        if a == "--out" and i + 1 < len(args):
-            return args[i + 1]
-        if a.startswith("--out="):
-            return a[len("--out="):]
-    return None
+def _raise_stop(signum, frame) -> None:
+    raise Stopped(signum)
+
+
+def _install_stop_handlers(command: str) -> None:
+    if threading.current_thread() is not threading.main_thread():
+        return
+    handler = _stop_now if command in ("run", "demo") else _raise_stop
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, handler)
 
 
 def _check_controllers(controllers) -> list[str]:
@@ -144,14 +111,15 @@ def _check_controllers(controllers) -> list[str]:
     return names
 
 
-def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False,
+def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
              render: bool = False, force: bool = False) -> dict:
-    import shutil
+    """Run ``source`` with ``controllers`` into the results folder ``out`` (a path or a
+    :class:`psta.outdir.OutFolder` already held)."""
+    from psta.outdir import OutFolder, results_folder
 
-    tmp = preflight_out(out)
-    try:
+    folder = out if isinstance(out, OutFolder) else OutFolder(out, "run")
+    with results_folder(folder) as work:
         from psta.analysis.report import run_controllers, write_outputs
-        from psta.atomic import atomic_dir
         from psta.scenarios.loader import load_scenario
 
         names = _check_controllers(controllers)
@@ -159,17 +127,13 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
         if render and scenario.config["plant"] != "manipulator":
             raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D "
                              "model")
-        with atomic_dir(out, tmp) as work:
-            logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=work)
-            write_outputs(scenario, logs, metrics, work)
-            if render:
-                _render(scenario, logs, work)
-                from psta.analysis.html import run_report
+        logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=work)
+        write_outputs(scenario, logs, metrics, work)
+        if render:
+            _render(scenario, logs, work)
+            from psta.analysis.html import run_report
 
-                run_report(work, scenario.config,
-                           json.loads((work / "metrics.json").read_text()))
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+            run_report(work, scenario.config, json.loads((work / "metrics.json").read_text()))
     if not quiet:
         for n, m in metrics.items():
             if m["status"] == "diverged":
@@ -181,12 +145,12 @@ def _run_one(source: str, controllers, overrides, out: Path, quiet: bool = False
                   f"{m['pos_rmse_m'] * 1e3:8.1f} mm   pos_max {m['pos_max_m'] * 1e3:8.1f} mm   "
                   f"tv_moment {m['tv_moment_Nm_per_s']:.3f} N m/s"
                   + (f"   held {m['held_steps']} steps" if m["held_steps"] else "") + why)
-        print(f"wrote {out}")
+        print(f"wrote {folder.label}")
     return metrics
 
 
 def _run(args) -> int:
-    metrics = _run_one(args.scenario, args.controller, args.set, Path(args.out),
+    metrics = _run_one(args.scenario, args.controller, args.set, args.out,
                        render=args.render, force=args.force)
     bad = {n: m["status"] for n, m in metrics.items() if m["status"] != "ok"}
     if args.strict and bad:
@@ -196,38 +160,48 @@ def _run(args) -> int:
 
 
 def _demo(args) -> int:
-    from psta.analysis.law_study import chattering_markdown, chattering_table, law_demo_figure
-    from psta.atomic import atomic_path, write_text
+    from psta.outdir import OutFolder, close_active, owned_folder, results_folder
 
-    out = Path(args.out)
-    laws = out / "laws"
-    with atomic_path(laws / "schemes.png") as tmp:
-        law_demo_figure(tmp)
-    table = chattering_markdown(chattering_table())
-    write_text(laws / "chattering.md", table + "\n")
-    print(table)
-    for scenario, names in DEMO_RUNS.items():
-        _run_one(scenario, names, [], out / scenario)
-    from psta.analysis.html import index
+    container = owned_folder(args.out, "demo")  # every folder checked before any work
+    try:
+        out = container.path
+        laws = OutFolder(out / "laws", "laws")
+        runs = {scenario: OutFolder(out / scenario, "run") for scenario in DEMO_RUNS}
+        from psta.analysis.law_study import chattering_markdown, chattering_table, law_demo_figure
 
-    index(out, list(DEMO_RUNS))
-    print(f"wrote {out} (index.html links the runs)")
+        with results_folder(laws) as work:
+            law_demo_figure(work / "schemes.png")
+            table = chattering_markdown(chattering_table())
+            (work / "chattering.md").write_text(table + "\n")
+        print(table)
+        for scenario, names in DEMO_RUNS.items():
+            _run_one(scenario, names, [], runs[scenario])
+        from psta.analysis.html import index
+
+        index(out, list(DEMO_RUNS))
+        container.record(["index.html"])
+    finally:
+        close_active()
+    print(f"wrote {args.out} (index.html links the runs)")
     return 0
 
 
-def _engine_run(what: str, run, interrupted: str, kept: str = ""):
-    """``run()`` on the Dask engine; ``(report, None)``, or ``(None, exit code)`` when it
-    was interrupted (130) or failed (1), with ``interrupted`` / ``kept`` told on stderr.
-    Bad input (``ValueError``) propagates to :func:`main` (exit 2)."""
+def _engine_run(what: str, run, kept):
+    """``run()`` on the Dask engine; ``(report, None)``, or ``(None, exit code)`` when a stop
+    signal ended it (128 + the signal's number) or it failed (1), with ``kept()`` (what is
+    kept, checked then) told on stderr.  Bad input (``ValueError``) and a missing extra
+    propagate to :func:`main` (exit 2)."""
     try:
         return run(), None
-    except KeyboardInterrupt:
-        print(f"psta: {what} interrupted; {interrupted}", file=sys.stderr)
-        return None, 130
-    except ValueError:
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        print(f"psta: {what} {STOP_SIGNALS[signum]}; {kept()}", file=sys.stderr)
+        return None, 128 + signum
+    except (ValueError, ModuleNotFoundError):
         raise
     except Exception as exc:
-        print(f"psta: {what} failed: {exc.__class__.__name__}: {exc}{kept}", file=sys.stderr)
+        print(f"psta: {what} failed: {exc.__class__.__name__}: {exc}; {kept()}",
+              file=sys.stderr)
         return None, 1
 
 
@@ -237,11 +211,17 @@ def _sweep(args) -> int:
 
     spec = load_sweep_spec(args.spec)
     out = Path(args.out)
-    kept = f"finished chunks are kept in {out}, continue with --resume"
+
+    def kept() -> str:
+        chunks = out / "chunks"
+        if chunks.is_dir() and any(chunks.glob("chunk-*.parquet")):
+            return f"finished chunks are kept in {out}, continue with --resume"
+        return "no chunk was finished"
+
     report, code = _engine_run(
         "sweep", lambda: run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
                                    resume=args.resume, progress=not args.quiet),
-        kept, f"; {kept}")
+        kept)
     if code is not None:
         return code
     if not args.quiet:
@@ -264,7 +244,8 @@ def _tune(args) -> int:
         "tune", lambda: run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
                                  storage=args.storage, trials=args.trials,
                                  progress=not args.quiet),
-        "the study is kept, run the same command to continue")
+        lambda: "the study is kept, run the same command to continue" if args.storage
+        or (out / "study.db").is_file() else "no trial was finished")
     if code is not None:
         return code
     if not args.quiet:
@@ -339,8 +320,22 @@ class _LazyEpilog(argparse.RawDescriptionHelpFormatter):
         return super().format_help()
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with "did you mean" for a mistyped subcommand or choice."""
+
+    def error(self, message):
+        import re
+
+        from psta.schema import suggestion
+
+        m = re.search(r"invalid choice: '(.*?)' \(choose from (.*)\)", message)
+        if m:
+            message += suggestion(m.group(1), re.findall(r"'([^']*)'", m.group(2)))
+        super().error(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="psta", description="Proxy-based super-twisting control")
+    ap = _Parser(prog="psta", description="Proxy-based super-twisting control")
     ap.add_argument("--version", action="version", version=f"psta {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="scenarios and controllers").set_defaults(func=_list)
@@ -407,22 +402,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    early = _early_out(argv)
-    if early:
-        try:
-            check_out_path(Path(early))
-        except ValueError as exc:
-            print(f"psta: error: {exc}", file=sys.stderr)
-            return 2
-    from psta._jax import configure_process
-
-    configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
     ap = build_parser()
-    args = ap.parse_args(argv)
-    if args.command in ("run", "demo") and threading.current_thread() is threading.main_thread():
-        _on_sigint.out = args.out
-        signal.signal(signal.SIGINT, _on_sigint)
+    args = ap.parse_args(argv)  # before JAX: --help, --version and usage errors answer at once
+    _install_stop_handlers(args.command)
+    _stop_now.out = getattr(args, "out", None)
     try:
+        if args.command in OUT_KIND:  # an output folder psta may not write is refused first
+            from psta.outdir import check_out
+
+            check_out(args.out, OUT_KIND[args.command])
+        from psta._jax import configure_process
+
+        configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
         return args.func(args)
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)
@@ -434,11 +425,10 @@ def main(argv=None) -> int:
             exc.name or "", f"psta {args.command}")
         print(f"psta: error: {msg}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        out = getattr(args, "out", None)
-        kept = f"; {out} is as it was" if out and args.command in ("run", "demo") else ""
-        print(f"psta: interrupted{kept}", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+        print(f"psta: {STOP_SIGNALS[signum]}", file=sys.stderr)
+        return 128 + signum
     except BrokenPipeError:  # e.g. `psta list | head`
         sys.stderr.close()
         return 0

@@ -3,25 +3,73 @@
 A schema is a dict from key to :class:`Field` or to a nested schema dict.
 :func:`validate` returns a new dict with defaults filled in and values
 converted, or raises :class:`SchemaError` naming the dotted field, the
-value and what is allowed.  Unknown keys are errors.
+value and what is allowed.  Unknown keys are errors.  A message echoes a
+value briefly (:func:`shown`: at most :data:`SHOWN_CHARS` characters, then its
+shape) and escapes control characters (:func:`escaped`), so it stays one line.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass
 from typing import Any
 
 REQUIRED = object()
+SHOWN_CHARS = 80  #: longest echo of a value in a message, characters (then its shape)
+
+
+def escaped(text: str) -> str:
+    """``text`` with control and other non-printable characters escaped (``\\n``, ``\\x00``)."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def _shape(value) -> str:
+    """What ``value`` is: ``"a list of 3 items"``, ``"a list of shape 3 x 2"``,
+    ``"a table of 4 keys"``, ``"a string of 90 characters"``."""
+    if isinstance(value, str):
+        return f"a string of {len(value)} characters"
+    if isinstance(value, dict):
+        return f"a table of {len(value)} keys"
+    dims, node = [], value
+    while isinstance(node, list | tuple):
+        dims.append(len(node))
+        if not node or any(not isinstance(x, list | tuple) or len(x) != len(node[0])
+                           for x in node):
+            break
+        node = node[0]
+    return (f"a list of {dims[0]} items" if len(dims) == 1
+            else "a list of shape " + " x ".join(map(str, dims)))
+
+
+class Verbatim(str):
+    """A value the program composed (``"file.csv: row 3 column 'x'"``), echoed whole by
+    :func:`shown`; whoever composes it bounds the parts that came from the user."""
+
+
+def shown(value) -> str:
+    """A value as a message echoes it: its ``repr`` (control characters escaped), cut to
+    :data:`SHOWN_CHARS` characters and followed by its shape or length when longer
+    (a :class:`Verbatim` text whole)."""
+    if isinstance(value, Verbatim):
+        return escaped(value)
+    brief = reprlib.Repr()
+    brief.maxlevel, brief.maxstring, brief.maxother = 4, 2 * SHOWN_CHARS, 2 * SHOWN_CHARS
+    brief.maxlist = brief.maxtuple = brief.maxdict = SHOWN_CHARS // 2
+    text = escaped(brief.repr(value))
+    if len(text) <= SHOWN_CHARS and "..." not in text:
+        return text
+    return f"{text[:SHOWN_CHARS - 3]}... ({_shape(value)})"
 
 
 class SchemaError(ValueError):
     """A configuration value is missing, unknown, of the wrong type or out of range."""
 
     def __init__(self, where: str, field: str, value: Any, allowed: str):
-        self.field, self.value, self.allowed = field, value, allowed
-        shown = "missing" if value is REQUIRED else repr(value)
-        super().__init__(f"{where} field '{field}': {shown}; allowed: {allowed}")
+        self.where, self.field, self.value, self.allowed = where, field, value, allowed
+        echo = "missing" if value is REQUIRED else shown(value)
+        super().__init__(f"{escaped(where)} field '{escaped(field)}': {echo}; "
+                         f"allowed: {allowed}")
 
 
 @dataclass(frozen=True)
@@ -29,7 +77,7 @@ class Field:
     """One value: ``kind`` in {"float", "int", "str", "bool", "floats", "any"}.
 
     ``floats`` is a list of floats of length ``size`` (or any length when
-    ``size`` is None, at least ``min_size``); a scalar is broadcast when
+    ``size`` is None, from ``min_size`` to ``max_size``); a scalar is broadcast when
     ``broadcast`` is set.  ``low``/``high`` bound numbers (``strict`` for
     open bounds); ``choices`` restricts strings.
     """
@@ -42,6 +90,7 @@ class Field:
     choices: tuple | None = None
     size: int | None = None
     min_size: int = 0
+    max_size: int | None = None
     broadcast: bool = False
     allow_inf: bool = False
     doc: str = ""
@@ -63,7 +112,8 @@ class Field:
             "a finite number" if not self.allow_inf else "a number")
         text = num + (" " + " and ".join(rng) if rng else "")
         if self.kind == "floats":
-            n = f"{self.size}" if self.size else f"at least {self.min_size}"
+            n = f"{self.size}" if self.size else f"at least {self.min_size}" + (
+                f" and at most {self.max_size}" if self.max_size else "")
             text = f"a list of {n} numbers, each {text.removeprefix('a ')}"
             if self.broadcast:
                 text += " (or one number for all)"
@@ -71,40 +121,43 @@ class Field:
 
     def convert(self, where: str, name: str, value):
         """Check and convert ``value``; raise :class:`SchemaError` when invalid."""
-        err = SchemaError(where, name, value, self.allowed())
+        def err(given=value) -> SchemaError:  # built only when raised: messages cost
+            return SchemaError(where, name, given, self.allowed())
+
         if self.kind == "any":
             return value
         if self.kind == "str":
             if not isinstance(value, str) or (self.choices and value not in self.choices):
-                raise err
+                raise err()
             return value
         if self.kind == "bool":
             if not isinstance(value, bool):
-                raise err
+                raise err()
             return value
         if self.kind == "floats":
             if self.broadcast and _is_number(value):
                 value = [value] * (self.size or 1)
             if not isinstance(value, list | tuple):
-                raise err
-            if (self.size and len(value) != self.size) or len(value) < self.min_size:
-                raise err
+                raise err()
+            if (self.size and len(value) != self.size) or len(value) < self.min_size \
+                    or (self.max_size and len(value) > self.max_size):
+                raise err()
             return [self._number(err, v) for v in value]
         return self._number(err, value)
 
     def _number(self, err, v):
         if not _is_number(v) or (self.kind == "int" and not isinstance(v, int)):
-            raise err
+            raise err()
         try:
             x = int(v) if self.kind == "int" else float(v)
         except OverflowError:  # an integer beyond the float range
-            raise err from None
+            raise err() from None
         if math.isnan(x) or (math.isinf(x) and not self.allow_inf):
-            raise err
+            raise err()
         if self.low is not None and (x <= self.low if self.strict else x < self.low):
-            raise err
+            raise err()
         if self.high is not None and x > self.high:
-            raise err
+            raise err()
         return x
 
 
@@ -116,6 +169,8 @@ def suggestion(name: str, known) -> str:
     """``"; did you mean 'x'?"`` for the closest of ``known`` to a misspelt ``name``, or ``""``."""
     import difflib
 
+    if not isinstance(name, str):
+        return ""
     close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1, cutoff=0.6)
     return f"; did you mean '{close[0]}'?" if close else ""
 

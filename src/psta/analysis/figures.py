@@ -5,26 +5,31 @@ dashed black line.  Every time plot shades the metrics window and marks the
 scenario's events (a force step, a fault, the arm starting to move) with a
 dotted line, both in the legend.  Fig. 6 draws the commanded input (solid)
 and the applied one (thin, dashed) with the vehicle's limits (grey); its
-axes show the window's range and the limits, and a start-up transient that
-leaves them is stated in the panel rather than squashing the rest.  3-D
-plots have equal scales.  Figures are written atomically as PNG.
+axes show the window's range and the limits, and what leaves them (a
+start-up transient, a limit) is stated above the panel, naming the
+controller and which limit.  3-D plots have equal scales, the whole flight
+beside a zoom on the largest error in the window.  Fig. 11 draws the paper's
+9 mm goal.  Figures are written atomically as PNG.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
+from psta._extras import extra_imports
 from psta.atomic import atomic_path
 from psta.geometry import so3
 from psta.sim.runner import RunLog
+
+with extra_imports("psta's figures"):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
 COLORS = {"psta": "tab:red", "smc": "tab:blue", "mpc": "tab:green", "geometric": "tab:purple",
           "pid": "tab:orange", "psmc": "tab:brown", "psta-obs": "tab:pink"}
@@ -137,42 +142,122 @@ def fig_tracking(logs: dict[str, RunLog], path, title: str = "",
 
 def _equal_3d(ax, pts: np.ndarray) -> None:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    mid, half = (lo + hi) / 2.0, max(float(np.max(hi - lo)) / 2.0, 1e-3)
+    _cube(ax, (lo + hi) / 2.0, max(float(np.max(hi - lo)) / 2.0, 1e-3))
+
+
+def _cube(ax, mid, half: float) -> None:
     for setter, m in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid, strict=True):
         setter(m - half, m + half)
     ax.set_box_aspect((1, 1, 1))
 
 
+def _window_errors(log: RunLog, window) -> np.ndarray:
+    """``|p - p_d|`` (m) in the window, NaN outside it."""
+    e = np.linalg.norm(log.p - log.ref_p, axis=1)
+    return np.where((log.t >= window[0]) & (log.t <= window[1]), e, np.nan)
+
+
+def _paths_3d(ax, logs: dict[str, RunLog], keep) -> np.ndarray:
+    """Draw the reference and each run at the samples where ``keep(log, points)`` is true
+    (broken lines elsewhere); the points drawn."""
+    ref = next(iter(logs.values()))
+
+    def draw(points, mask, *args, **kw):
+        mask = mask & np.all(np.isfinite(points), axis=1)
+        ax.plot(*np.where(mask[:, None], points, np.nan).T, *args, **kw)
+        return points[mask]
+
+    pts = [draw(ref.ref_p, keep(ref, ref.ref_p), "k--", lw=1.0, label="reference")]
+    for i, (name, log) in enumerate(logs.items()):
+        pts.append(draw(log.p, keep(log, log.p), color=_color(name, i), lw=1.2, label=name))
+    return np.concatenate(pts)
+
+
 def fig_3d(logs: dict[str, RunLog], path, title: str = "",
            ctx: FigureContext = NO_CONTEXT) -> None:
-    """Fig. 5 / Fig. 8: 3D trajectory against the reference, equal scales on the axes."""
-    fig = plt.figure(figsize=(7, 6.5))
-    ax = fig.add_subplot(projection="3d")
-    ref = next(iter(logs.values()))
-    ax.plot(*ref.ref_p.T, "k--", lw=1.0, label="reference")
-    pts = [ref.ref_p]
+    """Fig. 5 / Fig. 8: 3D trajectory against the reference, equal scales on the axes.
+
+    Left, the whole flight with each start marked.  Right (when the scenario has
+    a metrics window), a zoom, at equal scales, on the largest error in the
+    window: a cube centred on the reference at the sample where some controller's
+    ``|p - p_d|`` is largest, of half-width 1.5 times that error (at least 1 cm,
+    at most the window's whole path), drawing only what lies inside it, with
+    every position at that instant marked (the reference's by a cross); the
+    legend gives each controller's largest error in the window.
+    """
+    zoom = ctx.window is not None
+    fig = plt.figure(figsize=(12.5 if zoom else 7, 6.2))
+    ax = fig.add_subplot(1, 2 if zoom else 1, 1, projection="3d")
+    pts = _paths_3d(ax, logs, lambda log, p: np.ones(len(p), bool))
     for i, (name, log) in enumerate(logs.items()):
-        ok = np.all(np.isfinite(log.p), axis=1)
-        ax.plot(*log.p[ok].T, color=_color(name, i), lw=1.2, label=name)
         ax.scatter(*log.p[0], color=_color(name, i), s=14)
-        pts.append(log.p[ok])
-    _equal_3d(ax, np.concatenate(pts))
+    _equal_3d(ax, pts)
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
     h, _ = ax.get_legend_handles_labels()
     ax.legend(handles=[*h, Line2D([], [], color="0.3", marker="o", ls="", label="start")],
               fontsize=7)
-    ax.set_title(title or "3D trajectory (equal scales)", fontsize=10)
+    ax.set_title("whole flight (equal scales)", fontsize=9)
+    if zoom:
+        _zoom_3d(fig.add_subplot(1, 2, 2, projection="3d"), logs, ctx.window)
+    fig.suptitle(title or "3D trajectory", fontsize=10)
     _save(fig, path)
 
 
-def _robust_limits(ax, t, series, limits, ctx: FigureContext, unit: str) -> None:
-    """y-range from the window's data and the limits; say what a transient leaves out."""
-    vals = np.concatenate([s[np.isfinite(s)] for s in series]) if series else np.zeros(1)
-    if ctx.window is not None:
-        win = (t >= ctx.window[0]) & (t <= ctx.window[1])
-        inside = np.concatenate([s[win][np.isfinite(s[win])] for s in series])
-    else:
-        inside = vals
+def _zoom_3d(ax, logs: dict[str, RunLog], window) -> None:
+    """The right panel of :func:`fig_3d`."""
+    w0, w1 = window
+    errors = {n: _window_errors(log, window) for n, log in logs.items()}
+    worst = {n: float(np.nanmax(e)) if np.isfinite(e).any() else np.nan
+             for n, e in errors.items()}
+    finite = {n: v for n, v in worst.items() if np.isfinite(v)}
+    ref = next(iter(logs.values()))
+    pts = np.concatenate([ref.ref_p[(ref.t >= w0) & (ref.t <= w1)],
+                          *(log.p[(log.t >= w0) & (log.t <= w1)] for log in logs.values())])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.size == 0:
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, whole = (lo + hi) / 2.0, max(float(np.max(hi - lo)) / 2.0, 1e-3)
+    name = max(finite, key=finite.get) if finite else None
+    half = whole if name is None else min(max(1.5 * finite[name], 0.01), whole)
+    where = f"metrics window {w0:g} to {w1:g} s"
+    if half < whole:
+        k = int(np.nanargmax(errors[name]))
+        mid = logs[name].ref_p[k]
+        where = f"zoom on the largest error in the window: {name} at t = {logs[name].t[k]:.3g} s"
+
+    def keep(log, p):
+        return (log.t >= w0) & (log.t <= w1) & np.all(np.abs(p - mid) <= half, axis=1)
+
+    _paths_3d(ax, logs, keep)
+    if half < whole:  # where each controller is at that instant
+        t_k = logs[name].t[k]
+        ax.scatter(*mid, color="k", marker="x", s=30)
+        for i, (n, log) in enumerate(logs.items()):
+            j = int(np.argmin(np.abs(log.t - t_k)))
+            if np.all(np.abs(log.p[j] - mid) <= half):
+                ax.scatter(*log.p[j], color=_color(n, i), s=18)
+    _cube(ax, mid, half)
+    handles, labels = ax.get_legend_handles_labels()
+    labels = [lab if lab not in worst else f"{lab}: max |p - p_d| {worst[lab] * 1e3:.4g} mm"
+              for lab in labels]
+    ax.legend(handles, labels, fontsize=7)
+    ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]")
+    ax.set_title(where + " (equal scales)", fontsize=9)
+
+
+def _robust_limits(ax, t, series, limits, ctx: FigureContext, unit: str,
+                   limit_names=("lower limit", "upper limit")) -> None:
+    """y-range from the window's data and the limits; say what a transient leaves out.
+
+    ``series`` is ``[(controller, values), ...]``: a note names each controller
+    whose values leave the range, and ``limit_names`` say which limit is off scale.
+    """
+    arrays = [s for _, s in series]
+    vals = np.concatenate([s[np.isfinite(s)] for s in arrays]) if arrays else np.zeros(1)
+    win = (np.ones(len(t), bool) if ctx.window is None else
+           (t >= ctx.window[0]) & (t <= ctx.window[1]))
+    inside = np.concatenate([s[win][np.isfinite(s[win])] for s in arrays]) if arrays else vals
     base = inside if inside.size else vals
     span = max(float(np.ptp(base)), 0.1 * float(np.max(np.abs(base))), 1e-6)
     near = [x for x in limits if np.isfinite(x)
@@ -182,22 +267,32 @@ def _robust_limits(ax, t, series, limits, ctx: FigureContext, unit: str) -> None
     pad = 0.08 * max(hi - lo, 1e-6)
     lo, hi = lo - pad, hi + pad
     ax.set_ylim(lo, hi)
-    notes = []
-    out = vals[(vals < lo) | (vals > hi)]
-    if out.size:
-        notes.append(f"off scale before the window: {out.min():.3g} to {out.max():.3g} {unit}")
-    far = [x for x in limits if np.isfinite(x) and x not in near]
+    ranges: dict[str, tuple[float, float]] = {}
+    for name, s in series:
+        v = s[np.isfinite(s)]
+        v = v[(v < lo) | (v > hi)]
+        if v.size:
+            a, b = ranges.get(name, (np.inf, -np.inf))
+            ranges[name] = (min(a, float(v.min())), max(b, float(v.max())))
+    notes = [f"{name} off scale " + " and ".join(
+        [f"down to {a:.3g}"] * (a < lo) + [f"up to {b:.3g}"] * (b > hi)) + f" {unit}"
+        for name, (a, b) in ranges.items()]
+    far = [(label, x) for label, x in zip(limit_names, limits, strict=False)
+           if np.isfinite(x) and x not in near]
     if far:
-        notes.append("limit off scale: " + ", ".join(f"{x:g} {unit}" for x in far))
+        notes.append(", ".join(f"{label} {x:g} {unit}" for label, x in far) + " off scale")
     if notes:
-        ax.text(0.01, 0.97, "; ".join(notes), transform=ax.transAxes, fontsize=7, va="top",
-                bbox=dict(facecolor="white", alpha=0.8, lw=0))
+        ax.set_title("; ".join(notes), fontsize=7, loc="left", color="0.25")
 
 
 def fig_inputs(logs: dict[str, RunLog], path, title: str = "",
                ctx: FigureContext = NO_CONTEXT) -> None:
-    """Fig. 6: thrust f_u and moments M_u per controller, commanded and applied, with limits."""
-    fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    """Fig. 6: thrust f_u and moments M_u per controller, commanded and applied, with limits.
+
+    A thrust limit below zero (a wrench actuator's symmetric saturation, e.g. the
+    paper's model) is named as such when it is off scale.
+    """
+    fig, ax = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     names = ["f_u [N]", "M_u,1 [N m]", "M_u,2 [N m]", "M_u,3 [N m]"]
     per_axis: list[list] = [[] for _ in range(4)]
     t = next(iter(logs.values())).t
@@ -205,15 +300,18 @@ def fig_inputs(logs: dict[str, RunLog], path, title: str = "",
         c = _color(name, i)
         ax[0].plot(log.t, log.cmd_thrust, color=c, lw=1.0, label=name)
         ax[0].plot(log.t, log.thrust, color=c, lw=0.7, ls="--")
-        per_axis[0] += [log.cmd_thrust, log.thrust]
+        per_axis[0] += [(name, log.cmd_thrust), (name, log.thrust)]
         for k in range(3):
             ax[k + 1].plot(log.t, log.cmd_moment[:, k], color=c, lw=1.0)
             ax[k + 1].plot(log.t, log.moment[:, k], color=c, lw=0.7, ls="--")
-            per_axis[k + 1] += [log.cmd_moment[:, k], log.moment[:, k]]
+            per_axis[k + 1] += [(name, log.cmd_moment[:, k]), (name, log.moment[:, k])]
         t = log.t if len(log.t) > len(t) else t
     limits = [ctx.thrust_limits or ()] + [
         (() if ctx.moment_limits is None else (-ctx.moment_limits[k], ctx.moment_limits[k]))
         for k in range(3)]
+    lower = ("lower limit (the wrench model's symmetric saturation)"
+             if ctx.thrust_limits and ctx.thrust_limits[0] < 0 else "lower limit")
+    limit_names = [(lower, "upper limit")] + [("lower limit", "upper limit")] * 3
     for k, (a, n) in enumerate(zip(ax, names, strict=True)):
         for lim in limits[k]:
             if np.isfinite(lim):
@@ -221,13 +319,13 @@ def fig_inputs(logs: dict[str, RunLog], path, title: str = "",
         a.set_ylabel(n)
         a.grid(alpha=0.3)
         _mark(a, ctx)
-        n_t = min(len(t), *(len(s) for s in per_axis[k]))
-        _robust_limits(a, t[:n_t], [s[:n_t] for s in per_axis[k]], limits[k], ctx,
-                       n.split("[")[1].rstrip("]"))
+        n_t = min(len(t), *(len(s) for _, s in per_axis[k]))
+        _robust_limits(a, t[:n_t], [(c, s[:n_t]) for c, s in per_axis[k]], limits[k], ctx,
+                       n.split("[")[1].rstrip("]"), limit_names[k])
     style = [Line2D([], [], color="0.2", lw=1.0, label="commanded"),
              Line2D([], [], color="0.2", lw=0.7, ls="--", label="applied"),
              Line2D([], [], color="0.4", lw=1.0, ls="-.", label="vehicle limit")]
-    _legend(ax[0], ctx, style, ncol=3)
+    _legend(ax[0], ctx, style, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax[-1].set_xlabel("t [s]")
     fig.suptitle(title or "Control inputs: commanded and applied", fontsize=10)
     _save(fig, path)
@@ -275,13 +373,21 @@ def fig_attitude(logs: dict[str, RunLog], path, title: str = "",
                 title or "Attitude tracking", path, ctx)
 
 
+#: the paper's goal for the aerial manipulator: a relative position error below 9 mm
+#: (Sec. V, the Gazebo ellipse with the arm moving), m
+PAPER_ERROR_GOAL_M = 0.009
+
+
 def fig_error(logs: dict[str, RunLog], path, title: str = "",
-              ctx: FigureContext = NO_CONTEXT) -> None:
-    """Fig. 11: position error norm ``|p - p_d|`` (m)."""
+              ctx: FigureContext = NO_CONTEXT, goal_m: float | None = PAPER_ERROR_GOAL_M) -> None:
+    """Fig. 11: position error norm ``|p - p_d|`` (m), with the goal ``goal_m`` (dashed)."""
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, (name, log) in enumerate(logs.items()):
         ax.plot(log.t, np.linalg.norm(log.p - log.ref_p, axis=1), color=_color(name, i),
                 lw=1.0, label=name)
+    if goal_m is not None:
+        ax.axhline(goal_m, color="k", ls="--", lw=1.0,
+                   label=f"paper's goal: below {goal_m * 1e3:g} mm")
     _mark(ax, ctx)
     ax.set(xlabel="t [s]", ylabel="|p - p_d| [m]", yscale="log")
     ax.set_ylim(bottom=1e-5)

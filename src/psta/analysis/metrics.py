@@ -20,14 +20,20 @@ Definitions (window ``[t0, t1]``, samples ``t_k`` inside it, ``T = t1 - t0``):
     fraction of steps with any body axis' commanded moment saturated in the
     same sense, and per body axis.
 ``tilt_max_deg``
-    largest tilt of body z from world z.
+    largest tilt of body z from world z in the window.
+
+Over the whole run (:func:`run_tilt_metrics`; what the run's status is about,
+:func:`psta.sim.health.flight_status`):
+
+``run_tilt_max_deg``, ``run_tilt_max_t_s``
+    largest tilt of the run, and when it occurred (NaN when no sample is finite).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from psta.sim.health import saturation
+from psta.sim.health import saturation, tilt_deg
 from psta.sim.runner import RunLog
 from psta.vehicles.quadrotor import QuadParams
 
@@ -61,7 +67,7 @@ def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
     yaw_err = _wrap(yaw_of(log.R[m]) - log.ref_yaw[m])
     thrust, moment = log.cmd_thrust[m], log.cmd_moment[m]
     f_sat, m_sat = saturation(thrust, moment, as_numpy_params(vehicle))
-    tilt = np.degrees(np.arccos(np.clip(log.R[m][:, 2, 2], -1.0, 1.0)))
+    tilt = tilt_deg(log.R[m])
     return {
         "pos_rmse_m": float(np.sqrt(np.mean(enorm**2))),
         "pos_max_m": float(enorm.max()),
@@ -74,3 +80,12 @@ def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
         "moment_saturated_fraction_xyz": np.mean(m_sat, axis=0).tolist(),
         "tilt_max_deg": float(tilt.max()),
     }
+
+
+def run_tilt_metrics(log: RunLog) -> dict:
+    """``run_tilt_max_deg`` and ``run_tilt_max_t_s`` over every sample (module docstring)."""
+    tilt = tilt_deg(log.R)
+    if not np.any(np.isfinite(tilt)):
+        return {"run_tilt_max_deg": float("nan"), "run_tilt_max_t_s": float("nan")}
+    i = int(np.nanargmax(tilt))
+    return {"run_tilt_max_deg": float(tilt[i]), "run_tilt_max_t_s": float(log.t[i])}

@@ -26,17 +26,20 @@ import tempfile
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
+from psta._extras import extra_imports
 from psta._jax import in_x64
 from psta.analysis import export, figures, html
-from psta.analysis.metrics import tracking_metrics
+from psta.analysis.metrics import run_tilt_metrics, tracking_metrics
 from psta.analysis.rpe import translation_rpe
 from psta.atomic import write_json
 from psta.scenarios.loader import Scenario
 from psta.sim.assembly import build_run
 from psta.sim.health import flight_status
 from psta.sim.runner import RunLog, rollout, run_status
+
+with extra_imports("psta's runs (psta run, run_controllers)"):
+    import evo  # noqa: F401  (the RPE of every run, psta.analysis.rpe)
+    from tqdm import tqdm
 
 
 @in_x64
@@ -69,11 +72,13 @@ def _run_controllers(scenario, names, show_progress, out: Path):
                                scenario.config["tilt_bound_deg"])
         status = {**status, **health}
         if health["status"] == "diverged" or log.t[-1] < scenario.window_s[0]:
-            m = {"pos_rmse_m": float("nan"), "pos_max_m": float("nan"), **status}
+            m = {"pos_rmse_m": float("nan"), "pos_max_m": float("nan"),
+                 **run_tilt_metrics(log), **status}
             m["wall_s"], m["gains"] = wall, gains
             logs[name], metrics[name] = log, m
             continue
-        m = {**tracking_metrics(log, scenario.vehicle, scenario.window_s), **status}
+        m = {**tracking_metrics(log, scenario.vehicle, scenario.window_s),
+             **run_tilt_metrics(log), **status}
         periods = scenario.config["metrics_periods_s"]
         if periods:
             m["periods"] = {k: tracking_metrics(log, scenario.vehicle, w)

@@ -1,4 +1,4 @@
-"""Markdown tables of run metrics (benchmarks and README)."""
+"""Markdown tables of run metrics (benchmarks and the documentation's results pages)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import math
 from collections.abc import Callable, Iterable
 
 from psta.analysis.report import run_controllers
+from psta.analysis.toml_out import toml_value
 from psta.scenarios.loader import load_scenario
 
 RATES = {"100 Hz": [], "1 kHz": ["control_rate_hz=1000", "plant_substeps=1"]}
@@ -42,25 +43,6 @@ def diverged(m: dict, limit_m: float = DIVERGED_ERROR_M) -> bool:
     if m.get("status", "ok") != "ok":
         return True
     return not (math.isfinite(m["pos_max_m"]) and m["pos_max_m"] <= limit_m)
-
-
-def toml_value(x) -> str:
-    """``x`` (number, bool, string, list of them) written as a TOML value."""
-    if isinstance(x, bool):
-        return "true" if x else "false"
-    if isinstance(x, int):
-        return str(x)
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "nan"
-        if math.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        return repr(x)
-    if isinstance(x, str):
-        return json.dumps(x)
-    if isinstance(x, list | tuple):
-        return "[" + ", ".join(toml_value(v) for v in x) + "]"
-    raise TypeError(f"no TOML value for {x!r}")
 
 
 def gain_overrides(controller: str, gains: dict) -> list[str]:

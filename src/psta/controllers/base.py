@@ -56,23 +56,41 @@ class Entry(NamedTuple):
     summary: str
     schema: dict
     defaults: Callable[[ControllerContext], dict]
+    #: a registered name whose ``[controllers.NAME]`` scenario table applies first (the C
+    #: core's ``psta-c`` takes ``psta``'s gains: :mod:`psta.firmware.sil`)
+    inherits: str | None = None
+    #: the vehicle presets the controller can fly (None: any vehicle); the firmware's own
+    #: controllers (``cf-*``) fly only the ``crazyflie``
+    vehicles: tuple | None = None
 
 
 REGISTRY: dict[str, Entry] = {}
 
 
-def register(name: str, summary: str, schema: dict, defaults: Callable[[ControllerContext], dict]):
+def register(name: str, summary: str, schema: dict, defaults: Callable[[ControllerContext], dict],
+             inherits: str | None = None, vehicles: tuple | None = None):
     """Decorator registering ``factory(ctx, gains) -> Controller`` under ``name``.
 
     ``schema`` validates the gains (``psta.schema``); ``defaults(ctx)`` gives
-    the default gains for a vehicle, which user overrides are merged onto.
+    the default gains for a vehicle, which user overrides are merged onto;
+    ``inherits`` names a controller whose scenario gains apply first
+    (:func:`scenario_gains`); ``vehicles`` restricts it to those presets.
     """
 
     def deco(factory):
-        REGISTRY[name] = Entry(factory, summary, schema, defaults)
+        REGISTRY[name] = Entry(factory, summary, schema, defaults, inherits, vehicles)
         return factory
 
     return deco
+
+
+def scenario_gains(name: str, tables: dict) -> dict:
+    """The ``[controllers.*]`` gains of a scenario for ``name``: its own table merged onto the
+    table of the controller it inherits from, if any."""
+    _load_all()
+    base = REGISTRY[name].inherits if name in REGISTRY else None
+    own = tables.get(name, {})
+    return merge(tables.get(base, {}), own) if base else own
 
 
 def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = None) -> dict:
@@ -97,14 +115,20 @@ def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
 
 @in_x64
 def make_controller(name: str, ctx: ControllerContext, overrides: dict | None = None) -> Controller:
-    """Build the registered controller ``name``."""
-    return _entry(name).factory(ctx, resolve_gains(name, ctx, overrides))
+    """Build the registered controller ``name`` (``ValueError`` for a vehicle it cannot fly)."""
+    entry = _entry(name)
+    if entry.vehicles is not None and ctx.vehicle not in entry.vehicles:
+        raise ValueError(f"controller '{name}' flies only vehicle preset(s) "
+                         f"{list(entry.vehicles)}; the scenario's vehicle is "
+                         f"{ctx.vehicle or 'not a preset'!r}")
+    return entry.factory(ctx, resolve_gains(name, ctx, overrides))
 
 
-def controller_names() -> list[str]:
-    """Registered controller names, sorted."""
+def controller_names(vehicle: str | None = None) -> list[str]:
+    """Registered controller names, sorted; with ``vehicle``, those that can fly it."""
     _load_all()
-    return sorted(REGISTRY)
+    return sorted(n for n, e in REGISTRY.items()
+                  if vehicle is None or e.vehicles is None or vehicle in e.vehicles)
 
 
 def _entry(name: str) -> Entry:
@@ -115,7 +139,8 @@ def _entry(name: str) -> Entry:
 
 
 def _load_all() -> None:
-    """Import every module of :mod:`psta.controllers` (each registers its controllers)."""
+    """Import every module of :mod:`psta.controllers` and :mod:`psta.crazyflie.controllers`
+    (each registers its controllers)."""
     import importlib
     import pkgutil
 
@@ -123,3 +148,5 @@ def _load_all() -> None:
 
     for info in pkgutil.iter_modules(pkg.__path__):
         importlib.import_module(f"{pkg.__name__}.{info.name}")
+    importlib.import_module("psta.firmware.sil")  # the C core's controllers (psta-c, ...)
+    importlib.import_module("psta.crazyflie.controllers")  # the firmware's own (cf-*)

@@ -26,8 +26,9 @@ Desired attitude (Lee et al. 2010): ``b_3d = a_des/|a_des|``,
 of ``R_d`` between control steps (``omega_d_method = "difference"``), or, for
 the reference's attitude, exactly from the reference's jerk and yaw rate
 (``"analytic"``, :func:`psta.controllers.control_math.attitude_and_rate`: no
-rounding of ``R_d`` divided by the step, what float32 at 1 kHz needs), then
-clipped and low-passed (``omega_d_filter_s``).
+rounding of ``R_d`` divided by the step, what float32 at 1 kHz needs; the
+default ``"auto"`` takes it for the reference's attitude and the difference
+otherwise), then clipped and low-passed (``omega_d_filter_s``).
 
 Inner loop (attitude, body frame), per body axis:
 
@@ -58,7 +59,7 @@ from psta.controllers.base import Controller, ControllerContext, register
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
-from psta.schema import Field, SchemaError
+from psta.schema import REQUIRED, Field, SchemaError
 from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
@@ -224,11 +225,19 @@ LOOP_UNITS = {"K": ("1/s^2", "1/s^2"), "B": ("1/s", "1/s"), "H": ("s", "s"),
               "F2": ("m/s^3", "rad/s^3")}
 
 
+#: gains the rule derives from others (:func:`_derive`): absent, they follow the loop's K
+#: and B as given (a partial override re-derives them), and are never stale defaults
+DERIVED = {"H": "B/K", "F1": "1.5 sqrt(slew B) (psta.controllers.design.sta_gains)"}
+
+
 def _loop_schema(loop: int, extra: tuple[str, ...]) -> dict:
     """Gains of one loop (0: position, 1: attitude); defaults come from the design rule."""
     strict = {"B": True, "F": True}
-    return {k: Field("floats", low=0.0, strict=strict.get(k, False), size=3, broadcast=True,
-                     doc=LOOP_UNITS[k][loop]) for k in (*LOOP_KEYS, *extra)}
+    return {k: Field("floats", None if k in DERIVED else REQUIRED, low=0.0,
+                     strict=strict.get(k, False), size=3, broadcast=True,
+                     doc=LOOP_UNITS[k][loop] + (f"; default {DERIVED[k]}" if k in DERIVED
+                                                else ""))
+            for k in (*LOOP_KEYS, *extra)}
 
 
 COMMON_SCHEMA = {
@@ -248,11 +257,14 @@ COMMON_SCHEMA = {
                                 "rotation too, amplifies sensor noise), the reference's own "
                                 "attitude (noise-free), or the reference plus a cancelled "
                                 "wrench estimate (psta-obs; passes the estimate's noise)"),
-    "omega_d_method": Field("str", "difference", choices=("difference", "analytic"),
+    "omega_d_method": Field("str", "auto", choices=("auto", "difference", "analytic"),
                             doc="omega_d as the finite difference of the source attitude, or "
                                 "(reference and feedforward sources) exactly from the "
                                 "reference's jerk and yaw rate: no 1/dt amplification of "
-                                "rounding (float32 at 1 kHz)"),
+                                "rounding (float32 at 1 kHz); auto: analytic for the "
+                                "reference source, the difference for the others (the "
+                                "analytic rate leaves out the rotation of a command or an "
+                                "estimate)"),
     "omega_d_filter_s": Field("float", 0.0, low=0.0,
                               doc="time constant of the low-pass on the finite-difference "
                                   "omega_d (sensor noise on p would otherwise reach the "
@@ -277,6 +289,14 @@ COMMON_SCHEMA = {
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
 }
 
+
+def omega_d_method(gains: dict) -> str:
+    """The ``omega_d_method`` of validated gains, ``"auto"`` resolved by the source."""
+    if gains["omega_d_method"] != "auto":
+        return gains["omega_d_method"]
+    return "analytic" if gains["omega_d_source"] == "reference" else "difference"
+
+
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
     if g["omega_d_method"] == "analytic" and g["omega_d_source"] == "command":
         raise SchemaError("cascade gains", "omega_d_method",
@@ -299,7 +319,7 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
         omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
                           "feedforward": [1.0, 1.0]}[g["omega_d_source"]]),
-        omega_d_analytic=f(1.0 if g["omega_d_method"] == "analytic" else 0.0),
+        omega_d_analytic=f(1.0 if omega_d_method(g) == "analytic" else 0.0),
         braking=f([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
         horizontal_reserve=f(g["horizontal_reserve"]),
@@ -332,47 +352,84 @@ def _psta_defaults(ctx: ControllerContext) -> dict:
     r"""Gains from the vehicle's design point (:func:`psta.controllers.design.design_point`).
 
     Per loop with natural frequency ``omega`` (attitude: per body axis;
-    position: ``omega_p``), damping 1: ``K = omega^2``, ``B = 2 omega``,
-    ``H = B/K`` (so the sliding part reduces to the PD exactly, see
-    :func:`psta.controllers.design.sta_gains`); the position loop's integral
-    gain, unless given, ``L = K B / 8`` (= ``K omega_p / 4``: an integral zero
-    a quarter of the loop's frequency below it, an eighth of the Hurwitz
-    limit ``L < K B``; a steady force leaves no error, where the paper's
-    ``L = 0`` leaves ``d/K``); saturation ``F`` = the authority (``T_max/m``, ``M_max/J``);
-    ``F1, F2`` from :func:`~psta.controllers.design.sta_gains` for a PD demand
-    slewing over the loop's range (the hover budget sideways, the moment
-    authority) at the loop's frequency.  The paper prints no gains, so no
-    vehicle has a published set.
+    position: ``omega_p``), damping 1: ``K = omega^2``, ``B = 2 omega``;
+    saturation ``F`` = the authority (``T_max/m``, ``M_max/J``); ``F2`` from
+    :func:`~psta.controllers.design.sta_gains` for a PD demand slewing over
+    the loop's range (the hover budget sideways, the moment authority) at the
+    loop's frequency.  The gains that follow from these, ``H``, ``F1`` and the
+    position ``L``, are derived from the gains as given (:func:`_derive`), so
+    an override of ``K`` or ``B`` alone re-derives them.  The paper prints no
+    gains, so no vehicle has a published set.
     """
     d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
     a_top = d.thrust_max / d.mass
     F_pos = a_top if np.isfinite(a_top) else 4.0 * d.g
-    alpha = np.where(np.isfinite(d.alpha_max), d.alpha_max, d.omega_att**2)
-    K, B, H = design.pd(d.omega_pos)
-    F1, F2 = design.sta_gains(d.omega_pos * d.lateral, B)
-    Ka, Ba, Ha = design.pd(d.omega_att)
-    F1a, F2a = design.sta_gains(d.omega_att * alpha, Ba)
+    slew = _slews(ctx)
+    K, B, _ = design.pd(d.omega_pos)
+    Ka, Ba, _ = design.pd(d.omega_att)
     f = lambda x: float(x)  # noqa: E731
     v = lambda x: [float(y) for y in np.broadcast_to(x, (3,))]  # noqa: E731
     return {
-        "position": dict(K=f(K), B=f(B), H=f(H), F=f(F_pos), F1=f(F1), F2=f(F2)),
-        "attitude": dict(K=v(Ka), B=v(Ba), H=v(Ha), F=v(alpha), F1=v(F1a), F2=v(F2a)),
+        "position": dict(K=f(K), B=f(B), F=f(F_pos), F2=f(design.sta_gains(slew[0], B)[1])),
+        "attitude": dict(K=v(Ka), B=v(Ba), F=v(_alpha(d)), F2=v(design.sta_gains(slew[1], Ba)[1])),
     }
+
+
+def _alpha(d: design.DesignPoint) -> np.ndarray:
+    """The attitude loop's saturation ``F``: the angular-acceleration authority, rad/s^2."""
+    return np.where(np.isfinite(d.alpha_max), d.alpha_max, d.omega_att**2)
+
+
+def _slews(ctx: ControllerContext) -> tuple:
+    """``(position, attitude)`` slew rates of the PD demand the STA gains must follow."""
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    return d.omega_pos * d.lateral, d.omega_att * _alpha(d)
+
+
+def _derive(ctx: ControllerContext, gains: dict) -> dict:
+    r"""The gains with what the rule derives filled in where not given, from the gains as given.
+
+    Per loop: ``H = B/K`` (so the sliding part reduces to the PD exactly, see
+    :func:`psta.controllers.design.sta_gains`), with the super-twisting loops'
+    ``F1 = 1.5 sqrt(slew B)``; the position loop's integral gain
+    ``L = K B / 8`` (= ``K omega_p / 4``: an integral zero a quarter of the
+    loop's frequency below it, an eighth of the Hurwitz limit ``L < K B``; a
+    steady force leaves no error, where the paper's ``L = 0`` leaves ``d/K``).
+    A given ``H``, ``F1`` or ``L`` is kept as given.
+    """
+    slews = None
+    out = dict(gains)
+    for i, loop in enumerate(("position", "attitude")):
+        g = dict(gains[loop])
+        K, B = np.asarray(g["K"], float), np.asarray(g["B"], float)
+        if g["H"] is None:
+            if np.any(K <= 0.0):
+                raise SchemaError("cascade gains", f"{loop}.K", g["K"],
+                                  f"> 0 when {loop}.H is derived (H = B/K); or give {loop}.H")
+            g["H"] = (B / K).tolist()
+        if "F1" in g and g["F1"] is None:
+            slews = slews or _slews(ctx)
+            g["F1"] = np.broadcast_to(design.sta_gains(slews[i], B)[0], B.shape).tolist()
+        if g.get("L", 0.0) is None:
+            g["L"] = (K * B / 8.0).tolist()
+        out[loop] = g
+    return out
+
+
+def psta_default_gains(ctx: ControllerContext) -> dict:
+    """Every default gain of PSTA's rule, the derived ones included (:func:`_psta_defaults`,
+    :func:`_derive`): what ``make_controller("psta", ctx)`` resolves."""
+    rule = _psta_defaults(ctx)
+    filled = {loop: {**{k: None for k in DERIVED}, **g} for loop, g in rule.items()}
+    filled["position"]["L"] = None
+    out = _derive(ctx, filled)
+    return {loop: {k: out[loop][k] for k in (*LOOP_KEYS, "F1", "F2")} for loop in rule}
 
 
 def _psmc_defaults(ctx: ControllerContext) -> dict:
     """PSTA's rule without the super-twisting gains."""
     g = _psta_defaults(ctx)
     return {loop: {k: x for k, x in g[loop].items() if k not in ("F1", "F2")} for loop in g}
-
-
-def _with_integral(gains: dict) -> dict:
-    """The gains with the position loop's default integral gain ``L = K B / 8`` filled in."""
-    pos = gains["position"]
-    if pos["L"] is not None:
-        return gains
-    L = [k * b / 8.0 for k, b in zip(pos["K"], pos["B"], strict=True)]
-    return {**gains, "position": {**pos, "L": L}}
 
 
 @register("psta", "PSTA cascade (paper Section III-C, errata 6-8 fixed)", PSTA_SCHEMA,
@@ -385,7 +442,7 @@ def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
         return psta_step(params, state, sigma, lo, hi, scheme=scheme)
 
     law = Law1D(step=step, init=psta_init)
-    gains = _with_integral(gains)
+    gains = _derive(ctx, gains)
     pos, att = (psta_params(h=ctx.dt,
                             **{k: gains[loop][k] for k in (*LOOP_KEYS, "F1", "F2", "L")})
                 for loop in ("position", "attitude"))
@@ -405,7 +462,7 @@ PSMC_SCHEMA = {
 def make_psmc(ctx: ControllerContext, gains: dict) -> Controller:
     """The paper's predecessor: the same cascade with Kikuuwe's PSMC as the 1-D law."""
     law = Law1D(step=psmc_step, init=psmc_init)
-    gains = _with_integral(gains)
+    gains = _derive(ctx, gains)
     pos, att = (psmc_params(h=ctx.dt, **{k: gains[loop][k] for k in (*LOOP_KEYS, "L")})
                 for loop in ("position", "attitude"))
     return _build("psmc", law, ctx, gains, pos, att)

@@ -154,7 +154,7 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
     k = min(2.0 * float(min(d.omega_att[0], d.omega_att[1])), 0.5 / float(ctx.dt))
     if d.rotors and float(ctx.model.tau_up) > 0.0:
         k = min(k, 0.1 / float(ctx.model.tau_up))
-    g = _psta_defaults(ctx)
+    g = _psta_defaults(ctx)  # H and F1 follow the gains as given (psta.controllers.cascade._derive)
     return {**g, "position": {**g["position"], "L": 0.0},
             "observer": {"force_gain_per_s": k, "moment_gain_per_s": k}}
 
@@ -182,4 +182,4 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
                             K_M=f(obs["moment_gain_per_s"]), model=ctx.model)
     return Controller(name="psta-obs", params=params, state=state,
                       step=functools.partial(psta_obs_step, inner.step), jittable=True,
-                      gains=gains)
+                      gains={**inner.gains, "observer": obs})

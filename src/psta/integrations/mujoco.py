@@ -1,4 +1,4 @@
-"""Fly any MuJoCo model of a multirotor with a psta controller (``pip install mujoco``).
+"""Fly any MuJoCo model of a multirotor with a psta controller (``pip install 'psta[sim3d]'``).
 
 MuJoCo is where aerial-manipulation researchers already keep their robots, so
 this is the drop-in a user of this field reaches for next to rotorpy.  The
@@ -23,6 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 import psta
+from psta._extras import require
+
+mujoco = require("mujoco", "psta.integrations.mujoco")
 
 
 def _quat_to_R(q) -> np.ndarray:
@@ -36,8 +39,6 @@ class MujocoVehicle:
     """The multirotor of a MuJoCo model: its body, free joint, rotor actuators and Vehicle."""
 
     def __init__(self, model, body: str, actuators: list[str]):
-        import mujoco
-
         self.model = model
         self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
         if self.body < 0:

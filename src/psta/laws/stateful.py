@@ -21,6 +21,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from psta._jax import in_x64, jax, jnp, x64
+from psta._native import warn_once
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_options, psta_params, psta_step
 from psta.laws.sta import sta_init, sta_options, sta_params, sta_step
@@ -93,8 +94,10 @@ class _StatefulLaw:
     def _native(self):
         """The scalar step (no extra bounds) as native code (:mod:`psta._cgen`), or None.
 
-        Built on the first scalar call and cached with the programs; None
-        when there is no C++ compiler (the XLA program serves instead).
+        Built on the first scalar call and cached with the programs; None, with
+        a warning once, when there is no C++ compiler or the translator refuses
+        the step (the XLA program serves instead, same results).  The
+        translator is imported here, on the first scalar call, not with psta.
         """
         key = self._flat.size
         if key not in self._natives:
@@ -113,7 +116,9 @@ class _StatefulLaw:
                     native = (_cgen.NativeStep(flat_step, [buf, sig], [buf, out], stem="law")
                               if shapes[0].shape == buf.shape and shapes[1].shape == (1,)
                               else None)
-            except (_cgen.TranslationError, _cgen.BuildError, OSError):
+            except (_cgen.TranslationError, _cgen.BuildError, OSError) as exc:
+                warn_once(f"psta: native law steps are unavailable ({exc}); XLA programs run "
+                          "instead (same results, about 20 us more per call)")
                 native = None
             self._natives[key] = native
         return self._natives[key]

@@ -9,12 +9,13 @@ validates everything and raises :class:`~psta.schema.SchemaError` (a
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from psta._jax import in_x64, jnp
-from psta.controllers.base import check_gains
+from psta.controllers.base import check_gains, scenario_gains
 from psta.scenarios import disturbances, trajectories, turbulence
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
@@ -28,14 +29,25 @@ from psta.scenarios.schema import (
     VEHICLE,
     VEHICLE_PHYSICAL,
 )
-from psta.scenarios.sources import apply_overrides, read_source
-from psta.schema import REQUIRED, Field, SchemaError, validate
-from psta.vehicles.physical import PhysicalError, inertia_matrix, physical_params
+from psta.scenarios.sources import apply_overrides, holder, read_chain
+from psta.schema import REQUIRED, Field, SchemaError, suggestion, validate
+from psta.vehicles.physical import PhysicalError, physical_params
 from psta.vehicles.presets import PRESETS, preset
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
 
 MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
 MAX_STEPS = 10_000_000  #: control steps a run may take without ``force``
+MAX_PLANT_STEPS = 10 * MAX_STEPS  #: plant sub-steps (control steps x plant_substeps), idem
+MAX_DISTURBANCES = 64  #: ``[[disturbance]]`` terms (each one is evaluated every sub-step)
+MAX_PERIODS = 100  #: named ``metrics_periods_s``
+#: one run's log per control step, bytes: the 35 float64 of a psta.sim.runner.RunLog sample
+LOG_BYTES_PER_STEP = 35 * 8
+LOG_COPIES = 2  #: the compiled loop's output and its host copy are alive together
+
+
+def memory_bytes() -> int:
+    """The machine's physical memory, bytes (what bounds a run's log even with ``force``)."""
+    return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 @dataclass(frozen=True)
@@ -66,8 +78,9 @@ class Scenario:
         return self.config["plant_substeps"]
 
     def gains(self, controller: str) -> dict:
-        """Gain overrides for ``controller`` from the ``[controllers.NAME]`` tables."""
-        return self.config["controllers"].get(controller, {})
+        """Gain overrides for ``controller`` from the ``[controllers.NAME]`` tables (with the
+        table of the controller it inherits from: ``psta-c`` takes ``psta``'s)."""
+        return scenario_gains(controller, self.config["controllers"])
 
 
 SECTION_KEYS = {**{k: Field("any", None) for k in TOP},
@@ -86,9 +99,16 @@ def load_scenario(source: str, overrides=(), force: bool = False) -> Scenario:
 
     ``force`` accepts a run longer than :data:`MAX_STEPS` control steps.
     """
-    raw, where = read_source(source)
+    raw, chain = read_chain(source)
     raw = apply_overrides(raw, overrides)
-    return build_scenario(raw, f"scenario {where}", force=force)
+    try:
+        return build_scenario(raw, f"scenario {chain[0][1]}", force=force)
+    except SchemaError as exc:  # name the file that holds the value
+        where = holder(chain, overrides, exc.field)
+        if where == chain[0][1]:
+            raise
+        raise SchemaError(f"scenario {where} (extended by {chain[0][1]})", exc.field,
+                          exc.value, exc.allowed) from None
 
 
 @in_x64
@@ -99,25 +119,35 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
                           "[trajectory] at least (see psta list, src/psta/scenarios/data)")
     sections = validate(SECTION_KEYS, raw, where)
     cfg = validate(TOP, {k: v for k, v in raw.items() if k in TOP}, where)
-    if not cfg["name"].strip():
-        raise SchemaError(where, "name", cfg["name"], "a non-empty string")
+    if not cfg["name"].strip() or not cfg["name"].isprintable():
+        raise SchemaError(where, "name", cfg["name"], "a non-empty string without control "
+                          "characters (it names the run in one-line summaries)")
     cfg["vehicle"] = validate(VEHICLE, sections["vehicle"], where, "vehicle.")
     cfg["initial"] = validate(INITIAL, sections["initial"], where, "initial.")
     cfg["trajectory"] = _validate_kind(TRAJECTORY_KINDS, sections["trajectory"], where,
                                        "trajectory", extra=START)
     dist = sections["disturbance"]
-    if not isinstance(dist, list):
-        raise SchemaError(where, "disturbance", dist, "an array of tables [[disturbance]]")
+    if not isinstance(dist, list) or len(dist) > MAX_DISTURBANCES:
+        raise SchemaError(where, "disturbance", dist, "an array of at most "
+                          f"{MAX_DISTURBANCES} tables [[disturbance]]")
     cfg["disturbance"] = [_validate_disturbance(d, where, f"disturbance.{i}")
                           for i, d in enumerate(dist)]
     _check_disturbances(cfg, where)
     ctrl = sections["controllers"]
-    if not isinstance(ctrl, dict) or not all(isinstance(v, dict) for v in ctrl.values()):
+    if not isinstance(ctrl, dict):
         raise SchemaError(where, "controllers", ctrl, "tables [controllers.NAME] of gains")
     for name, table in ctrl.items():
+        if not isinstance(table, dict):
+            raise SchemaError(where, f"controllers.{name}", table,
+                              f"a table [controllers.{name}] of gains")
         check_gains(name, table, where, "controllers.")
     cfg["controllers"] = ctrl
     cfg["manipulator"] = validate(MANIPULATOR, sections["manipulator"], where, "manipulator.")
+    if cfg["plant"] == "rigid" and sections["manipulator"]:
+        raise SchemaError(where, "manipulator", sections["manipulator"],
+                          "absent or empty with plant = 'rigid', which ignores it (only the "
+                          "MuJoCo plant reads [manipulator]): set plant = 'manipulator', or "
+                          "manipulator = {}")
     h = cfg["manipulator"]["timestep_s"]
     dt_ctrl = 1.0 / cfg["control_rate_hz"]
     if cfg["plant"] == "manipulator" and abs(round(dt_ctrl / h) * h - dt_ctrl) > 1e-9 * dt_ctrl:
@@ -131,28 +161,44 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
     if abs(n * dt - T) > 1e-9 * max(T, 1.0):
         raise SchemaError(where, "duration_s", T,
                           f"a multiple of the control period 1/control_rate_hz = {dt:g} s")
+    rate = cfg["control_rate_hz"]
     if n > MAX_STEPS and not force:
         raise SchemaError(where, "duration_s", T,
                           f"at most {MAX_STEPS:.0e} control steps ({n} at control_rate_hz = "
-                          f"{cfg['control_rate_hz']:g}); psta run --force runs it anyway")
+                          f"{rate:g}); psta run --force runs it anyway")
+    if n * cfg["plant_substeps"] > MAX_PLANT_STEPS and not force:
+        raise SchemaError(where, "plant_substeps", cfg["plant_substeps"],
+                          f"at most {MAX_PLANT_STEPS:.0e} plant steps in all (duration_s * "
+                          f"control_rate_hz * plant_substeps = {n * cfg['plant_substeps']}); "
+                          "psta run --force runs it anyway")
+    fits = memory_bytes() // (LOG_BYTES_PER_STEP * LOG_COPIES)
+    if n > fits:
+        raise SchemaError(where, "duration_s", T,
+                          f"at most {fits} control steps at control_rate_hz = {rate:g} "
+                          f"(= {fits / rate:.6g} s), even with --force: a run's log takes "
+                          f"{LOG_BYTES_PER_STEP} B per step, {LOG_COPIES} copies at once, and "
+                          f"this machine has {memory_bytes() / 2**30:.1f} GiB of memory "
+                          f"({n} steps need {n * LOG_BYTES_PER_STEP * LOG_COPIES / 2**30:.1f} "
+                          "GiB)")
     window = cfg["metrics_window_s"] or [0.0, T]
     if not 0.0 <= window[0] < window[1] <= T + 1e-9:
         raise SchemaError(where, "metrics_window_s", window,
                           f"[t0, t1] with 0 <= t0 < t1 <= duration_s = {T:g}")
-    if window[1] - window[0] < dt * (1 - 1e-9):
-        raise SchemaError(where, "metrics_window_s", window,
-                          f"a window of at least two control steps ({dt:g} s apart)")
+    _check_samples(where, "metrics_window_s", window, dt, n)
     cfg["metrics_window_s"] = list(window)
     periods = sections["metrics_periods_s"]
-    if not isinstance(periods, dict):
-        raise SchemaError(where, "metrics_periods_s", periods, "a table of name = [t0, t1]")
+    if not isinstance(periods, dict) or len(periods) > MAX_PERIODS:
+        raise SchemaError(where, "metrics_periods_s", periods,
+                          f"a table of at most {MAX_PERIODS} entries name = [t0, t1]")
     period_field = Field("floats", size=2, low=0.0, high=T)
     cfg["metrics_periods_s"] = {}
     for key, val in periods.items():
         t01 = period_field.convert(where, f"metrics_periods_s.{key}", val)
         if not t01[0] < t01[1]:
             raise SchemaError(where, f"metrics_periods_s.{key}", val, "[t0, t1] with t0 < t1")
+        _check_samples(where, f"metrics_periods_s.{key}", t01, dt, n)
         cfg["metrics_periods_s"][key] = t01
+    _check_events(cfg, where, dt, n)
     vehicle = _vehicle(cfg["vehicle"], where)
     wind_drag = _wind_drag(cfg, vehicle, where)
     _check_faults(cfg, vehicle, where)
@@ -166,6 +212,36 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
                            rotor_speed=hover_rotor_speed(vehicle)),  # no spin-up transient
         dt=dt, n_steps=n, window_s=(float(window[0]), float(window[1])),
     )
+
+
+def _check_samples(where: str, field: str, window, dt: float, n: int) -> None:
+    """A window must hold two log samples at least: the log samples ``t_k = k dt``,
+    ``k = 0 .. n - 1`` (psta.sim.runner), as psta.analysis.metrics.window_mask selects them."""
+    first = max(0, int(np.ceil((window[0] - 1e-9) / dt)))
+    last = min(n - 1, int(np.floor((window[1] + 1e-9) / dt)))
+    if last - first + 1 < 2:
+        raise SchemaError(where, field, window,
+                          f"a window holding at least two log samples (one every {dt:g} s, "
+                          f"at 0 .. {(n - 1) * dt:g} s; this one holds {max(0, last - first + 1)})")
+
+
+def _check_events(cfg: dict, where: str, dt: float, n: int) -> None:
+    """Events must happen within the run: a step or fault before ``duration_s``, and a
+    measurement delay that leaves the controller a measurement before the window ends."""
+    T = cfg["duration_s"]
+    times = [(f"disturbance.{i}.time_s", d["time_s"]) for i, d in enumerate(cfg["disturbance"])
+             if d["kind"] == "step"]
+    times += [(f"faults.{k}.time_s", cfg["faults"][k]["time_s"]) for k in ("rotor_loss", "payload")]
+    for field, t in times:
+        if t is not None and t >= T:
+            raise SchemaError(where, field, t, f"< duration_s = {T:g} s (the run ends before it)")
+    lat, t1 = cfg["faults"]["latency_steps"], cfg["metrics_window_s"][1]
+    if lat * dt >= t1 - 1e-9 * dt:
+        steps = int(round(t1 / dt))
+        raise SchemaError(where, "faults.latency_steps", lat,
+                          f"fewer than the {steps} control steps up to the metrics window's "
+                          f"end ({t1:g} s at control_rate_hz = {cfg['control_rate_hz']:g}): "
+                          "a longer delay shows the controller only the initial state")
 
 
 def _check_faults(cfg: dict, vehicle: QuadParams, where: str) -> None:
@@ -190,7 +266,8 @@ def _check_faults(cfg: dict, vehicle: QuadParams, where: str) -> None:
 def _validate_disturbance(data, where: str, name: str) -> dict:
     """One ``[[disturbance]]`` table; a table that is another kind's (its fields, all of
     that kind's required ones among them) names ``kind`` as the wrong field."""
-    if isinstance(data, dict) and data.get("kind") in DISTURBANCE_KINDS:
+    if isinstance(data, dict) and isinstance(data.get("kind"), str) \
+            and data["kind"] in DISTURBANCE_KINDS:
         kind, keys = data["kind"], set(data) - {"kind"}
         unknown = sorted(keys - set(DISTURBANCE_KINDS[kind]))
         fits = sorted(k for k, schema in DISTURBANCE_KINDS.items()
@@ -265,10 +342,10 @@ def _wind_drag(cfg: dict, vehicle: QuadParams, where: str):
 def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None = None) -> dict:
     if not isinstance(data, dict):
         raise SchemaError(where, name, data, "a table")
-    kind = data.get("kind")
-    if kind not in kinds:
-        raise SchemaError(where, f"{name}.kind", kind if "kind" in data else None,
-                          f"one of {sorted(kinds)}")
+    kind = data.get("kind", REQUIRED)
+    if not isinstance(kind, str) or kind not in kinds:
+        raise SchemaError(where, f"{name}.kind", kind,
+                          f"one of {sorted(kinds)}" + suggestion(kind, kinds))
     schema = {"kind": Field("str", choices=tuple(kinds)), **kinds[kind], **(extra or {})}
     return validate(schema, data, where, name + ".")
 
@@ -291,17 +368,16 @@ def _vehicle(v: dict, where: str) -> QuadParams:
         if v[key] is not None:
             raise SchemaError(where, f"vehicle.{key}", v[key], "only without vehicle.preset "
                               "(a physical description of the vehicle)")
-    if v["inertia_kgm2"] is not None:
-        try:
-            inertia_matrix(v["inertia_kgm2"])
-        except PhysicalError as exc:
-            raise SchemaError(where, "vehicle.inertia_kgm2", exc.value, exc.allowed) from None
     keys = {"mass_kg": "mass", "inertia_kgm2": "J", "drag_Ns_per_m": "drag",
             "thrust_min_N": "thrust_min", "thrust_max_N": "thrust_max",
             "moment_max_Nm": "moment_max", "gravity_m_s2": "g"}
     over = {keys[k]: val for k, val in given.items() if k in keys}
-    try:
+    try:  # the same validator as a physical description's (psta.vehicles.validity)
         return preset(v["preset"], **over)
+    except PhysicalError as exc:  # in preset()'s names: the scenario's again
+        exc = exc.renamed({name: key for key, name in keys.items()})
+        raise SchemaError(where, f"vehicle.{exc.field}", exc.value,
+                          exc.allowed + f" (vehicle.preset = '{v['preset']}')") from None
     except ValueError as exc:
         raise SchemaError(where, "vehicle", given, str(exc)) from exc
 

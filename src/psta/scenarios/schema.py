@@ -9,9 +9,14 @@ from __future__ import annotations
 
 from psta.controllers.design import LATENCY_BUDGET_S
 from psta.schema import Field
+from psta.vehicles.physical import MAX_ROTORS
 from psta.vehicles.presets import PRESETS
 
 POSITION_LIMIT_M = 1.0e4  #: bound on every position-like number of a scenario, m
+MAX_WAYPOINTS = 100_000  #: segments of a ``waypoints`` trajectory
+#: segments of a ``minimum_snap`` trajectory: its solve is a dense 8N x 8N system per axis
+#: (cubic in N), so longer paths are ``waypoints`` or a ``csv`` file
+MAX_SNAP_SEGMENTS = 100
 
 
 def vec3(default=(0.0, 0.0, 0.0), **kw) -> Field:
@@ -111,7 +116,8 @@ TRAJECTORY_KINDS = {
     },
     "waypoints": {
         "points_m": Field("any"),
-        "durations_s": Field("floats", min_size=1, low=0.0, strict=True),
+        "durations_s": Field("floats", min_size=1, max_size=MAX_WAYPOINTS, low=0.0,
+                             strict=True),
         "yaw_rad": Field("float", 0.0),
     },
     "helix": {
@@ -122,7 +128,9 @@ TRAJECTORY_KINDS = {
     },
     "minimum_snap": {
         "points_m": Field("any", doc="len(durations_s) + 1 points of 3 finite numbers, m"),
-        "durations_s": Field("floats", min_size=1, low=1e-3, high=86400.0),
+        "durations_s": Field("floats", min_size=1, max_size=MAX_SNAP_SEGMENTS, low=1e-3,
+                             high=86400.0, doc="segment durations, s (a dense solve: for "
+                                               "longer paths use kind 'waypoints' or 'csv')"),
         "yaw_rad": Field("float", 0.0),
     },
     "csv": {
@@ -194,7 +202,7 @@ FAULTS = {
     "latency_steps": Field("int", 0, low=0, high=1000, doc="measurement delay, control steps"),
     "rotor_loss": {
         "time_s": Field("float", None, low=0.0),
-        "rotor": Field("int", 0, low=0, high=63,
+        "rotor": Field("int", 0, low=0, high=MAX_ROTORS - 1,
                        doc="index in the vehicle's rotor order (hummingbird: +x, +y, -x, -y)"),
         "effectiveness": Field("float", 0.7, low=0.0, high=1.0),
     },

@@ -14,7 +14,7 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from psta.schema import SchemaError, merge
+from psta.schema import SchemaError, merge, shown, suggestion
 
 DATA = "psta.scenarios.data"
 
@@ -25,7 +25,11 @@ def builtin_names() -> list[str]:
                   if p.name.endswith(".toml"))
 
 
-def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
+MAX_EXTENDS = 8  #: files an ``extends`` chain may pass through above the first
+MAX_FILE_BYTES = 16 * 2**20  #: size of a scenario file (long paths belong in a CSV file)
+
+
+def read_source(source: str) -> tuple[dict, str]:
     """Parse a built-in name or a TOML path into a dict; ``(data, where)``.
 
     A file may start from another scenario with ``extends = "NAME or path"``
@@ -35,13 +39,25 @@ def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
     becomes a helix without the circle's keys), or when it is named in the
     file's top-level ``replace = ["trajectory", "controllers.psta", ...]``.
     A relative ``trajectory.file`` is relative to the file that names it.
+    Chains are at most :data:`MAX_EXTENDS` deep and without cycles.
     """
+    data, chain = read_chain(source)
+    return data, chain[0][1]
+
+
+def read_chain(source: str, _seen: tuple = ()) -> tuple[dict, list[tuple[dict, str]]]:
+    """:func:`read_source`'s data and its ``extends`` chain: ``[(own data, where), ...]``
+    from ``source`` to its first base, each file's own keys (for :func:`holder`)."""
     path = Path(source)
     if source in builtin_names():
         text, where = resources.files(DATA).joinpath(f"{source}.toml").read_text(), source
     elif path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise SchemaError(f"scenario '{source}'", "<file>", source, "an existing TOML file")
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise SchemaError(f"scenario '{source}'", "<file>", f"{path.stat().st_size} bytes",
+                              f"a file of at most {MAX_FILE_BYTES // 2**20} MiB (a long "
+                              "trajectory belongs in a kind = 'csv' file)")
         try:
             text, where = path.read_text(encoding="utf-8"), str(path)
         except (UnicodeDecodeError, OSError) as exc:
@@ -49,7 +65,8 @@ def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
                               f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
     else:
         raise SchemaError("scenario", "<name>", source,
-                          f"a TOML path or one of {builtin_names()}")
+                          f"a TOML path or one of {builtin_names()}"
+                          + suggestion(source, builtin_names()))
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -62,15 +79,53 @@ def read_source(source: str, _seen: tuple = ()) -> tuple[dict, str]:
         if replace:
             raise SchemaError(f"scenario {where}", "replace", replace,
                               "only in a file that extends another scenario")
-        return data, where
-    if not isinstance(base, str) or base in _seen or len(_seen) > 8:
+        return data, [(data, where)]
+    seen = (*_seen, _identity(source))
+    if not isinstance(base, str):
         raise SchemaError(f"scenario {where}", "extends", base,
-                          "the name or path of another scenario, without cycles")
+                          "the name or path of another scenario (a string)")
     if base not in builtin_names() and not Path(base).is_absolute() and source not in \
             builtin_names():
         base = str(path.parent / base)
-    parent, _ = read_source(base, (*_seen, source))
-    return merge(_without(parent, data, replace, where), data), where
+    if _identity(base) in seen:
+        raise SchemaError(f"scenario {where}", "extends", base, "a scenario not already in "
+                          f"this chain (a cycle back to {base})")
+    if len(seen) > MAX_EXTENDS:
+        raise SchemaError(f"scenario {where}", "extends", base,
+                          f"a chain of at most {MAX_EXTENDS} extends (this file is "
+                          f"{len(seen) - 1} below the scenario given)")
+    parent, chain = read_chain(base, seen)
+    return merge(_without(parent, data, replace, where), data), [(data, where), *chain]
+
+
+def _identity(source: str) -> str:
+    """The same scenario's one name: a built-in's name, or a file's resolved path."""
+    return source if source in builtin_names() else str(Path(source).resolve())
+
+
+def holder(chain: list[tuple[dict, str]], overrides, field: str) -> str:
+    """The ``where`` of the file in ``chain`` that holds ``field``'s value (dotted, list
+    items by index or ``[i]``): the most derived file with the deepest part of its path;
+    the first file's when ``--set`` gave it (``overrides``) or nobody holds it."""
+    parts = field.replace("[", ".").replace("]", "").split(".")
+    for item in overrides:
+        key = item.partition("=")[0].strip().split(".")
+        if key[:len(parts)] == parts[:len(key)]:
+            return chain[0][1]
+    best, where = 0, chain[0][1]
+    for own, name in chain:
+        node, depth = own, 0
+        for part in parts:
+            if isinstance(node, dict) and part in node:
+                node = node[part]
+            elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                node = node[int(part)]
+            else:
+                break
+            depth += 1
+        if depth > best:
+            best, where = depth, name
+    return where
 
 
 def _resolve_files(data: dict, folder: Path) -> None:
@@ -132,16 +187,16 @@ def apply_overrides(data: dict, overrides, where: str = "--set") -> dict:
         parts = key.strip().split(".")
         node = data
         for i, part in enumerate(parts[:-1]):
-            nxt = parts[i + 1]
             if isinstance(node, list):
-                idx = _index(where, key, part, node)
-                node = node[idx]
-                continue
-            if part not in node:
-                node[part] = [] if nxt.isdigit() else {}
-            node = node[part]
+                node = node[_index(where, key, part, node)]
+            else:
+                if part not in node:
+                    node[part] = [] if parts[i + 1].isdigit() else {}
+                node = node[part]
             if not isinstance(node, dict | list):
-                raise SchemaError(where, key, raw, f"'{part}' is a value, not a table")
+                raise SchemaError(where, key, raw,
+                                  f"a path through tables and lists; {'.'.join(parts[:i + 1])!r} "
+                                  f"is a value ({shown(node)}), not a table or a list")
         last = parts[-1]
         if isinstance(node, list):
             node[_index(where, key, last, node)] = parse_value(raw)

@@ -368,15 +368,16 @@ def read_samples(path, where: str, field: str = "trajectory.file",
     """
     from pathlib import Path
 
-    from psta.schema import SchemaError
+    from psta.schema import SchemaError, Verbatim, shown
 
     def fail(what: str, allowed: str = CSV_ALLOWED):
-        raise SchemaError(where, field, f"{path}: {what}", allowed)
+        raise SchemaError(where, field, Verbatim(f"{path}: {what}"), allowed)
 
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise SchemaError(where, field, f"{path}: cannot be read ({exc.__class__.__name__})",
+        raise SchemaError(where, field, Verbatim(f"{path}: cannot be read "
+                                                 f"({exc.__class__.__name__})"),
                           "an existing, readable UTF-8 CSV file") from None
     names, rows, lines = None, [], []
     for lineno, line in enumerate(text.splitlines(), 1):
@@ -389,7 +390,7 @@ def read_samples(path, where: str, field: str = "trajectory.file",
             names = [CSV_COLUMNS.get(c.lower(), c) for c in cells]
             if len(cells) not in (4, 5) or sorted(names) not in (
                     sorted("txyz"), sorted([*"txyz", "yaw"])):
-                fail(f"header (line {lineno}) names the columns {cells}",
+                fail(f"header (line {lineno}) names the columns {shown(cells)}",
                      "a header naming t, x, y, z and optionally yaw once each")
             continue
         if len(cells) not in (4, 5):
@@ -402,10 +403,10 @@ def read_samples(path, where: str, field: str = "trajectory.file",
         vals = []
         for name, cell in zip(cols, cells, strict=True):
             if not _is_float(cell):
-                fail(f"{at} column '{name}': {cell!r} is not a number")
+                fail(f"{at} column '{name}': {shown(cell)} is not a number")
             x = float(cell)
             if not np.isfinite(x):
-                fail(f"{at} column '{name}': {cell!r} is not finite")
+                fail(f"{at} column '{name}': {shown(cell)} is not finite")
             if name in ("x", "y", "z") and abs(x) > position_limit_m:
                 fail(f"{at} column '{name}': {x:g} m", f"positions within +-{position_limit_m:g} m")
             vals.append(x)

@@ -35,11 +35,19 @@ import time
 import uuid
 from pathlib import Path
 
-from psta._jax import DEFAULT_JAX_CACHE
-from psta.atomic import atomic_path, write_json
-from psta.sweep.samples import chunk_bounds, n_chunks, value_kind
-from psta.sweep.spec import SweepSpec
-from psta.sweep.worker import METRICS, run_chunk
+from psta._extras import require_all
+
+#: the optional modules a sweep imports (the Dask client, Parquet, the progress bar, the figure);
+#: checked first, so that one line names every missing extra before any folder is named
+SWEEP_MODULES = ("distributed", "pyarrow", "tqdm", "matplotlib")
+require_all(SWEEP_MODULES, "psta sweep")
+
+from psta._jax import DEFAULT_JAX_CACHE  # noqa: E402
+from psta.atomic import atomic_path, write_json  # noqa: E402
+from psta.outdir import owned_folder  # noqa: E402
+from psta.sweep.samples import chunk_bounds, n_chunks, value_kind  # noqa: E402
+from psta.sweep.spec import SweepSpec  # noqa: E402
+from psta.sweep.worker import METRICS, run_chunk  # noqa: E402
 
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
@@ -229,11 +237,20 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
         ``wall_s``, ``samples_per_s`` (computed samples per second of wall
         time, cluster start included), ``workers`` (host:pid -> chunks).
     """
+    check_scheduler(scheduler)
+    folder = owned_folder(out, "sweep")
+    try:
+        return _sweep(spec, folder.path, scheduler, workers, resume, progress, client, jax_cache,
+                      on_chunk)
+    finally:
+        folder.close()
+
+
+def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_cache,
+           on_chunk) -> dict:
     from distributed import as_completed
     from tqdm import tqdm
 
-    out = Path(out)
-    check_scheduler(scheduler)
     _check_out(spec, out, resume)
     total = n_chunks(spec.samples, spec.chunk_size)
     write_json(out / "sweep.json", {"name": spec.name, "digest": spec.digest, "chunks": total,

@@ -80,12 +80,31 @@ def markdown(stats: dict, title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def _log_scale(ok: list[np.ndarray], other: list[np.ndarray]) -> bool:
+    """Whether outliers stretch a linear axis: every value positive, and the largest above
+    five times the median of the ``ok`` values (of all, without any) or more than 100 times
+    the smallest."""
+    allv = np.concatenate([*ok, *other])
+    if allv.size == 0 or allv.min() <= 0:
+        return False
+    okv = np.concatenate(ok) if ok else np.zeros(0)
+    typical = np.median(okv if okv.size else allv)
+    return bool(allv.max() > 5 * typical or allv.max() / allv.min() > 100)
+
+
 def figure(table, controllers: list[str], path, title: str = "") -> None:
-    """Violin plots (box plots below 5 values) of each summary metric per controller."""
+    """Violin plots (box plots below 5 values) of each summary metric per controller.
+
+    The distributions are of the ``ok`` rollouts; rollouts with another flight
+    status are drawn apart as red crosses at their values, and the tick label
+    counts them and the ``failed`` ones (no metrics).  An axis is logarithmic
+    where outliers would stretch a linear one (:func:`_log_scale`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     from psta.analysis.figures import COLORS
 
@@ -93,40 +112,54 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
         return COLORS.get(name, f"C{i}")
 
     cols = _columns(table)
-    fig, axes = plt.subplots(2, 3, figsize=(12, 7))
+    rows = list(zip(cols["controller"], cols["status"], strict=True))
+    fig, axes = plt.subplots(2, 3, figsize=(12, 7.5))
     for ax, (metric, label, unit, scale) in zip(axes.ravel(), SUMMARY_METRICS, strict=True):
-        data, names = [], []
+        ok, bad, ticks = [], [], []
         for name in controllers:
-            vals = np.asarray([v for c, s, v in zip(cols["controller"], cols["status"],
-                                                    cols[metric], strict=True)
-                               if c == name and s != "failed"], float) * scale
-            vals = vals[np.isfinite(vals)]
-            if vals.size:
-                data.append(vals)
-                names.append(name)
-        if not data:
+            vals = np.asarray(cols[metric], float) * scale
+            mine = np.array([c == name for c, _ in rows])
+            status = np.array([s for _, s in rows])
+            finite = np.isfinite(vals)
+            ok.append(vals[mine & (status == "ok") & finite])
+            bad.append(vals[mine & (status != "ok") & (status != "failed") & finite])
+            n_failed = int(np.sum(mine & (status == "failed")))
+            extra = [f"{bad[-1].size} not ok"] if bad[-1].size else []
+            extra += [f"{n_failed} failed"] if n_failed else []
+            ticks.append(name + ("\n(" + ", ".join(extra) + ")" if extra else ""))
+        shown = [d for d in ok + bad if d.size]
+        if not shown:
             ax.set_title(f"{label} (no finite values)")
             continue
-        pos = np.arange(1, len(data) + 1)
-        if min(d.size for d in data) >= 5:
-            parts = ax.violinplot(data, positions=pos, showmedians=True, showextrema=True)
-            for i, body in enumerate(parts["bodies"]):
-                body.set_facecolor(_color(names[i], i))
+        pos = np.arange(1, len(controllers) + 1)
+        filled = [(p, d) for p, d in zip(pos, ok, strict=True) if d.size]
+        if filled and min(d.size for _, d in filled) >= 5:
+            parts = ax.violinplot([d for _, d in filled], positions=[p for p, _ in filled],
+                                  showmedians=True, showextrema=True)
+            for body, (p, _) in zip(parts["bodies"], filled, strict=True):
+                body.set_facecolor(_color(controllers[p - 1], p - 1))
                 body.set_alpha(0.45)
-        else:
-            ax.boxplot(data, positions=pos)
-        for i, d in enumerate(data):
+        elif filled:
+            ax.boxplot([d for _, d in filled], positions=[p for p, _ in filled])
+        for i, (d, b) in enumerate(zip(ok, bad, strict=True)):
             jitter = (np.arange(d.size) % 7 - 3) * 0.02
-            ax.plot(pos[i] + jitter, d, ".", ms=2.5, color=_color(names[i], i), alpha=0.6)
-        ax.set_xticks(pos, names)
-        lo, hi = min(d.min() for d in data), max(d.max() for d in data)
-        if lo > 0 and hi / lo > 100:
+            ax.plot(pos[i] + jitter, d, ".", ms=2.5, color=_color(controllers[i], i), alpha=0.6)
+            ax.plot(pos[i] + 0.25 + (np.arange(b.size) % 5 - 2) * 0.02, b, "x", ms=4,
+                    color="tab:red")
+        ax.set_xticks(pos, ticks, fontsize=8)
+        ax.set_xlim(0.4, len(controllers) + 0.7)
+        log = _log_scale(ok, bad)
+        if log:
             ax.set_yscale("log")
-        ax.set_title(f"{label} [{unit}]")
+        ax.set_title(f"{label} [{unit}]" + (" (log scale)" if log else ""), fontsize=10)
         ax.grid(alpha=0.3)
+    fig.legend(handles=[Line2D([], [], color="0.3", marker=".", ls="", label="ok rollouts"),
+                        Line2D([], [], color="tab:red", marker="x", ls="",
+                               label="not ok (lost-track, tilt-exceeded, flipped, diverged)")],
+               loc="lower center", ncol=2, fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
@@ -145,5 +178,5 @@ def write_summary(spec, table, out, report: dict) -> dict:
     write_text(out / "summary.md", md)
     figure(table, spec.controllers, out / "summary.png", title)
     write_json(out / "summary.json", {**report, "statistics": stats})
-    summary_report(out, f"psta sweep: {spec.name}", md, {"run": report})
+    summary_report(out, f"psta sweep: {spec.name}", md, {"This run (summary.json)": report})
     return stats

@@ -46,13 +46,22 @@ import time
 import uuid
 from pathlib import Path
 
-from psta.analysis.html import summary_report
-from psta.analysis.tables import toml_value
-from psta.atomic import write_json, write_text
-from psta.schema import merge
-from psta.sweep.engine import _client_or, check_scheduler, jax_cache_dir
-from psta.sweep.spec import TuneSpec, nested
-from psta.sweep.worker import evaluate_trial
+from psta._extras import require_all
+from psta.outdir import owned_folder
+
+#: the optional modules a tuning imports (the study, the Dask engine of the sweeps with its
+#: Parquet writer, the progress bar, the plot); checked first, so that one line names every
+#: missing extra before any folder is named
+TUNE_MODULES = ("optuna", "distributed", "pyarrow", "tqdm", "matplotlib")
+require_all(TUNE_MODULES, "psta tune")
+
+from psta.analysis.html import summary_report  # noqa: E402
+from psta.analysis.toml_out import toml_document, toml_value  # noqa: E402
+from psta.atomic import write_json, write_text  # noqa: E402
+from psta.schema import merge  # noqa: E402
+from psta.sweep.engine import _client_or, check_scheduler, jax_cache_dir  # noqa: E402
+from psta.sweep.spec import TuneSpec, nested  # noqa: E402
+from psta.sweep.worker import evaluate_trial  # noqa: E402
 
 DIGEST_ATTR = "psta_digest"
 
@@ -92,22 +101,13 @@ def _leaves(d: dict, prefix: str = ""):
             yield f"{prefix}{k}", v
 
 
-def _tables(prefix: str, d: dict) -> list[str]:
-    values = [f"{k} = {toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
-    subs = {k: v for k, v in d.items() if isinstance(v, dict)}
-    lines = [f"[{prefix}]", *values] if values or not subs else []
-    for k, v in subs.items():
-        lines += ["", *_tables(f"{prefix}.{k}", v)] if lines else _tables(f"{prefix}.{k}", v)
-    return lines
-
-
 def gains_toml(controller: str, gains: dict, header: str = "") -> str:
     """A ``[controllers.NAME]`` TOML fragment of ``gains`` (scenario-file form)."""
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     sets = " ".join(f"--set controllers.{controller}.{p}={toml_value(v)}"
                     for p, v in _leaves(gains))
     lines += [f"# as psta run options: {sets}", ""]
-    return "\n".join([*lines, *_tables(f"controllers.{controller}", gains)]) + "\n"
+    return "\n".join(lines) + "\n" + toml_document(gains, f"controllers.{controller}")
 
 
 def export_best(study, spec: TuneSpec, out) -> Path | None:
@@ -212,17 +212,26 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
         trial, wall time and throughput of this run.
     """
     import optuna
-    from distributed import wait
-    from optuna.trial import TrialState
-    from tqdm import tqdm
 
     optuna.logging.set_verbosity(logging.WARNING)
     check_scheduler(scheduler)
     target = spec.trials if trials is None else int(trials)
     if target < 1:
         raise ValueError(f"--trials {trials!r}: allowed: an integer >= 1")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = owned_folder(out, "tune")
+    try:
+        return _tune(spec, folder.path, scheduler, workers, storage, target, progress, client,
+                     jax_cache, on_trial)
+    finally:
+        folder.close()
+
+
+def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client, jax_cache,
+          on_trial) -> dict:
+    from distributed import wait
+    from optuna.trial import TrialState
+    from tqdm import tqdm
+
     storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
     study = _open_study(spec, storage)
     requeued = recover_stale(study)
@@ -289,12 +298,106 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
     export_best(study, spec, out)
     report = _report(study, spec, storage, wall, told, requeued)
     write_json(out / "tune.json", report)
-    best = Path(out) / "best_gains.toml"
-    summary_report(out, f"psta tune: {spec.name}",
-                   f"best gains: {best.name}" if best.exists() else "no complete trial",
-                   {"best gains (TOML)": best.read_text() if best.exists() else None,
-                    "study": report})
+    write_tune_report(study, spec, out, report)
     return report
+
+
+def trial_history(study) -> list[tuple[int, float | None]]:
+    """``(trial number, objective)`` of every COMPLETE trial and ``(number, None)`` of every
+    trial that failed on the cluster (trials requeued by a stopped driver are left out)."""
+    from optuna.trial import TrialState
+
+    out = []
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.COMPLETE:
+            out.append((t.number, float(t.value)))
+        elif t.state == TrialState.FAIL and "error" in t.user_attrs:
+            out.append((t.number, None))
+    return out
+
+
+def history_figure(history: list[tuple[int, float | None]], path, penalty: float,
+                   title: str = "") -> None:
+    """The objective of every trial against its number, the best so far as a step line and
+    the penalty as a dashed line; failed trials (no objective) shown apart, along the top.
+    Log scale when the objectives span more than a factor of 100."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.ticker import MaxNLocator
+
+    from psta.atomic import atomic_path
+
+    done = np.array([(n, v) for n, v in history if v is not None], float).reshape(-1, 2)
+    failed = [n for n, v in history if v is None]
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    if done.size:
+        order = np.argsort(done[:, 0])
+        n, v = done[order, 0], done[order, 1]
+        ax.plot(n, v, "o", ms=4, color="tab:blue", label="trial objective")
+        ax.step(n, np.minimum.accumulate(v), where="post", color="tab:red", lw=1.4,
+                label="best so far")
+        positive = v[v > 0]
+        if positive.size and positive.max() / positive.min() > 100:
+            ax.set_yscale("log")
+        if v.max() >= 0.5 * penalty:
+            ax.axhline(penalty, color="0.4", ls="--", lw=1.0,
+                       label=f"penalty {penalty:g}: a trial whose every rollout failed or diverged")
+    if failed:
+        ax.plot(failed, np.ones(len(failed)), "x", color="tab:gray", ms=6,
+                transform=ax.get_xaxis_transform(), clip_on=False,
+                label=f"failed on the cluster ({len(failed)}, no objective)")
+    ax.set(xlabel="trial number", ylabel="objective J (minimised)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "Trial history", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def _summary_markdown(report: dict) -> str:
+    t = report["trials"]
+    lines = ["| complete | failed | running | waiting | told this run | wall [s] |",
+             "|---:|---:|---:|---:|---:|---:|",
+             f"| {t['complete']} | {t['fail']} | {t['running']} | {t['waiting']} | "
+             f"{report['told_this_run']} | {report['wall_s']:.4g} |"]
+    best = report.get("best")
+    if best:
+        params = list(best["params"])
+        lines += ["", "| best trial | objective | " + " | ".join(params) + " |",
+                  "|---:|---:|" + "---:|" * len(params),
+                  f"| {best['number']} | {best['value']:.4g} | "
+                  + " | ".join(f"{best['params'][p]:.4g}" if isinstance(best["params"][p], float)
+                               else str(best["params"][p]) for p in params) + " |"]
+        for s in best.get("scenarios") or []:
+            rmse = s.get("pos_rmse_m")
+            lines.append(f"Best trial on {s['label']}: cost {s['cost']:.4g}, "
+                         f"mean position RMSE {'-' if rmse is None else f'{rmse * 1e3:.4g} mm'}"
+                         f", failed {s['failed']}, diverged {s['diverged']}")
+    else:
+        lines += ["", "No complete trial yet."]
+    return "\n".join(lines) + "\n"
+
+
+def write_tune_report(study, spec: TuneSpec, out, report: dict) -> Path:
+    """``OUT/trials.png`` (:func:`history_figure`) and ``OUT/report.html``: the trial counts,
+    the best trial, the trial history and ``best_gains.toml`` as it is."""
+    out = Path(out)
+    history_figure(trial_history(study), out / "trials.png", spec.objective["penalty"],
+                   f"psta tune {spec.name}: {spec.controller}, {spec.samples} samples per "
+                   "scenario")
+    best = out / "best_gains.toml"
+    study_fields = {k: v for k, v in report.items()
+                    if k not in ("best", "trials", "told_this_run", "wall_s")}
+    return summary_report(out, f"psta tune: {spec.name}", _summary_markdown(report),
+                          {"Best gains (best_gains.toml)":
+                           best.read_text() if best.exists() else "no complete trial",
+                           "Study": study_fields})
 
 
 def _report(study, spec: TuneSpec, storage: str, wall: float, told: int, requeued: int) -> dict:

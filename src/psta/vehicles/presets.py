@@ -18,6 +18,11 @@ Presets (facts: ``../shared/docs/reference-systems.md``):
     838 rad/s, motor lag 0.0125 s up / 0.025 s down; no drag.  With rotors the thrust
     and moment limits default to the rotors' authority: ``4 kf Omega_max^2 = 24.0 N``,
     ``kf l Omega_max^2 = 1.02 N m`` (roll, pitch), ``2 kf km Omega_max^2 = 0.19 N m`` (yaw).
+``crazyflie``
+    a Crazyflie 2.1 with 2.1+ propellers (:mod:`psta.crazyflie.params`: identified
+    ``drone_models`` cf2x_P250 mass, inertia, thrust curve, lag and drag; the firmware's
+    arm, per-motor thrust range and yaw coefficient): X layout in the firmware's motor
+    order, 0.0318 kg, thrust up to 4 x 0.12 N.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 
 from psta._jax import in_x64, jnp
 from psta.laws.validation import check, check_choice
+from psta.vehicles import validity
 from psta.vehicles.quadrotor import QuadParams
 from psta.vehicles.rotors import allocation_matrix, plus_layout
 
@@ -70,31 +76,48 @@ def rotor_set(spec) -> RotorSet:
                     spec.tau_down)
 
 
+#: quad_params' names of the physical description's fields (psta.vehicles.validity)
+PARAM_NAMES = {"mass_kg": "mass", "inertia_kgm2": "J", "thrust_min_N": "thrust_min",
+               "thrust_max_N": "thrust_max", "gravity_m_s2": "g",
+               "rotor_speed_max_rad_s": "rotor_speed_max"}
+
+
+def quad_params(**kw) -> QuadParams:
+    """Validated :class:`QuadParams` (:func:`validated_params`); errors name its arguments."""
+    try:
+        return validated_params(**kw)
+    except validity.PhysicalError as exc:
+        raise exc.renamed(PARAM_NAMES) from None
+
+
 @in_x64
-def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
-                moment_max=np.inf, actuator="wrench", rotors: RotorSpec | RotorSet | None = None
-                ) -> QuadParams:
-    """Validated :class:`QuadParams`; ``ValueError`` names the bad field.
+def validated_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
+                     moment_max=np.inf, actuator="wrench",
+                     rotors: RotorSpec | RotorSet | None = None) -> QuadParams:
+    """:class:`QuadParams` checked by :mod:`psta.vehicles.validity`, the one validator of every
+    vehicle (a physical inertia, a thrust range that can hold the weight, positive rotor
+    coefficients); its :class:`~psta.vehicles.validity.PhysicalError` (a ``ValueError``)
+    names the physical description's field (``mass_kg``, ``inertia_kgm2`` ...).
 
     ``J`` may be a 3-vector (principal moments) or a 3 x 3 matrix.
     """
     law = "vehicle"
-    m = check(law, "mass", mass, low=0.0, strict=True)
-    J = np.asarray(J, dtype=float)
-    J = np.diag(J) if J.shape == (3,) else J
-    if J.shape != (3, 3) or not np.all(np.isfinite(J)) or np.any(np.linalg.eigvalsh(
-            0.5 * (J + J.T)) <= 0) or not np.allclose(J, J.T):
-        raise ValueError(f"vehicle parameter 'J' must be a symmetric positive-definite 3x3 "
-                         f"matrix or 3 positive moments, got {J.tolist()}")
+    m = validity.number("mass_kg", mass)
+    J = validity.inertia_matrix(J)
     check_choice(law, "actuator", actuator, ("wrench", "rotors"))
     if actuator == "rotors" and rotors is None:
         raise ValueError("vehicle parameter 'rotors' is required with actuator = 'rotors'")
-    tmin = check(law, "thrust_min", thrust_min, low=-np.inf, strict=False, allow_inf=True)
-    tmax = check(law, "thrust_max", thrust_max, low=float(tmin), strict=True, allow_inf=True)
+    tmin = validity.number("thrust_min_N", thrust_min, low=-np.inf, strict=False,
+                           allow_inf=True)
+    tmax = validity.number("thrust_max_N", thrust_max, allow_inf=True)
     mmax = np.broadcast_to(check(law, "moment_max", moment_max, low=0.0, strict=True,
                                  allow_inf=True), (3,))
     if actuator == "rotors":  # the rotors' own authority bounds what a clamp may allow
         rs = rotor_set(rotors)
+        for i in range(len(rs.directions)):
+            validity.number(f"rotors[{i}].kf", np.asarray(rs.kf)[i])
+            validity.number(f"rotors[{i}].km", np.asarray(rs.km)[i])
+        validity.number("rotor_speed_max_rad_s", rs.speed_max)
         A = allocation_matrix(rs.positions_m, rs.directions, 1.0, 1.0)
         A = A * np.asarray(rs.kf)[None, :]
         A[3] = -np.asarray(rs.directions) * np.asarray(rs.km) * np.asarray(rs.kf)
@@ -105,9 +128,11 @@ def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.
         A_inv = np.linalg.inv(A) if A.shape[1] == 4 else np.linalg.pinv(A)  # n != 4: least squares
     else:  # a wrench actuator has no rotors: an identity "allocation", never used
         A, A_inv, speed_max, tau_up, tau_down = np.eye(4), np.eye(4), 1.0, 0.0, 0.0
+    g = validity.number("gravity_m_s2", g)
+    validity.thrust_range(float(m), g, float(tmin), float(tmax), actuator == "rotors")
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return QuadParams(
-        mass=f(m), J=f(J), g=f(check(law, "g", g, low=0.0, strict=True)),
+        mass=f(m), J=f(J), g=f(g),
         drag=f(np.broadcast_to(check(law, "drag", drag, low=0.0, strict=False), (3,))),
         thrust_min=f(tmin), thrust_max=f(tmax), moment_max=f(mmax),
         rotors=f(1.0 if actuator == "rotors" else 0.0),
@@ -121,6 +146,15 @@ def quad_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.
 PLATFORM_J = (0.060224, 0.122198, 0.132166)
 
 
+def crazyflie_rotors() -> RotorSet:
+    """The Crazyflie 2.1's rotors (:mod:`psta.crazyflie.params`), firmware order M1..M4."""
+    from psta.crazyflie import params as cf
+
+    tau = cf.MOTOR_TIME_CONSTANT_S
+    return RotorSet(np.asarray(cf.MOTOR_XY_M), -np.asarray(cf.YAW_SIGN), np.full(4, cf.KF),
+                    np.full(4, cf.THRUST2TORQUE_M), cf.SPEED_MAX_RAD_S, tau, tau)
+
+
 @in_x64
 def preset(name: str, **overrides) -> QuadParams:
     """A named parameter set (module docstring), with keyword overrides."""
@@ -132,9 +166,15 @@ def preset(name: str, **overrides) -> QuadParams:
         "hummingbird": dict(mass=0.731, J=(0.007, 0.007, 0.012), actuator="rotors",
                             rotors=HUMMINGBIRD_ROTORS, thrust_min=0.0),
     }
-    if name not in base:
+    if name == "crazyflie":
+        from psta.crazyflie import params as cf
+
+        base[name] = dict(mass=cf.MASS_KG, J=cf.INERTIA_KGM2, actuator="rotors",
+                          rotors=crazyflie_rotors(), thrust_min=0.0,
+                          drag=cf.DRAG_NS_PER_M)
+    if name not in PRESETS:
         raise ValueError(f"vehicle 'preset' must be one of {sorted(base)}, got {name!r}")
     return quad_params(**{**base[name], **overrides})
 
 
-PRESETS = ("paper", "platform", "hummingbird")
+PRESETS = ("paper", "platform", "hummingbird", "crazyflie")

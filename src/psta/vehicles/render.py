@@ -2,9 +2,10 @@
 
 A run is replayed from its logged configurations: each frame sets ``qpos``
 (base position and attitude, arm joint angles), runs the kinematics and
-renders the model's tracking camera ``"track"`` (a ``trackcom`` camera that
-keeps a fixed offset from the vehicle's centre of mass and a fixed world
-orientation) or any other named camera.  No physics is stepped here.
+renders one camera: by default ``"path"``, a fixed camera that frames the
+whole logged path (:func:`path_camera`), with the path flown so far drawn as
+a trail; or any named camera of the model (``"track"`` follows the vehicle,
+``"overview"`` is fixed and turns towards it).  No physics is stepped here.
 
 OpenGL back end.  MuJoCo chooses its back end from ``MUJOCO_GL`` when the
 ``mujoco`` package is first imported, so :func:`select_gl_backend` runs before
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import itertools
 import os
 import sys
 from collections.abc import Sequence
@@ -104,13 +106,59 @@ def select_gl_backend() -> str:
 
 GL_BACKEND = select_gl_backend()
 
-import mujoco  # noqa: E402  (after the back-end choice on purpose)
-
+from psta._extras import require  # noqa: E402
 from psta.atomic import atomic_path  # noqa: E402
+
+mujoco = require("mujoco", "psta's MuJoCo rendering")  # after the back-end choice on purpose
+
+
+#: view direction of the ``"path"`` camera: azimuth and elevation, deg (MuJoCo's free camera)
+PATH_VIEW_DEG = (-135.0, -30.0)
+TRAIL_RGBA = (0.85, 0.1, 0.1, 1.0)  #: colour of the trail of the path flown
+TRAIL_WIDTH = 0.003  #: trail width per metre of camera distance (about 2 px at 640 x 480)
+VEHICLE_EXTENT_M = 0.5  #: room the vehicle and its arm need around the path, m
+MAX_TRAIL_SEGMENTS = 400  #: the trail is subsampled to at most this many segments
+
+
+def path_camera(model, points: np.ndarray, margin: float = 1.05):
+    """A fixed free camera that sees every one of ``points`` (n, 3), m, world.
+
+    It looks at the centre of their bounding box along :data:`PATH_VIEW_DEG`,
+    from the distance at which the bounding sphere (the box's half diagonal plus
+    half of :data:`VEHICLE_EXTENT_M`, times ``margin``: radius ``r``) fills the
+    vertical field of view ``fovy`` of the model:
+    :math:`d = r / \\sin(\\mathrm{fovy}/2)`.
+    """
+    pts = np.asarray(points, float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    radius = (0.5 * float(np.linalg.norm(hi - lo)) + 0.5 * VEHICLE_EXTENT_M) * margin
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = 0.5 * (lo + hi)
+    cam.azimuth, cam.elevation = PATH_VIEW_DEG
+    cam.distance = radius / np.sin(np.deg2rad(model.vis.global_.fovy) / 2.0)
+    return cam
+
+
+def _add_trail(scene, trail: np.ndarray, width: float) -> None:
+    """Append the polyline ``trail`` (k, 3), subsampled to :data:`MAX_TRAIL_SEGMENTS`, to
+    ``scene`` as capsules of diameter ``width`` (m), as many as fit."""
+    step = max(1, -(-(len(trail) - 1) // MAX_TRAIL_SEGMENTS))
+    trail = np.vstack([trail[:-1:step], trail[-1:]]) if len(trail) > 1 else trail
+    for a, b in itertools.pairwise(trail):
+        if scene.ngeom >= scene.maxgeom:
+            return
+        geom = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3),
+                            np.eye(3).ravel(), np.asarray(TRAIL_RGBA, np.float32))
+        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, a, b)
+        scene.ngeom += 1
 
 
 def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 480,
-                  camera: str = "track") -> list[np.ndarray]:
+                  camera="track", trails: Sequence[np.ndarray] | None = None
+                  ) -> list[np.ndarray]:
     """Render one frame per configuration.
 
     Parameters
@@ -124,9 +172,13 @@ def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 48
     width, height : int
         Frame size, pixels; at most the model's offscreen buffer
         (``visual/global offwidth x offheight``).
-    camera : str
+    camera : str or mujoco.MjvCamera
         Name of a camera of the model (``"track"`` follows the vehicle,
-        ``"overview"`` is fixed in the world and turns towards it).
+        ``"overview"`` is fixed in the world and turns towards it), or a free
+        camera (:func:`path_camera`).
+    trails : sequence of (k, 3) arrays, optional
+        One polyline per frame (m, world), drawn as a trail (e.g. the path flown
+        up to that frame).
 
     Returns
     -------
@@ -139,16 +191,23 @@ def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 48
     if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
         raise ValueError(f"render: {width}x{height} exceeds the model's offscreen buffer "
                          f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
+    if trails is not None and len(trails) != len(qpos):
+        raise ValueError(f"render: trails must have one polyline per frame ({len(qpos)}), "
+                         f"got {len(trails)}")
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, height=height, width=width)
     frames = []
     try:
-        for q in qpos:
+        for i, q in enumerate(qpos):
             data.qpos[:] = q
             mujoco.mj_kinematics(model, data)
             mujoco.mj_comPos(model, data)
             mujoco.mj_camlight(model, data)
             renderer.update_scene(data, camera=camera)
+            if trails is not None:
+                width = TRAIL_WIDTH * (camera.distance if isinstance(camera, mujoco.MjvCamera)
+                                       else 4.0)  # a named camera: as from 4 m
+                _add_trail(renderer.scene, np.asarray(trails[i], float).reshape(-1, 3), width)
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
@@ -202,7 +261,7 @@ def write_still(path, frame: np.ndarray) -> Path:
 
 
 def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
-               fps: float = 30.0, width: int = 640, height: int = 480, camera: str = "track",
+               fps: float = 30.0, width: int = 640, height: int = 480, camera: str = "path",
                still_time: float | None = None) -> dict:
     """Replay a logged run of a ``ManipulatorPlant`` as an MP4 and/or a PNG still.
 
@@ -226,7 +285,9 @@ def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
     width, height : int
         Frame size, pixels.
     camera : str
-        Camera name.
+        ``"path"`` (default): a fixed camera framing the whole path
+        (:func:`path_camera`), the path flown so far drawn as a trail; or a
+        camera name of the model.
     still_time : float, optional
         Time of the still, s (default: the middle of the run).
 
@@ -236,19 +297,25 @@ def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
         ``{"video": Path | None, "still": Path | None, "frames": int}``.
     """
     t = np.asarray(t, dtype=float)
+    p = np.asarray(p, dtype=float)
+    on_path = camera == "path"
+    cam = path_camera(plant.model, p) if on_path else camera
     out = {"video": None, "still": None, "frames": 0}
     if video_path is not None:
         idx = frame_times(t, fps)
-        qpos = plant.replay_qpos(np.asarray(p)[idx], np.asarray(R)[idx],
+        qpos = plant.replay_qpos(p[idx], np.asarray(R)[idx],
                                  None if q_arm is None else np.asarray(q_arm)[idx], t[idx])
-        frames = render_frames(plant.model, qpos, width=width, height=height, camera=camera)
+        trails = [p[idx[:i + 1]] for i in range(len(idx))] if on_path else None
+        frames = render_frames(plant.model, qpos, width=width, height=height, camera=cam,
+                               trails=trails)
         out["video"], out["frames"] = write_video(video_path, frames, fps), len(frames)
     if still_path is not None:
         ts = 0.5 * (t[0] + t[-1]) if still_time is None else float(still_time)
         k = int(np.argmin(np.abs(t - ts)))
-        qpos = plant.replay_qpos(np.asarray(p)[k:k + 1], np.asarray(R)[k:k + 1],
+        qpos = plant.replay_qpos(p[k:k + 1], np.asarray(R)[k:k + 1],
                                  None if q_arm is None else np.asarray(q_arm)[k:k + 1],
                                  t[k:k + 1])
-        frame = render_frames(plant.model, qpos, width=width, height=height, camera=camera)[0]
+        frame = render_frames(plant.model, qpos, width=width, height=height, camera=cam,
+                              trails=[p[:k + 1]] if on_path else None)[0]
         out["still"] = write_still(still_path, frame)
     return out

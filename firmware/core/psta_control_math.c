@@ -1,0 +1,231 @@
+/*
+ * psta_control_math.c -- thrust budget, tilt limit, error shaping, desired attitude and its
+ * rate, SO(3) logarithm and the rotors' moment headroom.
+ *
+ * One function per function of src/psta/controllers/control_math.py (and
+ * src/psta/geometry/so3.py's log), same names without the "psta_" prefix, same order of
+ * operations; accelerations per unit mass in m/s^2, world frame z up.
+ */
+#include "psta_internal.h"
+
+/* a_side = min(sqrt(a_top^2 - g^2), g tan(theta_max)): lateral acceleration at hover */
+float psta_lateral_budget(float a_top, float g, float tan_tilt)
+{
+    return psta_min(sqrtf(psta_max(a_top * a_top - g * g, 0.0f)), g * tan_tilt);
+}
+
+/* sqrt(a_top^2 - min(d_xy, r)^2): vertical priority with a horizontal reserve */
+static float vertical_ceiling(float demand_xy, float a_top, float reserve)
+{
+    float r = psta_min(demand_xy, reserve);
+    return sqrtf(psta_max(a_top * a_top - r * r, 0.0f));
+}
+
+/* hi = sqrt(a_top^2 - min(d, r)^2), lo = min(hi, max(a_floor, min(d, a_side) / tan)) */
+void psta_vertical_bounds(float demand_xy, const psta_envelope_t *env, float *lo, float *hi)
+{
+    float side = psta_lateral_budget(env->a_top, env->g, env->tan_tilt);
+    float top = vertical_ceiling(demand_xy, env->a_top, env->reserve);
+    float low = psta_max(env->a_floor, psta_min(demand_xy, side)
+                                           * (1.0f / psta_max(env->tan_tilt, 1e-12f)));
+    *lo = psta_min(low, top);
+    *hi = top;
+}
+
+/* min(sqrt(a_top^2 - a_z^2), a_z tan(theta_max)): what the horizontal command may use */
+float psta_lateral_ceiling(float a_z, float a_top, float tan_tilt)
+{
+    float thrust_xy = sqrtf(psta_max(a_top * a_top - a_z * a_z, 0.0f));
+    return psta_min(thrust_xy, psta_max(a_z, 0.0f) * tan_tilt);
+}
+
+/* phi(e) = e for |e| <= e0, sgn(e) sqrt(2 e0 |e| - e0^2) beyond (the square-root shaping) */
+float psta_braking_shape(float e, float e0)
+{
+    int big = fabsf(e) > e0;
+    float root = sqrtf(big ? 2.0f * e0 * fabsf(e) - e0 * e0 : 1.0f);
+    return big ? psta_sign(e) * root : e;
+}
+
+/* (sideways, upwards, downwards) braking decelerations, m/s^2 */
+static void braking_accelerations(const psta_envelope_t *env, float *side, float *up,
+                                  float *down)
+{
+    *side = psta_lateral_budget(env->a_top, env->g, env->tan_tilt);
+    *up = psta_max(vertical_ceiling(env->reserve, env->a_top, env->reserve) - env->g, 0.0f);
+    *down = psta_max(env->g - env->a_floor, 0.0f);
+}
+
+/* phi = braking_shape(e, b a_brake H^2) per axis; a_brake for z by the target's side */
+void psta_shaped_error(const float e[3], const float H[3], const psta_envelope_t *env,
+                       const float braking[3], float phi[3], float a_brake[3])
+{
+    float side, up, down;
+    int i;
+    braking_accelerations(env, &side, &up, &down);
+    a_brake[0] = braking[0] * side;
+    a_brake[1] = braking[1] * side;
+    a_brake[2] = braking[2] * (e[2] < 0.0f ? up : down);
+    for (i = 0; i < 3; ++i)
+        phi[i] = psta_braking_shape(e[i], a_brake[i] * H[i] * H[i]);
+}
+
+/* a_go = (1 - w) a_full + w min(a_full, kappa a_brake), w = clip(de_toward / v_eps, 0, 1) */
+static float approach_limit(float e, float v_rel, float full, float brake, float ratio,
+                            float v_eps)
+{
+    float w = psta_clip(psta_sign(e) * v_rel / psta_max(v_eps, 1e-9f), 0.0f, 1.0f);
+    return (1.0f - w) * full + w * psta_min(full, ratio * brake);
+}
+
+/* lo raised in a descent toward the target (e_z < 0): no faster than the braking allows */
+float psta_descent_floor(float lo, float e_z, float v_rel_z, float ff_z, float H_z,
+                         float a_brake_z, const psta_envelope_t *env, float ratio)
+{
+    float side, up, down, go;
+    braking_accelerations(env, &side, &up, &down);
+    go = approach_limit(-e_z, -v_rel_z, ff_z - lo, up, ratio, a_brake_z * H_z);
+    return e_z < 0.0f ? psta_max(lo, ff_z - go) : lo;
+}
+
+/*
+ * Lee et al. 2010: b3 = f/|f|, b1 = (cos psi, sin psi, 0), b2 = b3 x b1 / |.|,
+ * R_d = [b2 x b3, b2, b3] (columns; body_d -> world).
+ */
+void psta_desired_attitude(const float force[3], float yaw, float R[9])
+{
+    float n = psta_norm3(force), b3[3], b1[3], b2[3], c[3], m;
+    int i;
+    for (i = 0; i < 3; ++i)
+        b3[i] = force[i] / n;
+    b1[0] = cosf(yaw);
+    b1[1] = sinf(yaw);
+    b1[2] = 0.0f * yaw;
+    psta_cross3(b3, b1, c);
+    m = psta_norm3(c);
+    for (i = 0; i < 3; ++i)
+        b2[i] = c[i] / m;
+    psta_cross3(b2, b3, c);
+    for (i = 0; i < 3; ++i) {
+        R[3 * i + 0] = c[i];
+        R[3 * i + 1] = b2[i];
+        R[3 * i + 2] = b3[i];
+    }
+}
+
+/* d(x / |x|) along dx: dx / n - x (x . dx / n) / n^2 (the jvp of a normalisation) */
+static void normalise_rate(const float x[3], const float dx[3], float out[3], float dout[3])
+{
+    float n = psta_norm3(x);
+    float dn = psta_dot3(x, dx) * (1.0f / n);
+    int i;
+    for (i = 0; i < 3; ++i) {
+        out[i] = x[i] / n;
+        dout[i] = dx[i] / n - x[i] * dn / (n * n);
+    }
+}
+
+/*
+ * psta_desired_attitude() and its body-frame angular velocity omega = (R^T R_dot)^vee along
+ * the rates (force_dot, yaw_rate): control_math.attitude_and_rate(desired_attitude, ...),
+ * the forward-mode derivative written out (no finite difference of R_d).
+ */
+void psta_desired_attitude_rate(const float force[3], float yaw, const float force_dot[3],
+                                float yaw_rate, float R[9], float omega[3])
+{
+    float b3[3], db3[3], b1[3], db1[3], c[3], dc[3], t[3], b2[3], db2[3], b1d[3], db1d[3];
+    float Rdot[9], S[9];
+    int i;
+    normalise_rate(force, force_dot, b3, db3);
+    b1[0] = cosf(yaw);
+    b1[1] = sinf(yaw);
+    b1[2] = 0.0f;
+    db1[0] = -sinf(yaw) * yaw_rate;
+    db1[1] = cosf(yaw) * yaw_rate;
+    db1[2] = 0.0f;
+    psta_cross3(b3, b1, c);
+    psta_cross3(db3, b1, dc);
+    psta_cross3(b3, db1, t);
+    for (i = 0; i < 3; ++i)
+        dc[i] += t[i];
+    normalise_rate(c, dc, b2, db2);
+    psta_cross3(b2, b3, b1d);
+    psta_cross3(db2, b3, db1d);
+    psta_cross3(b2, db3, t);
+    for (i = 0; i < 3; ++i) {
+        db1d[i] += t[i];
+        R[3 * i + 0] = b1d[i];
+        R[3 * i + 1] = b2[i];
+        R[3 * i + 2] = b3[i];
+        Rdot[3 * i + 0] = db1d[i];
+        Rdot[3 * i + 1] = db2[i];
+        Rdot[3 * i + 2] = db3[i];
+    }
+    psta_mat_t_mat(R, Rdot, S);
+    psta_vee(S, omega);
+}
+
+/* rotation vector phi with exp(phi^) = R, angle in [0, pi] (so3.log) */
+void psta_so3_log(const float R[9], float phi[3])
+{
+    const float pi = 3.14159265358979f;
+    float cosv = psta_clip(0.5f * ((R[0] + R[4] + R[8]) - 1.0f), -1.0f, 1.0f);
+    float theta = acosf(cosv), v[3], sinv = sinf(theta), scale;
+    int i;
+    psta_vee(R, v); /* = sin(theta) axis */
+    if (theta > pi - 1e-3f) {
+        /* near pi: the axis from the largest diagonal entry of (R + I)/2 = a a^T */
+        float B[9], diag[3], col[3], n, sgn;
+        int k = 0;
+        for (i = 0; i < 9; ++i)
+            B[i] = 0.5f * (R[i] + ((i % 4) == 0 ? 1.0f : 0.0f));
+        for (i = 0; i < 3; ++i)
+            diag[i] = sqrtf(psta_max(B[4 * i], 0.0f));
+        if (diag[1] > diag[k])
+            k = 1;
+        if (diag[2] > diag[k])
+            k = 2;
+        for (i = 0; i < 3; ++i)
+            col[i] = B[3 * i + k];
+        n = psta_norm3(col);
+        sgn = psta_dot3(col, v) / n < 0.0f ? -1.0f : 1.0f;
+        for (i = 0; i < 3; ++i)
+            phi[i] = theta * sgn * (col[i] / n);
+        return;
+    }
+    scale = theta < 1e-6f ? 1.0f + theta * theta / 6.0f : theta / sinv;
+    for (i = 0; i < 3; ++i)
+        phi[i] = scale * v[i];
+}
+
+/* largest moment the rotors can add per body axis at this thrust, yaw after roll and pitch */
+static float headroom_axis(const psta_params_t *p, const float x[PSTA_MAX_ROTORS], int axis)
+{
+    float best = INFINITY;
+    int r;
+    for (r = 0; r < p->n_rotors; ++r) {
+        float c = fabsf(p->allocation_inv[4 * r + axis]);
+        float room = psta_max(psta_min(x[r], p->rotor_sq_max - x[r]), 0.0f);
+        best = psta_min(best, c > 1e-30f ? room / c : INFINITY);
+    }
+    return best;
+}
+
+void psta_moment_headroom(const psta_params_t *p, float thrust, const float roll_pitch[2],
+                          float out[3])
+{
+    float x0[PSTA_MAX_ROTORS], x1[PSTA_MAX_ROTORS];
+    int r;
+    if (!p->rotors) {
+        out[0] = out[1] = out[2] = INFINITY;
+        return;
+    }
+    for (r = 0; r < p->n_rotors; ++r) {
+        const float *row = &p->allocation_inv[4 * r];
+        x0[r] = row[0] * thrust; /* x_0 = A^-1 [T, 0, 0, 0] */
+        x1[r] = x0[r] + (row[1] * roll_pitch[0] + row[2] * roll_pitch[1]);
+    }
+    out[0] = headroom_axis(p, x0, 1);
+    out[1] = headroom_axis(p, x0, 2);
+    out[2] = headroom_axis(p, x1, 3);
+}

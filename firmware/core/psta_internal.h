@@ -1,0 +1,123 @@
+/*
+ * psta_internal.h -- helpers shared by the core's translation units (not public API).
+ *
+ * Small float32 vector helpers (3-vectors, row-major 3x3 matrices) and the prototypes of the
+ * control-math pieces (psta.controllers.control_math), the cascade (cascade.py) and the
+ * observer (observer.py).  min / max / clip propagate a NaN as jnp.minimum / jnp.maximum /
+ * jnp.clip do (fminf would drop it), so a non-finite value reaches the guard.
+ */
+#ifndef PSTA_INTERNAL_H
+#define PSTA_INTERNAL_H
+
+#include <math.h>
+
+#include "psta_core.h"
+
+#define PSTA_TINY 1e-30f /* floor of divisors: a normal float32 (psta.laws.inclusion.TINY) */
+
+static inline float psta_min(float a, float b) { return (a < b || a != a) ? a : b; }
+static inline float psta_max(float a, float b) { return (a > b || a != a) ? a : b; }
+static inline float psta_clip(float x, float lo, float hi) { return psta_min(psta_max(x, lo), hi); }
+/* jnp.sign: -1, 0 or 1 (NaN stays NaN) */
+static inline float psta_sign(float x) { return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : x); }
+static inline float psta_sel(int c, float a, float b) { return c ? a : b; }
+
+static inline float psta_dot3(const float a[3], const float b[3])
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+static inline float psta_norm3(const float a[3]) { return sqrtf(psta_dot3(a, a)); }
+static inline void psta_cross3(const float a[3], const float b[3], float out[3])
+{
+    float x = a[1] * b[2] - a[2] * b[1];
+    float y = a[2] * b[0] - a[0] * b[2];
+    float z = a[0] * b[1] - a[1] * b[0];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+/* out = M v (M row-major) */
+static inline void psta_mat_vec(const float M[9], const float v[3], float out[3])
+{
+    float x = M[0] * v[0] + M[1] * v[1] + M[2] * v[2];
+    float y = M[3] * v[0] + M[4] * v[1] + M[5] * v[2];
+    float z = M[6] * v[0] + M[7] * v[1] + M[8] * v[2];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+/* out = M^T v */
+static inline void psta_mat_t_vec(const float M[9], const float v[3], float out[3])
+{
+    float x = M[0] * v[0] + M[3] * v[1] + M[6] * v[2];
+    float y = M[1] * v[0] + M[4] * v[1] + M[7] * v[2];
+    float z = M[2] * v[0] + M[5] * v[1] + M[8] * v[2];
+    out[0] = x;
+    out[1] = y;
+    out[2] = z;
+}
+/* out = A^T B (out must not alias A or B) */
+static inline void psta_mat_t_mat(const float A[9], const float B[9], float out[9])
+{
+    int i, j;
+    for (i = 0; i < 3; ++i)
+        for (j = 0; j < 3; ++j)
+            out[3 * i + j] = A[i] * B[j] + A[3 + i] * B[3 + j] + A[6 + i] * B[6 + j];
+}
+/* vee of the antisymmetric part: 1/2 (S_21 - S_12, S_02 - S_20, S_10 - S_01) (so3.vee) */
+static inline void psta_vee(const float S[9], float out[3])
+{
+    out[0] = 0.5f * (S[7] - S[5]);
+    out[1] = 0.5f * (S[2] - S[6]);
+    out[2] = 0.5f * (S[3] - S[1]);
+}
+static inline int psta_finite_n(const float *x, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!isfinite(x[i]))
+            return 0;
+    return 1;
+}
+
+/* --- the 1-D laws (psta_law.c); *saturated = 1 when the output was projected ------------- */
+float psta_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, int32_t scheme,
+                        float sigma, float lo, float hi, int *saturated);
+float psmc_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, float sigma,
+                        float lo, float hi, int *saturated);
+
+/* --- control math (psta_control_math.c, psta.controllers.control_math) ---------------------- */
+
+/** The thrust envelope per unit mass and the horizontal reserve (cascade.position_loop). */
+typedef struct {
+    float a_top;    /* T_max / m, m/s^2 */
+    float a_floor;  /* T_floor / m, m/s^2 */
+    float g;        /* m/s^2 */
+    float tan_tilt; /* tan(theta_max) */
+    float reserve;  /* horizontal reserve r, m/s^2 */
+} psta_envelope_t;
+
+float psta_lateral_budget(float a_top, float g, float tan_tilt);
+void psta_vertical_bounds(float demand_xy, const psta_envelope_t *env, float *lo, float *hi);
+float psta_lateral_ceiling(float a_z, float a_top, float tan_tilt);
+float psta_braking_shape(float e, float e0);
+void psta_shaped_error(const float e[3], const float H[3], const psta_envelope_t *env,
+                       const float braking[3], float phi[3], float a_brake[3]);
+float psta_descent_floor(float lo, float e_z, float v_rel_z, float ff_z, float H_z,
+                         float a_brake_z, const psta_envelope_t *env, float ratio);
+void psta_desired_attitude(const float force[3], float yaw, float R[9]);
+void psta_desired_attitude_rate(const float force[3], float yaw, const float force_dot[3],
+                                float yaw_rate, float R[9], float omega[3]);
+void psta_so3_log(const float R[9], float phi[3]);
+void psta_moment_headroom(const psta_params_t *p, float thrust, const float roll_pitch[2],
+                          float out[3]);
+
+/* --- the cascade (psta_cascade.c) and the observer (psta_observer.c) ---------------------- */
+uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
+                           const psta_measurement_t *m, const psta_reference_t *r,
+                           const float f_ff[3], const float m_ff[3], float *thrust,
+                           float moment[3]);
+uint32_t psta_obs_step(const psta_params_t *p, psta_state_t *s, const psta_measurement_t *m,
+                       const psta_reference_t *r, float *thrust, float moment[3]);
+
+#endif /* PSTA_INTERNAL_H */

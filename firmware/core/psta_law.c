@@ -1,0 +1,182 @@
+/*
+ * psta_law.c -- the 1-D laws: PSTA (paper equ:u01_law) and PSMC (paper
+ * PSMC_Continuous_Time, Kikuuwe et al. 2010), one channel per call.
+ *
+ * Mirrors src/psta/laws/psta.py (implicit / printed / explicit steps, the conditioned
+ * super-twisting integrator while saturated, saturated_proxy = "coupled"),
+ * src/psta/laws/psmc.py, src/psta/laws/inclusion.py (the scalar STA inclusion) and
+ * src/psta/laws/saturation.py (projection, conditioned integrator, non-finite guard).
+ * Names: a0 = a_{2,k-1}, v0 = v_{k-1}, a1_0 = a_{1,k-1}; k1 = kappa_1 = F1/B,
+ * k2 = kappa_2 = F2/B.
+ */
+#include "psta_internal.h"
+
+/* Proj_A(u), A = [max(-F, lo), min(F, hi)] (paper, text after equ:u01_law) */
+static float project(float u, float F, float lo, float hi)
+{
+    return psta_min(psta_max(u, psta_max(-F, lo)), psta_min(F, hi));
+}
+
+/*
+ * w + beta |w|^(1/2) sgn(w) + gamma Sgn(w) ∋ r (docs/psta-discretization sec. 2): w and the
+ * selected element of Sgn(w).  q^2 + beta q + gamma = |r| solved as
+ * 2 e / (beta + hypot(beta, 2 sqrt(e))), e = |r| - gamma (no cancellation); hypot as jnp.hypot.
+ */
+static float solve_sta_inclusion(float r, float beta, float gamma, float *selection)
+{
+    float excess = psta_max(fabsf(r) - gamma, 0.0f);
+    float x1 = fabsf(beta), x2 = 2.0f * sqrtf(excess);
+    float big = psta_max(x1, x2), small = psta_min(x1, x2);
+    float ratio_h = small / (big == 0.0f ? 1.0f : big);
+    float hyp = big == 0.0f ? big : big * sqrtf(1.0f + ratio_h * ratio_h);
+    float den = beta + (isinf(x1) || isinf(x2) ? INFINITY : hyp);
+    float q = den > 0.0f ? 2.0f * excess / den : 0.0f;
+    float w = psta_sign(r) * q * q;
+    int inside = fabsf(r) <= gamma;
+    float ratio = psta_clip(r / psta_max(gamma, PSTA_TINY), -1.0f, 1.0f);
+    *selection = inside ? ratio : psta_sign(r);
+    return w;
+}
+
+/* lambda_1 = (H + h) / (1 + h (K + h L) / B) and a0 - (h L / B) a1_0: L folded into the step */
+static float shifted(const psta_law_params_t *p, float a0, float a1_0, float *a0s)
+{
+    *a0s = a0 - p->h * p->L / p->B * a1_0;
+    return (p->H + p->h) / (1.0f + p->h * (p->K + p->h * p->L) / p->B);
+}
+
+/* unsaturated implicit-Euler step (equ:nominal_02 in closed form): a, v */
+static void implicit_free(const psta_law_params_t *p, float a0, float v0, float sigma,
+                          float a1_0, float *a, float *v)
+{
+    float h = p->h, H = p->H;
+    float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
+    float a0s, lam1 = shifted(p, a0, a1_0, &a0s);
+    float base = h * sigma + H * a0;
+    float r = base - lam1 * (a0s + h * v0);
+    float sel, w = solve_sta_inclusion(r, lam1 * sqrtf(h) * k1, lam1 * h * h * k2, &sel);
+    *a = (base - w) / (H + h);
+    *v = v0 + h * k2 * sel;
+}
+
+/* the paper's nominal_imp_lemma, errata 1-3 fixed, |y_k|^(1/2) -> |rho_{k-1}|^(1/2) kept */
+static void printed_free(const psta_law_params_t *p, float a0, float v0, float sigma,
+                         float a1_0, float *a, float *v)
+{
+    float h = p->h, H = p->H;
+    float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
+    float a0s, lam1 = shifted(p, a0, a1_0, &a0s);
+    float base = h * sigma + H * a0;
+    float rho = lam1 * (a0s + h * v0) - base;                            /* erratum 1 */
+    float kappa3 = lam1 * (sqrtf(h) * k1 * sqrtf(fabsf(rho)) + h * h * k2); /* erratum 2 */
+    float proj = psta_clip(rho, -kappa3, kappa3);
+    float sel = psta_clip(proj / psta_max(kappa3, PSTA_TINY), -1.0f, 1.0f);
+    *a = (base + rho - proj) / (H + h);
+    *v = v0 - h * k2 * sel;
+}
+
+/* forward Euler of the same law (the chattering reference) */
+static void explicit_step(const psta_law_params_t *p, float a0, float v0, float a1_0,
+                          float sigma, float lo, float hi, float *a, float *v, float *u,
+                          float *a1, int *sat)
+{
+    float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
+    float model = (p->K * a0 + p->L * a1_0) / p->B;
+    float unused, s = solve_sta_inclusion(sigma - a0 - p->H * (v0 - model), p->H * k1, 0.0f,
+                                          &unused);
+    float a_dot = -model + k1 * (psta_sign(s) * sqrtf(fabsf(s))) + v0;
+    float u_raw = p->B * (model + a_dot);
+    float u_star = project(u_raw, p->F, lo, hi);
+    *sat = u_star != u_raw;
+    if (*sat) /* saturated_proxy = "coupled" */
+        a_dot = u_star / p->B - model;
+    *v = v0 + p->h * k2 * psta_sign(*sat ? u_star / p->B - v0 : s);
+    *a = a0 + p->h * a_dot;
+    *u = u_star;
+    *a1 = *sat ? a1_0 : a1_0 + p->h * a0;
+}
+
+/* keep the old state when sigma or the new state is not finite (saturation.guard) */
+static float guarded(psta_law_state_t *s, const psta_law_state_t *next, float sigma)
+{
+    if (isfinite(sigma) && isfinite(next->a) && isfinite(next->v) && isfinite(next->u)
+        && isfinite(next->a1))
+        *s = *next;
+    return s->u;
+}
+
+float psta_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, int32_t scheme,
+                        float sigma, float lo, float hi, int *saturated)
+{
+    const float a0 = s->a, v0 = s->v, a1_0 = s->a1, h = p->h;
+    psta_law_state_t next;
+    int sat = 0;
+    if (scheme == PSTA_SCHEME_EXPLICIT) {
+        explicit_step(p, a0, v0, a1_0, sigma, lo, hi, &next.a, &next.v, &next.u, &next.a1,
+                      &sat);
+    } else {
+        float a, v, u, u_star;
+        if (scheme == PSTA_SCHEME_PRINTED)
+            printed_free(p, a0, v0, sigma, a1_0, &a, &v);
+        else
+            implicit_free(p, a0, v0, sigma, a1_0, &a, &v);
+        u = p->L * (a1_0 + h * a) + p->K * a + p->B * (a - a0) / h; /* erratum 3 */
+        /* conditioned STA while saturated (sat_active02, erratum 5) */
+        u_star = project(u, p->F, lo, hi);
+        sat = u_star != u;
+        if (sat) {
+            float step = h * p->F2 / p->B;
+            v = v0 + psta_clip(u_star / p->B - v0, -step, step);
+            /* saturated_proxy = "coupled": L a1_0 + K a + B (a - a0)/h = u*, a1 held */
+            a = (h * u_star - h * p->L * a1_0 + p->B * a0) / (h * p->K + p->B);
+        }
+        next.a = a;
+        next.v = v;
+        next.u = u_star;
+        next.a1 = sat ? a1_0 : a1_0 + h * a; /* held while saturated: no wind-up */
+    }
+    if (saturated)
+        *saturated = sat;
+    return guarded(s, &next, sigma);
+}
+
+float psmc_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, float sigma,
+                        float lo, float hi, int *saturated)
+{
+    /* implicit (proxy-based) PSMC step, psta.laws.psmc module docstring */
+    const float G = p->K + p->B / p->h + p->L * p->h;
+    const float base = (p->h * sigma + p->H * s->a) / (p->H + p->h);
+    const float u_free = p->L * s->a1 - p->B / p->h * s->a + G * base;
+    const float u = project(u_free, p->F, lo, hi);
+    const int sat = u != u_free;
+    psta_law_state_t next;
+    /* saturated: the proxy obeys L a_1 + K a_2 + B a_2' = u* with a_1 held */
+    const float a2_sat = (u - p->L * s->a1 + p->B / p->h * s->a) / (p->K + p->B / p->h);
+    next.a = sat ? a2_sat : base - (u_free - u) / G;
+    next.a1 = sat ? s->a1 : s->a1 + p->h * next.a;
+    next.u = u;
+    next.v = s->v;
+    if (saturated)
+        *saturated = sat;
+    return guarded(s, &next, sigma);
+}
+
+void psta_law1d_init(psta_law_state_t *state)
+{
+    state->a = 0.0f;
+    state->v = 0.0f;
+    state->u = 0.0f;
+    state->a1 = 0.0f;
+}
+
+float psta_law1d_step(const psta_law_params_t *params, psta_law_state_t *state,
+                      int32_t scheme, float sigma, float lo, float hi)
+{
+    return psta_law_step_sat(params, state, scheme, sigma, lo, hi, 0);
+}
+
+float psmc_law1d_step(const psta_law_params_t *params, psta_law_state_t *state,
+                      float sigma, float lo, float hi)
+{
+    return psmc_law_step_sat(params, state, sigma, lo, hi, 0);
+}

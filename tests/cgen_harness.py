@@ -1,0 +1,98 @@
+"""Run many small JAX functions as ONE translated C++ function (scalar and vector) and as XLA.
+
+Each case is ``(fn, args)`` with NumPy ``args`` of any dtype the translator
+handles; :func:`pack` concatenates every case's arguments into one float64
+vector (integer values are exact in float64: the test values stay within
+2^53) and builds one function that unpacks them, converts them to their
+dtypes, runs every case and returns every result converted to float64, so a
+module compiles once.  The arguments are run-time inputs of the translated code
+(not constants that JAX would fold at translation time).  Optimisation
+barriers around each case, and a run-time zero added to each integer result,
+keep XLA:CPU from fusing the harness's conversions with the case's own: fused,
+``int32 -> uint32 -> float64`` converts as signed (-1 gives -1.0, where
+XLA's unfused program and its semantics give 4294967295.0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from psta import _cgen
+from psta._jax import jax, jnp, x64
+
+
+def pack(cases):
+    """``(whole, x, slices)``: ``whole(x) -> (y,)`` runs every case; ``slices[i]`` is where
+    case ``i``'s flattened results are in ``y``, with their shapes and dtypes."""
+    flat, layout = [], []
+    for _, args in cases:
+        spec = []
+        for a in args:
+            a = np.asarray(a)
+            spec.append((len(flat), a.shape, a.dtype))
+            flat.extend(np.asarray(a, dtype=np.float64).reshape(-1).tolist())
+        layout.append(spec)
+    x = np.array(flat, dtype=np.float64)
+
+    def run_all(x):
+        outs = []
+        for (fn, _), spec in zip(cases, layout, strict=True):
+            args = [jnp.reshape(x[s:s + int(np.prod(shape, dtype=int))], shape).astype(dt)
+                    for s, shape, dt in spec]
+            res = fn(*jax.lax.optimization_barrier(args))
+            outs.append(jax.lax.optimization_barrier(res if isinstance(res, tuple | list)
+                                                     else (res,)))
+        return outs
+
+    with x64():
+        shapes = jax.eval_shape(run_all, x)
+    slices, start = [], 0
+    for res in shapes:
+        case = []
+        for r in res:
+            n = int(np.prod(r.shape, dtype=int))
+            case.append((start, r.shape, r.dtype))
+            start += n
+        slices.append(case)
+
+    def whole(x):
+        def as_float(r):
+            if jnp.issubdtype(r.dtype, jnp.integer):  # + 0 known only at run time
+                r = r + (x[0] * 0.0).astype(r.dtype)
+            return jnp.reshape(r, (-1,)).astype(jnp.float64)
+
+        pieces = [as_float(r) for res in run_all(x) for r in res]
+        return (jnp.concatenate(pieces) if pieces else jnp.zeros(0),)
+
+    return whole, x, slices
+
+
+def native_scalar(whole, x) -> np.ndarray:
+    """``whole(x)`` as scalar native code (:class:`psta._cgen.NativeStep`)."""
+    with x64():
+        n = jax.eval_shape(whole, x)[0].shape[0]
+        out = np.zeros(n)
+        _cgen.NativeStep(whole, [x.copy()], [out], stem="test-cgen")()
+    return out
+
+
+def native_lanes(whole, rows: np.ndarray) -> np.ndarray:
+    """``whole`` on each row of ``rows`` as vector native code, one row per lane
+    (:class:`psta._cgen.NativeBatch`, this CPU's lanes)."""
+    with x64():
+        n = jax.eval_shape(whole, rows[0])[0].shape[0]
+        batch = _cgen.NativeBatch(lambda c, k, p: whole(p), np.zeros(n), rows[0],
+                                  stem="test-cgen-lanes")
+        carries = np.zeros((rows.shape[0], n))
+        batch.run(carries, np.ascontiguousarray(rows), 1)
+    return carries
+
+
+def xla(whole, x) -> np.ndarray:
+    with x64():
+        return np.asarray(jax.jit(whole)(x)[0])
+
+
+def unpack(y, case_slices):
+    """A case's results from the packed output (float64 values of its dtypes)."""
+    return [y[s:s + int(np.prod(shape, dtype=int))].reshape(shape) for s, shape, _ in case_slices]
