@@ -43,6 +43,7 @@ SCENARIOS = ("crazyflie-hover", "crazyflie-figure8", "crazyflie-step", "crazyfli
 FIRMWARE = ("cf-pid", "cf-mellinger", "cf-lee", "cf-brescianini")
 PSTA = ("psta-c", "psta-obs-c", "cf-oot-psta", "cf-oot-psta-obs")
 SMOKE = ["duration_s=1.0", "metrics_window_s=[0.5, 1.0]"]
+SMOKE_STEP = ["disturbance.0.time_s=0.5"]  #: the step inside a smoke run
 
 
 def machine() -> str:
@@ -63,7 +64,8 @@ def run_all(names, smoke: bool) -> dict:
 
     out = {}
     for sc_name in SCENARIOS:
-        sc = load_scenario(sc_name, SMOKE if smoke else [])
+        extra = SMOKE_STEP if sc_name == "crazyflie-step" else []
+        sc = load_scenario(sc_name, [*SMOKE, *extra] if smoke else [])
         for name in names:  # one at a time: cf-pid and cf-brescianini are firmware statics
             _, m = run_controllers(sc, [name], show_progress=False)
             out[sc_name, name] = m[name]

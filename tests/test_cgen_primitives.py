@@ -137,9 +137,9 @@ def _reduction_cases():
 def _custom_vjp():
     @jax.custom_vjp
     def f(x):
-        return jnp.sin(x) * 2.0
+        return x * x * 2.0
 
-    f.defvjp(lambda x: (f(x), x), lambda x, g: (g * 2.0 * jnp.cos(x),))
+    f.defvjp(lambda x: (f(x), x), lambda x, g: (g * 4.0 * x,))
     return f
 
 
@@ -237,7 +237,7 @@ def _rule_cases():
         ("scan-fori", "scan",
          lambda x: lax.fori_loop(0, 4, lambda i, v: v + jnp.asarray(table)[i] * v[i], x),
          [x6]),
-        ("jit", "jit", jax.jit(lambda x: jnp.sin(x) + 1.0), [x6]),
+        ("jit", "jit", jax.jit(lambda x: x * 3.0 + 1.0), [x6]),
         ("custom_jvp_call", "custom_jvp_call", jax.nn.relu, [x6]),
         ("custom_vjp_call", "custom_vjp_call", _custom_vjp(), [x6]),
         ("platform_index", "platform_index",
@@ -318,6 +318,9 @@ def _compare(case_id, got, want):
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=0.0, err_msg=case_id)
     else:
         np.testing.assert_array_equal(got, want, err_msg=case_id)
+    signed = ~np.isnan(want)  # bit for bit: the sign of a zero too (a NaN's sign is free)
+    np.testing.assert_array_equal(np.signbit(got[signed]), np.signbit(want[signed]),
+                                  err_msg=f"{case_id}: signs")
 
 
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
@@ -329,6 +332,7 @@ def test_case_binds_its_primitive(index):
         assert name in _primitives(jax.make_jaxpr(fn)(*args)), case_id
 
 
+@pytest.mark.slow  # one native build per chunk of cases
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_scalar_native_equals_xla(index, packed, scalar_run):
     """GIVEN a case WHEN run as scalar native code and by XLA THEN the results agree."""
@@ -339,6 +343,7 @@ def test_scalar_native_equals_xla(index, packed, scalar_run):
         _compare(IDS[index], g, w)
 
 
+@pytest.mark.slow  # one native build per chunk of cases
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_vector_native_equals_xla(index, packed, lanes_run):
     """GIVEN a case with different inputs in each lane WHEN run as vector native code and by

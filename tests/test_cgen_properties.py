@@ -5,7 +5,7 @@ arithmetic, comparisons and selects, float-to-int32 conversions (saturating),
 int32 arithmetic with wrap-around, division and remainder by anything, shifts
 by any amount, and back.  Many expressions go into one translated function per
 example (one build), run as scalar code and in vector lanes (one input row per
-lane); exact expressions must agree with XLA bit for bit, smooth ones
+lane); exact expressions must equal XLA's (a zero's sign aside), smooth ones
 (transcendental functions) to rounding.  No subnormal numbers arise (XLA:CPU
 flushes them to zero; the native code keeps them).
 """
@@ -63,6 +63,12 @@ def _smooth(depth: int):
     return expr
 
 
+def _run_time_zero(x):
+    """An int32 zero XLA cannot fold: its constant folder traps (SIGFPE) on a division of
+    constants MIN / -1 or by zero, so no integer subexpression is constant."""
+    return lax.convert_element_type(x[0] * 0.0, jnp.int32)
+
+
 def _eval(e, x):
     op, *args = e
     if op == "x":
@@ -70,9 +76,9 @@ def _eval(e, x):
     if op == "c":
         return jnp.float64(args[0])
     if op == "k":
-        return jnp.int32(args[0])
+        return jnp.int32(args[0]) + _run_time_zero(x)
     if op == "int":
-        return lax.convert_element_type(_eval(args[0], x), jnp.int32)
+        return lax.convert_element_type(_eval(args[0], x), jnp.int32) + _run_time_zero(x)
     if op == "float":
         return lax.convert_element_type(_eval(args[0], x), jnp.float64)
     if op == "where":
@@ -106,11 +112,13 @@ rows_st = st.lists(st.lists(st.one_of(finite, special), min_size=N_IN, max_size=
 def test_exact_expressions_equal_xla_bit_for_bit(exprs, rows):
     """GIVEN twelve random exact expressions (float and int32 paths) and eight input rows with
     zeros, infinities, NaN and values beyond int32 WHEN translated and run natively (scalar;
-    vector lanes) THEN every result equals XLA's bit for bit."""
+    vector lanes) THEN every result equals XLA's (bit for bit but a zero's sign)."""
     rows = np.asarray(rows, dtype=np.float64)
     lanes = _cgen.cpu_lanes()
     rows = rows[:max(lanes, 1)]
     scalar, vec, want = _run(exprs, rows)
+    # values bit for bit, but not the sign of a zero: XLA's simplifier does not keep it
+    # (JAX 0.12: +0 for -(-x) + -(-x) at x = -0, where IEEE arithmetic gives -0)
     np.testing.assert_array_equal(scalar, want[0])
     if vec is not None:
         np.testing.assert_array_equal(vec, want)

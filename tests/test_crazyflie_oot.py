@@ -135,6 +135,7 @@ def test_app_builds_into_cf2_bin_with_the_firmware_flags(tmp_path):
     image = build / "cf2.bin"
     assert image.stat().st_size > 100_000
     size = oot.size_report(build)
+    # the stock example's numbers beside these: benchmarks/crazyflie.py --sizes builds both
     print(f"psta out-of-tree app: flash {size['flash']} B, RAM {size['ram']} B, "
           f"CCM {size['ccm']} B")
     assert size["flash"] < 1008 * 1024 and size["ram"] < 128 * 1024

@@ -357,22 +357,23 @@ def test_c_core_controllers_are_registered_and_take_the_scenario_gains():
 
 @pytest.mark.slow
 def test_sweep_runs_the_c_core_one_by_one_like_the_python_controller():
-    """GIVEN a 2-sample sweep of hummingbird-circle (mass and start varied) for psta and
-    psta-c WHEN the sweep worker runs it THEN psta-c's samples take the rollout path (a host
-    controller), end ok, and their RMSE is within 2 % or 0.5 mm of psta's batched ones."""
+    """GIVEN a 2-sample sweep of hummingbird-circle (mass and start varied) for psta-c
+    WHEN the sweep worker runs it THEN its samples take the rollout path (a host controller),
+    end ok, and their RMSE is within 2 % or 0.5 mm of the Python psta's on the same samples."""
     from psta.sweep import samples, worker
     from psta.sweep.spec import parse_sweep_spec
 
     spec = parse_sweep_spec({
-        "name": "c", "scenario": "hummingbird-circle", "controllers": ["psta", "psta-c"],
+        "name": "c", "scenario": "hummingbird-circle", "controllers": ["psta-c"],
         "samples": 2, "overrides": ["duration_s=2", "metrics_window_s=[1, 2]"],
         "parameters": {
             "vehicle.mass_scale": {"dist": "uniform", "low": 0.9, "high": 1.1},
             "initial.position_offset_m.x": {"dist": "uniform", "low": -0.1, "high": 0.1}}})
     vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(2)]
-    rows = worker.run_samples(spec.plan["scenario"], ["psta", "psta-c"], [0, 1], vals, 2, 5.0)
-    by = {(r["sample"], r["controller"]): r for r in rows}
-    for i in range(2):
-        py, c = by[(i, "psta")], by[(i, "psta-c")]
-        assert c["path"] == "rollout" and c["status"] == py["status"] == "ok"
-        assert abs(c["pos_rmse_m"] - py["pos_rmse_m"]) <= max(0.02 * py["pos_rmse_m"], 5e-4)
+    rows = worker.run_samples(spec.plan["scenario"], ["psta-c"], [0, 1], vals, 2, 5.0)
+    _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
+    for v, row in zip(vals, rows, strict=True):
+        py = worker.rollout_metrics(sc, make_controller("psta", ctx, sc.gains("psta")),
+                                    worker.make_variant(sc, v))
+        assert row["path"] == "rollout" and row["status"] == "ok"
+        assert abs(row["pos_rmse_m"] - py["pos_rmse_m"]) <= max(0.02 * py["pos_rmse_m"], 5e-4)

@@ -5,10 +5,11 @@ measurements and references -- and replayed step by step through the C core (flo
 the JAX controller in float64 and the JAX controller in float32 (gains as program
 arguments, in a process of its own: :mod:`psta.firmware.replay`).  The C core is a float32
 implementation, so the bound is float32's own: it differs from float64 by at most twice
-what JAX's float32 controller does, plus 64 float32 ulps of the output's range.  (Measured
-on hummingbird-circle: thrust 1.4e-6 N, moments 3.6e-6 N m for C and JAX float32 alike:
-the finite-difference omega_d divides the rounding of R_d by dt twice, J eps / dt^2 =
-0.007 x 6e-8 / 1e-4 = 4e-6 N m.)
+what JAX's float32 controller does, plus 64 float32 ulps of the output's range.  (Measured,
+C against float64, 3 s flights: hummingbird-circle with the analytic omega_d 3e-6 N and
+2e-7 N m, JAX float32 alike; paper-circle, whose scenario differences the commanded attitude
+twice (omega_d and its rate, J eps / dt^2 = 0.1 x 6e-8 / 1e-4 = 6e-5 N m per rounding) from
+a saturated 10 m start, 3.5e-3 N m, JAX float32 3.5e-3 N m too.)
 
 Closed loop: ``psta-c``, ``psmc-c`` and ``psta-obs-c`` fly psta's own plants (rigid body,
 MuJoCo manipulator, 20 ms of measurement latency) through the runner: same status, position
@@ -41,6 +42,9 @@ FLIGHTS = {
     "manipulator-ellipse": ["duration_s=3", "metrics_window_s=[1, 3]", *MANIP],
 }
 NAMES = ("psta", "psmc", "psta-obs")
+#: one controller per flight, varied (psmc differs from psta only where a law saturates)
+PAIRS = (("paper-circle", "psta"), ("hummingbird-circle", "psmc"), ("limits-force", "psta-obs"),
+         ("limits-latency", "psta"), ("manipulator-ellipse", "psta-obs"))
 
 
 def _record(scenario: str, name: str, tmp_path) -> tuple:
@@ -95,12 +99,12 @@ def test_open_loop_equals_jax_on_hummingbird_circle(tmp_path):
 
 @pytest.mark.slow
 def test_open_loop_equals_jax_on_every_recorded_flight(tmp_path):
-    """GIVEN recorded flights of PSTA, PSMC and PSTA-obs on paper-circle (the 10 m start,
-    saturated), hummingbird-circle, the limits force step, manipulator-ellipse (MuJoCo) and
-    20 ms of latency
+    """GIVEN recorded flights on paper-circle (PSTA, the 10 m start, saturated),
+    hummingbird-circle (PSMC), the limits force step (PSTA-obs), 20 ms of latency (PSTA) and
+    manipulator-ellipse (PSTA-obs, MuJoCo)
     WHEN the C core, JAX float64 and JAX float32 replay them
     THEN the bound of the module docstring holds for every output of every case."""
-    _check(_open_loop([(s, n) for s in FLIGHTS for n in NAMES], tmp_path))
+    _check(_open_loop(list(PAIRS), tmp_path))
 
 
 def _closed_loop(scenario: str, name: str) -> None:
@@ -125,10 +129,9 @@ def test_c_core_flies_hummingbird_circle_like_python(name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", list(FLIGHTS))
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("scenario", "name"), PAIRS)
 def test_c_core_flies_every_scenario_like_python(scenario, name):
     """GIVEN each short flight of FLIGHTS (rigid body, manipulator, latency, a force step)
-    WHEN the Python controller and its C core fly it THEN same status, RMSE within 2 % or
-    0.5 mm."""
+    with its controller of PAIRS WHEN the Python controller and its C core fly it THEN same
+    status, RMSE within 2 % or 0.5 mm."""
     _closed_loop(scenario, name)

@@ -122,6 +122,7 @@ OPTIONS = [
 ]
 
 
+@pytest.mark.slow  # a translation and a build per option
 @pytest.mark.parametrize(("name", "gains"), OPTIONS,
                          ids=[f"{n}-{'-'.join(g)}" for n, g in OPTIONS])
 def test_controller_options_native_equal_xla(name, gains):
@@ -270,3 +271,29 @@ def test_law_without_compiler_warns_and_runs_xla(monkeypatch, tmp_path):
     assert first == ref.step(np.asarray(0.2))
     for x in (0.1, -0.3, 2.0):
         assert law.step(x) == ref.step(np.asarray(x))
+
+
+def test_cache_key_follows_translator_prelude_versions_and_compiler(monkeypatch, tmp_path):
+    """GIVEN one traced step WHEN the translator's version, the prelude (vector lanes), JAX's
+    version, the compiler (its --version) or a flag changes THEN the native library's cache
+    key changes, so no stale library is loaded; unchanged, the key is the same."""
+    with x64():
+        closed = jax.make_jaxpr(lambda x: (x * 2.0,))(np.zeros(2))
+    key = lambda **kw: _cgen.cache_key(closed, "", kw.get("flags", _cgen.FLAGS),  # noqa: E731
+                                       kw.get("lanes", 1))
+    base = key()
+    assert key() == base
+    assert key(flags=[*_cgen.FLAGS, "-O3"]) != base
+    assert key(lanes=4) != base
+    fake = tmp_path / "fake-cxx"
+    fake.write_text("#!/bin/sh\necho 'fake-cxx 99.1'\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CXX", str(fake))
+    assert key() != base
+    monkeypatch.undo()
+    assert key() == base
+    monkeypatch.setattr(_cgen, "translator_version", lambda: "another translator")
+    assert key() != base
+    monkeypatch.undo()
+    monkeypatch.setattr(_cgen, "_version", lambda dist: "0.0.0")
+    assert key() != base

@@ -145,3 +145,16 @@ def test_the_public_vehicle_uses_the_same_validator():
         psta.Vehicle(**{**quad, "kf": 0.0})
     with pytest.raises(ValueError, match="field 'inertia_kgm2'"):
         psta.Vehicle(**{**quad, "inertia_kgm2": [1e-3, 1e-3, 1.0]})
+
+
+def test_the_cli_refuses_a_floor_above_the_weight_before_flying(tmp_path, capsys):
+    """GIVEN the issue's thrust_min_N = 30 on the hummingbird (which ran and diverged at
+    2.95 s) WHEN `psta run` THEN exit 2, one line naming the field, no output folder."""
+    from psta.cli import main
+
+    out = tmp_path / "out"
+    code = main(["run", "hummingbird-circle", "--set", "vehicle.thrust_min_N=30", "--out",
+                 str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "'vehicle.thrust_min_N'" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -54,17 +54,21 @@ def test_a_late_maximum_has_its_time_and_a_non_finite_log_gives_nan():
 
 
 @pytest.mark.slow
-def test_an_upside_down_start_records_what_the_status_is_about():
+def test_an_upside_down_start_records_what_the_status_is_about(tmp_path, capsys):
     """GIVEN the hummingbird starting upside down (roll 3 rad = 172 deg)
-    WHEN run THEN the status is flipped and run_tilt_max_deg is that 172 deg at t = 0,
-    while the window [1, 2] s has its own tilt_max_deg."""
-    from psta.analysis.report import run_controllers
-    from psta.scenarios.loader import load_scenario
+    WHEN ``psta run`` flies it THEN the status is flipped, run_tilt_max_deg is that 172 deg at
+    t = 0, the window [1, 2] s keeps its own tilt_max_deg, and the summary line shows the
+    whole run's tilt (the one the status is about)."""
+    import json
 
-    sc = load_scenario("hummingbird-circle", ["duration_s=2", "metrics_window_s=[1, 2]",
-                                              "initial.rpy_rad=[3.0, 0, 0]"])
-    _, m = run_controllers(sc, ["psta"], show_progress=False)
-    psta = m["psta"]
+    from psta.cli import main
+
+    assert main(["run", "hummingbird-circle", "--controller", "psta", "--set", "duration_s=2",
+                 "--set", "metrics_window_s=[1, 2]", "--set", "initial.rpy_rad=[3.0, 0, 0]",
+                 "--out", str(tmp_path / "out")]) == 0
+    psta = json.loads((tmp_path / "out" / "metrics.json").read_text())["controllers"]["psta"]
     assert psta["status"] == "flipped"
     assert psta["run_tilt_max_deg"] == pytest.approx(np.degrees(3.0), abs=1e-6)
     assert psta["run_tilt_max_t_s"] == 0.0
+    line = next(x for x in capsys.readouterr().out.splitlines() if " psta " in x)
+    assert "flipped" in line and "tilt_max 172 deg (whole run)" in line

@@ -24,9 +24,8 @@ static float vertical_ceiling(float demand_xy, float a_top, float reserve)
 /* hi = sqrt(a_top^2 - min(d, r)^2), lo = min(hi, max(a_floor, min(d, a_side) / tan)) */
 void psta_vertical_bounds(float demand_xy, const psta_envelope_t *env, float *lo, float *hi)
 {
-    float side = psta_lateral_budget(env->a_top, env->g, env->tan_tilt);
     float top = vertical_ceiling(demand_xy, env->a_top, env->reserve);
-    float low = psta_max(env->a_floor, psta_min(demand_xy, side)
+    float low = psta_max(env->a_floor, psta_min(demand_xy, env->side)
                                            * (1.0f / psta_max(env->tan_tilt, 1e-12f)));
     *lo = psta_min(low, top);
     *hi = top;
@@ -47,25 +46,23 @@ float psta_braking_shape(float e, float e0)
     return big ? psta_sign(e) * root : e;
 }
 
-/* (sideways, upwards, downwards) braking decelerations, m/s^2 */
-static void braking_accelerations(const psta_envelope_t *env, float *side, float *up,
-                                  float *down)
+/* the envelope's lateral budget, horizontal reserve and braking decelerations, m/s^2 */
+void psta_envelope_derive(psta_envelope_t *env, float horizontal_reserve)
 {
-    *side = psta_lateral_budget(env->a_top, env->g, env->tan_tilt);
-    *up = psta_max(vertical_ceiling(env->reserve, env->a_top, env->reserve) - env->g, 0.0f);
-    *down = psta_max(env->g - env->a_floor, 0.0f);
+    env->side = psta_lateral_budget(env->a_top, env->g, env->tan_tilt);
+    env->reserve = horizontal_reserve * env->side;
+    env->up = psta_max(vertical_ceiling(env->reserve, env->a_top, env->reserve) - env->g, 0.0f);
+    env->down = psta_max(env->g - env->a_floor, 0.0f);
 }
 
 /* phi = braking_shape(e, b a_brake H^2) per axis; a_brake for z by the target's side */
 void psta_shaped_error(const float e[3], const float H[3], const psta_envelope_t *env,
                        const float braking[3], float phi[3], float a_brake[3])
 {
-    float side, up, down;
     int i;
-    braking_accelerations(env, &side, &up, &down);
-    a_brake[0] = braking[0] * side;
-    a_brake[1] = braking[1] * side;
-    a_brake[2] = braking[2] * (e[2] < 0.0f ? up : down);
+    a_brake[0] = braking[0] * env->side;
+    a_brake[1] = braking[1] * env->side;
+    a_brake[2] = braking[2] * (e[2] < 0.0f ? env->up : env->down);
     for (i = 0; i < 3; ++i)
         phi[i] = psta_braking_shape(e[i], a_brake[i] * H[i] * H[i]);
 }
@@ -82,9 +79,7 @@ static float approach_limit(float e, float v_rel, float full, float brake, float
 float psta_descent_floor(float lo, float e_z, float v_rel_z, float ff_z, float H_z,
                          float a_brake_z, const psta_envelope_t *env, float ratio)
 {
-    float side, up, down, go;
-    braking_accelerations(env, &side, &up, &down);
-    go = approach_limit(-e_z, -v_rel_z, ff_z - lo, up, ratio, a_brake_z * H_z);
+    float go = approach_limit(-e_z, -v_rel_z, ff_z - lo, env->up, ratio, a_brake_z * H_z);
     return e_z < 0.0f ? psta_max(lo, ff_z - go) : lo;
 }
 
@@ -134,7 +129,7 @@ void psta_desired_attitude_rate(const float force[3], float yaw, const float for
                                 float yaw_rate, float R[9], float omega[3])
 {
     float b3[3], db3[3], b1[3], db1[3], c[3], dc[3], t[3], b2[3], db2[3], b1d[3], db1d[3];
-    float Rdot[9], S[9];
+    float Rdot[9];
     int i;
     normalise_rate(force, force_dot, b3, db3);
     b1[0] = cosf(yaw);
@@ -161,8 +156,7 @@ void psta_desired_attitude_rate(const float force[3], float yaw, const float for
         Rdot[3 * i + 1] = db2[i];
         Rdot[3 * i + 2] = db3[i];
     }
-    psta_mat_t_mat(R, Rdot, S);
-    psta_vee(S, omega);
+    psta_vee_mat_t_mat(R, Rdot, omega); /* (R^T R_dot)^vee */
 }
 
 /* rotation vector phi with exp(phi^) = R, angle in [0, pi] (so3.log) */
@@ -198,34 +192,36 @@ void psta_so3_log(const float R[9], float phi[3])
         phi[i] = scale * v[i];
 }
 
-/* largest moment the rotors can add per body axis at this thrust, yaw after roll and pitch */
-static float headroom_axis(const psta_params_t *p, const float x[PSTA_MAX_ROTORS], int axis)
+/* room of a squared rotor speed x toward both of its limits: max(min(x, x_max - x), 0) */
+PSTA_INLINE float rotor_room(float x, float x_max) { return psta_max(psta_min(x, x_max - x), 0.0f); }
+
+/* the moment that room allows about one axis: room / |A^-1_{r,axis}| (INFINITY if 0) */
+PSTA_INLINE float axis_room(float room, float coefficient)
 {
-    float best = INFINITY;
-    int r;
-    for (r = 0; r < p->n_rotors; ++r) {
-        float c = fabsf(p->allocation_inv[4 * r + axis]);
-        float room = psta_max(psta_min(x[r], p->rotor_sq_max - x[r]), 0.0f);
-        best = psta_min(best, c > 1e-30f ? room / c : INFINITY);
-    }
-    return best;
+    float c = fabsf(coefficient);
+    return c > 1e-30f ? room / c : INFINITY;
 }
 
+/*
+ * Largest moment the rotors can add per body axis at this thrust, yaw after roll and pitch:
+ * the least over the rotors of axis_room() (roll, pitch about x_0 = A^-1 [T, 0, 0, 0], yaw
+ * about x_1 = x_0 + A^-1 [0, M_roll, M_pitch, 0]), control_math.moment_headroom.
+ */
 void psta_moment_headroom(const psta_params_t *p, float thrust, const float roll_pitch[2],
                           float out[3])
 {
-    float x0[PSTA_MAX_ROTORS], x1[PSTA_MAX_ROTORS];
+    float roll = INFINITY, pitch = INFINITY, yaw = INFINITY;
     int r;
-    if (!p->rotors) {
-        out[0] = out[1] = out[2] = INFINITY;
-        return;
-    }
-    for (r = 0; r < p->n_rotors; ++r) {
+    for (r = 0; p->rotors && r < p->n_rotors; ++r) {
         const float *row = &p->allocation_inv[4 * r];
-        x0[r] = row[0] * thrust; /* x_0 = A^-1 [T, 0, 0, 0] */
-        x1[r] = x0[r] + (row[1] * roll_pitch[0] + row[2] * roll_pitch[1]);
+        float x0 = row[0] * thrust;
+        float x1 = x0 + (row[1] * roll_pitch[0] + row[2] * roll_pitch[1]);
+        float room0 = rotor_room(x0, p->rotor_sq_max);
+        roll = psta_min(roll, axis_room(room0, row[1]));
+        pitch = psta_min(pitch, axis_room(room0, row[2]));
+        yaw = psta_min(yaw, axis_room(rotor_room(x1, p->rotor_sq_max), row[3]));
     }
-    out[0] = headroom_axis(p, x0, 1);
-    out[1] = headroom_axis(p, x0, 2);
-    out[2] = headroom_axis(p, x1, 3);
+    out[0] = roll;
+    out[1] = pitch;
+    out[2] = yaw;
 }

@@ -76,12 +76,15 @@ int32_t psta_init(psta_state_t *s, const psta_params_t *p)
     return code;
 }
 
+/* every field of m and r finite (psta_nonfinite3: one subtraction and one addition each) */
 static int inputs_finite(const psta_measurement_t *m, const psta_reference_t *r)
 {
-    return psta_finite_n(m->p, 3) && psta_finite_n(m->v, 3) && psta_finite_n(m->R, 9)
-           && psta_finite_n(m->w, 3) && psta_finite_n(r->p, 3) && psta_finite_n(r->v, 3)
-           && psta_finite_n(r->a, 3) && psta_finite_n(r->j, 3) && isfinite(r->yaw)
-           && isfinite(r->yaw_rate);
+    float zero = psta_nonfinite3(m->p) + psta_nonfinite3(m->v) + psta_nonfinite3(&m->R[0])
+                 + psta_nonfinite3(&m->R[3]) + psta_nonfinite3(&m->R[6])
+                 + psta_nonfinite3(m->w) + psta_nonfinite3(r->p) + psta_nonfinite3(r->v)
+                 + psta_nonfinite3(r->a) + psta_nonfinite3(r->j) + (r->yaw - r->yaw)
+                 + (r->yaw_rate - r->yaw_rate);
+    return zero == 0.0f;
 }
 
 static uint32_t hold(psta_state_t *s, psta_output_t *out, uint32_t flag)
@@ -98,7 +101,6 @@ static uint32_t hold(psta_state_t *s, psta_output_t *out, uint32_t flag)
 uint32_t psta_step(const psta_params_t *p, psta_state_t *s, const psta_measurement_t *m,
                    const psta_reference_t *r, psta_output_t *out)
 {
-    psta_state_t next;
     float thrust, moment[3];
     uint32_t flags;
     int i;
@@ -106,16 +108,15 @@ uint32_t psta_step(const psta_params_t *p, psta_state_t *s, const psta_measureme
         return hold(s, out, PSTA_FLAG_BAD_PARAMS);
     if (!inputs_finite(m, r))
         return hold(s, out, PSTA_FLAG_HELD_INPUT);
-    next = *s;
+    /* the controllers commit their new state only with a finite command */
     if (p->kind == PSTA_KIND_PSTA_OBS) {
-        flags = psta_obs_step(p, &next, m, r, &thrust, moment);
+        flags = psta_obs_step(p, s, m, r, &thrust, moment);
     } else {
         static const float zero[3] = {0.0f, 0.0f, 0.0f};
-        flags = psta_cascade_step(p, &next, m, r, zero, zero, &thrust, moment);
+        flags = psta_cascade_step(p, s, m, r, zero, zero, &thrust, moment);
     }
-    if (!isfinite(thrust) || !psta_finite_n(moment, 3))
+    if (flags & PSTA_FLAG_HELD_OUTPUT)
         return hold(s, out, PSTA_FLAG_HELD_OUTPUT);
-    *s = next;
     s->last_thrust = out->thrust = thrust;
     for (i = 0; i < 3; ++i)
         s->last_moment[i] = out->moment[i] = moment[i];

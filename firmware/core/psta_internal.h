@@ -3,8 +3,11 @@
  *
  * Small float32 vector helpers (3-vectors, row-major 3x3 matrices) and the prototypes of the
  * control-math pieces (psta.controllers.control_math), the cascade (cascade.py) and the
- * observer (observer.py).  min / max / clip propagate a NaN as jnp.minimum / jnp.maximum /
- * jnp.clip do (fminf would drop it), so a non-finite value reaches the guard.
+ * observer (observer.py).  psta_min / psta_max / psta_clip are plain compares (a NaN in b
+ * is returned, a NaN in a is not); psta_min_nan / psta_max_nan propagate a NaN from either
+ * side as jnp.minimum / jnp.maximum do.  The laws' projections and the thrust clip use the
+ * latter, so a non-finite value on the way to a command makes the command non-finite and
+ * the step is dropped (psta_cascade_step, as controllers.safety.guarded).
  */
 #ifndef PSTA_INTERNAL_H
 #define PSTA_INTERNAL_H
@@ -13,16 +16,29 @@
 
 #include "psta_core.h"
 
+/* helpers of a few instructions: inlined at -Os too (a call would cost more than the body) */
+#if defined(__GNUC__)
+#define PSTA_INLINE static inline __attribute__((always_inline))
+#else
+#define PSTA_INLINE static inline
+#endif
+
 #define PSTA_TINY 1e-30f /* floor of divisors: a normal float32 (psta.laws.inclusion.TINY) */
 
-static inline float psta_min(float a, float b) { return (a < b || a != a) ? a : b; }
-static inline float psta_max(float a, float b) { return (a > b || a != a) ? a : b; }
-static inline float psta_clip(float x, float lo, float hi) { return psta_min(psta_max(x, lo), hi); }
+PSTA_INLINE float psta_min(float a, float b) { return a < b ? a : b; }
+PSTA_INLINE float psta_max(float a, float b) { return a > b ? a : b; }
+PSTA_INLINE float psta_clip(float x, float lo, float hi) { return psta_min(psta_max(x, lo), hi); }
+PSTA_INLINE float psta_min_nan(float a, float b) { return (a < b || a != a) ? a : b; }
+PSTA_INLINE float psta_max_nan(float a, float b) { return (a > b || a != a) ? a : b; }
+PSTA_INLINE float psta_clip_nan(float x, float lo, float hi)
+{
+    return psta_min_nan(psta_max_nan(x, lo), hi);
+}
 /* jnp.sign: -1, 0 or 1 (NaN stays NaN) */
-static inline float psta_sign(float x) { return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : x); }
-static inline float psta_sel(int c, float a, float b) { return c ? a : b; }
+PSTA_INLINE float psta_sign(float x) { return x > 0.0f ? 1.0f : (x < 0.0f ? -1.0f : x); }
+PSTA_INLINE float psta_sel(int c, float a, float b) { return c ? a : b; }
 
-static inline float psta_dot3(const float a[3], const float b[3])
+PSTA_INLINE float psta_dot3(const float a[3], const float b[3])
 {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
@@ -56,6 +72,18 @@ static inline void psta_mat_t_vec(const float M[9], const float v[3], float out[
     out[1] = y;
     out[2] = z;
 }
+/* (A^T B)_ij, summed as psta_mat_t_mat() sums it */
+PSTA_INLINE float psta_mat_t_mat_ij(const float A[9], const float B[9], int i, int j)
+{
+    return A[i] * B[j] + A[3 + i] * B[3 + j] + A[6 + i] * B[6 + j];
+}
+/* psta_vee(A^T B) from its six off-diagonal entries only */
+static inline void psta_vee_mat_t_mat(const float A[9], const float B[9], float out[3])
+{
+    out[0] = 0.5f * (psta_mat_t_mat_ij(A, B, 2, 1) - psta_mat_t_mat_ij(A, B, 1, 2));
+    out[1] = 0.5f * (psta_mat_t_mat_ij(A, B, 0, 2) - psta_mat_t_mat_ij(A, B, 2, 0));
+    out[2] = 0.5f * (psta_mat_t_mat_ij(A, B, 1, 0) - psta_mat_t_mat_ij(A, B, 0, 1));
+}
 /* out = A^T B (out must not alias A or B) */
 static inline void psta_mat_t_mat(const float A[9], const float B[9], float out[9])
 {
@@ -65,26 +93,38 @@ static inline void psta_mat_t_mat(const float A[9], const float B[9], float out[
             out[3 * i + j] = A[i] * B[j] + A[3 + i] * B[3 + j] + A[6 + i] * B[6 + j];
 }
 /* vee of the antisymmetric part: 1/2 (S_21 - S_12, S_02 - S_20, S_10 - S_01) (so3.vee) */
-static inline void psta_vee(const float S[9], float out[3])
+PSTA_INLINE void psta_vee(const float S[9], float out[3])
 {
     out[0] = 0.5f * (S[7] - S[5]);
     out[1] = 0.5f * (S[2] - S[6]);
     out[2] = 0.5f * (S[3] - S[1]);
 }
-static inline int psta_finite_n(const float *x, int n)
+/* x - x is 0 for a finite x and NaN for an infinite or NaN one; a sum of such terms is 0
+ * exactly when every term is (NaN propagates through the additions) */
+PSTA_INLINE float psta_nonfinite3(const float x[3])
 {
-    int i;
-    for (i = 0; i < n; ++i)
-        if (!isfinite(x[i]))
-            return 0;
-    return 1;
+    return (x[0] - x[0]) + (x[1] - x[1]) + (x[2] - x[2]);
 }
+/* --- the 1-D laws (psta_law.c), split at their bounds ----------------------------------- */
 
-/* --- the 1-D laws (psta_law.c); *saturated = 1 when the output was projected ------------- */
-float psta_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, int32_t scheme,
-                        float sigma, float lo, float hi, int *saturated);
-float psmc_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, float sigma,
-                        float lo, float hi, int *saturated);
+/** A law's unsaturated step: what does not depend on the run-time bounds [lo, hi]. */
+typedef struct {
+    float a, v; /* the proxy state a_2 and the STA integrator v, unsaturated */
+    float u;    /* the unbounded output, the law's unit */
+    float model; /* explicit PSTA: (K a0 + L a1_0) / B; PSMC: G = K + B/h + L h */
+} psta_law_free_t;
+
+void psta_law_propose(const psta_law_params_t *p, const psta_law_state_t *s, int32_t scheme,
+                      float sigma, psta_law_free_t *f);
+/* u* = Proj_[lo, hi](f->u) into next (may alias s); *saturated = 1 when projected */
+float psta_law_bound(const psta_law_params_t *p, const psta_law_state_t *s, int32_t scheme,
+                     const psta_law_free_t *f, float lo, float hi, psta_law_state_t *next,
+                     int *saturated);
+void psmc_law_propose(const psta_law_params_t *p, const psta_law_state_t *s, float sigma,
+                      psta_law_free_t *f);
+float psmc_law_bound(const psta_law_params_t *p, const psta_law_state_t *s,
+                     const psta_law_free_t *f, float lo, float hi, psta_law_state_t *next,
+                     int *saturated);
 
 /* --- control math (psta_control_math.c, psta.controllers.control_math) ---------------------- */
 
@@ -94,8 +134,13 @@ typedef struct {
     float a_floor;  /* T_floor / m, m/s^2 */
     float g;        /* m/s^2 */
     float tan_tilt; /* tan(theta_max) */
+    /* derived by psta_envelope_derive(), once per step: */
+    float side;     /* lateral budget at hover (psta_lateral_budget), m/s^2 */
     float reserve;  /* horizontal reserve r, m/s^2 */
+    float up, down; /* vertical braking decelerations, m/s^2 */
 } psta_envelope_t;
+
+void psta_envelope_derive(psta_envelope_t *env, float horizontal_reserve);
 
 float psta_lateral_budget(float a_top, float g, float tan_tilt);
 void psta_vertical_bounds(float demand_xy, const psta_envelope_t *env, float *lo, float *hi);
@@ -112,7 +157,8 @@ void psta_so3_log(const float R[9], float phi[3]);
 void psta_moment_headroom(const psta_params_t *p, float thrust, const float roll_pitch[2],
                           float out[3]);
 
-/* --- the cascade (psta_cascade.c) and the observer (psta_observer.c) ---------------------- */
+/* --- the cascade (psta_cascade.c) and the observer (psta_observer.c): each writes its new
+ * state into s only with a finite command, else returns PSTA_FLAG_HELD_OUTPUT ------------ */
 uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
                            const psta_measurement_t *m, const psta_reference_t *r,
                            const float f_ff[3], const float m_ff[3], float *thrust,

@@ -11,10 +11,12 @@
  */
 #include "psta_internal.h"
 
-/* Proj_A(u), A = [max(-F, lo), min(F, hi)] (paper, text after equ:u01_law) */
-static float project(float u, float F, float lo, float hi)
+/* Proj_A(u), A = [max(-F, lo), min(F, hi)] (paper, text after equ:u01_law); a NaN in u or a
+ * bound stays NaN (psta_internal.h) */
+PSTA_INLINE float project(float u, float F, float lo, float hi)
 {
-    return psta_min(psta_max(u, psta_max(-F, lo)), psta_min(F, hi));
+    /* a plain max / min returns a NaN bound given second: the inner two need no NaN test */
+    return psta_min_nan(psta_max_nan(u, psta_max(-F, lo)), psta_min(F, hi));
 }
 
 /*
@@ -75,25 +77,91 @@ static void printed_free(const psta_law_params_t *p, float a0, float v0, float s
     *v = v0 - h * k2 * sel;
 }
 
-/* forward Euler of the same law (the chattering reference) */
-static void explicit_step(const psta_law_params_t *p, float a0, float v0, float a1_0,
-                          float sigma, float lo, float hi, float *a, float *v, float *u,
-                          float *a1, int *sat)
+/*
+ * Each law step is split at its bounds: *_propose() is everything that does not depend on
+ * [lo, hi] (the unsaturated step), *_bound() projects its output onto [lo, hi] and
+ * conditions the state while saturated.  The cascade proposes a horizontal law once and
+ * bounds it twice (its dry run and its final run).  bound() reads s and writes next
+ * (they may alias).
+ */
+void psta_law_propose(const psta_law_params_t *p, const psta_law_state_t *s, int32_t scheme,
+                      float sigma, psta_law_free_t *f)
 {
-    float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
-    float model = (p->K * a0 + p->L * a1_0) / p->B;
-    float unused, s = solve_sta_inclusion(sigma - a0 - p->H * (v0 - model), p->H * k1, 0.0f,
-                                          &unused);
-    float a_dot = -model + k1 * (psta_sign(s) * sqrtf(fabsf(s))) + v0;
-    float u_raw = p->B * (model + a_dot);
-    float u_star = project(u_raw, p->F, lo, hi);
-    *sat = u_star != u_raw;
-    if (*sat) /* saturated_proxy = "coupled" */
-        a_dot = u_star / p->B - model;
-    *v = v0 + p->h * k2 * psta_sign(*sat ? u_star / p->B - v0 : s);
-    *a = a0 + p->h * a_dot;
-    *u = u_star;
-    *a1 = *sat ? a1_0 : a1_0 + p->h * a0;
+    const float a0 = s->a, v0 = s->v, a1_0 = s->a1, h = p->h;
+    if (scheme == PSTA_SCHEME_EXPLICIT) { /* forward Euler (the chattering reference) */
+        float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
+        float model = (p->K * a0 + p->L * a1_0) / p->B;
+        float unused, st = solve_sta_inclusion(sigma - a0 - p->H * (v0 - model), p->H * k1,
+                                               0.0f, &unused);
+        float a_dot = -model + k1 * (psta_sign(st) * sqrtf(fabsf(st))) + v0;
+        f->u = p->B * (model + a_dot);
+        f->a = a0 + h * a_dot;
+        f->v = v0 + h * k2 * psta_sign(st);
+        f->model = model;
+        return;
+    }
+    if (scheme == PSTA_SCHEME_PRINTED)
+        printed_free(p, a0, v0, sigma, a1_0, &f->a, &f->v);
+    else
+        implicit_free(p, a0, v0, sigma, a1_0, &f->a, &f->v);
+    f->u = p->L * (a1_0 + h * f->a) + p->K * f->a + p->B * (f->a - a0) / h; /* erratum 3 */
+    f->model = 0.0f;
+}
+
+float psta_law_bound(const psta_law_params_t *p, const psta_law_state_t *s, int32_t scheme,
+                     const psta_law_free_t *f, float lo, float hi, psta_law_state_t *next,
+                     int *saturated)
+{
+    const float a0 = s->a, v0 = s->v, a1_0 = s->a1, h = p->h;
+    const float u_star = project(f->u, p->F, lo, hi);
+    const int sat = u_star != f->u;
+    float a = f->a, v = f->v;
+    if (sat && scheme == PSTA_SCHEME_EXPLICIT) {
+        /* saturated_proxy = "coupled": the proxy moves as the bounded output allows */
+        float a_dot = u_star / p->B - f->model;
+        v = v0 + h * (p->F2 / p->B) * psta_sign(u_star / p->B - v0);
+        a = a0 + h * a_dot;
+    } else if (sat) {
+        /* conditioned STA while saturated (sat_active02, erratum 5) */
+        float step = h * p->F2 / p->B;
+        v = v0 + psta_clip(u_star / p->B - v0, -step, step);
+        /* saturated_proxy = "coupled": L a1_0 + K a + B (a - a0)/h = u*, a1 held */
+        a = (h * u_star - h * p->L * a1_0 + p->B * a0) / (h * p->K + p->B);
+    }
+    next->a = a;
+    next->v = v;
+    next->u = u_star;
+    /* held while saturated: no wind-up (the explicit scheme integrates the old a0) */
+    next->a1 = sat ? a1_0 : a1_0 + h * (scheme == PSTA_SCHEME_EXPLICIT ? a0 : a);
+    *saturated = sat;
+    return u_star;
+}
+
+void psmc_law_propose(const psta_law_params_t *p, const psta_law_state_t *s, float sigma,
+                      psta_law_free_t *f)
+{
+    /* implicit (proxy-based) PSMC step, psta.laws.psmc module docstring */
+    const float G = p->K + p->B / p->h + p->L * p->h;
+    f->a = (p->h * sigma + p->H * s->a) / (p->H + p->h); /* the unsaturated proxy */
+    f->u = p->L * s->a1 - p->B / p->h * s->a + G * f->a;
+    f->v = s->v;
+    f->model = G;
+}
+
+float psmc_law_bound(const psta_law_params_t *p, const psta_law_state_t *s,
+                     const psta_law_free_t *f, float lo, float hi, psta_law_state_t *next,
+                     int *saturated)
+{
+    const float u = project(f->u, p->F, lo, hi), a1_0 = s->a1;
+    const int sat = u != f->u;
+    /* saturated: the proxy obeys L a_1 + K a_2 + B a_2' = u* with a_1 held */
+    const float a2_sat = (u - p->L * a1_0 + p->B / p->h * s->a) / (p->K + p->B / p->h);
+    next->a = sat ? a2_sat : f->a - (f->u - u) / f->model;
+    next->a1 = sat ? a1_0 : a1_0 + p->h * next->a;
+    next->u = u;
+    next->v = f->v;
+    *saturated = sat;
+    return u;
 }
 
 /* keep the old state when sigma or the new state is not finite (saturation.guard) */
@@ -103,62 +171,6 @@ static float guarded(psta_law_state_t *s, const psta_law_state_t *next, float si
         && isfinite(next->a1))
         *s = *next;
     return s->u;
-}
-
-float psta_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, int32_t scheme,
-                        float sigma, float lo, float hi, int *saturated)
-{
-    const float a0 = s->a, v0 = s->v, a1_0 = s->a1, h = p->h;
-    psta_law_state_t next;
-    int sat = 0;
-    if (scheme == PSTA_SCHEME_EXPLICIT) {
-        explicit_step(p, a0, v0, a1_0, sigma, lo, hi, &next.a, &next.v, &next.u, &next.a1,
-                      &sat);
-    } else {
-        float a, v, u, u_star;
-        if (scheme == PSTA_SCHEME_PRINTED)
-            printed_free(p, a0, v0, sigma, a1_0, &a, &v);
-        else
-            implicit_free(p, a0, v0, sigma, a1_0, &a, &v);
-        u = p->L * (a1_0 + h * a) + p->K * a + p->B * (a - a0) / h; /* erratum 3 */
-        /* conditioned STA while saturated (sat_active02, erratum 5) */
-        u_star = project(u, p->F, lo, hi);
-        sat = u_star != u;
-        if (sat) {
-            float step = h * p->F2 / p->B;
-            v = v0 + psta_clip(u_star / p->B - v0, -step, step);
-            /* saturated_proxy = "coupled": L a1_0 + K a + B (a - a0)/h = u*, a1 held */
-            a = (h * u_star - h * p->L * a1_0 + p->B * a0) / (h * p->K + p->B);
-        }
-        next.a = a;
-        next.v = v;
-        next.u = u_star;
-        next.a1 = sat ? a1_0 : a1_0 + h * a; /* held while saturated: no wind-up */
-    }
-    if (saturated)
-        *saturated = sat;
-    return guarded(s, &next, sigma);
-}
-
-float psmc_law_step_sat(const psta_law_params_t *p, psta_law_state_t *s, float sigma,
-                        float lo, float hi, int *saturated)
-{
-    /* implicit (proxy-based) PSMC step, psta.laws.psmc module docstring */
-    const float G = p->K + p->B / p->h + p->L * p->h;
-    const float base = (p->h * sigma + p->H * s->a) / (p->H + p->h);
-    const float u_free = p->L * s->a1 - p->B / p->h * s->a + G * base;
-    const float u = project(u_free, p->F, lo, hi);
-    const int sat = u != u_free;
-    psta_law_state_t next;
-    /* saturated: the proxy obeys L a_1 + K a_2 + B a_2' = u* with a_1 held */
-    const float a2_sat = (u - p->L * s->a1 + p->B / p->h * s->a) / (p->K + p->B / p->h);
-    next.a = sat ? a2_sat : base - (u_free - u) / G;
-    next.a1 = sat ? s->a1 : s->a1 + p->h * next.a;
-    next.u = u;
-    next.v = s->v;
-    if (saturated)
-        *saturated = sat;
-    return guarded(s, &next, sigma);
 }
 
 void psta_law1d_init(psta_law_state_t *state)
@@ -172,11 +184,21 @@ void psta_law1d_init(psta_law_state_t *state)
 float psta_law1d_step(const psta_law_params_t *params, psta_law_state_t *state,
                       int32_t scheme, float sigma, float lo, float hi)
 {
-    return psta_law_step_sat(params, state, scheme, sigma, lo, hi, 0);
+    psta_law_free_t f;
+    psta_law_state_t next;
+    int sat;
+    psta_law_propose(params, state, scheme, sigma, &f);
+    psta_law_bound(params, state, scheme, &f, lo, hi, &next, &sat);
+    return guarded(state, &next, sigma);
 }
 
 float psmc_law1d_step(const psta_law_params_t *params, psta_law_state_t *state,
                       float sigma, float lo, float hi)
 {
-    return psmc_law_step_sat(params, state, sigma, lo, hi, 0);
+    psta_law_free_t f;
+    psta_law_state_t next;
+    int sat;
+    psmc_law_propose(params, state, sigma, &f);
+    psmc_law_bound(params, state, &f, lo, hi, &next, &sat);
+    return guarded(state, &next, sigma);
 }

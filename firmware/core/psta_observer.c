@@ -40,11 +40,17 @@ static void achievable(const psta_params_t *p, float thrust, const float moment[
         moment_out[k] = psta_clip(out[k + 1], -p->model_moment_max[k], p->model_moment_max[k]);
 }
 
+/* the observer's part of the state after this step (committed with the cascade's) */
+typedef struct {
+    float f_hat[3], M_hat[3], sum_f[3], sum_m[3], p0[3], q0[3];
+} observer_next_t;
+
 /* the wrench estimate at this step (observer.observer_update) */
-static void observer_update(const psta_params_t *p, psta_state_t *s, const psta_measurement_t *m)
+static void observer_update(const psta_params_t *p, const psta_state_t *s,
+                            const psta_measurement_t *m, observer_next_t *o)
 {
     const float h = p->dt, mass = p->mass, go = (float)s->obs_started;
-    float axis[3], gyro[3], Jw_prev[3], Jw[3], c_prev[3], c_now[3], p_now[3], q_now[3];
+    float axis[3], gyro[3], Jw_prev[3], Jw[3], c_prev[3], c_now[3], p_now;
     int i;
     for (i = 0; i < 3; ++i) /* thrust axis over the held step: 1/2 (R_prev + R) e3 */
         axis[i] = 0.5f * (s->R_prev[3 * i + 2] + m->R[3 * i + 2]);
@@ -57,26 +63,34 @@ static void observer_update(const psta_params_t *p, psta_state_t *s, const psta_
         gyro[i] = 0.5f * (c_prev[i] + c_now[i]);
         known_f = s->prev_thrust * axis[i] - (i == 2 ? mass * p->g : 0.0f);
         known_M = s->prev_moment[i] - gyro[i];
-        s->sum_f[i] = go * (s->sum_f[i] + h * (known_f + s->f_hat[i]));
-        s->sum_m[i] = go * (s->sum_m[i] + h * (known_M + s->M_hat[i]));
-        p_now[i] = mass * m->v[i];
-        q_now[i] = Jw[i];
-        if (!s->obs_started) {
-            s->p0[i] = p_now[i];
-            s->q0[i] = q_now[i];
-        }
-        s->f_hat[i] = p->K_f * (p_now[i] - s->p0[i] - s->sum_f[i]);
-        s->M_hat[i] = p->K_M * (q_now[i] - s->q0[i] - s->sum_m[i]);
+        o->sum_f[i] = go * (s->sum_f[i] + h * (known_f + s->f_hat[i]));
+        o->sum_m[i] = go * (s->sum_m[i] + h * (known_M + s->M_hat[i]));
+        p_now = mass * m->v[i];                      /* momentum, kg m/s */
+        o->p0[i] = s->obs_started ? s->p0[i] : p_now; /* Jw: angular momentum, body */
+        o->q0[i] = s->obs_started ? s->q0[i] : Jw[i];
+        o->f_hat[i] = p->K_f * (p_now - o->p0[i] - o->sum_f[i]);
+        o->M_hat[i] = p->K_M * (Jw[i] - o->q0[i] - o->sum_m[i]);
     }
 }
 
 uint32_t psta_obs_step(const psta_params_t *p, psta_state_t *s, const psta_measurement_t *m,
                        const psta_reference_t *r, float *thrust, float moment[3])
 {
+    observer_next_t o;
     uint32_t flags;
     int i;
-    observer_update(p, s, m);
-    flags = psta_cascade_step(p, s, m, r, s->f_hat, s->M_hat, thrust, moment);
+    observer_update(p, s, m, &o);
+    flags = psta_cascade_step(p, s, m, r, o.f_hat, o.M_hat, thrust, moment);
+    if (flags & PSTA_FLAG_HELD_OUTPUT)
+        return flags; /* the cascade dropped its step: drop the observer's too */
+    for (i = 0; i < 3; ++i) {
+        s->f_hat[i] = o.f_hat[i];
+        s->M_hat[i] = o.M_hat[i];
+        s->sum_f[i] = o.sum_f[i];
+        s->sum_m[i] = o.sum_m[i];
+        s->p0[i] = o.p0[i];
+        s->q0[i] = o.q0[i];
+    }
     achievable(p, *thrust, moment, &s->prev_thrust, s->prev_moment);
     for (i = 0; i < 9; ++i)
         s->R_prev[i] = m->R[i];

@@ -19,9 +19,21 @@ and each arithmetic element becomes one ``const`` local.  Sub-jaxprs (``jit``,
 custom derivatives, ``cond``, ``scan`` -- unrolled) are inlined; a ``cond`` on a
 run-time index evaluates every branch and selects, which the branch-free step
 functions allow.  Equations whose inputs are all known are evaluated at
-translation time by JAX itself.  A primitive without a rule raises
-:class:`TranslationError` (naming the source line); callers then keep the XLA
-program.
+translation time by JAX itself.  A primitive, dtype or equation parameter
+without a rule raises :class:`TranslationError` (naming the source line), and
+so does a ``scan`` that would unroll into more than :data:`MAX_SCAN_STATEMENTS`
+statements; callers then keep the XLA program.
+
+Only JAX's public API: jaxprs from :func:`jax.make_jaxpr`, their types from
+:mod:`jax.extend.core`, source lines from :mod:`jax.extend.source_info_util`,
+gather modes as :class:`jax.lax.GatherScatterMode`.  Each rule names the
+equation parameters it reads; any other parameter is refused unless it never
+changes a value (placement, promises, dtype weakness), so a parameter a new
+JAX adds falls back to XLA instead of being ignored.  A scan's layout
+(constants, carry, xs) is read from the avals, not from its version-specific
+parameters.  A library in the cache is keyed by the jaxpr, the translator's
+source (:func:`translator_version`), the prelude, JAX's and jaxlib's versions
+and the compiler's version and flags (:func:`cache_key`).
 
 Vector mode (:class:`NativeBatch`, batched rollouts): the same rules with every
 value a GCC vector of 4 or 8 float64 lanes, one vehicle per lane; comparisons
@@ -31,9 +43,13 @@ vector math (libmvec).
 Semantics follow XLA's: IEEE float64 without contraction into fused
 multiply-adds (``-ffp-contract=off``, as psta's own XLA programs run), NaN
 propagating ``max``/``min``, ``argmax`` taking the first NaN or maximum,
-reductions in index order, ``integer_pow`` by JAX's own square-and-multiply.
+reductions in index order, ``integer_pow`` by JAX's own square-and-multiply;
+int32, uint32 and int64 as XLA computes them (wrap-around, division by zero,
+shifts past the width, saturating conversions: :mod:`psta._cgen_prelude`).
 The math library's transcendental functions may round differently from
 XLA's in the last place; the tests bound the difference over closed loops.
+Subnormal float64 values stay subnormal here, where XLA:CPU flushes them to
+zero.
 """
 
 from __future__ import annotations
@@ -99,9 +115,11 @@ _ELEMENTWISE = {
     "rem": {"d": "m_fmod({0}, {1})", "i": "i_rem_{s}({0}, {1})"},
     "max": {"d": "p_max({0}, {1})", "i": "i_max_{s}({0}, {1})", "b": "({0} | {1})"},
     "min": {"d": "p_min({0}, {1})", "i": "i_min_{s}({0}, {1})", "b": "({0} & {1})"},
-    **{name: dict.fromkeys("dib", f"({{0}} {op} {{1}})")
-       for name, op in (("eq", "=="), ("ne", "!="), ("lt", "<"), ("le", "<="), ("gt", ">"),
-                        ("ge", ">="))},
+    **{name: dict.fromkeys("dib", f"({{0}} {op} {{1}})") for name, op in (("eq", "=="),
+                                                                           ("ne", "!="))},
+    # booleans ordered false < true: a lane mask's true is -1, so they have helpers
+    **{name: {**dict.fromkeys("di", f"({{0}} {op} {{1}})"), "b": f"b_{name}({{0}}, {{1}})"}
+       for name, op in (("lt", "<"), ("le", "<="), ("gt", ">"), ("ge", ">="))},
     # bitwise on integers, and on booleans too: no short-circuit branch, and a lane mask's
     # -1 / 0 combine the same way in vector mode
     **{name: dict.fromkeys("ib", f"({{0}} {op} {{1}})")

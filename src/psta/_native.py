@@ -4,7 +4,8 @@ Used by the compiled MuJoCo loop (:mod:`psta.vehicles.mujoco_ffi`), by the
 native per-call steps (:mod:`psta._cgen`) and, for C, by the firmware core's
 host build (:mod:`psta.firmware.core`).  The compiler is ``$CXX`` (default
 ``g++``; C: ``$CC``, default ``cc``); a library is named by a hash of its
-source, flags and ``key`` and kept in ``$PSTA_NATIVE_CACHE`` (default
+source, flags, ``key`` and the compiler's ``--version`` and kept in
+``$PSTA_NATIVE_CACHE`` (default
 ``~/.cache/psta/native``), so it is built once per source and versions; the file
 is written under a temporary name and renamed into place, so concurrent builders
 (test or sweep workers) agree.

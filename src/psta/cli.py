@@ -123,6 +123,10 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
         from psta.scenarios.loader import load_scenario
 
         names = _check_controllers(controllers)
+        if render:
+            from psta._extras import require_all
+
+            require_all(("mujoco", "imageio", "imageio_ffmpeg"), "psta run --render")
         scenario = load_scenario(source, overrides, force=force)
         if render and scenario.config["plant"] != "manipulator":
             raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D "
@@ -141,9 +145,12 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
                       f"{m['reason']}")
                 continue
             why = f"   ({m['reason']})" if m["reason"] else ""
+            tilt = (f"tilt_max {m['run_tilt_max_deg']:.0f} deg (whole run)"
+                    if m["status"] in ("tilt-exceeded", "flipped")
+                    else f"tilt_max {m['tilt_max_deg']:.0f} deg")  # the one the status is about
             print(f"{scenario.name:24s} {n:10s} {m['status']:13s} pos_rmse "
                   f"{m['pos_rmse_m'] * 1e3:8.1f} mm   pos_max {m['pos_max_m'] * 1e3:8.1f} mm   "
-                  f"tv_moment {m['tv_moment_Nm_per_s']:.3f} N m/s"
+                  f"tv_moment {m['tv_moment_Nm_per_s']:.3f} N m/s   {tilt}"
                   + (f"   held {m['held_steps']} steps" if m["held_steps"] else "") + why)
         print(f"wrote {folder.label}")
     return metrics
@@ -419,10 +426,13 @@ def main(argv=None) -> int:
         print(f"psta: error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:  # an optional dependency: name its extra
-        from psta._extras import MissingExtraError, missing_extra_message
+        from psta._extras import EXTRA_OF, MissingExtraError, missing_extra_message
 
+        top = (exc.name or "").split(".")[0]
+        if not isinstance(exc, MissingExtraError) and top not in EXTRA_OF:
+            raise  # not an optional dependency: a defect, shown as one
         msg = str(exc) if isinstance(exc, MissingExtraError) else missing_extra_message(
-            exc.name or "", f"psta {args.command}")
+            top, f"psta {args.command}")
         print(f"psta: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

@@ -378,6 +378,7 @@ def owned_folder(out, kind: str) -> OutFolder:
 
 
 def close_active() -> None:
-    """Remove every temporary folder of this process (a signal handler's clean-up)."""
-    for folder in list(_ACTIVE):
+    """Close every folder this process holds, the last opened first (a folder made inside
+    another is gone before the outer one is looked at): a signal handler's clean-up."""
+    for folder in reversed(list(_ACTIVE)):
         folder.close()

@@ -95,7 +95,9 @@ from psta.vehicles.types import Measurement, Wrench
 
 select_gl_backend()
 
-import mujoco  # noqa: E402  (after the GL back-end choice on purpose)
+from psta._extras import require  # noqa: E402
+
+mujoco = require("mujoco", "the MuJoCo manipulator")  # after the GL back-end choice
 
 from psta.vehicles import mujoco_ffi  # noqa: E402  (imports mujoco)
 
