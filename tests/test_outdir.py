@@ -133,6 +133,8 @@ def test_files_and_paths_that_cannot_hold_a_folder(tmp_path):
                      (tmp_path / "dangling", "which does not exist")):
         with pytest.raises(ValueError, match=why):
             OutFolder(out, "run")
+        res = psta_cli("run", "hummingbird-circle", "--out", str(out))
+        assert res.returncode == 2 and why in one_line(res)
     assert f.read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == [
         "afile", "dangling"]
 
@@ -258,30 +260,33 @@ for text in ("first", "second"):
     with results_folder({str(mnt)!r}) as work:
         (work / "metrics.json").write_text(text)
 subprocess.run(["mount", "-o", "remount,bind,ro", {str(mnt)!r}], check=True)
-from psta.outdir import OutFolder
-try:
-    OutFolder({str(mnt)!r}, "run")
-except ValueError as exc:
-    print(exc)
+res = subprocess.run([sys.executable, "-m", "psta.cli", "run", "hummingbird-circle", "--out",
+                      {str(mnt)!r}], capture_output=True, text=True)
+print(res.returncode)
+print(res.stderr, end="")
 """
     res = subprocess.run(["unshare", "-m", sys.executable, "-c", script], capture_output=True,
-                         text=True, timeout=60)
+                         text=True, timeout=120, env=ENV)
     assert res.returncode == 0, res.stderr
-    assert "Read-only file system" in res.stdout and "--out" in res.stdout
-    assert (src / "metrics.json").read_text() == "second"
+    code, *err = res.stdout.splitlines()
+    assert code == "2" and len(err) == 1, res.stdout
+    assert "Read-only file system" in err[0] and "--out" in err[0]
+    assert (src / "metrics.json").read_text() == "second"  # the earlier results, intact
 
 
 def test_an_immutable_folder_is_refused_before_any_work(tmp_path):
     imm = tmp_path / "imm"
-    imm.mkdir()
+    write_results(imm, "earlier")
+    before = digest(imm)
     if shutil.which("chattr") is None or subprocess.run(
             ["chattr", "+i", str(imm)], capture_output=True).returncode != 0:
         pytest.skip("chattr +i is not supported here (needs root on ext4/xfs/btrfs)")
     try:
-        with pytest.raises(ValueError, match="cannot be written"):
-            OutFolder(imm, "run")
+        res = psta_cli("run", "hummingbird-circle", "--out", str(imm))
+        assert res.returncode == 2 and "cannot be written" in one_line(res)
     finally:
         subprocess.run(["chattr", "-i", str(imm)], check=True)
+    assert digest(imm) == before
 
 
 # --- stop signals ---------------------------------------------------------------------------
