@@ -381,3 +381,15 @@ def test_a_signal_during_the_swap_is_delivered_after_it(tmp_path):
         os.rename = real_rename
         signal.signal(signal.SIGTERM, saved)
     assert seen == ["new"]
+
+
+def test_the_firmware_build_folder_is_a_results_folder_too(tmp_path, capsys):
+    """GIVEN a user's folder WHEN ``python -m psta.crazyflie.oot --build`` names it THEN exit 2
+    before any build, the files untouched."""
+    from psta.crazyflie import oot
+
+    victim = tmp_path / "victim"
+    before = user_folder(victim)
+    assert oot.main(["--build", str(victim)]) == 2
+    assert "did not write" in capsys.readouterr().err
+    assert digest(victim) == before

@@ -5,7 +5,7 @@ A utility of every layer (like :mod:`psta.atomic`, which writes single files).
 Ownership
     psta writes only into a folder it owns.  A folder psta wrote carries a
     marker file ``.psta`` (JSON: the kind of results, ``run``, ``laws``,
-    ``demo``, ``sweep`` or ``tune``, and for replaced folders the list of
+    ``demo``, ``sweep``, ``tune`` or ``firmware``, and for replaced folders the list of
     files psta wrote).  ``--out`` may be a missing folder, an empty one, or
     a psta folder of the same kind holding nothing psta did not write;
     anything else is refused before any work (:func:`check_out`), and so are
@@ -52,7 +52,7 @@ PHASE1 = ".psta-swap-1"  #: journal in the temporary folder: old entries moving 
 PHASE2 = ".psta-swap-2"  #: journal in the temporary folder: new entries moving in
 INTERNAL = (MARKER,)  #: psta's own names that are not results
 MIN_FREE_BYTES = 50_000_000  #: free space an output folder's file system must have
-KINDS = ("run", "laws", "demo", "sweep", "tune")
+KINDS = ("run", "laws", "demo", "sweep", "tune", "firmware")
 _HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 _ACTIVE: list[OutFolder] = []  #: folders being written (a signal handler abandons them)

@@ -201,9 +201,17 @@ def main(argv=None) -> int:
     ap.add_argument("--build", metavar="DIR", default=None,
                     help="build the app into DIR/crazyflie/build/cf2.bin (vendored firmware)")
     a = ap.parse_args(argv)
-    if a.build:
-        build = build_cf2(work=Path(a.build))
-        print(f"{build / 'cf2.bin'}: {size_report(build)}")
+    if a.build:  # a results folder psta owns (psta.outdir), replaced as a whole
+        from psta.outdir import results_folder
+
+        try:
+            with results_folder(a.build, "firmware") as work:
+                build = build_cf2(work=work)
+                sizes = size_report(build)
+        except ValueError as exc:
+            print(f"psta: error: {exc}", file=sys.stderr)
+            return 2
+        print(f"{Path(a.build) / build.relative_to(work) / 'cf2.bin'}: {sizes}")
         return 0
     files = generated_files()
     if a.check:
