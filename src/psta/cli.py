@@ -53,7 +53,7 @@ def _render(scenario, logs, out: Path) -> None:
 #: the signals a command stops at like Ctrl-C, and how its one line names them
 STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
                 signal.SIGHUP: "stopped (SIGHUP)"}
-OUT_KIND = {"run": "run", "demo": "demo", "sweep": "sweep", "tune": "tune"}  #: kind of --out
+OUT_COMMANDS = ("run", "demo", "sweep", "tune")  #: commands whose --out is a folder of their kind
 
 
 def _stop_now(signum, frame) -> None:  # pragma: no cover - exercised by subprocess tests
@@ -414,10 +414,10 @@ def main(argv=None) -> int:
     _install_stop_handlers(args.command)
     _stop_now.out = getattr(args, "out", None)
     try:
-        if args.command in OUT_KIND:  # an output folder psta may not write is refused first
+        if args.command in OUT_COMMANDS:  # an output folder psta may not write: refused first
             from psta.outdir import check_out
 
-            check_out(args.out, OUT_KIND[args.command])
+            check_out(args.out, args.command)
         from psta._jax import configure_process
 
         configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
