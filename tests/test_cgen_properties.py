@@ -23,7 +23,10 @@ from psta._jax import jax, jnp
 lax = jax.lax
 N_IN = 4  #: float64 inputs per row
 
-EXACT_F = ("add", "sub", "mul", "div", "max", "min")
+#: float division is left out: XLA's simplifier rewrites quotients (``a / (b / c)`` as
+#: ``(a c) / b``, a division by a constant as a product), which rounds differently; one
+#: division is compared bit for bit in tests/test_cgen_primitives.py
+EXACT_F = ("add", "sub", "mul", "max", "min")
 EXACT_I = ("add", "sub", "mul", "div", "rem", "max", "min", "xor", "shift_left",
            "shift_right_arithmetic", "shift_right_logical")
 SMOOTH_OPS = ("sin", "cos", "tanh", "atan")
@@ -107,7 +110,7 @@ rows_st = st.lists(st.lists(st.one_of(finite, special), min_size=N_IN, max_size=
                    min_size=8, max_size=8)
 
 
-@settings(max_examples=3)
+@settings(max_examples=3, derandomize=True)  # the same examples on every run (CI)
 @given(exprs=st.lists(_exact(3), min_size=12, max_size=12), rows=rows_st)
 def test_exact_expressions_equal_xla_bit_for_bit(exprs, rows):
     """GIVEN twelve random exact expressions (float and int32 paths) and eight input rows with
@@ -124,7 +127,7 @@ def test_exact_expressions_equal_xla_bit_for_bit(exprs, rows):
         np.testing.assert_array_equal(vec, want)
 
 
-@settings(max_examples=2)
+@settings(max_examples=2, derandomize=True)
 @given(exprs=st.lists(_smooth(3), min_size=12, max_size=12),
        rows=st.lists(st.lists(st.floats(-3.0, 3.0), min_size=N_IN, max_size=N_IN),
                      min_size=8, max_size=8))
