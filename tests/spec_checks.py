@@ -3,6 +3,7 @@ fuzz check (accepted or a SchemaError, never another exception), and the check t
 spec names its field."""
 
 import contextlib
+import copy
 
 import pytest
 from hypothesis import strategies as st
@@ -36,3 +37,16 @@ def assert_names_field(load, command: str, path, field: str, out_dir, capsys) ->
     msg = capsys.readouterr().err
     assert msg.startswith(f"psta: error: {command} ") and field in msg and "Traceback" not in msg
     assert not out_dir.exists()
+
+
+def put_at(tree: dict, path: str, value) -> dict:
+    """``tree`` with ``value`` at ``path``, creating tables (list items by index)."""
+    out = copy.deepcopy(tree)
+    node, parts = out, path.split(".")
+    for part in parts[:-1]:
+        node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+    if isinstance(node, list):
+        node[int(parts[-1])] = value
+    else:
+        node[parts[-1]] = value
+    return out

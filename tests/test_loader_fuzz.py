@@ -1,6 +1,5 @@
 """Fuzzing the scenario loader: any file content gives a scenario or a SchemaError."""
 
-import copy
 import tomllib
 
 from hypothesis import given, settings
@@ -18,7 +17,7 @@ from psta.scenarios.schema import (
     VEHICLE,
 )
 from psta.scenarios.sources import apply_overrides, read_source
-from spec_checks import accepted_or_schema_error, values
+from spec_checks import accepted_or_schema_error, put_at, values
 
 KEYS = ["name", "duration_s", "control_rate_hz", "plant_substeps", "metrics_window_s", "seed",
         "plant", "vehicle", "initial", "trajectory", "disturbance", "controllers", "manipulator",
@@ -92,19 +91,6 @@ FIELD_PATHS = sorted({*_schema_paths({**TOP, "vehicle": VEHICLE, "initial": INIT
                         for k in (*kind, "kind"))})
 
 
-def _put(tree: dict, path: str, value) -> dict:
-    """``tree`` with ``value`` at ``path``, creating tables (list items by index)."""
-    out = copy.deepcopy(tree)
-    node, parts = out, path.split(".")
-    for part in parts[:-1]:
-        node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
-    if isinstance(node, list):
-        node[int(parts[-1])] = value
-    else:
-        node[parts[-1]] = value
-    return out
-
-
 @settings(max_examples=200)
 @given(path=st.sampled_from(FIELD_PATHS), value=values)
 def test_any_value_in_any_field_is_accepted_or_named(path, value):
@@ -112,7 +98,7 @@ def test_any_value_in_any_field_is_accepted_or_named(path, value):
     found `[trajectory] kind = {...}`), in every field, tables and arrays of tables too."""
     base, _ = read_source("hummingbird-circle")
     base = {**base, "disturbance": [{"kind": "constant"}]}
-    accepted_or_schema_error(lambda: build_scenario(_put(base, path, value)))
+    accepted_or_schema_error(lambda: build_scenario(put_at(base, path, value)))
 
 
 @settings(max_examples=150)

@@ -22,6 +22,7 @@ from psta.scenarios import schema as sch
 from psta.scenarios.loader import build_scenario, load_scenario
 from psta.scenarios.sources import read_source
 from psta.schema import Field, SchemaError
+from spec_checks import put_at
 
 #: one value of each TOML type, as Python data and as a TOML literal
 PROBES = {"int": (7, "7"), "float": (0.5, "0.5"), "string": ("x", '"x"'),
@@ -114,19 +115,6 @@ def cases(tmp: Path):
                 yield sc, path, probe, value, literal
 
 
-def _put(tree: dict, path: str, value) -> dict:
-    """A copy of ``tree`` with ``value`` at the dotted ``path`` (list items by index)."""
-    out = json.loads(json.dumps(tree))
-    node, parts = out, path.split(".")
-    for part in parts[:-1]:
-        node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
-    if isinstance(node, list):
-        node[int(parts[-1])] = value
-    else:
-        node[parts[-1]] = value
-    return out
-
-
 def _toml(value) -> str:
     """A TOML value (inline tables and arrays), for a file of ``key = value`` lines."""
     if isinstance(value, dict):
@@ -167,7 +155,7 @@ def test_every_field_refuses_every_wrong_type_by_name(tmp_path):
     for sc, path, _, value, literal in cases(tmp_path):
         if id(sc) not in bases:
             bases[id(sc)] = _file(tmp_path, sc, f"base{len(bases)}")
-        for how, source, over in (("file", _file(tmp_path, _put(sc, path, value)), []),
+        for how, source, over in (("file", _file(tmp_path, put_at(sc, path, value)), []),
                                   ("--set", bases[id(sc)], [f"{path}={literal}"])):
             n += 1
             try:

@@ -193,14 +193,6 @@ def toml_block(d: dict, prefix: str = "", columns: bool = False) -> str:
     return f"<pre{cls}>{_esc(toml_document(d, prefix, digits=DIGITS))}</pre>"
 
 
-RUN_COLUMNS = [("status", "status", None), ("pos RMSE [mm]", "pos_rmse_m", 1e3),
-               ("pos max [mm]", "pos_max_m", 1e3), ("yaw RMSE [rad]", "yaw_rmse_rad", 1.0),
-               ("TV thrust [N/s]", "tv_thrust_N_per_s", 1.0),
-               ("TV moment [N m/s]", "tv_moment_Nm_per_s", 1.0),
-               ("thrust sat.", "thrust_saturated_fraction", 1.0),
-               ("moment sat.", "moment_saturated_fraction", 1.0),
-               ("tilt max [deg]", "tilt_max_deg", 1.0)]
-
 
 def _metric_rows(ctrls: dict, columns=RUN_COLUMNS) -> list[list]:
     return [[name] + [_num(m.get(k), s) if s is not None else m.get(k, "-")
