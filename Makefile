@@ -20,14 +20,18 @@ $(STAMP): pyproject.toml scripts/setup-system.sh
 demo: $(STAMP)
 	$(PY) -m psta.cli demo --out results
 
+# two workers; tests that share one expensive build (xdist_group) run on one worker, the
+# rest one test at a time to whichever worker is free, the slow ones first (tests/conftest.py)
+PYTEST = $(PY) -m pytest -n 2 --dist loadgroup --timeout 900
+
 test: $(STAMP)
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -n 2 --timeout 900
+	$(PYTEST)
 
 # the edit loop: every test but those marked slow (benchmark smoke runs, Dask, long flights)
 test-fast: $(STAMP)
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -n 2 --timeout 900 -m "not slow"
+	$(PYTEST) -m "not slow"
 
 bench: $(STAMP)
 	$(PY) benchmarks/laws.py

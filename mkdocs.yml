@@ -60,6 +60,8 @@ nav:
       - Baselines: results/baselines.md
       - At the limits: results/limits.md
       - Faults: results/faults.md
+      - Disturbance rejection: results/disturbance.md
+      - Latency compensation: results/latency-compensation.md
       - PSTA against PSMC: results/sta-study.md
       - Speed: results/speed.md
       - A controller in your loop: results/embed.md

@@ -5,7 +5,7 @@ Scenarios ``paper-circle``, ``paper-circle-platform`` (Section IV) and
 (:data:`psta.analysis.tables.RATES`); metrics over each scenario's window
 (:mod:`psta.analysis.metrics`), run by
 :func:`psta.analysis.tables.comparison_table` (which calls
-:func:`psta.analysis.report.run_controllers`).
+:func:`psta.analysis.runs.run_controllers`).
 
 Gain sets (column "gain set"):
 
@@ -48,7 +48,7 @@ Compute time per control step (2-core CPU, float64):
     ``solve_stats`` step timer) replayed on every logged step, since OSQP's
     work depends on the inputs.
 ``QP med / p99``
-    MPC only: OSQP update + solve per step (``psta.controllers.mpc.solve_stats``).
+    MPC only: OSQP update + solve per step (``psta.controllers.mpc_stats.solve_stats``).
 ``loop / step``
     ``wall_s / n_steps`` of the closed-loop rollout (reference, controller,
     plant, logging).  With the rigid-body plant and a jittable controller it is
@@ -78,11 +78,11 @@ import docs_page
 from psta._jax import configure_process, jax, jnp
 from psta.analysis.tables import COLUMNS, RATES, comparison_table, diverged, gain_overrides
 from psta.atomic import write_text
-from psta.controllers.base import ControllerContext, controller_names, make_controller
+from psta.controllers.base import ControllerContext, build_controller, controller_names
 from psta.controllers.cascade import psta_default_gains
-from psta.controllers.mpc import solve_stats
-from psta.sim.assembly import controller_context
-from psta.sim.plants import make_plant
+from psta.controllers.mpc_stats import solve_stats
+from psta.experiments.assembly import controller_context
+from psta.experiments.plants import make_plant
 from psta.sim.runner import loop_step
 from psta.vehicles.types import Measurement, Reference
 
@@ -152,7 +152,7 @@ def _inputs(sc, log, n: int, on_device: bool):
     refs = jax.jit(jax.vmap(sc.trajectory))(t)
     refs = jax.tree_util.tree_map(np.asarray, refs)
     put = jax.device_put if on_device else (lambda x: x)
-    meas = [Measurement(*(put(np.asarray(getattr(log, f)[k])) for f in Measurement._fields))
+    meas = [Measurement(*(put(np.asarray(getattr(log, f)[k])) for f in ("p", "v", "R", "w")))
             for k in range(n)]
     ref = [Reference(*(put(np.asarray(getattr(refs, f)[k])) for f in Reference._fields))
            for k in range(n)]
@@ -195,13 +195,13 @@ def add_timing(sc, name, log, m) -> None:
     n = len(log.t)  # the runner stops a run that diverges beyond abort_position_error_m
     m["loop_us"] = m["wall_s"] / n * 1e6
     plant, x0 = make_plant(sc)
-    ctrl = make_controller(name, _context(sc, plant), sc.gains(name))
+    ctrl = build_controller(name, _context(sc, plant), sc.gains(name))
     if ctrl.jittable:
         k = min(n, TIMED_STEPS)
         dts = _time_jitted(ctrl, *_inputs(sc, log, k, on_device=True))
         m["step_us"] = (float(np.median(dts)) * 1e6, float(np.percentile(dts, 99)) * 1e6)
         m["step_timed"] = k
-        if plant.jittable:
+        if plant.capabilities.jittable:
             m["scan_us"] = _scan_seconds(sc, plant, x0, ctrl) / sc.n_steps * 1e6
     else:  # the MPC: replay every step through a fresh controller, read its own timers
         meas, ref = _inputs(sc, log, n, on_device=False)

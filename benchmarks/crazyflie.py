@@ -59,7 +59,7 @@ def machine() -> str:
 
 def run_all(names, smoke: bool) -> dict:
     """``{(scenario, controller): metrics}``."""
-    from psta.analysis.report import run_controllers
+    from psta.analysis.runs import run_controllers
     from psta.scenarios.loader import load_scenario
 
     out = {}

@@ -9,6 +9,9 @@ alone.
 from __future__ import annotations
 
 import argparse
+import datetime
+import os
+import platform
 from pathlib import Path
 
 from psta.atomic import write_text
@@ -45,3 +48,23 @@ def publish(docs, body: str, root: Path = DOCS) -> None:
         path = root / page
         write_text(path, splice(path.read_text(), marker, body))
         print(f"wrote {path} (<!-- {marker} -->)")
+
+
+def machine() -> str:
+    """Where and when a figure was measured: UTC date and time, CPU model, widest vector
+    extension (AVX-512, AVX2 or neither), cores and the load averages (as ``uptime``)."""
+    cpu, flags = platform.processor() or platform.machine(), ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") and cpu in (platform.processor(),
+                                                         platform.machine()):
+                cpu = line.split(":", 1)[1].strip()
+            elif line.startswith("flags") and not flags:
+                flags = f"{line} "
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    vectors = ("AVX-512" if " avx512f " in flags else "AVX2" if " avx2 " in flags
+               else "no AVX2")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return (f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC; {cpu}, {vectors}, "
+            f"{os.cpu_count()} cores; load average {load}")

@@ -14,7 +14,7 @@ import argparse
 
 import docs_page
 from psta._jax import configure_process
-from psta.analysis.report import run_controllers
+from psta.analysis.runs import run_controllers
 from psta.controllers.base import controller_names
 from psta.scenarios.loader import load_scenario
 

@@ -58,17 +58,16 @@ def record(scenario: str, n_steps: int, overrides=()):
     import jax
 
     from psta._jax import x64
+    from psta.experiments.assembly import build_run, fly
     from psta.firmware.pil import Flight
     from psta.geometry import so3
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import rollout
 
     span = n_steps * load_scenario(scenario, list(overrides)).dt
     sc = load_scenario(scenario, [*overrides, f"duration_s={span!r}",
                                   f"metrics_window_s=[0, {span!r}]"])
     run = build_run(sc, "psta")
-    log = rollout(sc, run.guarded, run.plant, run.initial)
+    log = fly(sc, run.guarded, run.plant, run.initial)
     with x64():
         ref = jax.vmap(sc.trajectory)(np.asarray(log.t))
         q = np.asarray(so3.to_quaternion(np.asarray(log.R)))
@@ -78,8 +77,8 @@ def record(scenario: str, n_steps: int, overrides=()):
 
 def core_params(sc, name: str) -> bytes:
     """The parameter image of psta's core controller ``name`` for scenario ``sc``."""
+    from psta.experiments.assembly import build_run
     from psta.firmware.params import c_params
-    from psta.sim.assembly import build_run
 
     run = build_run(sc, name)
     return bytes(c_params(run.controller, run.context))

@@ -51,7 +51,9 @@ from psta._jax import configure_process
 CASES = (("psta", {}), ("psta", {"angular_acceleration_ff": False}),
          ("psta", {"omega_d_source": "reference", "omega_d_method": "analytic"}),
          ("psta", {"omega_d_source": "reference", "omega_d_method": "difference"}),
-         ("psta-obs", {}), ("psta-obs", {"omega_d_method": "analytic"}), ("geometric", {}),
+         ("psta", {"omega_d_filter_s": 0.0}), ("psta-obs", {}),
+         ("psta-obs", {"omega_d_filter_s": 0.0}), ("psta-obs", {"omega_d_method": "analytic"}),
+         ("geometric", {}),
          ("geometric", {"desired_rates": "analytic"}))
 SIL_SCENARIOS = ("hummingbird-circle", "paper-circle", "manipulator-ellipse")
 SIL_RATES = (100, 500, 1000)
@@ -91,12 +93,12 @@ def _scenarios(smoke: bool):
 
 
 def _cascade_log(sc, name, gains, single: bool):
-    from psta.sim.assembly import build_run
+    from psta.experiments.assembly import build_run
     from psta.sim.runner import rollout, rollout_float32
 
     run = build_run(sc, name, gains)
-    fly = rollout_float32 if single else rollout
-    log = fly(sc, run.guarded, run.plant, run.initial)
+    loop = rollout_float32 if single else rollout
+    log = loop(run.flight, run.guarded, run.plant)
     return {k: np.asarray(v) for k, v in log._asdict().items()}
 
 
@@ -134,9 +136,9 @@ def _batch_speed(single: bool, smoke: bool) -> float:
     import jax
     import jax.numpy as jnp
 
+    from psta.experiments.assembly import build_run
+    from psta.experiments.speed import _scenario
     from psta.sim import runner
-    from psta.sim.assembly import build_run
-    from psta.sim.speed import _scenario
 
     B, n = (64, 100) if smoke else (4096, 1000)
     sc = _scenario(n)[0]
@@ -180,10 +182,10 @@ def _speed_in_process(single: bool, smoke: bool) -> float:
 def sil_table(smoke: bool) -> str:
     """The C core (float32) against the Python controller (float64), software in the loop."""
     from psta.analysis.metrics import tracking_metrics
+    from psta.experiments.assembly import build_run, fly
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
     from psta.sim.health import flight_status
-    from psta.sim.runner import rollout, run_status
+    from psta.sim.runner import run_status
 
     out = ["| scenario | rate | controller | omega_d | pos RMSE float64 / C [mm] | max Δp [mm] "
            "| TV moment float64 / C [N m/s] | TV ratio | C status |",
@@ -198,12 +200,14 @@ def sil_table(smoke: bool) -> str:
                 logs, metrics = [], []
                 for n in (name, name + "-c"):
                     run = build_run(sc, n)
-                    logs.append(rollout(sc, run.guarded, run.plant, run.initial))
+                    logs.append(fly(sc, run.guarded, run.plant, run.initial))
                     metrics.append(tracking_metrics(logs[-1], sc.vehicle, sc.window_s))
                 c = run.controller.params.c
                 how = ("analytic" if c.omega_d_analytic else "difference") + " of the " + (
                     ("reference + estimate" if c.omega_d_include_estimate else "reference")
                     if c.omega_d_from_reference else "command")
+                if c.omega_d_alpha < 1.0:  # the rate filter's tau = dt (1/alpha - 1)
+                    how += f", filtered {c.dt * (1.0 / c.omega_d_alpha - 1.0) * 1e3:.0f} ms"
                 w = (logs[0].t >= sc.window_s[0]) & (logs[0].t <= sc.window_s[1])
                 n_ = min(len(logs[0].t), len(logs[1].t))
                 dp = float(np.linalg.norm(logs[0].p[:n_] - logs[1].p[:n_], axis=1)[w[:n_]].max())

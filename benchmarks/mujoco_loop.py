@@ -41,14 +41,14 @@ GOAL_RTF_1KHZ = 20.0
 def _fly(sc, name, loop: str):
     """``(wall s, window RMSE mm, arm-moving max mm)`` of one flight by ``loop``."""
     from psta.analysis.metrics import tracking_metrics
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import ProtocolOnly, rollout
+    from psta.experiments.assembly import build_run, fly
+    from psta.sim.runner import ProtocolOnly
 
     run = build_run(sc, name)
     run.plant.native_loop = loop == "native"
     plant = ProtocolOnly(run.plant) if loop == "generic" else run.plant
     t0 = time.perf_counter()
-    log = rollout(sc, run.guarded, plant, run.initial)
+    log = fly(sc, run.guarded, plant, run.initial)
     wall = time.perf_counter() - t0
     window = tracking_metrics(log, sc.vehicle, sc.window_s)
     moving = tracking_metrics(log, sc.vehicle, sc.config["metrics_periods_s"]["arm_moving"])

@@ -20,10 +20,11 @@ import time
 import numpy as np
 
 from psta._jax import configure_process
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context
+from psta.experiments.batches import fly_batch
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
-from psta.sim.batch import batch_rollout, vehicle_variants
+from psta.sim.batch import vehicle_variants
 
 
 def _rss_mb() -> float:
@@ -37,7 +38,7 @@ def soak(seconds: float, batch: int) -> dict:
                                               f"duration_s={seconds:g}",
                                               f"metrics_window_s=[5, {seconds:g}]"])
     ctx = controller_context(sc)
-    ctrl = make_controller("psta", ctx)
+    ctrl = build_controller("psta", ctx)
     scale = np.linspace(0.9, 1.1, batch)
     vehicles = vehicle_variants(sc.vehicle, mass_scale=scale, inertia_scale=scale[::-1])
     samples, stop = [], threading.Event()
@@ -50,7 +51,7 @@ def soak(seconds: float, batch: int) -> dict:
     thread = threading.Thread(target=sample, daemon=True)
     t0 = time.perf_counter()
     thread.start()
-    res = batch_rollout(sc, ctrl, vehicle=vehicles, log_every=None)
+    res = fly_batch(sc, ctrl, vehicle=vehicles, log_every=None)
     stop.set()
     thread.join()
     wall = time.perf_counter() - t0

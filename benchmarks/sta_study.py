@@ -29,10 +29,10 @@ import numpy as np
 
 import docs_page
 from psta._jax import configure_process
-from psta.analysis.report import run_controllers
+from psta.analysis.runs import run_controllers
 from psta.controllers.cascade import psta_default_gains
+from psta.experiments.assembly import controller_context
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
 
 NOISE = ["faults.position_noise_m=0.005", "faults.velocity_noise_m_s=0.02",
          "faults.attitude_noise_rad=0.005", "faults.rate_noise_rad_s=0.02"]

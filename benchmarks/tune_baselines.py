@@ -56,12 +56,12 @@ import tomllib
 from pathlib import Path
 
 from psta._jax import configure_process
-from psta.analysis.report import run_controllers
+from psta.analysis.runs import run_controllers
 from psta.analysis.tables import diverged, gain_overrides, toml_value
 from psta.atomic import write_text
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "tuned_gains.toml"
@@ -158,7 +158,7 @@ def _set(d, path, value):
 def default_gains(scenario: str, controller: str) -> dict:
     """The controller's resolved default gains on ``scenario`` (as it builds them)."""
     sc = load_scenario(scenario)
-    return copy.deepcopy(make_controller(controller, controller_context(sc)).gains)
+    return copy.deepcopy(build_controller(controller, controller_context(sc)).gains)
 
 
 def start_point(controller: str, defaults: dict) -> dict:

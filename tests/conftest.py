@@ -1,9 +1,11 @@
-"""Shared test configuration: psta's process set-up (float64 JAX), hypothesis profile."""
+"""Shared test configuration: psta's process set-up (float64 JAX), hypothesis profile, and the
+order in which the workers take the tests (long ones first)."""
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 from psta._jax import configure_process
@@ -14,3 +16,15 @@ settings.register_profile(
     "psta", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
 )
 settings.load_profile("psta")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items):
+    """The tests marked slow first, each module's in their order, then the others.
+
+    ``make test`` runs two workers with ``--dist loadgroup``: xdist hands out the
+    groups (``xdist_group``: tests that share one expensive build) first, then one test
+    at a time in this order, so the long tests start early and the short ones fill
+    the end of both workers' runs instead of one worker finishing a long test alone.
+    """
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

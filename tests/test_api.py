@@ -58,6 +58,7 @@ def test_bad_vehicles_name_the_field(kwargs, field):
         psta.Vehicle(**{**QUADX, **kwargs})
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_wrench_vehicle_with_limits_per_axis():
     v = psta.Vehicle(mass_kg=3.81, inertia_kgm2=[0.1, 0.1, 0.1], thrust_max_N=40.0,
                      moment_max_Nm=[2.0, 2.0, 1.0])
@@ -82,6 +83,7 @@ def test_quaternion_and_rotation_matrix_give_the_same_command():
     np.testing.assert_allclose(a.moment_Nm, b.moment_Nm, atol=1e-12)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_controller_flies_the_simulator_and_resets():
     """The API's controller in a hand-written loop on psta's rigid body reaches the set point;
     reset() reproduces the first command exactly; a jittered time stamp changes the step."""
@@ -141,6 +143,7 @@ def test_frames_against_known_rotations():
         frames.rotation_ned_frd_to_enu_flu(Rr)), Rr, atol=1e-15)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_importing_and_using_psta_leaves_the_host_jax_alone():
     """A float32 host computation before and after building and stepping a controller and a
     law: same dtype and bits, XLA_FLAGS and jax_enable_x64 untouched; psta's results are

@@ -17,12 +17,12 @@ from psta._jax import jax, jnp
 from psta.controllers import design
 from psta.controllers.base import (
     ControllerContext,
+    build_controller,
     controller_names,
-    make_controller,
     resolve_gains,
 )
+from psta.experiments.assembly import fly
 from psta.scenarios.loader import build_scenario, load_scenario
-from psta.sim.runner import rollout
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import measure, quad_state
 from psta.vehicles.types import Reference
@@ -56,7 +56,7 @@ def circle_scenario(vehicle, duration_s=30.0, rate_hz=100.0, substeps=10, extra=
 def run(name, scenario, gains=None):
     ctx = ControllerContext(model=scenario.vehicle, dt=scenario.dt,
                             vehicle=scenario.vehicle_name)
-    return rollout(scenario, make_controller(name, ctx, gains))
+    return fly(scenario, build_controller(name, ctx, gains))
 
 
 def error(log):
@@ -124,12 +124,12 @@ def test_geometric_default_gains_are_published_only_on_their_vehicle():
 
 def test_pid_preset_overrides_and_validation():
     ctx = ControllerContext(model=preset("paper"), dt=0.01, vehicle="paper")
-    c = make_controller("pid", ctx, {"preset": "platform", "velocity_p_per_s": 2.0})
+    c = build_controller("pid", ctx, {"preset": "platform", "velocity_p_per_s": 2.0})
     assert c.gains["velocity_p_per_s"] == [2.0] * 3
     np.testing.assert_allclose(c.gains["position_p_per_s"], [0.028 / 0.076, 0.058 / 0.11,
                                                              50.0 / 23.0])
     with pytest.raises(ValueError, match="preset"):
-        make_controller("pid", ctx, {"preset": "ardupilot"})
+        build_controller("pid", ctx, {"preset": "ardupilot"})
 
 
 def test_pid_platform_preset_reproduces_the_platform_pd_gains():
@@ -140,7 +140,7 @@ def test_pid_platform_preset_reproduces_the_platform_pd_gains():
     ``T = m g + 50 dz`` (no tilt compensation, level vehicle).
     """
     model = preset("paper")
-    c = make_controller("pid", ControllerContext(model=model, dt=0.01, vehicle="paper"),
+    c = build_controller("pid", ControllerContext(model=model, dt=0.01, vehicle="paper"),
                         {"preset": "platform"})
     z3 = np.zeros(3)
     ref = Reference(p=z3, v=z3, a=z3, j=z3, yaw=np.float64(0.0), yaw_rate=np.float64(0.0))
@@ -163,7 +163,7 @@ def test_pid_platform_preset_reproduces_the_platform_pd_gains():
 @pytest.mark.parametrize("name", ["geometric", "pid"])
 def test_step_is_batchable(name):
     """Branch-free steps: ``vmap`` over a batch of states equals the single calls."""
-    c = make_controller(name, ControllerContext(model=preset("paper"), dt=0.01, vehicle="paper"))
+    c = build_controller(name, ControllerContext(model=preset("paper"), dt=0.01, vehicle="paper"))
     z3 = jnp.zeros(3)
     ref = Reference(p=z3, v=z3, a=z3, j=z3, yaw=jnp.asarray(0.3), yaw_rate=jnp.asarray(0.1))
     starts = [dict(p=(0.1, 0.0, 0.0), rpy=(0.05, 0.0, 0.0)),

@@ -17,13 +17,13 @@ import pytest
 
 from psta._jax import jax, jnp
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context, fly
+from psta.experiments.batches import fly_batch, seeded_disturbances
 from psta.geometry import so3
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
 from psta.sim import batch
-from psta.sim.assembly import controller_context
-from psta.sim.runner import rollout
 from psta.vehicles.plant import RigidBodyPlant
 
 pytestmark = pytest.mark.slow  # outside `make test-fast`
@@ -35,7 +35,7 @@ GAINS = [None, {"position": {"K": 16.0, "B": 8.0}}, {"attitude": {"K": 600.0, "B
 def _setup(overrides=SHORT, name="paper-circle", controller="psta", gains=None):
     sc = load_scenario(name, overrides)
     ctx = controller_context(sc)
-    return sc, ctx, make_controller(controller, ctx, gains)
+    return sc, ctx, build_controller(controller, ctx, gains)
 
 
 def _plant(sc, vehicle, dist=None):
@@ -55,8 +55,8 @@ def _max_diff(log_a, log_b):
 @pytest.mark.parametrize("controller", ["psta", "geometric"])
 def test_unbatched_program_is_bitwise_the_runner(controller):
     sc, _, ctrl = _setup(controller=controller)
-    res = batch.batch_rollout(sc, ctrl, log_every=1)
-    log = rollout(sc, ctrl)
+    res = fly_batch(sc, ctrl, log_every=1)
+    log = fly(sc, ctrl)
     assert res.batch_size is None
     for f, a, b in zip(log._fields, res.log, log, strict=True):
         assert np.array_equal(a, b), f
@@ -65,15 +65,15 @@ def test_unbatched_program_is_bitwise_the_runner(controller):
 def test_gain_sets_times_vehicles_equal_one_by_one():
     """3 gain sets x 2 vehicles (mass +15 %, inertia -20 %) batched, vs 6 runner calls."""
     sc, ctx, ctrl = _setup()
-    ctrls = [make_controller("psta", ctx, g) for g in GAINS]
+    ctrls = [build_controller("psta", ctx, g) for g in GAINS]
     vehicles = batch.vehicle_variants(sc.vehicle, mass_scale=[1.0, 1.15],
                                       inertia_scale=[1.0, 0.8])
     pairs = [(c, _row(vehicles, j)) for c in ctrls for j in range(2)]
-    res = batch.batch_rollout(sc, ctrl, controller_params=batch.stack(c.params for c, _ in pairs),
+    res = fly_batch(sc, ctrl, controller_params=batch.stack(c.params for c, _ in pairs),
                               vehicle=batch.stack(v for _, v in pairs), log_every=1)
     assert res.batch_size == 6
     for i, (c, v) in enumerate(pairs):
-        log = rollout(sc, c, plant=_plant(sc, v))
+        log = fly(sc, c, plant=_plant(sc, v))
         diff = _max_diff(_row(res.log, i), log)
         assert max(diff.values()) <= 1e-12, (i, diff)
     # the runs really differ from each other (the batch is not one run repeated)
@@ -94,30 +94,30 @@ def test_initial_states_and_gust_seeds_equal_one_by_one():
     seeds = [3, 11, 12]
     offsets = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.5], [-1.0, 0.4, -2.0]])
     x0 = batch.broadcast(sc.initial, 3)._replace(p=sc.initial.p + jnp.asarray(offsets))
-    res = batch.batch_rollout(sc, ctrl, disturbance=batch.seeded_disturbances(sc, seeds),
+    res = fly_batch(sc, ctrl, disturbance=seeded_disturbances(sc, seeds),
                               initial=x0, log_every=1)
     counts = set()
     for i, seed in enumerate(seeds):
         sc_i = load_scenario("paper-circle", [*half, *gusts, f"disturbance.0.seed={seed}"])
         counts.add(sc_i.disturbance.gust_t0.shape[0])
-        diff = _max_diff(_row(res.log, i), rollout(sc_i, ctrl, initial=_row(x0, i)))
+        diff = _max_diff(_row(res.log, i), fly(sc_i, ctrl, initial=_row(x0, i)))
         assert max(diff.values()) <= 1e-12, (seed, diff)
     assert len(counts) > 1  # the padding of the gust arrays was exercised
 
 
 def test_decimated_log_keeps_every_kth_sample_exactly():
     sc, ctx, ctrl = _setup()  # n = 100 steps: 7 does not divide it, 150 > n
-    full = batch.batch_rollout(sc, ctrl, log_every=1)
+    full = fly_batch(sc, ctrl, log_every=1)
     for k in (7, 100, 150):
-        dec = batch.batch_rollout(sc, ctrl, log_every=k)
+        dec = fly_batch(sc, ctrl, log_every=k)
         assert len(dec.log.t) == len(range(0, sc.n_steps, k))
         for f, a, b in zip(full.log._fields, dec.log, full.log, strict=True):
             np.testing.assert_allclose(a, b[::k], rtol=0, atol=1e-12, err_msg=f"{k} {f}")
     # batched too, and the final state does not depend on the decimation
-    c2 = make_controller("psta", ctx, GAINS[1])
+    c2 = build_controller("psta", ctx, GAINS[1])
     cp = batch.stack([ctrl.params, c2.params])
-    fb = batch.batch_rollout(sc, ctrl, controller_params=cp, log_every=1)
-    db = batch.batch_rollout(sc, ctrl, controller_params=cp, log_every=7)
+    fb = fly_batch(sc, ctrl, controller_params=cp, log_every=1)
+    db = fly_batch(sc, ctrl, controller_params=cp, log_every=7)
     for f, a, b in zip(fb.log._fields, db.log, fb.log, strict=True):
         np.testing.assert_allclose(a, b[:, ::7], rtol=0, atol=1e-12, err_msg=f)
     for a, b in zip(jax.tree_util.tree_leaves(db.final), jax.tree_util.tree_leaves(fb.final),
@@ -132,14 +132,14 @@ def _assert_metrics_equal(streamed: dict, reference: dict):
 
 def test_streaming_metrics_equal_tracking_metrics():
     sc, _, ctrl = _setup(["duration_s=3", "metrics_window_s=[0.5, 2.5]"])
-    res = batch.batch_rollout(sc, ctrl, log_every=1)
+    res = fly_batch(sc, ctrl, log_every=1)
     _assert_metrics_equal(batch.metrics_row(res), tracking_metrics(res.log, sc.vehicle,
                                                                    sc.window_s))
     # batched, with weaker true vehicles than the model (commanded thrust saturates the
     # true clamps) and another window
     vehicles = batch.vehicle_variants(sc.vehicle, mass_scale=[1.0, 1.3, 0.7])
     vehicles = vehicles._replace(thrust_max=jnp.asarray([40.0, 36.0, 20.0]))
-    res = batch.batch_rollout(sc, ctrl, vehicle=vehicles, log_every=1, window=(0.0, 3.0))
+    res = fly_batch(sc, ctrl, vehicle=vehicles, log_every=1, window=(0.0, 3.0))
     fractions = []
     for i in range(3):
         ref = tracking_metrics(_row(res.log, i), _row(vehicles, i), (0.0, 3.0))
@@ -152,7 +152,7 @@ def test_streaming_metrics_equal_tracking_metrics():
                                    np.max(np.asarray(so3.orthonormality_error(R))), atol=1e-15)
     assert max(fractions) > 0.0
     # without a log the metrics are the same
-    bare = batch.batch_rollout(sc, ctrl, vehicle=vehicles, window=(0.0, 3.0))
+    bare = fly_batch(sc, ctrl, vehicle=vehicles, window=(0.0, 3.0))
     assert bare.log is None
     for key, val in res.metrics.items():
         assert np.array_equal(bare.metrics[key], val), key
@@ -162,31 +162,31 @@ def test_finite_flag_catches_a_non_finite_run():
     sc, _, ctrl = _setup()
     x0 = batch.broadcast(sc.initial, 2)
     x0 = x0._replace(w=x0.w.at[1, 0].set(jnp.nan))
-    res = batch.batch_rollout(sc, ctrl, initial=x0)
+    res = fly_batch(sc, ctrl, initial=x0)
     assert res.metrics["finite"].tolist() == [1.0, 0.0]
 
 
 def test_bad_arguments_name_the_problem():
     sc, _, ctrl = _setup()
     with pytest.raises(ValueError, match="leading batch axis"):
-        batch.batch_rollout(sc, ctrl, initial=sc.initial)
+        fly_batch(sc, ctrl, initial=sc.initial)
     with pytest.raises(ValueError, match="disagree"):
-        batch.batch_rollout(sc, ctrl, initial=batch.broadcast(sc.initial, 2),
+        fly_batch(sc, ctrl, initial=batch.broadcast(sc.initial, 2),
                             vehicle=batch.broadcast(sc.vehicle, 3))
     with pytest.raises(ValueError, match="log_every"):
-        batch.batch_rollout(sc, ctrl, log_every=0)
+        fly_batch(sc, ctrl, log_every=0)
     with pytest.raises(ValueError, match="fewer than two"):
-        batch.batch_rollout(sc, ctrl, window=(0.999, 1.0))
+        fly_batch(sc, ctrl, window=(0.999, 1.0))
     with pytest.raises(ValueError, match="no seeded"):
-        batch.seeded_disturbances(sc, [1, 2])
+        seeded_disturbances(sc, [1, 2])
 
 
 def test_threads_split_the_batch_without_changing_results():
     sc, _, ctrl = _setup()
     x0 = batch.broadcast(sc.initial, 5)._replace(
         p=sc.initial.p + jnp.linspace(0.0, 1.0, 5)[:, None])
-    one = batch.batch_rollout(sc, ctrl, initial=x0, log_every=10)
-    two = batch.batch_rollout(sc, ctrl, initial=x0, log_every=10, threads=2)
+    one = fly_batch(sc, ctrl, initial=x0, log_every=10)
+    two = fly_batch(sc, ctrl, initial=x0, log_every=10, threads=2)
     for a, b in zip(one.log, two.log, strict=True):
         assert np.array_equal(a, b)
     for key, val in one.metrics.items():
@@ -202,7 +202,7 @@ def test_a_batch_of_4096_short_rollouts_runs():
     vehicles = batch.vehicle_variants(sc.vehicle, mass_scale=rng.uniform(0.8, 1.2, B))
     x0 = batch.broadcast(sc.initial, B)._replace(
         p=sc.initial.p + jnp.asarray(rng.uniform(-1.0, 1.0, (B, 3))))
-    res = batch.batch_rollout(sc, ctrl, vehicle=vehicles, initial=x0)
+    res = fly_batch(sc, ctrl, vehicle=vehicles, initial=x0)
     assert res.batch_size == B and res.log is None
     assert res.metrics["pos_rmse_m"].shape == (B,)
     assert np.all(res.metrics["finite"] == 1.0)

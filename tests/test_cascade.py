@@ -5,10 +5,9 @@ import pytest
 
 from linear_loop import disturbance_error
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context, fly
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
-from psta.sim.runner import rollout
 
 ON_CIRCLE = ["initial.position_m=[1, 0, 0]", "initial.velocity_m_s=[0, 0.6283185307179586, 0]"]
 
@@ -16,8 +15,8 @@ ON_CIRCLE = ["initial.position_m=[1, 0, 0]", "initial.velocity_m_s=[0, 0.6283185
 def run(name, overrides, controller="psta", gains=None):
     sc = load_scenario(name, overrides)
     ctx = controller_context(sc)
-    ctrl = make_controller(controller, ctx, gains)
-    log = rollout(sc, ctrl)
+    ctrl = build_controller(controller, ctx, gains)
+    log = fly(sc, ctrl)
     return sc, log, tracking_metrics(log, sc.vehicle, sc.window_s), ctrl
 
 
@@ -41,6 +40,7 @@ def test_undisturbed_circle_within_1cm_after_convergence(scenario):
     assert m["pos_max_m"] < 0.01, (m["pos_max_m"], drag)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_disturbed_circle_within_the_linear_bound():
     """Paper f_ext, M_ext; the error from the loop's linearisation, both ways.
 
@@ -69,6 +69,7 @@ def test_on_circle_start_undisturbed_tracks_within_1cm_everywhere():
     assert m["pos_max_m"] < 0.01
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_two_runs_are_identical():
     _, a, _, _ = run("paper-circle", ["duration_s=3", "metrics_window_s=[0, 3]"])
     _, b, _, _ = run("paper-circle", ["duration_s=3", "metrics_window_s=[0, 3]"])
@@ -83,6 +84,7 @@ def test_commands_respect_the_vehicle_limits():
     assert np.all(np.abs(log.cmd_moment) <= np.asarray(sc.vehicle.moment_max) + 1e-9)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_psmc_cascade_shares_the_cascade():
     """PSMC and PSTA run through one cascade implementation (no copy)."""
     from psta.controllers import cascade
@@ -90,7 +92,7 @@ def test_psmc_cascade_shares_the_cascade():
     sc = load_scenario("paper-circle")
     ctx = controller_context(sc)
     for name in ("psta", "psmc"):
-        ctrl = make_controller(name, ctx)
+        ctrl = build_controller(name, ctx)
         assert ctrl.step.func is cascade.cascade_step
     _, _, m, _ = run("paper-circle", ["disturbance=[]", "metrics_window_s=[12, 20]"],
                      controller="psmc")

@@ -14,6 +14,7 @@ cases run in one translated function per mode (one build each).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import re
 
@@ -282,13 +283,17 @@ def _chunks(cases):
     return chunks
 
 
-CHUNKS = _chunks(CASES)
-WHERE = [(c, i) for c, chunk in enumerate(CHUNKS) for i in range(len(chunk))]
+@functools.cache
+def _layout():
+    """``(chunks, where)``: the cases in chunks, and each case's (chunk, place) in them
+    (traced when a native test first needs them, not at collection)."""
+    chunks = _chunks(CASES)
+    return chunks, [(c, i) for c, chunk in enumerate(chunks) for i in range(len(chunk))]
 
 
 @pytest.fixture(scope="module")
 def packed():
-    return [pack([(fn, args) for _, _, fn, args in chunk]) for chunk in CHUNKS]
+    return [pack([(fn, args) for _, _, fn, args in chunk]) for chunk in _layout()[0]]
 
 
 @pytest.fixture(scope="module")
@@ -304,7 +309,7 @@ def lanes_run(packed):
     if lanes == 1:
         pytest.skip("this CPU has no float64 vectors for the native batch loop")
     runs = []
-    for chunk, (whole, x, _) in zip(CHUNKS, packed, strict=True):
+    for chunk, (whole, x, _) in zip(_layout()[0], packed, strict=True):
         sizes = [np.asarray(a).size for c in chunk for a in c[3]]
         pieces = np.split(x, np.cumsum(sizes)[:-1])
         rows = np.stack([np.concatenate([np.roll(p, k) for p in pieces])
@@ -333,10 +338,11 @@ def test_case_binds_its_primitive(index):
 
 
 @pytest.mark.slow  # one native build per chunk of cases
+@pytest.mark.xdist_group("cgen-scalar")  # one worker builds them (make test: --dist loadgroup)
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_scalar_native_equals_xla(index, packed, scalar_run):
     """GIVEN a case WHEN run as scalar native code and by XLA THEN the results agree."""
-    c, i = WHERE[index]
+    c, i = _layout()[1][index]
     got, want = scalar_run[c]
     slices = packed[c][2][i]
     for g, w in zip(unpack(got, slices), unpack(want, slices), strict=True):
@@ -344,11 +350,12 @@ def test_scalar_native_equals_xla(index, packed, scalar_run):
 
 
 @pytest.mark.slow  # one native build per chunk of cases
+@pytest.mark.xdist_group("cgen-lanes")  # one worker builds them (make test: --dist loadgroup)
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_vector_native_equals_xla(index, packed, lanes_run):
     """GIVEN a case with different inputs in each lane WHEN run as vector native code and by
     XLA row by row THEN every lane agrees."""
-    c, i = WHERE[index]
+    c, i = _layout()[1][index]
     got, want = lanes_run[c]
     slices = packed[c][2][i]
     for lane in range(got.shape[0]):

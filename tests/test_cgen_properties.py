@@ -13,12 +13,15 @@ flushes them to zero; the native code keeps them).
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cgen_harness import native_lanes, native_scalar, xla
 from psta import _cgen
 from psta._jax import jax, jnp
+
+pytestmark = pytest.mark.slow  # native builds of every example: outside `make test-fast`
 
 lax = jax.lax
 N_IN = 4  #: float64 inputs per row

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import ControllerContext, build_controller
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_params, psta_step
@@ -179,7 +179,7 @@ def test_hover_equilibrium_is_exact(name, vehicle):
     """GIVEN the vehicle at rest on its reference, WHEN a controller steps, THEN it commands
     exactly m g of thrust and no moment (the limits leave hover untouched)."""
     model = preset(vehicle)
-    c = make_controller(name, ControllerContext(model=model, dt=0.01))
+    c = build_controller(name, ControllerContext(model=model, dt=0.01))
     z3 = jnp.zeros(3)
     ref = Reference(p=z3, v=z3, a=z3, j=z3, yaw=jnp.asarray(0.0), yaw_rate=jnp.asarray(0.0))
     _, cmd = jax.jit(c.step)(c.params, c.state, measure(quad_state()), ref)
@@ -193,7 +193,7 @@ def test_omega_d_source(source):
     on a moving reference, THEN with "reference" omega_d is the same for both (it
     differentiates the reference's own attitude, no measured signal), with "command" it
     is not (it differentiates the commanded attitude)."""
-    c = make_controller("psta", ControllerContext(model=preset("hummingbird"), dt=0.01),
+    c = build_controller("psta", ControllerContext(model=preset("hummingbird"), dt=0.01),
                         {"omega_d_source": source})
     step = jax.jit(c.step)
     w_d = []
@@ -247,7 +247,7 @@ def test_analytic_omega_d_equals_the_difference_on_a_smooth_reference():
     ctx = ControllerContext(model=preset("hummingbird"), dt=0.001)
     w_d = {}
     for method in ("difference", "analytic"):
-        c = make_controller("psta", ctx, {"omega_d_method": method})
+        c = build_controller("psta", ctx, {"omega_d_method": method, "omega_d_filter_s": 0.0})
         step, st = jax.jit(c.step), c.state
         for k in range(50):
             t, om = 0.001 * k, 2.0
@@ -261,7 +261,55 @@ def test_analytic_omega_d_equals_the_difference_on_a_smooth_reference():
     assert np.linalg.norm(w_d["analytic"]) > 0.1
     np.testing.assert_allclose(w_d["analytic"], w_d["difference"], atol=1e-3)
     with pytest.raises(SchemaError, match="omega_d_method"):
-        make_controller("psta", ctx, {"omega_d_method": "analytic", "omega_d_source": "command"})
+        build_controller("psta", ctx, {"omega_d_method": "analytic", "omega_d_source": "command"})
+
+
+def test_rate_filter_without_filtering_is_the_rate_and_its_difference():
+    """GIVEN alpha = 1 (tau = 0) WHEN rate_filter steps THEN w is the raw rate exactly and
+    w' its backward difference (w_raw - w_prev) / dt, whatever w'_prev was."""
+    w0, wd0 = jnp.array([0.1, -0.2, 0.3]), jnp.array([5.0, 6.0, 7.0])
+    raw = jnp.array([0.4, 0.0, -1.0])
+    w, wd = cm.rate_filter(w0, wd0, raw, 1.0, 0.002)
+    np.testing.assert_array_equal(np.asarray(w), np.asarray(raw))
+    np.testing.assert_allclose(np.asarray(wd), (np.asarray(raw) - np.asarray(w0)) / 0.002,
+                               rtol=1e-14)
+
+
+@pytest.mark.parametrize("tau, dt", [(0.009, 0.001), (0.008, 0.002), (0.02, 0.01)])
+def test_rate_filter_is_critically_damped_and_its_state_is_its_derivative(tau, dt):
+    """GIVEN a unit step of the raw rate from rest WHEN rate_filter runs for 10 tau
+    THEN w_k - w_{k-1} = dt w'_k at every step (its derivative is its own state), w rises
+    monotonically without overshoot (critically damped), is within 1 % of 1 - (1 + t/tau)
+    e^{-t/tau} plus the backward-Euler error (of order dt/tau), and ends above 0.99."""
+    alpha = dt / (tau + dt)
+    w, wd, ws = jnp.zeros(1), jnp.zeros(1), []
+    for _ in range(int(round(10 * tau / dt))):
+        w1, wd = cm.rate_filter(w, wd, jnp.ones(1), alpha, dt)
+        np.testing.assert_allclose(float(w1[0] - w[0]), dt * float(wd[0]), rtol=1e-12,
+                                   atol=1e-15)
+        w = w1
+        ws.append(float(w[0]))
+    ws = np.array(ws)
+    assert np.all(np.diff(ws) >= 0.0) and ws.max() <= 1.0
+    t = dt * np.arange(1, len(ws) + 1)
+    exact = 1.0 - (1.0 + t / tau) * np.exp(-t / tau)
+    assert np.max(np.abs(ws - exact)) < 0.01 + 1.5 * dt / tau
+    assert ws[-1] > 0.99
+
+
+@pytest.mark.parametrize("source, rate, expected", [
+    ("reference", 1000.0, 0.0), ("command", 100.0, 0.0), ("command", 500.0, 0.008),
+    ("command", 1000.0, 0.009), ("feedforward", 1000.0, 0.009)])
+def test_difference_omega_d_is_filtered_over_ten_ms_by_default(source, rate, expected):
+    """GIVEN the default omega_d_filter_s WHEN the cascade is built THEN the analytic rate
+    (reference source) is not filtered, and the difference is filtered with tau = 10 ms - dt
+    (none at 100 Hz): alpha = dt / (tau + dt); a given value is kept."""
+    dt = 1.0 / rate
+    ctx = ControllerContext(model=preset("hummingbird"), dt=dt)
+    c = build_controller("psta", ctx, {"omega_d_source": source})
+    assert float(c.params.omega_d_alpha) == pytest.approx(dt / (expected + dt), rel=1e-12)
+    c = build_controller("psta", ctx, {"omega_d_source": source, "omega_d_filter_s": 0.05})
+    assert float(c.params.omega_d_alpha) == pytest.approx(dt / (0.05 + dt), rel=1e-12)
 
 
 # --- the default-gain rule ------------------------------------------------------------------
@@ -291,10 +339,10 @@ def test_unknown_vehicle_gets_its_own_gains_never_another_vehicles(name):
     WHEN the default gains resolve under either preset name or none, THEN they are the same
     (a name never selects gains) and differ from the hummingbird's."""
     small = preset("hummingbird", mass=0.027, J=(1.4e-5, 1.4e-5, 2.2e-5))
-    gains = [make_controller(name, ControllerContext(model=small, dt=0.01, vehicle=v)).gains
+    gains = [build_controller(name, ControllerContext(model=small, dt=0.01, vehicle=v)).gains
              for v in ("hummingbird", "paper", None)]
     assert gains[0] == gains[1] == gains[2]
-    hb = make_controller(name, ControllerContext(model=preset("hummingbird"), dt=0.01)).gains
+    hb = build_controller(name, ControllerContext(model=preset("hummingbird"), dt=0.01)).gains
     assert gains[0] != hb
 
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from crazyflie_support import firmware_bindings
-from psta.analysis.report import run_controllers
-from psta.controllers.base import controller_names, make_controller
+from psta.analysis.runs import run_controllers
+from psta.controllers.base import build_controller, controller_names
+from psta.experiments.assembly import controller_context
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
 
 FIRMWARE = ["cf-pid", "cf-mellinger", "cf-lee", "cf-brescianini"]
 OOT = ["cf-oot-psta", "cf-oot-psta-obs"]
@@ -31,6 +31,7 @@ def _fly(scenario: str, name: str, overrides: list[str]):
 
 
 @pytest.mark.parametrize("name", FIRMWARE + OOT)
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_holds_a_hover_from_a_5_cm_offset(name):
     # GIVEN 5.9 cm off the set point, with state-estimate noise
     log, err = _fly("crazyflie-hover", name, ["duration_s=2.0", "metrics_window_s=[1.5, 2]"])
@@ -59,10 +60,10 @@ def test_the_firmware_controllers_fly_only_the_crazyflie():
     assert not set(FIRMWARE + OOT) & set(controller_names("hummingbird"))
     ctx = controller_context(load_scenario("hummingbird-circle"))
     with pytest.raises(ValueError, match="flies only vehicle preset"):
-        make_controller("cf-lee", ctx)
+        build_controller("cf-lee", ctx)
 
 
 def test_a_rate_other_than_the_firmware_main_loop_is_refused():
     ctx = controller_context(load_scenario("crazyflie-hover", ["control_rate_hz=500"]))
     with pytest.raises(ValueError, match="RATE_MAIN_LOOP"):
-        make_controller("cf-mellinger", ctx)
+        build_controller("cf-mellinger", ctx)

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 RESULTS = DOCS / "results"
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
-HAND_COPIED = {"speed"}  # `psta bench speed` prints it; src/psta/sim/speed.py does not write it
+HAND_COPIED = {"speed"}  # `psta bench speed` prints it; psta.experiments.speed does not write it
 
 
 def _docs_page():

@@ -28,7 +28,8 @@ from urllib.parse import unquote, urlsplit
 
 import pytest
 
-pytestmark = pytest.mark.slow  # builds the site and starts a browser
+#: builds the site and starts a browser, once: the module runs on one worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("docs-site")]
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -78,6 +78,7 @@ def _one_line_error(res, *needles):
     return lines[0]
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_sweep_without_dask_names_the_extra_and_no_folder(tmp_path):
     # GIVEN a valid sweep spec and no Dask
     (tmp_path / "spec.toml").write_text(ROOT_SPEC)
@@ -90,6 +91,7 @@ def test_sweep_without_dask_names_the_extra_and_no_folder(tmp_path):
     assert not (tmp_path / "res").exists()
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_sweep_without_dask_and_matplotlib_names_both_extras(tmp_path):
     (tmp_path / "spec.toml").write_text(ROOT_SPEC)
     res = _cli_without(["distributed", "matplotlib"], ["sweep", "spec.toml", "--out", "res"],
@@ -98,6 +100,7 @@ def test_sweep_without_dask_and_matplotlib_names_both_extras(tmp_path):
     assert not (tmp_path / "res").exists()
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_tune_without_optuna_names_the_extra(tmp_path):
     (tmp_path / "tune.toml").write_text(TUNE_SPEC)
     res = _cli_without(["optuna"], ["tune", "tune.toml", "--out", "res"], tmp_path)
@@ -109,10 +112,11 @@ def test_tune_without_optuna_names_the_extra(tmp_path):
     ("psta.integrations.mujoco", "mujoco", ("psta.integrations.mujoco", "psta[sim3d]")),
     ("psta.vehicles.render", "mujoco", ("rendering", "psta[sim3d]")),
     ("psta.analysis.figures", "matplotlib", ("figures", "psta[plots]")),
-    ("psta.analysis.report", "evo", ("psta run", "psta[plots]")),
+    ("psta.analysis.runs", "evo", ("psta run", "psta[plots]")),
     ("psta.sweep.engine", "pyarrow", ("psta sweep", "psta[sweep]")),
     ("psta.sweep.tune", "optuna", ("psta tune", "psta[sweep]")),
 ])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_import_without_the_extra_says_which(module, missing, needles):
     # WHEN a psta module that needs an optional dependency is imported without it
     res = _without([missing], f"""

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
+from psta.experiments.plants import make_plant
 from psta.scenarios.loader import load_scenario
 from psta.schema import SchemaError
-from psta.sim.plants import make_plant
 from psta.vehicles.types import Wrench
 
 
@@ -25,6 +25,7 @@ def hover_cmd(plant):
     return Wrench(p.mass * p.g, jnp.zeros(3))
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_latency_delays_the_measurement_by_exactly_k_steps():
     sc = load_scenario("hummingbird-circle", ["faults.latency_steps=3"])
     plant, x = make_plant(sc)
@@ -34,6 +35,7 @@ def test_latency_delays_the_measurement_by_exactly_k_steps():
     assert np.array_equal(seen[:3], np.repeat(truth[:1], 3, axis=0))
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_noise_is_seeded_and_has_the_stated_spread():
     over = ["faults.position_noise_m=0.01", "faults.rate_noise_rad_s=0.05"]
     sc = load_scenario("hummingbird-circle", over)
@@ -49,6 +51,7 @@ def test_noise_is_seeded_and_has_the_stated_spread():
     assert not np.array_equal(seen, seen3)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_payload_step_makes_hover_thrust_insufficient():
     sc = load_scenario("hummingbird-circle", ["faults.payload.time_s=0.5"])
     plant, x = make_plant(sc)
@@ -58,6 +61,7 @@ def test_payload_step_makes_hover_thrust_insufficient():
     assert truth[-1, 2] - 1.0 == pytest.approx(-0.5 * 9.81 * (0.2 / 1.2) * 0.99**2, rel=0.03)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_rotor_loss_unbalances_the_vehicle():
     sc = load_scenario("hummingbird-circle", ["faults.rotor_loss.time_s=0.2",
                                               "faults.rotor_loss.rotor=1"])

@@ -119,8 +119,8 @@ def test_sweep_axis_goes_logarithmic_where_outliers_stretch_it(ok, other, log):
 def test_path_camera_sees_the_whole_path():
     # GIVEN the manipulator's model and an ellipse 3 m wide, 1.2 m high
     pytest.importorskip("mujoco")
+    from psta.experiments.plants import make_plant
     from psta.scenarios.loader import load_scenario
-    from psta.sim.plants import make_plant
     from psta.vehicles import render
 
     plant, _ = make_plant(load_scenario("manipulator-ellipse"))
@@ -129,7 +129,7 @@ def test_path_camera_sees_the_whole_path():
     cam = render.path_camera(plant.model, path)
     # WHEN the last pose is rendered with the whole path as its trail
     R = np.broadcast_to(np.eye(3), (1, 3, 3))
-    qpos = plant.replay_qpos(path[-1:], R, None, np.zeros(1))
+    qpos = render.replay_qpos(plant, path[-1:], R, None, np.zeros(1))
     frame = render.render_frames(plant.model, qpos, width=320, height=240, camera=cam,
                                  trails=[path])[0].astype(int)
     # THEN the trail (red) is in the frame, spread over it, and touches no border

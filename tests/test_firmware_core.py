@@ -13,14 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from psta._jax import jax
-from psta.controllers.base import controller_names, make_controller
+from psta.controllers.base import build_controller, controller_names
+from psta.experiments.assembly import build_run, controller_context
 from psta.firmware import core
 from psta.firmware.core import LawParams, LawState, Measurement, Output, Reference, State
 from psta.firmware.params import c_params
 from psta.geometry import so3
 from psta.laws import psmc_init, psmc_params, psmc_step, psta_init, psta_params, psta_step
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import build_run, controller_context
 
 INF = float("inf")
 
@@ -351,7 +351,7 @@ def test_c_core_controllers_are_registered_and_take_the_scenario_gains():
     assert run.controller.params.c.omega_d_from_reference == 0
     assert not run.controller.jittable
     ctx = controller_context(sc)
-    own = make_controller("psta-c", ctx, {"omega_d_source": "feedforward"})
+    own = build_controller("psta-c", ctx, {"omega_d_source": "feedforward"})
     assert own.params.c.omega_d_include_estimate == 1
 
 
@@ -373,7 +373,7 @@ def test_sweep_runs_the_c_core_one_by_one_like_the_python_controller():
     rows = worker.run_samples(spec.plan["scenario"], ["psta-c"], [0, 1], vals, 2, 5.0)
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
     for v, row in zip(vals, rows, strict=True):
-        py = worker.rollout_metrics(sc, make_controller("psta", ctx, sc.gains("psta")),
+        py = worker.rollout_metrics(sc, build_controller("psta", ctx, sc.gains("psta")),
                                     worker.make_variant(sc, v))
         assert row["path"] == "rollout" and row["status"] == "ok"
         assert abs(row["pos_rmse_m"] - py["pos_rmse_m"]) <= max(0.02 * py["pos_rmse_m"], 5e-4)

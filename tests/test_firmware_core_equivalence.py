@@ -26,10 +26,10 @@ import pytest
 
 from psta._jax import jax, jnp
 from psta.analysis.metrics import tracking_metrics
+from psta.experiments.assembly import build_run, fly
 from psta.firmware.replay import replay_c, replay_jax
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import build_run
-from psta.sim.runner import rollout, run_status
+from psta.sim.runner import run_status
 
 EPS32 = float(np.finfo(np.float32).eps)
 MANIP = ["metrics_periods_s.arm_still=[1, 2]", "metrics_periods_s.arm_moving=[2, 3]"]
@@ -51,7 +51,7 @@ def _record(scenario: str, name: str, tmp_path) -> tuple:
     """The float64 flight of ``name``: ``(scenario, its inputs as a recording, path)``."""
     sc = load_scenario(scenario, FLIGHTS[scenario])
     run = build_run(sc, name)
-    log = rollout(sc, run.guarded, run.plant, run.initial)
+    log = fly(sc, run.guarded, run.plant, run.initial)
     refs = jax.jit(jax.vmap(sc.trajectory))(jnp.asarray(log.t))
     rec = {"p": log.p, "v": log.v, "R": log.R, "w": log.w}
     rec |= {f"ref_{k}": np.asarray(getattr(refs, k)) for k in ("p", "v", "a", "j", "yaw",
@@ -89,6 +89,7 @@ def _check(results: dict) -> None:
         assert np.all(np.abs(c - j32).max(axis=0) <= 2.0 * d_32 + 64 * EPS32 * scale), key
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_open_loop_equals_jax_on_hummingbird_circle(tmp_path):
     """GIVEN a recorded hummingbird-circle flight of PSTA-obs (3 s, 100 Hz)
     WHEN the C core, JAX float64 and JAX float32 replay their inputs step by step
@@ -112,7 +113,7 @@ def _closed_loop(scenario: str, name: str) -> None:
     logs, rmse = [], []
     for n in (name, name + "-c"):
         run = build_run(sc, n)
-        log = rollout(sc, run.guarded, run.plant, run.initial)
+        log = fly(sc, run.guarded, run.plant, run.initial)
         logs.append(log)
         rmse.append(tracking_metrics(log, sc.vehicle, sc.window_s)["pos_rmse_m"])
     assert run_status(logs[1]) == run_status(logs[0])
@@ -135,3 +136,16 @@ def test_c_core_flies_every_scenario_like_python(scenario, name):
     with its controller of PAIRS WHEN the Python controller and its C core fly it THEN same
     status, RMSE within 2 % or 0.5 mm."""
     _closed_loop(scenario, name)
+
+
+@pytest.mark.slow
+def test_open_loop_equals_jax_with_the_rate_filter(tmp_path, monkeypatch):
+    """GIVEN a recorded paper-circle flight of PSTA at 1 kHz (its scenario differences the
+    commanded attitude, so omega_d and dw_d/dt come out of the rate filter, tau = 9 ms)
+    WHEN the C core, JAX float64 and JAX float32 replay it
+    THEN the bound of the module docstring holds (psta_rate_filter is rate_filter)."""
+    monkeypatch.setitem(FLIGHTS, "paper-circle", ["duration_s=1.5", "metrics_window_s=[0.5, 1.5]",
+                                                  "control_rate_hz=1000"])
+    sc = load_scenario("paper-circle", FLIGHTS["paper-circle"])
+    assert float(build_run(sc, "psta").controller.params.omega_d_alpha) < 0.2
+    _check(_open_loop([("paper-circle", "psta")], tmp_path))

@@ -92,6 +92,7 @@ def test_record_layout_matches_the_harness_header():
 
 
 @pytest.mark.parametrize("opt", pil.OPT_LEVELS)
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_core_cross_build_has_no_double_precision(toolchain, tmp_path, opt):
     # GIVEN psta's core in the harness, cross-built with -Werror at the level
     image = pil.build("psta-core", opt, tmp_path)

@@ -11,9 +11,9 @@ import sys
 import numpy as np
 import pytest
 
+from psta.experiments.assembly import build_run, fly
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import build_run
-from psta.sim.runner import rollout, rollout_float32
+from psta.sim.runner import rollout_float32
 
 SC = ["control_rate_hz=100", "duration_s=6", "metrics_window_s=[4, 6]"]
 NAMES = ("psta", "psta-obs", "geometric")
@@ -22,18 +22,19 @@ import sys, numpy as np
 from psta._jax import configure_process
 configure_process()
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import build_run
+from psta.experiments.assembly import build_run
 from psta.sim.runner import rollout_float32
 sc = load_scenario("hummingbird-circle", {SC!r})
 out = {{}}
 for name in {NAMES!r}:
     run = build_run(sc, name)
-    log = rollout_float32(sc, run.guarded, run.plant, run.initial)
+    log = rollout_float32(run.flight, run.guarded, run.plant)
     out[name + "_p"], out[name + "_ref"] = log.p, log.ref_p
 np.savez(sys.argv[1], **out)
 """
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_float32_tracks_like_float64_at_100_hz(tmp_path):
     """GIVEN hummingbird-circle at 100 Hz
     WHEN PSTA, PSTA-obs and the geometric controller fly it in float64 and (in a process of
@@ -47,7 +48,7 @@ def test_float32_tracks_like_float64_at_100_hz(tmp_path):
     sc = load_scenario("hummingbird-circle", SC)
     for name in NAMES:
         run = build_run(sc, name)
-        a = rollout(sc, run.guarded, run.plant, run.initial)
+        a = fly(sc, run.guarded, run.plant, run.initial)
         p32 = f32[name + "_p"]
         assert p32.shape == a.p.shape
         assert 0.0 < np.abs(a.p - p32).max() < 5e-4, name
@@ -61,4 +62,4 @@ def test_float32_needs_the_compiled_loop():
                                                 "metrics_periods_s.arm_moving=[0.7, 1]"])
     run = build_run(man, "psta")
     with pytest.raises(ValueError, match="rigid body"):
-        rollout_float32(man, run.guarded, run.plant, run.initial)
+        rollout_float32(run.flight, run.guarded, run.plant)

@@ -51,3 +51,23 @@ def test_hat_vee():
     x = jnp.array([0.5, 0.1, -0.7])
     assert np.allclose(so3.hat(w) @ x, np.cross(w, x))
     assert np.allclose(so3.vee(so3.hat(w)), w)
+
+
+def test_wrap_angle_hand_values_in_jax_and_numpy():
+    # GIVEN angles whose wrapped values are known by hand
+    a = np.array([1.5 * np.pi, -1.5 * np.pi, 0.25, np.pi, -np.pi, 7.0 * np.pi])
+    expected = np.array([-0.5 * np.pi, 0.5 * np.pi, 0.25, np.pi, -np.pi, np.pi])
+    # WHEN wrapped with either array module
+    host, traced = so3.wrap_angle(a, xp=np), so3.wrap_angle(jnp.asarray(a))
+    # THEN both give them, and the NumPy path stays NumPy (host loops: the MPC, metrics)
+    assert isinstance(host, np.ndarray)
+    assert np.allclose(host, expected, atol=1e-12) and np.allclose(traced, expected, atol=1e-12)
+
+
+@given(rpy=st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
+def test_euler_numpy_path_matches_jax_path(rpy):
+    R = np.asarray(so3.from_euler_zyx(jnp.asarray(rpy)))
+    host = so3.to_euler_zyx(R, xp=np)
+    assert isinstance(host, np.ndarray)
+    assert np.allclose(host, so3.to_euler_zyx(jnp.asarray(R)), atol=1e-12)
+    assert np.allclose(host, rpy, atol=1e-9)

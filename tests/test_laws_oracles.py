@@ -231,3 +231,79 @@ def test_psta_with_L_recovers_from_saturation_without_windup():
         psta_step, p, psta_init(p), h=h, n_steps=25_000, target=1.0, H=GAINS["H"],
         release_s=5.0))(p))
     assert overshoot(log_l) < 0.3 and abs(log_l.p[-1] - 1.0) < 1e-3
+
+
+LAW_FLOAT32 = """
+import sys, warnings, json
+import numpy as np
+from psta._jax import jax, jnp
+from psta.laws import psta_params, psta_step
+from psta.laws.psta import PSTAState
+
+def u_of(single, scheme, h, a0, v0, a1, sigma):
+    p = psta_params(K=20.0, B=8.0, H=0.4, F1=10.0, F2=5.0, F=1e6, h=h, L=2.0)
+    real = np.float32 if single else np.float64
+    with jax.enable_x64(not single), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+        q = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x, real)), p)
+        st = PSTAState(*(jnp.asarray(real(x)) for x in (a0, v0, 0.0, a1)))
+        new, u = psta_step(q, st, jnp.asarray(real(sigma)), scheme=scheme)
+        assert u.dtype == real
+        return float(u)
+
+rng = np.random.default_rng(0)
+worst = {}
+for scheme in ("implicit", "printed"):
+    for h in (1e-3, 1e-4):
+        err = 0.0
+        for _ in range(50):
+            a0, v0, a1 = (float(np.float32(x)) for x in rng.uniform(-1.0, 1.0, 3))
+            sigma = float(np.float32(a0 + rng.uniform(-0.01, 0.01)))
+            err = max(err, abs(u_of(True, scheme, h, a0, v0, a1, sigma)
+                               - u_of(False, scheme, h, a0, v0, a1, sigma)))
+        worst[f"{scheme} {h}"] = err
+print(json.dumps(worst))
+"""
+
+
+@pytest.mark.slow  # among the longest: outside `make test-fast`
+def test_float32_output_has_no_rounding_divided_by_the_step():
+    """GIVEN proxy offsets, integrators and integrals up to 1 (sigma within 0.01 of the
+    offset: near sliding), K = 20, B = 8, L = 2, F1 = 10
+    WHEN the implicit and printed steps run in float32 and in float64 (a process of its own,
+    64-bit mode off) at h = 1 ms and 0.1 ms
+    THEN the outputs differ by at most 20 eps32 (K + B + L + F1) = 9.5e-5 at both steps: the
+    output uses the step's own rate a', so no float32 difference a - a0 is divided by h
+    (that form, the note's u = K a + B (a - a0)/h, differed by 2.4e-4 at 1 ms and 2.4e-3 at
+    0.1 ms in the same draw; the rewrite 3.8e-6 at most)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", LAW_FLOAT32], check=True, timeout=600,
+                         capture_output=True, text=True, env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    worst = json.loads(out.stdout.strip().splitlines()[-1])
+    bound = 20 * float(np.finfo(np.float32).eps) * (20.0 + 8.0 + 2.0 + 10.0)
+    assert len(worst) == 4
+    for case, err in worst.items():
+        assert 0.0 < err < bound, (case, err)
+
+
+@pytest.mark.parametrize("scheme", ["implicit", "printed"])
+def test_output_equals_the_notes_difference_form(scheme):
+    """GIVEN random states, sigmas and gains (L > 0), unsaturated (F large), float64
+    WHEN psta_step steps THEN its output equals the discretization note's
+    u = L a1 + K a + B (a - a0)/h of the new state to 1e-9 (the rate form is the same number,
+    docs/psta-discretization sec. 2, erratum 3)."""
+    rng = np.random.default_rng(1)
+    step = jax.jit(functools.partial(psta_step, scheme=scheme))
+    for _ in range(40):
+        K, B, H, F1, F2, L = rng.uniform(0.1, 30.0, 6)
+        h = 10 ** rng.uniform(-4, -1.5)
+        p = psta_params(K=K, B=B, H=H, F1=F1, F2=F2, F=1e9, h=h, L=L)
+        st = psta_init(p)._replace(a=rng.uniform(-1, 1), v=rng.uniform(-1, 1),
+                                   a1=rng.uniform(-1, 1))
+        new, u = step(p, st, rng.uniform(-2, 2))
+        note = L * new.a1 + K * new.a + B * (new.a - st.a) / h
+        assert float(u) == pytest.approx(float(note), rel=1e-9, abs=1e-9 * (1 + B / h))

@@ -89,6 +89,7 @@ def test_inclusion_solution_satisfies_inclusion(r, beta, gamma):
 
 
 @given(channels=st.lists(st.floats(-10, 10), min_size=2, max_size=6))
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_channels_are_independent(channels):
     """A vector of channels equals the channels stepped one by one."""
     p = psta_params(20.0, 8.0, 0.4, 10.0, 5.0, 3.0, 1e-2)

@@ -12,8 +12,8 @@ import pytest
 
 from linear_loop import disturbance_error
 from psta.analysis.metrics import tracking_metrics
+from psta.experiments.assembly import build_run
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import build_run
 from psta.sim.runner import rollout, run_status
 
 pytestmark = pytest.mark.slow  # outside `make test-fast`
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow  # outside `make test-fast`
 def fly(source, overrides=(), controller="psta"):
     sc = load_scenario(source, list(overrides))
     run = build_run(sc, controller)
-    log = rollout(sc, run.guarded, plant=run.plant, initial=run.initial)
+    log = rollout(run.flight, run.guarded, run.plant)
     assert run_status(log)["status"] == "ok"
     return sc, log, tracking_metrics(log, sc.vehicle, sc.window_s)
 

@@ -16,16 +16,16 @@ import numpy as np
 import pytest
 
 from psta._jax import jnp
+from psta.vehicles.arm_motion import ArmMotion, smooth_fade
 from psta.vehicles.manipulator import (
     ARM_JOINTS,
     MODEL_PATH,
     ROTOR_NAMES,
     ManipulatorPlant,
-    hover_rotor_speed,
     rotor_drag_wrench,
-    smooth_fade,
 )
 from psta.vehicles.presets import HUMMINGBIRD_ROTORS
+from psta.vehicles.quadrotor import hover_rotor_speed
 from psta.vehicles.rotors import motor_lag
 from psta.vehicles.types import Wrench
 
@@ -75,7 +75,7 @@ def _base_composite_inertia(model) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def plant():
-    return ManipulatorPlant(dt=0.01, lock_arm=True)
+    return ManipulatorPlant(dt=0.01)
 
 
 # --- model facts -----------------------------------------------------------------------------
@@ -148,7 +148,7 @@ def test_hover_rotor_speed_is_the_equilibrium(plant):
 
 def test_motor_lag_matches_per_step_recursion():
     """One control period equals the per-MuJoCo-step RotorS recursion (speeds up and down)."""
-    pl = ManipulatorPlant(dt=0.01, lock_arm=True)
+    pl = ManipulatorPlant(dt=0.01)
     s0 = pl.initial_state(p=(0.0, 0.0, 1.5), rotor_speed=(300.0, 700.0, 500.0, 838.0))
     cmd = Wrench(thrust=np.asarray(9.0), moment=np.array([0.05, -0.08, 0.02]))
     s1, applied = pl.step(s0, cmd, 0.0)
@@ -165,7 +165,7 @@ def test_motor_lag_matches_per_step_recursion():
 
 def test_measure_frames_match_finite_differences():
     """``v`` is the world velocity of the reported point and ``w`` the body rate."""
-    pl = ManipulatorPlant(dt=0.001, lock_arm=True)
+    pl = ManipulatorPlant(dt=0.001)
     s0 = pl.initial_state(p=(0.0, 0.0, 1.5), v=(0.3, -0.2, 0.1), rpy=(0.3, 0.2, 0.5),
                           w=(0.5, -0.4, 0.3))
     cmd = Wrench(thrust=np.asarray(pl.total_mass * G), moment=np.zeros(3))
@@ -205,8 +205,8 @@ def test_external_wrench_frames():
     """
     f_ext, m_ext = np.array([0.5, -0.2, 0.3]), np.array([0.001, -0.002, 0.0005])
     h = 1e-5
-    pl = ManipulatorPlant(dt=h, timestep_s=h, lock_arm=True, external=lambda t: (f_ext, m_ext))
-    ref = ManipulatorPlant(dt=h, timestep_s=h, lock_arm=True)
+    pl = ManipulatorPlant(dt=h, timestep_s=h, external=lambda t: (f_ext, m_ext))
+    ref = ManipulatorPlant(dt=h, timestep_s=h)
     s0 = pl.initial_state(p=(0.0, 0.0, 1.5), rpy=(0.4, -0.3, 0.8))
     cmd = Wrench(thrust=np.asarray(pl.total_mass * G), moment=np.zeros(3))
     s1, _ = pl.step(s0, cmd, 0.0)
@@ -232,7 +232,7 @@ def test_external_wrench_frames():
 
 def test_hover_holds_within_1mm_with_arm_locked(plant):
     """100 Hz PD hover, 3 s, started with a small rate perturbation, rotor drag on."""
-    pl = ManipulatorPlant(dt=0.01, lock_arm=True, rotor_drag=True)
+    pl = ManipulatorPlant(dt=0.01, rotor_drag=True)
     p_d = np.array([0.5, -0.3, 1.5])
     s = pl.initial_state(p=p_d, w=(0.01, -0.01, 0.005))
     err = []
@@ -244,14 +244,14 @@ def test_hover_holds_within_1mm_with_arm_locked(plant):
     np.testing.assert_allclose(pl.arm_angles(s), 0.0, atol=1e-6)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_arm_reaction_torque_welded_base_matches_static_estimate():
     """Base welded, joint 2 swinging 0.5 rad at 0.5 Hz: torque the arm puts on the base.
 
     Quasi-static estimate ``m_arm (r_com x g)``; the servo also accelerates the
     arm, which lowers the reaction by about ``I omega^2 / (m g r)`` (~15 %).
     """
-    pl = ManipulatorPlant(dt=0.01, joint=2, amplitude_rad=0.5, frequency_hz=0.5, start_s=0.0,
-                          fade_s=0.5)
+    pl = ManipulatorPlant(dt=0.01, arm=ArmMotion(2, 0.5, 0.5, 0.0, 0.5))
     spec = mujoco.MjSpec.from_file(str(MODEL_PATH))
     spec.delete(spec.joint("base_free"))
     m = spec.compile()
@@ -277,11 +277,11 @@ def test_arm_reaction_torque_welded_base_matches_static_estimate():
     assert np.abs(tau[:, [0, 2]]).max() < 1e-3 * np.abs(tau[:, 1]).max()
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_arm_reaction_torque_in_flight_matches_static_estimate():
     """Free flight at 1 kHz: ``tau = J_b alpha + w x J_b w - M_rotors`` vs ``m_arm r_com x g``."""
     h = 0.001
-    pl = ManipulatorPlant(dt=h, joint=2, amplitude_rad=0.5, frequency_hz=0.5, start_s=0.5,
-                          fade_s=0.5)
+    pl = ManipulatorPlant(dt=h, arm=ArmMotion(2, 0.5, 0.5, 0.5, 0.5))
     m = pl.model
     data = mujoco.MjData(m)
     arm = m.body("arm1").id
@@ -327,7 +327,7 @@ def _wind(t):
 
 
 def test_two_runs_are_identical_and_states_restore():
-    kw = dict(dt=0.01, joint=2, amplitude_rad=0.5, frequency_hz=0.5, start_s=0.1, fade_s=0.2,
+    kw = dict(dt=0.01, arm=ArmMotion(2, 0.5, 0.5, 0.1, 0.2),
               rotor_drag=True, external=_wind)
     pa, pb = ManipulatorPlant(**kw), ManipulatorPlant(**kw)
     s0 = pa.initial_state(p=(0.0, 0.0, 1.5), v=(0.2, 0.0, 0.0))
@@ -349,9 +349,9 @@ def test_non_finite_command_gives_nan_state_not_a_reset(plant):
     assert np.all(np.isnan(s1.qpos)) and np.isnan(applied.thrust)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_arm_schedule_fades_in_smoothly(plant):
-    pl = ManipulatorPlant(dt=0.01, joint=2, amplitude_rad=0.5, frequency_hz=0.5, start_s=1.0,
-                          fade_s=2.0)
+    pl = ManipulatorPlant(dt=0.01, arm=ArmMotion(2, 0.5, 0.5, 1.0, 2.0))
     t = np.linspace(0.0, 6.0, 6001)
     q = pl.arm_setpoint(t)
     np.testing.assert_array_equal(q[:, [0, 2, 3, 4, 5]], 0.0)
@@ -359,7 +359,12 @@ def test_arm_schedule_fades_in_smoothly(plant):
     assert np.abs(q[:, 1]).max() == pytest.approx(0.5, abs=1e-3)
     assert np.abs(np.diff(q[:, 1])).max() < 2 * np.pi * 0.5 * 0.5 * 1e-3 * 1.01
     assert smooth_fade(0.5) == pytest.approx(0.5) and smooth_fade(-1.0) == 0.0
-    np.testing.assert_array_equal(plant.arm_setpoint(t), 0.0)  # lock_arm
+    np.testing.assert_array_equal(plant.arm_setpoint(t), 0.0)  # the default: hold home
+    home = np.array([0.1, -0.2, 0.3, 0.0, 0.2, -0.1])
+    locked = ArmMotion(2, 0.5, 0.5, 0.0, 0.5, lock_arm=True)
+    np.testing.assert_array_equal(locked.setpoints(home, t), np.broadcast_to(home, (len(t), 6)))
+    with pytest.raises(ValueError, match=r"'joint' must be 1\.\.6, got 7"):
+        ArmMotion(7, 0.5, 0.5, 0.0, 0.5)
 
 
 # --- rendering -------------------------------------------------------------------------------
@@ -371,13 +376,14 @@ def _renderer_or_skip(model):
         pytest.skip(f"no MuJoCo OpenGL back end works here (MUJOCO_GL): {exc}")
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_rendered_frame_is_not_blank(plant, tmp_path):
     from psta.vehicles import render
 
     _renderer_or_skip(plant.model).close()
     s = plant.initial_state(p=(0.2, 0.1, 1.5), rpy=(0.1, -0.1, 0.3))
     meas = plant.measure(s)
-    qpos = plant.replay_qpos([meas.p], [meas.R], [[0.0, 0.5, -0.3, 0.0, 0.2, 0.0]])
+    qpos = render.replay_qpos(plant, [meas.p], [meas.R], [[0.0, 0.5, -0.3, 0.0, 0.2, 0.0]])
     frame = render.render_frames(plant.model, qpos, width=64, height=48)[0]
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
     assert frame.std() > 5.0
@@ -415,23 +421,24 @@ def _assert_logs_equal(a, b, atol):
 
 
 @pytest.mark.parametrize("rate", [100.0, 1000.0])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_compiled_loops_equal_the_generic_loop(rate):
     """GIVEN manipulator-ellipse with the arm moving and a gust
     WHEN it is flown by the native loop (one compiled scan, MuJoCo as a custom call), by
     the split loop (one compiled call per period, then MuJoCo from Python) and by the
     generic loop (plant.step and controller.step one by one)
     THEN the three logs agree to round-off."""
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import ProtocolOnly, rollout
+    from psta.experiments.assembly import build_run, fly
+    from psta.sim.runner import ProtocolOnly
 
     sc = _short_ellipse(rate, ['disturbance=[{kind = "step", time_s = 0.3, '
                                'value = [0.5, -0.3, 0.8]}]'])
     run = build_run(sc, "psta")
     assert run.plant.compiled_handle()[0] is not None, run.plant.compiled_handle()[1]
-    native = rollout(sc, run.guarded, run.plant, run.initial)
+    native = fly(sc, run.guarded, run.plant, run.initial)
     run.plant.native_loop = False
-    split = rollout(sc, run.guarded, run.plant, run.initial)
-    slow = rollout(sc, run.guarded, ProtocolOnly(run.plant), run.initial)
+    split = fly(sc, run.guarded, run.plant, run.initial)
+    slow = fly(sc, run.guarded, ProtocolOnly(run.plant), run.initial)
     assert len(native.t) == sc.n_steps
     _assert_logs_equal(native, split, 1e-9)
     _assert_logs_equal(split, slow, 1e-9)
@@ -443,18 +450,17 @@ def test_native_loop_with_latency_and_noise_equals_the_python_loop():
     (a FaultyPlant around the manipulator)
     WHEN it is flown by the native loop and by the Python loop (native_loop off)
     THEN the logs (true state, commands) agree to round-off."""
+    from psta.experiments.assembly import build_run, fly
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import rollout
 
     sc = load_scenario("limits-mujoco", ["faults.latency_steps=2",
                                          "faults.position_noise_m=0.002", "duration_s=2",
                                          "metrics_window_s=[1, 2]"])
     run = build_run(sc, "psta")
     assert run.plant.compiled_handle()[0] is not None
-    native = rollout(sc, run.guarded, run.plant, run.initial)
+    native = fly(sc, run.guarded, run.plant, run.initial)
     run.plant.inner.native_loop = False
-    slow = rollout(sc, run.guarded, run.plant, run.initial)
+    slow = fly(sc, run.guarded, run.plant, run.initial)
     _assert_logs_equal(native, slow, 1e-9)
     assert len(native.t) == sc.n_steps
 
@@ -463,16 +469,16 @@ def test_native_loop_stops_where_the_split_loop_stops():
     """GIVEN a force step far beyond the thrust (the vehicle is blown away)
     WHEN the native and the split loop fly it with a 0.3 m abort bound
     THEN both logs end at the same sample, flagged the same way."""
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import rollout, run_status
+    from psta.experiments.assembly import build_run, fly
+    from psta.sim.runner import run_status
 
     sc = _short_ellipse(100.0, ["abort_position_error_m=0.3",
                                 'disturbance=[{kind = "step", time_s = 0.2, '
                                 'value = [40.0, 0.0, 0.0]}]'])
     run = build_run(sc, "psta")
-    native = rollout(sc, run.guarded, run.plant, run.initial)
+    native = fly(sc, run.guarded, run.plant, run.initial)
     run.plant.native_loop = False
-    split = rollout(sc, run.guarded, run.plant, run.initial)
+    split = fly(sc, run.guarded, run.plant, run.initial)
     assert len(native.t) < sc.n_steps
     _assert_logs_equal(native, split, 1e-9)
     assert run_status(native) == run_status(split)
@@ -488,7 +494,7 @@ def test_custom_call_period_equals_advance():
     from psta.vehicles import mujoco_ffi
 
     ext = lambda t: (jnp.array([0.4, -0.2, 0.3]), jnp.array([0.002, -0.001, 0.003]))  # noqa: E731
-    pl = ManipulatorPlant(dt=0.005, start_s=0.0, fade_s=0.01, external=ext)
+    pl = ManipulatorPlant(dt=0.005, arm=ArmMotion(2, 0.5, 0.5, 0.0, 0.01), external=ext)
     s0 = pl.initial_state(p=(0.1, 0.0, 1.5), v=(0.3, -0.1, 0.2), rpy=(0.2, -0.1, 0.5),
                           w=(0.5, -0.3, 0.2))
     cmd = Wrench(thrust=np.asarray(pl.total_mass * G * 1.1), moment=np.array([0.01, 0, 0]))

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from psta.analysis.report import run_controllers, write_outputs
+from psta.analysis.report import write_outputs
+from psta.analysis.runs import run_controllers
 from psta.controllers.base import controller_names
 from psta.scenarios.loader import load_scenario
 

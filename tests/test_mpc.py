@@ -26,10 +26,11 @@ import pytest
 import scipy.linalg as sla
 
 from psta._jax import jax, jnp
-from psta.controllers import mpc
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers import mpc, mpc_model, mpc_stats
+from psta.controllers.base import ControllerContext, build_controller
+from psta.experiments.assembly import fly
+from psta.geometry.so3 import wrap_angle
 from psta.scenarios.loader import build_scenario
-from psta.sim.runner import rollout
 from psta.vehicles.plant import RigidBodyPlant
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import no_external, quad_step
@@ -67,7 +68,7 @@ def _hover_scenario(start, point, yaw, duration):
 
 # --- (a) the QP against closed forms ---------------------------------------------------------
 
-def _condensed_solution(m: mpc.MPCModel, x0, x_ss, u_ss, u_prev, d):
+def _condensed_solution(m: mpc_model.MPCModel, x0, x_ss, u_ss, u_prev, d):
     """Minimiser of the MPC cost without the input box, by the normal equations.
 
     ``x_k = A^k x_0 + sum_{j<k} A^{k-1-j} (B u_j + B_d d)``, ``k = 1..M``;
@@ -99,11 +100,11 @@ def _condensed_solution(m: mpc.MPCModel, x0, x_ss, u_ss, u_prev, d):
 
 
 def test_model_and_steady_state_oracles():
-    c = make_controller("mpc", _ctx(preset("hummingbird")))
+    c = build_controller("mpc", _ctx(preset("hummingbird")))
     m = c.params.model
     g = float(preset("hummingbird").g)
     # discretisation: A = expm(Ac Ts) and B = int_0^Ts expm(Ac s) ds Bc (fine quadrature)
-    Ac, Bc, _ = mpc.continuous_model(g, (0.2, 0.23), (0.85, 0.86), (0.01, 0.01, 0.0))
+    Ac, Bc, _ = mpc_model.continuous_model(g, (0.2, 0.23), (0.85, 0.86), (0.01, 0.01, 0.0))
     assert np.allclose(m.A, sla.expm(Ac * 0.1), atol=1e-12)
     s = np.linspace(0.0, 0.1, 2001)
     integral = np.trapezoid(np.stack([sla.expm(Ac * si) for si in s]), s, axis=0)
@@ -115,7 +116,7 @@ def test_model_and_steady_state_oracles():
     # offset-free target for a constant disturbance at hover: an exact equilibrium with
     # phi_W = d_y / g, theta_W = -d_x / g, commands divided by the attitude gains
     d = np.array([0.4, -0.3, 0.2])
-    x_ss, u_ss = mpc.steady_state(m, d, [[1.0, -2.0, 3.0, 0.0, 0.0, 0.0]])
+    x_ss, u_ss = mpc_model.steady_state(m, d, [[1.0, -2.0, 3.0, 0.0, 0.0, 0.0]])
     x_ss, u_ss = x_ss[0], u_ss[0]
     assert np.allclose(m.A @ x_ss + m.B @ u_ss + m.Bd @ d, x_ss, atol=1e-12)
     assert np.allclose(x_ss[:6], [1.0, -2.0, 3.0, 0.0, 0.0, 0.0], atol=1e-12)
@@ -123,13 +124,13 @@ def test_model_and_steady_state_oracles():
 
 
 def test_first_input_equals_unconstrained_solution():
-    c = make_controller("mpc", _ctx(preset("hummingbird")))
+    c = build_controller("mpc", _ctx(preset("hummingbird")))
     m, qp = c.params.model, c.params.qp
     ref = Reference(p=np.array([0.0, 0.0, 1.0]), v=np.array([0.3, -0.2, 0.1]),
                     a=np.array([0.1, 0.2, 0.0]), j=np.array([0.0, -0.05, 0.02]),
                     yaw=0.0, yaw_rate=0.0)
     d = np.array([0.15, -0.1, 0.05])
-    x_ss, u_ss = mpc.steady_state(m, d, mpc.preview(ref, m.Ts, m.n_points, 3))
+    x_ss, u_ss = mpc_model.steady_state(m, d, mpc.preview(ref, m.Ts, m.n_points, 3))
     x0 = x_ss[0] + np.array([0.05, -0.03, 0.04, 0.02, 0.01, -0.02, 0.01, -0.005])
     u_prev = u_ss[0] + np.array([0.002, -0.001, 0.01])
     u_qp, status = qp.solve(x0, x_ss, u_ss[0], u_prev, d)
@@ -143,9 +144,9 @@ def test_first_input_equals_unconstrained_solution():
 
 def test_without_rate_penalty_the_mpc_is_the_lqr():
     # terminal weight = DARE solution  =>  the finite-horizon optimum is the LQR law
-    c = make_controller("mpc", _ctx(preset("hummingbird")), {"r_delta_command": 0.0})
+    c = build_controller("mpc", _ctx(preset("hummingbird")), {"r_delta_command": 0.0})
     m, qp = c.params.model, c.params.qp
-    x_ss, u_ss = mpc.steady_state(m, np.zeros(3), [[0.5, 0.2, 1.0, 0, 0, 0]] * m.n_points)
+    x_ss, u_ss = mpc_model.steady_state(m, np.zeros(3), [[0.5, 0.2, 1.0, 0, 0, 0]] * m.n_points)
     x0 = x_ss[0] + np.array([0.05, -0.04, 0.03, 0.02, 0.0, -0.01, 0.01, 0.0])
     u_qp, _ = qp.solve(x0, x_ss, u_ss[0], np.zeros(3), np.zeros(3))
     u_lqr = u_ss[0] - m.K_lqr @ (x0 - x_ss[0])
@@ -154,9 +155,9 @@ def test_without_rate_penalty_the_mpc_is_the_lqr():
 
 
 def test_constraints_hold_when_active():
-    c = make_controller("mpc", _ctx(preset("hummingbird")))
+    c = build_controller("mpc", _ctx(preset("hummingbird")))
     m, qp = c.params.model, c.params.qp
-    x_ss, u_ss = mpc.steady_state(m, np.zeros(3), [[5.0, -5.0, 4.0, 0, 0, 0]] * m.n_points)
+    x_ss, u_ss = mpc_model.steady_state(m, np.zeros(3), [[5.0, -5.0, 4.0, 0, 0, 0]] * m.n_points)
     u, status = qp.solve(np.zeros(8), x_ss, u_ss[0], np.zeros(3), np.zeros(3))
     assert status == "solved"
     tol = 1e-6
@@ -190,7 +191,7 @@ def observer_force_time_constant(o: dict, dt: float, drag: float) -> float:
 
 def test_observer_converges_to_constant_force():
     vehicle = preset("hummingbird")
-    c = make_controller("mpc", _ctx(vehicle))
+    c = build_controller("mpc", _ctx(vehicle))
     tau = max(observer_force_time_constant(c.gains["observer"], DT, k) for k in (0.0, 0.01))
     assert 0.3 < tau < 1.0  # about 0.5 s with the published noises
     t_settle = 5.0 * tau  # exp(-5) < 1 % of the initial error, linear error dynamics
@@ -205,7 +206,7 @@ def test_observer_converges_to_constant_force():
         estimates.append(state.kf_x[12:15].copy())
         return state, cmd
 
-    log = rollout(sc, c._replace(step=step), plant=JitRigidPlant(vehicle, DT, 10, external))
+    log = fly(sc, c._replace(step=step), plant=JitRigidPlant(vehicle, DT, 10, external))
     est = np.asarray(estimates)
     a_true = np.asarray(f) / float(vehicle.mass)
     err = np.linalg.norm(est - a_true, axis=1) / np.linalg.norm(a_true)
@@ -237,8 +238,8 @@ def hover_runs():
     plant = JitRigidPlant(vehicle, DT, sc.substeps, no_external)
     out = {}
     for name, over in (("default", {}), ("no-integrator", {"integrator": False})):
-        c = make_controller("mpc", _ctx(sc.vehicle), over)
-        out[name] = (c, rollout(sc, c, plant=plant), sc)
+        c = build_controller("mpc", _ctx(sc.vehicle), over)
+        out[name] = (c, fly(sc, c, plant=plant), sc)
     return out
 
 
@@ -276,13 +277,13 @@ def test_hover_from_offset_converges(hover_runs):
     wn = np.sqrt(pid["r_gain"] * c.gains["K_yaw"])
     zeta = pid["r_gain"] / (2.0 * wn)
     envelope = 0.5 * np.exp(-zeta * wn * HOVER_S) / np.sqrt(1.0 - zeta**2)
-    assert abs(mpc.wrap(yaw[-1] - 0.5)) < 2.0 * envelope
+    assert abs(wrap_angle(yaw[-1] - 0.5, xp=np)) < 2.0 * envelope
 
 
 def test_solve_stats_and_fallback_counter(hover_runs):
     c, log, _ = hover_runs["default"]
-    s = mpc.solve_stats(c)
-    assert s == mpc.solve_stats(c.params) == mpc.solve_stats(c.state.stats)
+    s = mpc_stats.solve_stats(c)
+    assert s == mpc_stats.solve_stats(c.params) == mpc_stats.solve_stats(c.state.stats)
     assert s["steps"] == len(log.t)
     assert s["fallbacks"] == 0 and s["observer_resets"] == 0
     assert s["statuses"] == {"solved": len(log.t)}
@@ -297,12 +298,12 @@ def test_solve_stats_and_fallback_counter(hover_runs):
 
     # one OSQP iteration never converges: every step falls back to the LQR, which still holds
     vehicle = preset("hummingbird")
-    cf = make_controller("mpc", _ctx(vehicle), {"solver": {"max_iter": 1, "polish": False}})
+    cf = build_controller("mpc", _ctx(vehicle), {"solver": {"max_iter": 1, "polish": False}})
     sc = _hover_scenario(START, START + 0.3 * OFFSET, 0.0, 3.0)
-    logf = rollout(sc, cf, plant=JitRigidPlant(vehicle, DT, sc.substeps, no_external))
-    sf = mpc.solve_stats(cf)
+    logf = fly(sc, cf, plant=JitRigidPlant(vehicle, DT, sc.substeps, no_external))
+    sf = mpc_stats.solve_stats(cf)
     assert sf["fallbacks"] == sf["steps"] == len(logf.t)
     assert "solved" not in sf["statuses"]
     assert np.linalg.norm(logf.ref_p[-1] - logf.p[-1]) < 0.05
     cf.params.stats.reset()
-    assert mpc.solve_stats(cf)["steps"] == 0 and mpc.solve_stats(cf)["fallbacks"] == 0
+    assert mpc_stats.solve_stats(cf)["steps"] == 0 and mpc_stats.solve_stats(cf)["fallbacks"] == 0

@@ -27,6 +27,7 @@ def _native_equals_jit(fn, *args, tol=1e-12):
 
 
 @pytest.mark.parametrize("seed", range(4))
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_geometry_translates_exactly(seed):
     """GIVEN rotations (generic, near pi) WHEN so3's log, quaternion conversions and products
     run natively THEN they equal XLA's to round-off."""
@@ -134,6 +135,7 @@ def test_controller_options_native_equal_xla(name, gains):
 
 
 @pytest.mark.parametrize("rotors", ["hexa", "quad+", None])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_native_on_other_vehicles(rotors):
     """GIVEN a hexarotor, a + quadrotor and a wrench actuator built from physical parameters
     WHEN PSTA and the geometric controller step natively and as XLA programs from a large
@@ -193,27 +195,28 @@ def test_no_compiler_falls_back_to_xla(monkeypatch, tmp_path):
 
 
 def _small_batch(B=6, n=300):
-    from psta.sim import speed
+    from psta.experiments import speed
 
     sc, ctrl = speed._scenario(n)
     return sc, ctrl, speed.batch_inputs(sc, B, seed=3)
 
 
 @pytest.mark.parametrize("lanes", [1, 4, 8])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_native_batch_equals_xla_batch(lanes, monkeypatch):
     """GIVEN six vehicles (mass and inertia 0.8-1.2x, start offsets) on paper-circle at 1 kHz
     WHEN the batch runs as XLA's program and as the native loop, one vehicle per value or
     4 or 8 per vector (where the CPU has them) THEN every metric of every vehicle agrees to
     1e-8 relative."""
-    from psta.sim import batch
+    from psta.experiments.batches import fly_batch
 
     if lanes > _cgen.cpu_lanes():
         pytest.skip(f"this CPU has no {lanes}-lane float64 vectors")
     monkeypatch.setenv("PSTA_NATIVE_LANES", str(lanes))
 
     sc, ctrl, inputs = _small_batch()
-    xla = batch.batch_rollout(sc, ctrl, **inputs)
-    nat = batch.batch_rollout(sc, ctrl, backend="native", threads=2, **inputs)
+    xla = fly_batch(sc, ctrl, **inputs)
+    nat = fly_batch(sc, ctrl, backend="native", threads=2, **inputs)
     assert set(xla.metrics) == set(nat.metrics)
     for key, want in xla.metrics.items():
         np.testing.assert_allclose(np.asarray(nat.metrics[key], float),
@@ -225,31 +228,32 @@ def test_native_batch_equals_xla_batch(lanes, monkeypatch):
 def test_native_batch_is_one_by_one_bit_for_bit():
     """GIVEN the same batch WHEN run natively in one thread, in three shards and vehicle by
     vehicle THEN the final states are identical bit for bit."""
-    from psta.sim import batch
+    from psta.experiments.batches import fly_batch
 
     sc, ctrl, inputs = _small_batch(B=5, n=120)
-    one = batch.batch_rollout(sc, ctrl, backend="native", threads=1, **inputs)
-    three = batch.batch_rollout(sc, ctrl, backend="native", threads=3, **inputs)
+    one = fly_batch(sc, ctrl, backend="native", threads=1, **inputs)
+    three = fly_batch(sc, ctrl, backend="native", threads=3, **inputs)
     np.testing.assert_array_equal(np.asarray(one.final[0].p), np.asarray(three.final[0].p))
     for i in range(5):
         alone = {k: jax.tree_util.tree_map(lambda x, i=i: x[i:i + 1], v)
                  for k, v in inputs.items()}
-        r = batch.batch_rollout(sc, ctrl, backend="native", **alone)
+        r = fly_batch(sc, ctrl, backend="native", **alone)
         np.testing.assert_array_equal(np.asarray(r.final[0].p)[0], np.asarray(one.final[0].p)[i])
 
 
 def test_native_batch_refuses_logs_and_unknown_backends():
     """GIVEN a batch WHEN a log is asked of the native loop, or an unknown backend THEN one
     clear ValueError each."""
-    from psta.sim import batch
+    from psta.experiments.batches import fly_batch
 
     sc, ctrl, inputs = _small_batch(B=2, n=20)
     with pytest.raises(ValueError, match="native batch keeps no log"):
-        batch.batch_rollout(sc, ctrl, backend="native", log_every=1, **inputs)
+        fly_batch(sc, ctrl, backend="native", log_every=1, **inputs)
     with pytest.raises(ValueError, match="allowed: xla, native"):
-        batch.batch_rollout(sc, ctrl, backend="gpu", **inputs)
+        fly_batch(sc, ctrl, backend="gpu", **inputs)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_law_without_compiler_warns_and_runs_xla(monkeypatch, tmp_path):
     """GIVEN no C++ compiler and an empty native cache WHEN a PSTA law gets a Python float
     (its native fast path) THEN it warns that XLA runs instead, and its outputs equal a

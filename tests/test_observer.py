@@ -5,11 +5,10 @@ import pytest
 
 from psta._jax import jax
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context, fly
+from psta.experiments.plants import make_plant
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
-from psta.sim.plants import make_plant
-from psta.sim.runner import rollout
 
 F_EXT, M_EXT = [2.0, -1.0, 0.5], [0.05, -0.03, 0.02]
 HOVER = ["trajectory={kind='hover', point_m=[0, 0, 0]}", "initial.position_m=[0, 0, 0]",
@@ -26,7 +25,7 @@ def test_estimate_converges_to_a_constant_wrench(gain):
     sc = load_scenario("paper-circle", HOVER)
     plant, x = make_plant(sc)
     ctx = controller_context(sc)
-    ctrl = make_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": gain,
+    ctrl = build_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": gain,
                                                           "moment_gain_per_s": gain}})
     step, pstep = jax.jit(ctrl.step), jax.jit(plant.step)
     cs, n_settle = ctrl.state, int(np.ceil(4.0 / gain / sc.dt)) + 1
@@ -51,9 +50,9 @@ def test_observer_removes_the_constant_disturbance_error():
     ctx = controller_context(sc)
     err, K = {}, None
     for name in ("psta", "psta-obs"):
-        ctrl = make_controller(name, ctx, {"position": {"L": 0.0}})
+        ctrl = build_controller(name, ctx, {"position": {"L": 0.0}})
         K = ctrl.gains["position"]["K"][0] if name == "psta" else K
-        m = tracking_metrics(rollout(sc, ctrl), sc.vehicle, sc.window_s)
+        m = tracking_metrics(fly(sc, ctrl), sc.vehicle, sc.window_s)
         err[name] = m["pos_max_m"]
     predicted = np.linalg.norm(F_EXT) / 3.81 / K  # |f| / (m K)
     assert err["psta"] == pytest.approx(predicted, rel=0.05)
@@ -64,4 +63,4 @@ def test_unstable_observer_gain_is_rejected():
     sc = load_scenario("paper-circle")
     ctx = controller_context(sc)
     with pytest.raises(ValueError, match=r"observer\.force_gain_per_s"):
-        make_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": 500.0}})
+        build_controller("psta-obs", ctx, {"observer": {"force_gain_per_s": 500.0}})

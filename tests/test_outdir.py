@@ -245,6 +245,7 @@ needs_mounts = pytest.mark.skipif(not _namespace_available(),
 
 
 @needs_mounts
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_a_bind_mount_and_a_read_only_mount(tmp_path):
     """A bind-mounted folder (as docker -v makes) receives results twice; a read-only mount is
     refused before any work."""
@@ -274,6 +275,7 @@ print(res.stderr, end="")
     assert (src / "metrics.json").read_text() == "second"  # the earlier results, intact
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_an_immutable_folder_is_refused_before_any_work(tmp_path):
     imm = tmp_path / "imm"
     write_results(imm, "earlier")

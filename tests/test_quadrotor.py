@@ -64,6 +64,7 @@ def test_drag_decay_matches_closed_form():
 
 
 @pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_constant_torque_spin_about_a_principal_axis(axis):
     """w = (M/J) t and R = exp(1/2 (M/J) t^2 e_axis)."""
     J = np.array([0.06, 0.12, 0.13])

@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
-from psta.analysis.report import run_controllers
-from psta.controllers.base import make_controller
+from psta.analysis.runs import run_controllers
+from psta.controllers.base import build_controller
 from psta.controllers.safety import guarded
+from psta.experiments.assembly import controller_context, fly
+from psta.experiments.plants import make_plant
 from psta.scenarios.loader import load_scenario
-from psta.sim.assembly import controller_context
-from psta.sim.plants import make_plant
-from psta.sim.runner import FLAG_ERROR, FLAG_HELD, FLAG_NONFINITE, rollout, run_status
+from psta.sim.runner import FLAG_ERROR, FLAG_HELD, FLAG_NONFINITE, run_status
+from psta.vehicles.plant import PlantCapabilities
 
 BAD_STEPS = (50, 51, 52, 120)
 
@@ -26,8 +27,8 @@ class GlitchyPlant:
     """A plant whose measurement is NaN at some steps (a sensor glitch)."""
 
     def __init__(self, inner):
-        self.inner, self.jittable, self.dt, self.params = inner, inner.jittable, inner.dt, \
-            inner.params
+        self.inner, self.dt, self.params = inner, inner.dt, inner.params
+        self.capabilities = PlantCapabilities(jittable=inner.capabilities.jittable)
 
     def step(self, state, cmd, t):
         (x, k) = state
@@ -44,13 +45,14 @@ class GlitchyPlant:
         return self.inner.measure(state[0])
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_a_nan_measurement_holds_the_last_command_and_is_flagged():
     for name in ("psta", "smc", "geometric", "mpc"):
         sc = load_scenario("hummingbird-circle", ["duration_s=2", "metrics_window_s=[0, 2]"])
         inner, x0 = make_plant(sc)
         plant = GlitchyPlant(inner)
         ctx = controller_context(sc)
-        log = rollout(sc, guarded(make_controller(name, ctx), ctx), plant=plant,
+        log = fly(sc, guarded(build_controller(name, ctx), ctx), plant=plant,
                       initial=(x0, jnp.asarray(0)))
         assert np.all(np.isfinite(log.cmd_thrust)) and np.all(np.isfinite(log.cmd_moment)), name
         held = np.flatnonzero(log.flags.astype(int) & FLAG_HELD)
@@ -64,7 +66,7 @@ def test_a_nan_measurement_holds_the_last_command_and_is_flagged():
 def test_first_step_without_a_finite_measurement_sends_hover():
     sc = load_scenario("hummingbird-circle")
     ctx = controller_context(sc)
-    ctrl = guarded(make_controller("psta", ctx), ctx)
+    ctrl = guarded(build_controller("psta", ctx), ctx)
     plant, x = make_plant(sc)
     meas = plant.measure(x)._replace(v=jnp.full(3, jnp.inf))
     state, cmd = jax.jit(ctrl.step)(ctrl.params, ctrl.state, meas, sc.trajectory(0.0))
@@ -72,13 +74,14 @@ def test_first_step_without_a_finite_measurement_sends_hover():
     assert np.all(np.asarray(cmd.moment) == 0.0) and float(state.faults) == 1.0
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_divergence_stops_with_a_reason_and_keeps_the_data():
     # +20 % payload on the 1.07 thrust/weight vehicle cannot be held: it falls
     over = ["faults.payload.time_s=12", "abort_position_error_m=2", "duration_s=20",
             "initial.position_m=[1, 0, 0]"]
     sc = load_scenario("paper-circle", over)
     ctx = controller_context(sc)
-    log = rollout(sc, make_controller("psta", ctx))
+    log = fly(sc, build_controller("psta", ctx))
     st = run_status(log)
     assert st["status"] == "diverged" and "abort bound" in st["reason"]
     assert 12.0 < st["stopped_at_s"] < 20.0
@@ -92,7 +95,7 @@ def test_non_finite_state_is_a_stop_reason():
     sc = load_scenario("paper-circle", ["duration_s=1", "metrics_window_s=[0, 1]"])
     ctx = controller_context(sc)
     bad = sc.initial._replace(w=jnp.array([jnp.nan, 0.0, 0.0]))
-    log = rollout(sc, make_controller("psta", ctx), initial=bad)
+    log = fly(sc, build_controller("psta", ctx), initial=bad)
     assert len(log.t) == 1 and log.flags[0] == FLAG_NONFINITE
     assert run_status(log)["reason"] == "non-finite state"
 

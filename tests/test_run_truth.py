@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from psta.analysis.report import run_controllers
+from psta.analysis.runs import run_controllers
 from psta.cli import main
 from psta.scenarios.loader import load_scenario
 

@@ -44,6 +44,7 @@ def test_bad_fields_are_named(override, field):
     assert f"'{field}'" in str(info.value) and "allowed" in str(info.value)
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_cli_exit_code_2_names_the_field(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('extends = "paper-circle"\n[trajectory]\nkind = "circle"\nradius_m = "one"\n'

@@ -37,11 +37,12 @@ import pytest
 
 from psta._jax import jax, jnp
 from psta.controllers import smc
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import ControllerContext, build_controller
+from psta.experiments.assembly import fly
 from psta.geometry import so3
 from psta.scenarios.loader import build_scenario
 from psta.schema import SchemaError
-from psta.sim.runner import rollout
+from psta.vehicles.plant import PlantCapabilities
 from psta.vehicles.presets import preset
 from psta.vehicles.types import Measurement, Reference, Wrench
 
@@ -55,7 +56,7 @@ EXPECTED_W_FRD = np.array([0.063, 0.000, 0.000])
 
 def _controller(vehicle: str = "platform", overrides=None):
     ctx = ControllerContext(model=preset(vehicle), dt=DT, vehicle=vehicle)
-    return make_controller("smc", ctx, overrides)
+    return build_controller("smc", ctx, overrides)
 
 
 def _demo_scenario(substeps: int = 10):
@@ -94,7 +95,7 @@ class PlatformPlant:
     start).  Written from the facts of reference-systems.md, section A.
     """
 
-    jittable = True
+    capabilities = PlantCapabilities(jittable=True)
 
     def __init__(self, dt=DT, drag=0.85, J=(0.060224, 0.122198, 0.132166)):
         self.dt, self.params = dt, preset("platform")
@@ -146,7 +147,7 @@ class PlatformPlant:
 
 def test_platform_demo_end_state_on_rkmk4_plant():
     """Issue 3 oracle: within 2 cm of r and 0.02 rad of Phi at t = 20 s."""
-    log = rollout(_demo_scenario(), _controller())
+    log = fly(_demo_scenario(), _controller())
     assert log.t[-1] == pytest.approx(20.0)
     r, Phi, v, w = _ned_end_state(log)
     assert np.all(np.isfinite(log.p))
@@ -161,7 +162,7 @@ def test_port_reproduces_platform_on_its_own_integrator():
     """On the platform's per-sub-state RK4 the printed end state is reproduced to its digits."""
     plant = PlatformPlant()
     sc = _demo_scenario(substeps=1)
-    log = rollout(sc, _controller(), plant=plant,
+    log = fly(sc, _controller(), plant=plant,
                   initial=PlatformPlant.initial([0.0, 0.0, -10.0], [-0.1, 0.0, 0.0]))
     r, Phi, v, w = _ned_end_state(log)
     half_digit = 5e-4 + 1e-9
@@ -283,7 +284,7 @@ def test_hover_from_offsets_converges_through_the_adapter():
         "initial": {"position_m": [1.0, -1.0, 3.0], "rpy_rad": [0.0, 0.0, 0.4]},
         "trajectory": {"kind": "hover", "point_m": [0.0, 0.0, 2.0], "yaw_rad": 1.0},
     })
-    log = rollout(sc, _controller())
+    log = fly(sc, _controller())
     err = np.linalg.norm(log.p - np.array([0.0, 0.0, 2.0]), axis=1)
     yaw = np.asarray(so3.to_euler_zyx(jnp.asarray(log.R)))[:, 2]
     assert np.all(np.isfinite(err))

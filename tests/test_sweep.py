@@ -226,7 +226,7 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     amplified by the closed loop, relative 1e-9 over 1 s.  Sensor noise is
     measured on the true state: a 3 mm noise moves the RMSE by little.
     """
-    from psta.controllers.base import make_controller
+    from psta.controllers.base import build_controller
     from psta.sweep import worker
 
     spec = parse_sweep_spec({
@@ -253,7 +253,7 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     assert {r["status"] for r in got} == {"ok"}
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
     for v, row in zip(vals, got, strict=False):
-        ctrl = make_controller("geometric", ctx, sc.gains("geometric"))
+        ctrl = build_controller("geometric", ctx, sc.gains("geometric"))
         m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
         for k in ("pos_rmse_m", "pos_max_m", "yaw_rmse_rad", "tv_thrust_N_per_s",
                   "tv_moment_Nm_per_s", "tilt_max_deg", "window_samples"):
@@ -270,7 +270,7 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
     the gains an input)
     THEN each row equals the metrics of that sample flown on its own plant through rollout
     (gains as constants: one rounding apart, amplified by the loop), and one loop was built."""
-    from psta.controllers.base import make_controller
+    from psta.controllers.base import build_controller
     from psta.sweep import worker
 
     spec = parse_sweep_spec({
@@ -295,7 +295,7 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
     for v, row in zip(vals, got, strict=True):
         gains = {**sc.gains("psta"),
                  "horizontal_reserve": v["controllers.psta.horizontal_reserve"]}
-        ctrl = make_controller("psta", ctx, gains)
+        ctrl = build_controller("psta", ctx, gains)
         m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
         for k in ("pos_rmse_m", "pos_max_m", "tv_moment_Nm_per_s", "tilt_max_deg"):
             assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k

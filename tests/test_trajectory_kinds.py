@@ -16,11 +16,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from psta.analysis.metrics import tracking_metrics
+from psta.experiments.assembly import build_run, fly
+from psta.scenarios import minimum_snap as ms
+from psta.scenarios import piecewise as pw
 from psta.scenarios import trajectories as tj
+from psta.scenarios import trajectory_file as tf
+from psta.scenarios import yaw_profiles as yp
 from psta.scenarios.loader import load_scenario
 from psta.schema import SchemaError
-from psta.sim.assembly import build_run
-from psta.sim.runner import rollout, run_status
+from psta.sim.runner import run_status
 
 RNG = np.random.default_rng(7)
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -30,26 +34,26 @@ F, R = 0.2, 1.0  # the circle the csv tests sample
 W = 2 * np.pi * F
 
 
-def circle_samples(dt=0.05, t_end=10.0, yaw=True) -> tj.Samples:
+def circle_samples(dt=0.05, t_end=10.0, yaw=True) -> tf.Samples:
     t = np.arange(0.0, t_end + 1e-9, dt)
     p = np.stack([R * np.cos(W * t), R * np.sin(W * t), np.ones_like(t)], axis=1)
     psi = np.angle(np.exp(1j * (W * t + np.pi / 2))) if yaw else None  # wrapped, as a log has it
-    return tj.Samples(t, p, psi)
+    return tf.Samples(t, p, psi)
 
 
 KINDS = {
     "helix": (tj.helix([0.5, -0.2, 1.0], 1.3, 0.3, -0.4, 0.2), (0.0, 8.0)),
     "minimum_snap": (tj.minimum_snap(WAYPOINTS, DURATIONS), (-0.5, 8.0)),
     "csv-degree5": (tj.sampled(circle_samples(0.25, 4.0)), (-0.5, 4.5)),
-    "csv-degree3": (tj.sampled(tj.Samples(np.array([0.0, 0.7, 1.5, 2.0]), np.array(
+    "csv-degree3": (tj.sampled(tf.Samples(np.array([0.0, 0.7, 1.5, 2.0]), np.array(
         [[0, 0, 1], [1, 0, 1.2], [1, 1, 1], [0, 1, 0.8]], float), None)), (-0.5, 2.5)),
-    "csv-degree1": (tj.sampled(tj.Samples(np.array([0.0, 1.0]), np.array(
+    "csv-degree1": (tj.sampled(tf.Samples(np.array([0.0, 1.0]), np.array(
         [[0, 0, 1], [1, 2, 3]], float), None)), (-0.5, 1.5)),
-    "minimum_snap-velocity-warped": (tj.time_warp(tj.facing_velocity(
+    "minimum_snap-velocity-warped": (tj.time_warp(yp.facing_velocity(
         tj.minimum_snap(WAYPOINTS, DURATIONS), 0.0, sum(DURATIONS), None), 1.0, 2.0), (0, 12)),
-    "helix-velocity-warped": (tj.time_warp(tj.facing_velocity(
+    "helix-velocity-warped": (tj.time_warp(yp.facing_velocity(
         tj.helix([0, 0, 1], 1.0, 0.25, 0.1), 0.0, 0.0, 4.0), 0.5, 1.5), (0.0, 30.0)),
-    "circle-rate-warped": (tj.time_warp(tj.with_yaw_rate(
+    "circle-rate-warped": (tj.time_warp(yp.with_yaw_rate(
         tj.circle([0, 0, 1], 1.0, 0.2), 0.3, -0.7), 1.0, 2.0), (0.0, 10.0)),
 }
 
@@ -114,7 +118,7 @@ def test_minimum_snap_is_c6_at_interior_waypoints():
     WHEN the left and right limits of derivatives 1..7 are taken at each interior waypoint
     THEN derivatives 1..6 agree (to 1e-8 of their size) and the 7th jumps (it is not C7:
     the Euler-Lagrange conditions stop at 6)."""
-    pp = tj.minimum_snap_pp(WAYPOINTS, DURATIONS)
+    pp = ms.minimum_snap_pp(WAYPOINTS, DURATIONS)
     jumps = {}
     for n in range(1, 8):
         dc = pp.derivative_coeffs(n)
@@ -125,7 +129,7 @@ def test_minimum_snap_is_c6_at_interior_waypoints():
     assert jumps[7] > 1e-3, jumps
 
 
-def _eval_np(pp: tj.PiecewisePoly, n: int, t: np.ndarray) -> np.ndarray:
+def _eval_np(pp: pw.PiecewisePoly, n: int, t: np.ndarray) -> np.ndarray:
     """NumPy n-th derivative of a PiecewisePoly at times inside its span."""
     dc = pp.derivative_coeffs(n)
     i = np.clip(np.searchsorted(pp.breaks, t, side="right") - 1, 0, len(dc) - 1)
@@ -133,7 +137,7 @@ def _eval_np(pp: tj.PiecewisePoly, n: int, t: np.ndarray) -> np.ndarray:
     return np.einsum("nkd,nk->nd", dc[i], u[:, None] ** np.arange(dc.shape[1]))
 
 
-def snap_cost(pp: tj.PiecewisePoly, bump=None) -> float:
+def snap_cost(pp: pw.PiecewisePoly, bump=None) -> float:
     """int |p''''(t) + bump''''(t)|^2 dt by Gauss-Legendre (exact for these polynomials)."""
     edges = np.unique(np.concatenate([pp.breaks, [] if bump is None else bump[1]]))
     x, w = np.polynomial.legendre.leggauss(10)
@@ -147,7 +151,7 @@ def snap_cost(pp: tj.PiecewisePoly, bump=None) -> float:
     return float(np.sum(wt[:, None] * s**2))
 
 
-def septic_rest_to_rest(points, durations) -> tj.PiecewisePoly:
+def septic_rest_to_rest(points, durations) -> pw.PiecewisePoly:
     """Admissible competitor: each segment ``P_i + (P_i+1 - P_i) s(u)``, ``s`` the septic
     smooth step with s', s'', s''' = 0 at both ends (rest at every waypoint)."""
     P = np.asarray(points, float)
@@ -155,7 +159,7 @@ def septic_rest_to_rest(points, durations) -> tj.PiecewisePoly:
     s = np.array([0, 0, 0, 0, 35, -84, 70, -20], float)
     coeffs = s[None, :, None] * dp[:, None, :]
     coeffs[:, 0] += P[:-1]
-    return tj.PiecewisePoly(np.concatenate([[0.0], np.cumsum(durations)]), coeffs)
+    return pw.PiecewisePoly(np.concatenate([[0.0], np.cumsum(durations)]), coeffs)
 
 
 def test_minimum_snap_minimises_the_integral_of_squared_snap():
@@ -166,7 +170,7 @@ def test_minimum_snap_minimises_the_integral_of_squared_snap():
     WHEN the integral of squared snap is computed exactly
     THEN the solution's is the smallest, the bump raises it for both signs, and the cost is
     stationary (its first variation vanishes)."""
-    pp = tj.minimum_snap_pp(WAYPOINTS, DURATIONS)
+    pp = ms.minimum_snap_pp(WAYPOINTS, DURATIONS)
     j0 = snap_cost(pp)
     assert j0 < snap_cost(septic_rest_to_rest(WAYPOINTS, DURATIONS))
     Poly = np.polynomial.Polynomial
@@ -206,6 +210,7 @@ def test_minimum_snap_on_random_waypoints(n, data):
 
 # --- csv --------------------------------------------------------------------------------------
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_csv_reproduces_a_sampled_circle(tmp_path):
     """GIVEN a file of a 1 m, 0.2 Hz circle sampled every 50 ms for 10 s, with a header, a
     comment and a wrapped yaw column (the heading), loaded through a scenario file naming it
@@ -242,7 +247,7 @@ def test_csv_is_c4_with_degree_5():
     WHEN its pieces' left and right limits are compared at the interior breakpoints
     THEN derivatives 1..4 agree (C4) and the 5th jumps."""
     s = circle_samples(0.25, 4.0)
-    pp = tj.spline_pp(s.t, s.p, tj.position_degree(len(s.t)))
+    pp = pw.spline_pp(s.t, s.p, tj.position_degree(len(s.t)))
     assert tj.position_degree(len(s.t)) == 5 and pp.coeffs.shape[1] == 6
     for n in range(1, 6):
         dc = pp.derivative_coeffs(n)
@@ -338,7 +343,7 @@ def test_yaw_velocity_with_start_up_and_on_minimum_snap():
     assert np.allclose(out.yaw_rate, W * speed / (R * W), atol=1e-9)
     mono = out.yaw[1:] - out.yaw[:-1]
     assert (mono >= -1e-12).all()
-    tr = tj.facing_velocity(tj.minimum_snap(WAYPOINTS, DURATIONS), 0.0, sum(DURATIONS), None)
+    tr = yp.facing_velocity(tj.minimum_snap(WAYPOINTS, DURATIONS), 0.0, sum(DURATIONS), None)
     ts = np.linspace(-1.0, 9.0, 2001)
     out = jax.vmap(tr)(ts)
     moving = np.linalg.norm(out.v[:, :2], axis=1) > 0.1
@@ -409,7 +414,7 @@ def test_psta_tracks_a_minimum_snap_path_facing_its_velocity(tmp_path):
     sc = load_scenario(str(tmp_path / "snap.toml"))
     assert "radius_m" not in sc.config["trajectory"]
     run = build_run(sc, "psta")
-    log = rollout(sc, run.guarded, plant=run.plant, initial=run.initial)
+    log = fly(sc, run.guarded, plant=run.plant, initial=run.initial)
     assert run_status(log)["status"] == "ok"
     m = tracking_metrics(log, sc.vehicle, sc.window_s)
     assert m["pos_rmse_m"] < 0.004 and m["pos_max_m"] < 0.01, m

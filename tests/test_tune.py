@@ -20,10 +20,10 @@ from optuna.trial import TrialState
 from dask_procs import dask_processes, jax_cache
 from psta import cli
 from psta.cli import main
-from psta.controllers.base import make_controller
+from psta.controllers.base import build_controller
+from psta.experiments.assembly import controller_context
 from psta.scenarios.loader import load_scenario
 from psta.schema import merge
-from psta.sim.assembly import controller_context
 from psta.sweep.spec import load_tune_spec, parse_tune_spec
 from psta.sweep.tune import run_tune
 from psta.sweep.worker import evaluate_trial, rollout_cost
@@ -137,7 +137,7 @@ def _check_best_gains(path, params):
     sets = re.findall(r"--set (\S+)", text)
     assert load_scenario("paper-circle", sets).gains("psta") == expected
     ctx = controller_context(sc)
-    ctrl = make_controller("psta", ctx, sc.gains("psta"))
+    ctrl = build_controller("psta", ctx, sc.gains("psta"))
     assert ctrl.gains["position"]["K"] == [params["position.K"]] * 3
 
 

@@ -149,12 +149,11 @@ def test_the_log_size_is_the_runners():
     LOG_BYTES_PER_STEP (the bound's one number follows psta.sim.runner.RunLog)."""
     import numpy as np
 
-    from psta.sim.assembly import build_run
-    from psta.sim.runner import rollout
+    from psta.experiments.assembly import build_run, fly
 
     sc = load_scenario("hummingbird-circle", ["duration_s=0.05", "metrics_window_s=[0, 0.05]"])
     run = build_run(sc, "pid")
-    log = rollout(sc, run.guarded, plant=run.plant, initial=run.initial)
+    log = fly(sc, run.guarded, plant=run.plant, initial=run.initial)
     n = len(log.t)
     assert sum(np.asarray(x).size * 8 for x in log) == n * LOG_BYTES_PER_STEP
 

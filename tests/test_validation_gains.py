@@ -13,7 +13,7 @@ import math
 import pytest
 
 import psta
-from psta.controllers.base import ControllerContext, make_controller
+from psta.controllers.base import ControllerContext, build_controller
 from psta.schema import SchemaError
 from psta.vehicles.presets import preset
 
@@ -23,11 +23,11 @@ QUADX = dict(mass_kg=1.2, inertia_kgm2=[0.012, 0.012, 0.021], rotors="quadx", ar
 
 def _pos(name, overrides=None, vehicle="hummingbird"):
     ctx = ControllerContext(model=preset(vehicle), dt=0.01)
-    return make_controller(name, ctx, overrides).gains["position"]
+    return build_controller(name, ctx, overrides).gains["position"]
 
 
 def test_the_issue_case_through_the_public_api():
-    """GIVEN make_controller("psta", v, 200, position={"K": 30.0})
+    """GIVEN psta.make_controller("psta", v, 200, position={"K": 30.0})
     THEN H = B/K with K = 30 and the default B, and L = K B / 8."""
     v = psta.Vehicle(**QUADX)
     default = psta.make_controller("psta", v, 200.0, backend="xla").gains["position"]
@@ -70,7 +70,7 @@ def test_an_attitude_override_rederives_the_attitude_H_only():
     position loop is the default's."""
     default = _pos("psta")
     ctx = ControllerContext(model=preset("hummingbird"), dt=0.01)
-    g = make_controller("psta", ctx, {"attitude": {"K": [100.0, 200.0, 50.0]}}).gains
+    g = build_controller("psta", ctx, {"attitude": {"K": [100.0, 200.0, 50.0]}}).gains
     assert g["attitude"]["H"] == pytest.approx(
         [b / k for b, k in zip(g["attitude"]["B"], [100.0, 200.0, 50.0], strict=True)],
         rel=1e-15)

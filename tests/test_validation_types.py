@@ -147,6 +147,7 @@ def test_every_base_loads(tmp_path):
     assert len(seen) > 10
 
 
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_every_field_refuses_every_wrong_type_by_name(tmp_path):
     """GIVEN every field of the schema and a value of each type it does not take
     WHEN the value is in the scenario file, or given with --set
@@ -174,6 +175,7 @@ def test_every_field_refuses_every_wrong_type_by_name(tmp_path):
     ("vehicle.rotors", "4"), ("trajectory.kind", "{a = 1}"),
     ("disturbance", "[{kind = [1]}]"), ("initial.position_m.0.1", "3"),
 ])
+@pytest.mark.slow  # among the longest: outside `make test-fast`
 def test_the_cli_exits_2_naming_the_field(tmp_path, path, literal):
     """GIVEN a wrong-typed --set value WHEN `psta run` starts THEN one line, exit 2, field
     named, no traceback, no output folder."""

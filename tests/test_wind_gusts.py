@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
+from psta.experiments.assembly import build_run, fly
+from psta.experiments.batches import seeded_disturbances
+from psta.experiments.plants import make_plant
 from psta.scenarios import disturbances, turbulence
 from psta.scenarios.loader import load_scenario
 from psta.scenarios.schema import DISTURBANCE_KINDS
 from psta.scenarios.sources import builtin_names
 from psta.schema import Field, SchemaError, validate
 from psta.sim import batch
-from psta.sim.assembly import build_run
-from psta.sim.plants import make_plant
-from psta.sim.runner import rollout
 from psta.vehicles.types import Wrench
 
 SHORT = ["duration_s=2", "metrics_window_s=[1, 2]"]
@@ -54,10 +54,10 @@ def test_constant_wind_is_the_constant_force_d_w_in_a_rollout():
     forced = _rigid({"kind": "constant", "value": [DRAG * x for x in w]})
     assert np.array_equal(np.asarray(disturbances.evaluate(windy.disturbance, 0.7)[0]),
                           DRAG * np.asarray(w))
-    logs = [rollout(sc, build_run(sc, "psta").controller) for sc in (windy, forced)]
+    logs = [fly(sc, build_run(sc, "psta").controller) for sc in (windy, forced)]
     for f, a, b in zip(logs[0]._fields, *logs, strict=True):
         assert np.max(np.abs(np.asarray(a) - np.asarray(b)), initial=0.0) <= 1e-12, f
-    calm = rollout(_rigid(), build_run(_rigid(), "psta").controller)
+    calm = fly(_rigid(), build_run(_rigid(), "psta").controller)
     assert np.max(np.abs(calm.p - logs[0].p)) > 1e-3  # and the wind mattered
 
 
@@ -291,7 +291,7 @@ def test_seeded_batches_redraw_the_dryden_wind_too():
     THEN element i is the scenario built with wind seed s_i and gust seed s_i + 1."""
     gust = {"kind": "gusts", "amplitude_N": 1.0, "mean_interval_s": 0.5, "seed": 0}
     sc = _rigid(DRYDEN, gust)
-    both = batch.seeded_disturbances(sc, [5, 9])
+    both = seeded_disturbances(sc, [5, 9])
     for i, s in enumerate((5, 9)):
         one = disturbances.build([_term(**{**DRYDEN, "seed": s}),
                                   _term(**{**gust, "seed": s + 1})], 2.0, drag=DRAG)

@@ -140,10 +140,12 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
     }
     nrm = psta_norm3(raw);
     shrink = psta_min(1.0f, p->omega_d_max / psta_max(nrm, 1e-12f));
-    for (i = 0; i < 3; ++i) {
+    for (i = 0; i < 3; ++i)
         raw[i] = raw[i] * shrink;
-        w_d[i] = s->w_d[i] + p->omega_d_alpha * (raw[i] - s->w_d[i]); /* first-order low-pass */
-    }
+    /* w_d and its rate dw_d/dt from the critically damped filter (omega_d_filter_s) */
+    psta_rate_filter(s->w_d, s->wdot_d, raw, p->omega_d_alpha, p->dt, w_d, wdot_d);
+    for (i = 0; i < 3; ++i)
+        wdot_d[i] = wdot_d[i] * (float)s->started;
 
     /* attitude errors: e_R = vee(R_d^T R) (actual - desired), e_w = w - R^T R_d w_d */
     psta_mat_t_mat(R_d, m->R, RdtR);
@@ -163,8 +165,6 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
 
     /* Lee et al. 2010's feed-forward: J (R^T R_d dw_d/dt - w x R^T R_d w_d), clipped at
      * b M_max (control_math.rotation_feedforward) */
-    for (i = 0; i < 3; ++i)
-        wdot_d[i] = (w_d[i] - s->w_d[i]) / p->dt * (float)s->started;
     {
         float a[3], c[3], d[3];
         psta_mat_t_vec(RdtR, wdot_d, a);
@@ -212,6 +212,7 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
         s->pos[i] = pos_next[i];
         s->att[i] = att_next[i];
         s->w_d[i] = w_d[i];
+        s->wdot_d[i] = wdot_d[i];
     }
     for (i = 0; i < 9; ++i)
         s->R_d[i] = R_ff[i];

@@ -39,6 +39,23 @@ float psta_lateral_ceiling(float a_z, float a_top, float tan_tilt)
 }
 
 /* phi(e) = e for |e| <= e0, sgn(e) sqrt(2 e0 |e| - e0^2) beyond (the square-root shaping) */
+/*
+ * Critically damped low-pass of a rate that gives its derivative too (control_math.rate_filter):
+ * backward Euler of tau^2 w'' + 2 tau w' + w = raw, alpha = dt / (tau + dt),
+ * w'_k = (1 - alpha)^2 w'_{k-1} + alpha^2 / dt (raw - w_{k-1}), w_k = w_{k-1} + dt w'_k
+ * (evaluated as alpha^2 raw + (1 - alpha^2) w_{k-1} + dt (1 - alpha)^2 w'_{k-1}).
+ */
+void psta_rate_filter(const float w0[3], const float wdot0[3], const float raw[3], float alpha,
+                      float dt, float w[3], float wdot[3])
+{
+    const float keep = (1.0f - alpha) * (1.0f - alpha), gain = alpha * alpha;
+    int i;
+    for (i = 0; i < 3; ++i) {
+        wdot[i] = keep * wdot0[i] + gain / dt * (raw[i] - w0[i]);
+        w[i] = gain * raw[i] + (1.0f - gain) * w0[i] + dt * keep * wdot0[i];
+    }
+}
+
 float psta_braking_shape(float e, float e0)
 {
     int big = fabsf(e) > e0;

@@ -51,7 +51,7 @@ void psta_reset(psta_state_t *s, const psta_params_t *p)
     for (i = 0; i < 3; ++i) {
         psta_law1d_init(&s->pos[i]);
         psta_law1d_init(&s->att[i]);
-        s->w_d[i] = 0.0f;
+        s->w_d[i] = s->wdot_d[i] = 0.0f;
         s->f_hat[i] = s->M_hat[i] = s->sum_f[i] = s->sum_m[i] = 0.0f;
         s->p0[i] = s->q0[i] = s->prev_moment[i] = s->w_prev[i] = s->last_moment[i] = 0.0f;
     }

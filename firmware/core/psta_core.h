@@ -173,7 +173,7 @@ typedef struct {
 
     /* desired angular velocity omega_d */
     float omega_d_max;                 /* rad/s, clip of omega_d */
-    float omega_d_alpha;               /* low-pass factor dt / (tau + dt), 1 = no filter */
+    float omega_d_alpha;               /* rate filter's dt / (tau + dt), 1 = no filter */
     int32_t omega_d_from_reference;    /* 1: from the reference's attitude, 0: from R_d */
     int32_t omega_d_include_estimate;  /* 1: the reference plus the cancelled estimate */
     int32_t omega_d_analytic;          /* 1: exact rate from jerk and yaw rate (no difference) */
@@ -219,6 +219,7 @@ typedef struct {
     psta_law_state_t att[3]; /* attitude laws */
     float R_d[9];            /* attitude omega_d is differenced from (body_d -> world) */
     float w_d[3];            /* filtered desired angular velocity, rad/s, desired body */
+    float wdot_d[3];         /* its rate (the filter's state), rad/s^2 */
     int32_t started;         /* 0 before the first step */
     /* observer (PSTA-obs) */
     float f_hat[3];      /* estimated external force, N, world */

@@ -154,6 +154,8 @@ void psta_desired_attitude(const float force[3], float yaw, float R[9]);
 void psta_desired_attitude_rate(const float force[3], float yaw, const float force_dot[3],
                                 float yaw_rate, float R[9], float omega[3]);
 void psta_so3_log(const float R[9], float phi[3]);
+void psta_rate_filter(const float w0[3], const float wdot0[3], const float raw[3], float alpha,
+                      float dt, float w[3], float wdot[3]);
 void psta_moment_headroom(const psta_params_t *p, float thrust, const float roll_pitch[2],
                           float out[3]);
 

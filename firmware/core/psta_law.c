@@ -40,40 +40,48 @@ static float solve_sta_inclusion(float r, float beta, float gamma, float *select
     return w;
 }
 
-/* lambda_1 = (H + h) / (1 + h (K + h L) / B) and a0 - (h L / B) a1_0: L folded into the step */
-static float shifted(const psta_law_params_t *p, float a0, float a1_0, float *a0s)
+/* the model part m0 = ((K + h L) a0 + L a1_0) / B and 1 + h (K + h L) / B: L folded into the
+ * implicit step (a1 = a1_0 + h a) */
+static float model_part(const psta_law_params_t *p, float a0, float a1_0, float *one_hc)
 {
-    *a0s = a0 - p->h * p->L / p->B * a1_0;
-    return (p->H + p->h) / (1.0f + p->h * (p->K + p->h * p->L) / p->B);
+    float c = (p->K + p->h * p->L) / p->B;
+    *one_hc = 1.0f + p->h * c;
+    return c * a0 + p->L / p->B * a1_0;
 }
 
-/* unsaturated implicit-Euler step (equ:nominal_02 in closed form): a, v */
+/*
+ * unsaturated implicit-Euler step (equ:nominal_02 in closed form, docs/psta-discretization
+ * sec. 2, the inclusion divided by h: in s = w / h): the proxy's rate a' from the implicit
+ * ODE and v.  a' equals the note's (a - a0)/h without that difference of nearly equal
+ * offsets (float32 rounding divided by h: laws.psta module docstring).
+ */
 static void implicit_free(const psta_law_params_t *p, float a0, float v0, float sigma,
-                          float a1_0, float *a, float *v)
+                          float a1_0, float *a_dot, float *v)
 {
     float h = p->h, H = p->H;
     float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
-    float a0s, lam1 = shifted(p, a0, a1_0, &a0s);
-    float base = h * sigma + H * a0;
-    float r = base - lam1 * (a0s + h * v0);
-    float sel, w = solve_sta_inclusion(r, lam1 * sqrtf(h) * k1, lam1 * h * h * k2, &sel);
-    *a = (base - w) / (H + h);
+    float one_hc, m0 = model_part(p, a0, a1_0, &one_hc);
+    float lam1 = (H + h) / one_hc;
+    float r = sigma - a0 - lam1 * (v0 - m0);
+    float sel, s = solve_sta_inclusion(r, lam1 * k1, lam1 * h * k2, &sel);
     *v = v0 + h * k2 * sel;
+    *a_dot = (*v - m0 + k1 * (psta_sign(s) * sqrtf(fabsf(s)))) / one_hc;
 }
 
-/* the paper's nominal_imp_lemma, errata 1-3 fixed, |y_k|^(1/2) -> |rho_{k-1}|^(1/2) kept */
+/* the paper's nominal_imp_lemma, errata 1-3 fixed, |y_k|^(1/2) -> |rho_{k-1}|^(1/2) kept;
+ * rho and kappa_3 divided by h, a_k returned as its rate (a_k - a_{k-1})/h */
 static void printed_free(const psta_law_params_t *p, float a0, float v0, float sigma,
-                         float a1_0, float *a, float *v)
+                         float a1_0, float *a_dot, float *v)
 {
     float h = p->h, H = p->H;
     float k1 = p->F1 / p->B, k2 = p->F2 / p->B;
-    float a0s, lam1 = shifted(p, a0, a1_0, &a0s);
-    float base = h * sigma + H * a0;
-    float rho = lam1 * (a0s + h * v0) - base;                            /* erratum 1 */
-    float kappa3 = lam1 * (sqrtf(h) * k1 * sqrtf(fabsf(rho)) + h * h * k2); /* erratum 2 */
+    float one_hc, m0 = model_part(p, a0, a1_0, &one_hc);
+    float lam1 = (H + h) / one_hc;
+    float rho = lam1 * (v0 - m0) - (sigma - a0);                         /* erratum 1 */
+    float kappa3 = lam1 * (k1 * sqrtf(fabsf(rho)) + h * k2);             /* erratum 2 */
     float proj = psta_clip(rho, -kappa3, kappa3);
     float sel = psta_clip(proj / psta_max(kappa3, PSTA_TINY), -1.0f, 1.0f);
-    *a = (base + rho - proj) / (H + h);
+    *a_dot = (v0 - m0) / one_hc - proj / (H + h);
     *v = v0 - h * k2 * sel;
 }
 
@@ -100,11 +108,13 @@ void psta_law_propose(const psta_law_params_t *p, const psta_law_state_t *s, int
         f->model = model;
         return;
     }
+    float a_dot;
     if (scheme == PSTA_SCHEME_PRINTED)
-        printed_free(p, a0, v0, sigma, a1_0, &f->a, &f->v);
+        printed_free(p, a0, v0, sigma, a1_0, &a_dot, &f->v);
     else
-        implicit_free(p, a0, v0, sigma, a1_0, &f->a, &f->v);
-    f->u = p->L * (a1_0 + h * f->a) + p->K * f->a + p->B * (f->a - a0) / h; /* erratum 3 */
+        implicit_free(p, a0, v0, sigma, a1_0, &a_dot, &f->v);
+    f->a = a0 + h * a_dot;
+    f->u = p->L * (a1_0 + h * f->a) + p->K * f->a + p->B * a_dot; /* erratum 3 */
     f->model = 0.0f;
 }
 

@@ -14,7 +14,9 @@ and the controllers for a vehicle of your own (:mod:`psta.api`)::
 
 Importing ``psta`` itself loads nothing heavy: JAX is imported (and set up
 by :mod:`psta._jax`) the first time a law, controller or simulator is used,
-so ``psta --version`` and a bad command line answer at once.
+so ``psta --version`` and a bad command line answer at once.  A
+:class:`Vehicle` is NumPy, and a controller whose native step was built before
+from the same inputs is loaded from the cache without JAX (:mod:`psta.api`).
 """
 
 __all__ = ["PSMC", "PSTA", "STA", "Rotor", "Vehicle", "make_controller"]

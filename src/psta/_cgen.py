@@ -37,8 +37,10 @@ and the compiler's version and flags (:func:`cache_key`).
 
 Vector mode (:class:`NativeBatch`, batched rollouts): the same rules with every
 value a GCC vector of 4 or 8 float64 lanes, one vehicle per lane; comparisons
-give lane masks, selects blend, and transcendental functions are glibc's
-vector math (libmvec).
+give lane masks, selects blend, ``sin`` and ``cos`` are inline vector code
+(within 3 ulp of the C library's: :func:`psta._cgen_prelude.sincos_constants`), the
+other transcendental functions glibc's vector math (libmvec), and a division by a
+constant a multiplication by its reciprocal, as XLA's simplifier rewrites it.
 
 Semantics follow XLA's: IEEE float64 without contraction into fused
 multiply-adds (``-ffp-contract=off``, as psta's own XLA programs run), NaN
@@ -71,7 +73,7 @@ from jax.extend.core import ClosedJaxpr, Jaxpr, Literal
 
 from psta import _cgen_prelude as prelude
 from psta._jax import jax, jnp
-from psta._native import BuildError, build_shared, cache_dir, compiler_version
+from psta._native import BoundStep, BuildError, build_shared, cache_dir, compiler_version
 
 __all__ = ["BuildError", "NativeStep", "TranslationError", "translate"]
 
@@ -449,6 +451,25 @@ class _Translator:
         return out.reshape(out_shape)
 
     # -- rules with parameters ------------------------------------------------------------
+    def p_div(self, ins, dtypes, out_dtype):
+        """``a / b``; in vector mode, by a float ``b`` known at translation time, ``a`` times
+        the reciprocal (rounded once, here), as XLA's simplifier rewrites a division by a
+        constant -- a multiplication instead of a division about five times slower; a
+        reciprocal that is not a normal number keeps the division."""
+        fmt = self.fmt("div", dtypes[0])
+        if not self.vector or _kind(out_dtype) != "d":
+            return self.elementwise(fmt, ins, dtypes, out_dtype)
+        a, b = np.broadcast_arrays(*ins)
+        out = np.empty(a.shape, dtype=object)
+        for i in np.ndindex(a.shape):
+            x = self.text(a[i], dtypes[0])
+            inv = 1.0 / b[i].value if isinstance(b[i], _Known) and b[i].value != 0 else 0.0
+            if math.isfinite(inv) and abs(inv) >= np.finfo(np.float64).tiny:
+                out[i] = self.local("VD", f"({x} * {self.lit(inv, np.float64)})")
+            else:
+                out[i] = self.local("VD", fmt.format(x, self.text(b[i], dtypes[1])))
+        return out
+
     def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype):
         fmt = f"cvt_{_tag(dtypes[0])}_{_tag(new_dtype)}({{0}})"
         return self.elementwise(fmt, ins, dtypes, new_dtype)
@@ -887,7 +908,7 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
 FLAGS = ["-O1", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
 
 
-class NativeStep:
+class NativeStep(BoundStep):
     """``fn`` compiled to native code and bound to fixed NumPy buffers.
 
     ``ins`` and ``outs`` are float64 vectors shaped like ``fn``'s arguments and
@@ -900,25 +921,17 @@ class NativeStep:
 
     def __init__(self, fn: Callable, ins: list[np.ndarray], outs: list[np.ndarray],
                  stem: str = "step"):
-        for a in (*ins, *outs):
-            if a.dtype != np.float64 or a.ndim != 1 or not a.flags.c_contiguous:
-                raise ValueError("NativeStep buffers must be contiguous 1-D float64 arrays")
-        self.path = _library(fn, [np.zeros_like(a) for a in ins], stem)
-        lib = ctypes.CDLL(str(self.path))
-        self._fn = lib.psta_step
-        self._fn.restype = None
-        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-        self.ins, self.outs = ins, outs  # keep the buffers alive with the pointers
-        self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
-        self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
-        self._args = (ctypes.addressof(self._in), ctypes.addressof(self._out))
-
-    def __call__(self) -> None:
-        self._fn(*self._args)
+        BoundStep.check(ins, outs)  # before tracing
+        super().__init__(_library(fn, [np.zeros_like(a) for a in ins], stem), ins, outs)
 
 
 #: Batches run longer: optimise harder (no effect on results: no contraction, no fast math).
 BATCH_FLAGS = ("-O2", "-fno-trapping-math", *FLAGS[1:])
+#: Instruction scheduling before register allocation, minding register pressure: fewer spills
+#: in a closed loop's step of thousands of statements (no effect on results).  Asked for by
+#: the simulation's batch (``NativeBatch(schedule=True)``) only: the compile time grows
+#: steeply with thousands of values live at once, as in the translator's test tables.
+SCHEDULE_FLAGS = ("-fschedule-insns", "-fsched-pressure")
 
 
 class NativeBatch:
@@ -929,11 +942,12 @@ class NativeBatch:
     ``params`` (``(B, m)``); vehicles are independent, so shards of rows may
     run in parallel threads (``ctypes`` releases the GIL).  ``lanes`` vehicles
     run in the lanes of one vector (:func:`translate`; default: 8 with AVX-512,
-    4 with AVX2, else 1); rows are padded to a multiple of ``lanes``.
+    4 with AVX2, else 1); rows are padded to a multiple of ``lanes``.  ``schedule``: compiled
+    with :data:`SCHEDULE_FLAGS` too.
     """
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
-                 stem: str = "batch", lanes: int | None = None):
+                 stem: str = "batch", lanes: int | None = None, schedule: bool = False):
         n, m = carry0.shape[0], params0.shape[0]
         self.lanes = cpu_lanes() if lanes is None else int(lanes)
         if self.lanes not in (1, *_ISA):
@@ -941,8 +955,8 @@ class NativeBatch:
         driver = _VECTOR_DRIVER if self.lanes > 1 else _SCALAR_DRIVER
         driver = (driver.replace("NN", str(n)).replace("MM", str(m))
                   .replace("LANES", str(self.lanes)))
-        flags = ((*BATCH_FLAGS, _ISA[self.lanes][1], "-lmvec") if self.lanes > 1
-                 else BATCH_FLAGS)
+        flags = (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
+                 *((*_ISA[self.lanes][1], "-lmvec") if self.lanes > 1 else ()))
         self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
                              flags, lanes=self.lanes)
         self._run = ctypes.CDLL(str(self.path)).psta_run
@@ -1011,7 +1025,8 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
 
 def cpu_lanes() -> int:
     """float64 lanes of this CPU's widest vectors that glibc's vector math serves: 8 with
-    AVX-512, 4 with AVX2, else 1 (Linux ``/proc/cpuinfo``; ``PSTA_NATIVE_LANES`` overrides)."""
+    AVX-512, 4 with AVX2 and FMA, else 1 (Linux ``/proc/cpuinfo``; ``PSTA_NATIVE_LANES``
+    overrides)."""
     forced = os.environ.get("PSTA_NATIVE_LANES")
     if forced:
         return int(forced)
@@ -1020,4 +1035,4 @@ def cpu_lanes() -> int:
             flags = f.read(1 << 16)
     except OSError:
         return 1
-    return 8 if " avx512f" in flags else 4 if " avx2" in flags else 1
+    return 8 if " avx512f" in flags else 4 if " avx2" in flags and " fma" in flags else 1

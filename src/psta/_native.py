@@ -9,15 +9,26 @@ source, flags, ``key`` and the compiler's ``--version`` and kept in
 ``~/.cache/psta/native``), so it is built once per source and versions; the file
 is written under a temporary name and renamed into place, so concurrent builders
 (test or sweep workers) agree.
+
+A caller that knows what its library is made of before generating its source
+stores a record beside it (:func:`remember`, :func:`prebuilt`: JSON under a key of
+its inputs and :func:`source_key`) and binds the library to its buffers
+(:class:`BoundStep`) without generating anything: :func:`psta.make_controller`
+then needs no JAX.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
 import hashlib
+import importlib.util
+import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -96,3 +107,83 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
             if os.path.exists(path):
                 os.unlink(path)
     return out
+
+
+class BoundStep:
+    """A library's ``psta_step(double **in, double **out)`` bound to fixed NumPy buffers.
+
+    ``ins`` and ``outs`` are contiguous 1-D float64 vectors; :meth:`__call__`
+    computes ``outs`` from ``ins`` in place (an entry of ``outs`` may be one of
+    ``ins``).  :class:`psta._cgen.NativeStep` builds the library from a JAX
+    function; a library found by :func:`prebuilt` is bound directly.
+    """
+
+    def __init__(self, path: Path, ins: list, outs: list):
+        self.check(ins, outs)
+        self.path = Path(path)
+        self._fn = ctypes.CDLL(str(self.path)).psta_step
+        self._fn.restype = None
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.ins, self.outs = ins, outs  # keep the buffers alive with the pointers
+        self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
+        self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
+        self._args = (ctypes.addressof(self._in), ctypes.addressof(self._out))
+
+    def __call__(self) -> None:
+        self._fn(*self._args)
+
+    @staticmethod
+    def check(ins: list, outs: list) -> None:
+        """``ValueError`` unless every buffer is a contiguous 1-D float64 vector."""
+        for a in (*ins, *outs):
+            if a.dtype.char != "d" or a.ndim != 1 or not a.flags.c_contiguous:
+                raise ValueError("NativeStep buffers must be contiguous 1-D float64 arrays")
+
+
+def source_key() -> str:
+    """What every library psta generates depends on besides its own inputs: psta's files
+    (every file of the installed package: the translator, the controllers, their data),
+    the versions of Python, NumPy, JAX and jaxlib (their ``version.py``, read without
+    importing them), and the C++ compiler (``$CXX``, its ``--version``).  Part of
+    :func:`prebuilt`'s keys, so any change to them rebuilds."""
+    cxx = os.environ.get("CXX", "g++")
+    return hashlib.sha256("\n".join([_files_key(), cxx, _version_of(cxx)]).encode()).hexdigest()
+
+
+@functools.cache
+def _files_key() -> str:
+    """:func:`source_key`'s part read once per process: psta's files and the versions."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*")):
+        if path.is_file() and "__pycache__" not in path.parts:
+            h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    for name in ("numpy", "jax", "jaxlib"):  # their version.py: read, not imported
+        spec = importlib.util.find_spec(name)
+        version = Path(spec.submodule_search_locations[0]) / "version.py" if spec else None
+        h.update(version.read_bytes() if version and version.is_file() else name.encode())
+    h.update(sys.version.encode())
+    return h.hexdigest()
+
+
+def prebuilt(stem: str, key: str | None) -> dict | None:
+    """The record :func:`remember` stored for ``key`` (a library and what its caller needs
+    besides it), or None: no key, no record, or its library gone."""
+    if key is None:
+        return None
+    try:
+        record = json.loads((cache_dir() / f"{stem}-inputs-{key}.json").read_text())
+        return record if Path(record["library"]).exists() else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def remember(stem: str, key: str | None, record: dict) -> None:
+    """Store ``record`` (JSON; ``record["library"]`` the library's path) under ``key``, so a
+    later :func:`prebuilt` finds it before the library's source is made again."""
+    if key is None:
+        return
+    from psta.atomic import write_text
+
+    with contextlib.suppress(OSError):  # an unwritable cache only costs the next build
+        write_text(cache_dir() / f"{stem}-inputs-{key}.json", json.dumps(record))

@@ -25,26 +25,26 @@ in 64-bit, inside ``jax.enable_x64`` only: the host program's JAX settings
 are left alone (:mod:`psta._jax`).  Its gains default to the vehicle's
 design point (:mod:`psta.controllers.design`); keyword gains override them in
 the controller's own schema (``psta list``; errors name the field).
+
+Importing this module and building a :class:`Vehicle` import no JAX (a
+vehicle's numbers are NumPy); building a controller traces it with JAX, unless
+its native step was built before from the same inputs (:func:`_prebuilt_key`):
+then the cached library is loaded and JAX is not imported at all.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import jax, jnp, join_small, split_small, x64
-from psta._native import warn_once
-from psta.controllers.base import ControllerContext, controller_names
-from psta.controllers.base import make_controller as _make_controller
-from psta.controllers.design import LATENCY_BUDGET_S
-from psta.controllers.safety import guarded
-from psta.geometry import so3
+from psta import _native
+from psta.controllers.catalog import controller_names
 from psta.schema import shown, suggestion
-from psta.vehicles.physical import PhysicalError, Rotor, physical_params
-from psta.vehicles.presets import preset
-from psta.vehicles.rotors import rotor_speed_command
-from psta.vehicles.types import Measurement, Reference
+from psta.vehicles.physical import PhysicalError, Rotor, physical_numbers
+from psta.vehicles.presets import params_of
 
 __all__ = ["Command", "Controller", "Rotor", "Vehicle", "make_controller"]
 
@@ -87,7 +87,7 @@ class Vehicle:
                  thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
                  gravity_m_s2=9.81):
         try:
-            self.params, self.rotors = physical_params(
+            numbers, self.rotors = physical_numbers(
                 mass_kg, inertia_kgm2, rotors=rotors, arm_m=arm_m, kf=kf, km=km,
                 rotor_speed_max_rad_s=rotor_speed_max_rad_s,
                 motor_time_constant_s=motor_time_constant_s, thrust_max_N=thrust_max_N,
@@ -95,23 +95,43 @@ class Vehicle:
                 drag_Ns_per_m=drag_Ns_per_m, gravity_m_s2=gravity_m_s2)
         except PhysicalError as exc:
             raise ValueError(f"psta.Vehicle {exc}") from None
+        self._set(numbers, None)
+
+    def _set(self, numbers: dict, params) -> None:
+        """Keep the validated numbers (read-only) and the JAX parameters if made already."""
+        for a in numbers.values():
+            a.flags.writeable = False
+        self._numbers, self._params = numbers, params
 
     @classmethod
     def from_preset(cls, name: str, **overrides) -> Vehicle:
         """A psta preset (``paper``, ``platform``, ``hummingbird``) as a :class:`Vehicle`."""
+        from psta.vehicles.presets import preset
+
         v = cls.__new__(cls)
         v.rotors = ()
-        with x64():
-            v.params = preset(name, **overrides)
+        params = preset(name, **overrides)
+        v._set({k: np.array(x) for k, x in params._asdict().items()}, params)
         return v
+
+    @property
+    def params(self):
+        """The vehicle as :class:`~psta.vehicles.quadrotor.QuadParams` of float64 JAX arrays
+        (made, and JAX imported, on first use)."""
+        if self._params is None:
+            self._params = params_of(self._numbers)
+        return self._params
 
     @property
     def allocation(self) -> np.ndarray:
         """``A`` (4 x n) with ``[T, Mx, My, Mz] = A Omega^2`` (identity for a wrench actuator)."""
-        return np.asarray(self.params.allocation)
+        return self._numbers["allocation"]
 
     def rotor_speeds(self, thrust_N, moment_Nm) -> np.ndarray:
         """Rotor speeds (rad/s) for a wrench: ``sqrt(clip(A^+ [T; M], 0, Omega_max^2))``."""
+        from psta._jax import x64
+        from psta.vehicles.rotors import rotor_speed_command
+
         vec = np.concatenate([[float(thrust_N)], np.asarray(moment_Nm, float)])
         with x64():
             return np.asarray(rotor_speed_command(self.params.allocation_inv, vec,
@@ -149,17 +169,18 @@ def _vec(x, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _pack(u: np.ndarray, args: dict) -> None:
-    """Write the step's vector arguments into their slots of ``u`` (errors name the argument).
+def _pack(u: np.ndarray, values: tuple) -> None:
+    """Write the step's vector arguments (in :data:`_SLOTS`' order) into their slots of ``u``
+    (errors name the argument).
 
     The fast path is NumPy's slice assignment (a scalar fills the slot); anything
     it refuses is checked by :func:`_vec`, which says what is allowed.
     """
-    for name, i, j in _SLOTS:
+    for (name, i, j), value in zip(_SLOTS, values, strict=True):
         try:
-            u[i:j] = args[name]
+            u[i:j] = value
         except (TypeError, ValueError):
-            u[i:j] = _vec(args[name], j - i, name)
+            u[i:j] = _vec(value, j - i, name)
 
 
 def _pack_attitude(u: np.ndarray, attitude) -> None:
@@ -199,18 +220,56 @@ class Controller:
         if not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
             raise ValueError(f"make_controller rate_hz: {rate_hz!r}; allowed: a finite number "
                              "> 0 (Hz)")
+        if backend not in BACKENDS:
+            raise ValueError(f"make_controller backend: {backend!r}; allowed: "
+                             f"{', '.join(BACKENDS)}")
         self.dt = 1.0 / self.rate_hz
-        self.latency_s = float(latency_s)
+        self.latency_s = None if latency_s is None else float(latency_s)  # None: the budget
+        self._u = np.zeros(N_IN)
+        stem = f"controller-{name}"
+        key = None if backend == "xla" else _prebuilt_key(name, vehicle, self.dt,
+                                                          self.latency_s, gains)
+        record = _native.prebuilt(stem, key)
+        if record is not None:  # built before from the same inputs: no JAX at all
+            s0 = np.array(record["state"], dtype=np.float64)
+            self.gains, self._s0, state = record["gains"], (s0,), s0.copy()
+            self.latency_s = record["latency_s"]
+            self._native = _native.BoundStep(record["library"], [state, self._u],
+                                             [state, np.zeros(record["n_out"])])
+        else:
+            self._build(name, vehicle, backend, gains)
+            if self._native is not None:
+                _native.remember(stem, key, {"library": str(self._native.path),
+                                             "state": np.concatenate(self._s0).tolist(),
+                                             "n_out": int(self._native.outs[1].shape[0]),
+                                             "latency_s": self.latency_s,
+                                             "gains": self.gains})
+        self.backend = "xla" if self._native is None else "native"
+        self.reset()
+
+    def _build(self, name: str, vehicle: Vehicle, backend: str, gains: dict) -> None:
+        """Trace the step: the native library (translated, or found by its jaxpr) or the
+        two XLA programs."""
+        from jax.flatten_util import ravel_pytree
+
+        from psta._jax import jax, jnp, join_small, split_small, x64
+        from psta.controllers.base import ControllerContext, build_controller
+        from psta.controllers.design import LATENCY_BUDGET_S
+        from psta.controllers.safety import guarded
+        from psta.geometry import so3
+        from psta.vehicles.rotors import rotor_speed_command
+        from psta.vehicles.types import Measurement, Reference
+
+        if self.latency_s is None:
+            self.latency_s = LATENCY_BUDGET_S
         with x64():
             ctx = ControllerContext(model=vehicle.params, dt=self.dt, latency_s=self.latency_s)
-            inner = _make_controller(name, ctx, gains)
+            inner = build_controller(name, ctx, gains)
             if not inner.jittable:
                 raise ValueError(f"make_controller name {name!r}: not a compiled controller; "
                                  "allowed: psta, psmc, psta-obs, geometric, pid, smc")
             self.gains = inner.gains
             ctrl = guarded(inner, ctx)
-            from jax.flatten_util import ravel_pytree
-
             s0, unravel = ravel_pytree(ctrl.state)
             self._s0 = split_small(np.asarray(s0))  # small buffers: XLA runs them inline
             params, model = ctrl.params, vehicle.params
@@ -233,14 +292,11 @@ class Controller:
             # about half the cost) and as an input (time-stamped calls off the period)
             u0 = np.zeros(N_IN)
             u0[33] = u0[37] = 1.0
-            self._u = np.zeros(N_IN)
             self._native = _native_step(backend, flat, self._s0, self._u, name)
             if self._native is None:
                 self._step = jax.jit(lambda s, u: flat(s, u, False)).lower(self._s0, u0).compile()
                 self._step_dt = jax.jit(lambda s, u: flat(s, u, True)).lower(self._s0,
                                                                               u0).compile()
-        self.backend = "xla" if self._native is None else "native"
-        self.reset()
 
     def reset(self) -> None:
         """Back to the state before the first step."""
@@ -259,7 +315,8 @@ class Controller:
         periods), for loops that do not run exactly periodically.
         """
         u = self._u
-        _pack(u, locals())
+        _pack(u, (position, velocity, angular_velocity, ref_position, ref_velocity,
+                  ref_acceleration, ref_jerk, ref_yaw, ref_yaw_rate))
         _pack_attitude(u, attitude)
         dt = self.dt
         if t is not None:
@@ -272,6 +329,8 @@ class Controller:
             self._native()
             out = self._native.outs[1].copy()
         else:
+            from psta._jax import x64
+
             step = self._step if abs(dt - self.dt) <= 1e-9 * self.dt else self._step_dt
             with x64():
                 self._state, out = step(self._state, u)
@@ -288,11 +347,10 @@ def _native_step(backend: str, flat, s0_pieces, u: np.ndarray, name: str):
     The native function is the time-stamped program (the period an input), so
     one translation serves periodic and jittered calls alike.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"make_controller backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
     if backend == "xla":
         return None
     from psta import _cgen
+    from psta._jax import jax, join_small, split_small
 
     s0 = np.concatenate(s0_pieces)
 
@@ -308,8 +366,8 @@ def _native_step(backend: str, flat, s0_pieces, u: np.ndarray, name: str):
     except (_cgen.TranslationError, _cgen.BuildError, OSError) as exc:
         if backend == "native":
             raise ValueError(f"make_controller backend 'native': unavailable ({exc})") from None
-        warn_once(f"psta: native controller steps are unavailable ({exc}); XLA programs run "
-                  "instead (same results, about 20 us more per call)")
+        _native.warn_once(f"psta: native controller steps are unavailable ({exc}); XLA "
+                          "programs run instead (same results, about 20 us more per call)")
         return None
 
 
@@ -325,13 +383,49 @@ def _retime(params, dt):
     return params
 
 
+def _prebuilt_key(name: str, vehicle: Vehicle, dt: float, latency_s: float | None,
+                  gains: dict) -> str | None:
+    """The native step's cache key from everything it is made of, before anything is traced:
+    the controller's name, period, latency (None: the design's budget, a value in psta's
+    files) and gain overrides, the vehicle's numbers, the
+    input layout and :func:`psta._native.source_key` (psta's own files, the versions of
+    Python, NumPy, JAX and the compiler); None for gains that are not plain data.
+
+    A change to any of these changes the key; one found (:func:`psta._native.prebuilt`)
+    gives the library its jaxpr was translated into, with the initial state and the
+    resolved gains, so a controller built before is bound without importing JAX.  Not in
+    the key: a host program's own JAX options (psta traces inside ``jax.enable_x64``; an
+    option that changed a jaxpr would need a new cache, ``$PSTA_NATIVE_CACHE``).
+    """
+    try:
+        overrides = json.dumps(gains, sort_keys=True, allow_nan=True, default=_plain)
+    except (TypeError, ValueError):
+        return None
+    h = hashlib.sha256("\0".join([name, repr(dt), repr(latency_s), overrides,
+                                   repr(bool(vehicle.rotors)), str(N_IN),
+                                   _native.source_key()]).encode())
+    for field in sorted(vehicle._numbers):
+        a = np.ascontiguousarray(vehicle._numbers[field], dtype=np.float64)
+        h.update(f"\0{field}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:24]
+
+
+def _plain(x):
+    """NumPy values in gain overrides as JSON (:func:`_prebuilt_key`)."""
+    if isinstance(x, np.ndarray | np.generic):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
 def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
-                    latency_s: float = LATENCY_BUDGET_S, backend: str = "auto",
+                    latency_s: float | None = None, backend: str = "auto",
                     **gains) -> Controller:
     """A compiled controller for ``vehicle`` at ``rate_hz`` (module docstring).
 
     ``latency_s`` is the measurement latency the default gains are designed
-    to tolerate (:mod:`psta.controllers.design`); ``gains`` override the
+    to tolerate (:mod:`psta.controllers.design`; None: its ``LATENCY_BUDGET_S``,
+    20 ms); ``gains`` override the
     defaults in the controller's schema, e.g. ``position={"K": 30.0}``; what the
     design rule derives from a given gain is derived again from it (the
     cascades' ``H = B/K``, ``F1`` and ``L = K B / 8``) unless given too.
@@ -339,7 +433,9 @@ def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
     the step's own JAX functions (:mod:`psta._cgen`, about 1 µs; needs a C++
     compiler, ``$CXX`` or ``g++``), ``"xla"`` as a compiled XLA program (about
     20 µs), ``"auto"`` (default) native when it can be built, else XLA with a
-    warning.
+    warning.  A native step built once is kept in psta's cache
+    (``~/.cache/psta/native``) under its inputs (:func:`_prebuilt_key`): building
+    it again, in any process, only loads it.
     """
     if not isinstance(vehicle, Vehicle):
         raise ValueError(f"make_controller vehicle: {type(vehicle).__name__}; allowed: a "

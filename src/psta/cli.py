@@ -25,22 +25,22 @@ DEFAULT_CONTROLLERS = ("psta", "smc")
 
 
 def _list(args) -> int:
-    from psta.controllers.base import REGISTRY, controller_names
-    from psta.scenarios.loader import load_scenario
-    from psta.scenarios.sources import builtin_names
+    """Scenarios and controllers from their files and :mod:`psta.controllers.catalog` (no JAX)."""
+    from psta.controllers.catalog import CONTROLLERS
+    from psta.scenarios.sources import builtin_names, read_source
 
     print("scenarios:")
     for name in builtin_names():
-        print(f"  {name:28s} {load_scenario(name).config['description']}")
+        print(f"  {name:28s} {read_source(name)[0].get('description', '')}")
     print("controllers:")
-    for name in controller_names():
-        print(f"  {name:28s} {REGISTRY[name].summary}")
+    for name in sorted(CONTROLLERS):
+        print(f"  {name:28s} {CONTROLLERS[name]}")
     return 0
 
 
 def _render(scenario, logs, out: Path) -> None:
     """MP4 and PNG still of each controller's flight (manipulator scenarios)."""
-    from psta.sim.plants import make_plant
+    from psta.experiments.plants import make_plant
     from psta.vehicles.render import render_run
 
     plant, _ = make_plant(scenario)
@@ -54,6 +54,7 @@ def _render(scenario, logs, out: Path) -> None:
 STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
                 signal.SIGHUP: "stopped (SIGHUP)"}
 OUT_COMMANDS = ("run", "demo", "sweep", "tune")  #: commands whose --out is a folder of their kind
+NO_JAX_COMMANDS = ("list",)  #: commands that answer from files and tables, without JAX
 
 
 def _stop_now(signum, frame) -> None:  # pragma: no cover - exercised by subprocess tests
@@ -119,7 +120,8 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
 
     folder = out if isinstance(out, OutFolder) else OutFolder(out, "run")
     with results_folder(folder) as work:
-        from psta.analysis.report import run_controllers, write_outputs
+        from psta.analysis.report import write_outputs
+        from psta.analysis.runs import run_controllers
         from psta.scenarios.loader import load_scenario
 
         names = _check_controllers(controllers)
@@ -286,7 +288,7 @@ def _positive_int(text: str) -> int:
 
 def _bench_speed(args) -> int:
     from psta.atomic import write_json
-    from psta.sim.speed import measure_speed, speed_table
+    from psta.experiments.speed import measure_speed, speed_table
 
     result = measure_speed(smoke=args.smoke, threads=args.threads, backend=args.backend,
                            progress=lambda text: print(f"psta bench speed: {text}",
@@ -299,12 +301,11 @@ def _bench_speed(args) -> int:
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    """The package's version (``psta.__version__``; ``tests/test_startup.py`` checks that the
+    installed distribution says the same, without the cost of reading its metadata here)."""
+    from psta import __version__
 
-    try:
-        return version("psta")
-    except PackageNotFoundError:  # pragma: no cover - a source tree without install
-        return "unknown"
+    return __version__
 
 
 def _run_epilog() -> str:
@@ -312,7 +313,7 @@ def _run_epilog() -> str:
 
     scenarios = sorted(p.name[:-5] for p in resources.files("psta.scenarios.data").iterdir()
                        if p.name.endswith(".toml"))
-    from psta.controllers.base import controller_names
+    from psta.controllers.catalog import controller_names
 
     return (f"scenarios: {', '.join(scenarios)}\ncontrollers: {', '.join(controller_names())}"
             "\n(psta list describes them)")
@@ -320,7 +321,7 @@ def _run_epilog() -> str:
 
 class _LazyEpilog(argparse.RawDescriptionHelpFormatter):
     """Adds the scenario and controller lists to ``psta run --help`` only when it is shown
-    (listing the controllers imports JAX; parsing a command line should not wait for it)."""
+    (reading the scenarios' folder; parsing a command line should not wait for it)."""
 
     def format_help(self):
         self.add_text(_run_epilog())
@@ -418,9 +419,10 @@ def main(argv=None) -> int:
             from psta.outdir import check_out
 
             check_out(args.out, args.command)
-        from psta._jax import configure_process
+        if args.command not in NO_JAX_COMMANDS:
+            from psta._jax import configure_process
 
-        configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
+            configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
         return args.func(args)
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)

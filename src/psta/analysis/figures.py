@@ -117,7 +117,7 @@ def fig_tracking(logs: dict[str, RunLog], path, title: str = "",
             ax[k, 0].plot(log.t, log.p[:, k], color=c, lw=1.2, label=name)
             ax[k, 1].plot(log.t, np.abs(log.p[:, k] - log.ref_p[:, k]), color=c, lw=1.0)
         ax[3, 0].plot(log.t, yaw, color=c, lw=1.2)
-        err = np.arctan2(np.sin(yaw - log.ref_yaw), np.cos(yaw - log.ref_yaw))
+        err = so3.wrap_angle(yaw - log.ref_yaw, xp=np)
         ax[3, 1].plot(log.t, np.abs(err), color=c, lw=1.0)
     for k in range(3):
         ax[k, 0].plot(ref.t, ref.ref_p[:, k], "k--", lw=1.0, label="reference" if k == 0 else None)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from psta.geometry.so3 import to_euler_zyx, wrap_angle
 from psta.sim.health import saturation, tilt_deg
 from psta.sim.runner import RunLog
 from psta.vehicles.quadrotor import QuadParams
@@ -41,15 +42,6 @@ from psta.vehicles.quadrotor import QuadParams
 def as_numpy_params(vehicle: QuadParams) -> QuadParams:
     """The vehicle's parameters as NumPy arrays (for :func:`psta.sim.health.saturation`)."""
     return QuadParams(*(np.asarray(x, dtype=float) for x in vehicle))
-
-
-def _wrap(a):
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
-def yaw_of(R) -> np.ndarray:
-    """ZYX yaw of body -> world rotations."""
-    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
 
 
 def window_mask(t, window) -> np.ndarray:
@@ -64,7 +56,7 @@ def tracking_metrics(log: RunLog, vehicle: QuadParams, window) -> dict:
     T = float(window[1] - window[0])
     err = log.p[m] - log.ref_p[m]
     enorm = np.linalg.norm(err, axis=1)
-    yaw_err = _wrap(yaw_of(log.R[m]) - log.ref_yaw[m])
+    yaw_err = wrap_angle(to_euler_zyx(log.R[m], xp=np)[:, 2] - log.ref_yaw[m], xp=np)
     thrust, moment = log.cmd_thrust[m], log.cmd_moment[m]
     f_sat, m_sat = saturation(thrust, moment, as_numpy_params(vehicle))
     tilt = tilt_deg(log.R[m])

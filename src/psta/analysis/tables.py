@@ -6,7 +6,7 @@ import json
 import math
 from collections.abc import Callable, Iterable
 
-from psta.analysis.report import run_controllers
+from psta.analysis.runs import run_controllers
 from psta.analysis.toml_out import toml_value
 from psta.scenarios.loader import load_scenario
 

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from psta._jax import in_x64
-from psta.controllers.design import LATENCY_BUDGET_S
+from psta.controllers.design import LATENCY_BUDGET_S, uncompensated_latency
 from psta.schema import merge, validate
 from psta.vehicles.quadrotor import QuadParams
 
@@ -40,7 +40,7 @@ class ControllerContext(NamedTuple):
     latency_s: float = LATENCY_BUDGET_S  #: latency the default gains must tolerate, s
 
 
-class Controller(NamedTuple):
+class ControllerFns(NamedTuple):
     """A built controller (see module docstring)."""
 
     name: str
@@ -52,7 +52,7 @@ class Controller(NamedTuple):
 
 
 class Entry(NamedTuple):
-    factory: Callable[[ControllerContext, dict], Controller]
+    factory: Callable[[ControllerContext, dict], ControllerFns]
     summary: str
     schema: dict
     defaults: Callable[[ControllerContext], dict]
@@ -69,7 +69,7 @@ REGISTRY: dict[str, Entry] = {}
 
 def register(name: str, summary: str, schema: dict, defaults: Callable[[ControllerContext], dict],
              inherits: str | None = None, vehicles: tuple | None = None):
-    """Decorator registering ``factory(ctx, gains) -> Controller`` under ``name``.
+    """Decorator registering ``factory(ctx, gains) -> ControllerFns`` under ``name``.
 
     ``schema`` validates the gains (``psta.schema``); ``defaults(ctx)`` gives
     the default gains for a vehicle, which user overrides are merged onto;
@@ -94,10 +94,31 @@ def scenario_gains(name: str, tables: dict) -> dict:
 
 
 def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = None) -> dict:
-    """Default gains for ``ctx`` merged with ``overrides`` and validated."""
+    """Default gains for ``ctx`` merged with ``overrides`` and validated.
+
+    With ``latency_compensation`` on (psta, psmc, psta-obs) the defaults are designed
+    for :func:`design_context` (the part of the budget the predictor leaves), and
+    ``assumed_latency_s`` defaults to the context's latency budget.
+    """
     entry = _entry(name)
-    return validate(entry.schema, merge(entry.defaults(ctx), overrides or {}),
-                    f"controller '{name}' gains", "")
+    where, over = f"controller '{name}' gains", overrides or {}
+    gains = validate(entry.schema, merge(entry.defaults(ctx), over), where, "")
+    if not gains.get("latency_compensation"):
+        return gains
+    assumed = ctx.latency_s if gains["assumed_latency_s"] is None else gains["assumed_latency_s"]
+    over = merge(over, {"assumed_latency_s": assumed})
+    gains = {**gains, "assumed_latency_s": assumed}
+    return validate(entry.schema, merge(entry.defaults(design_context(ctx, gains)), over),
+                    where, "")
+
+
+def design_context(ctx: ControllerContext, gains: dict) -> ControllerContext:
+    """The context the gains are designed for: with ``latency_compensation``, the latency
+    budget is what the predictor leaves (:func:`psta.controllers.design.uncompensated_latency`)."""
+    if not gains.get("latency_compensation"):
+        return ctx
+    return ctx._replace(latency_s=uncompensated_latency(ctx.latency_s,
+                                                        gains["assumed_latency_s"], ctx.dt))
 
 
 def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
@@ -114,14 +135,16 @@ def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
 
 
 @in_x64
-def make_controller(name: str, ctx: ControllerContext, overrides: dict | None = None) -> Controller:
+def build_controller(name: str, ctx: ControllerContext,
+                     overrides: dict | None = None) -> ControllerFns:
     """Build the registered controller ``name`` (``ValueError`` for a vehicle it cannot fly)."""
     entry = _entry(name)
     if entry.vehicles is not None and ctx.vehicle not in entry.vehicles:
         raise ValueError(f"controller '{name}' flies only vehicle preset(s) "
                          f"{list(entry.vehicles)}; the scenario's vehicle is "
                          f"{ctx.vehicle or 'not a preset'!r}")
-    return entry.factory(ctx, resolve_gains(name, ctx, overrides))
+    gains = resolve_gains(name, ctx, overrides)
+    return entry.factory(design_context(ctx, gains), gains)
 
 
 def controller_names(vehicle: str | None = None) -> list[str]:

@@ -28,7 +28,10 @@ the reference's attitude, exactly from the reference's jerk and yaw rate
 (``"analytic"``, :func:`psta.controllers.control_math.attitude_and_rate`: no
 rounding of ``R_d`` divided by the step, what float32 at 1 kHz needs; the
 default ``"auto"`` takes it for the reference's attitude and the difference
-otherwise), then clipped and low-passed (``omega_d_filter_s``).
+otherwise), then clipped and low-passed by a critically damped filter whose state is also
+its rate ``dw_d/dt`` (``omega_d_filter_s``, :func:`psta.controllers.control_math.rate_filter`;
+by default only the difference is filtered, so that float32 rounding does not reach the
+moments through two differences at a high control rate).
 
 Inner loop (attitude, body frame), per body axis:
 
@@ -54,8 +57,8 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
-from psta.controllers import design
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers import design, predictor
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
@@ -104,6 +107,7 @@ class CascadeState(NamedTuple):
     R_d: jnp.ndarray  #: (3, 3) previous attitude omega_d is differenced from
     started: jnp.ndarray  #: 0.0 before the first step, then 1.0
     w_d: jnp.ndarray  #: (3,) filtered desired angular velocity, rad/s, desired body frame
+    wdot_d: jnp.ndarray  #: (3,) its rate (control_math.rate_filter), rad/s^2
 
 
 def _take(tree, idx):
@@ -187,7 +191,8 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     diff = so3.log(state.R_d.T @ R_ff) / p.dt * state.started
     raw = jnp.where(p.omega_d_analytic > 0.5, w_ff, diff)
     raw = raw * jnp.minimum(1.0, p.omega_d_max / jnp.maximum(jnp.linalg.norm(raw), 1e-12))
-    w_d = state.w_d + p.omega_d_alpha * (raw - state.w_d)  # first-order low-pass
+    w_d, wdot_d = cm.rate_filter(state.w_d, state.wdot_d, raw, p.omega_d_alpha, p.dt)
+    wdot_d = wdot_d * state.started
     e_R = so3.attitude_error(meas.R, R_d)
     e_w = meas.w - meas.R.T @ R_d @ w_d
     H = jnp.broadcast_to(p.att.H, (3,))
@@ -197,7 +202,6 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     # Lee et al. 2010's feed-forward of the desired angular acceleration (and the transport
     # term of omega_d seen from the body), beyond the paper's J PSTA(sigma_rot)
     RtRd = meas.R.T @ R_d
-    wdot_d = (w_d - state.w_d) / p.dt * state.started
     ff_att = cm.rotation_feedforward(p.J, meas.w, RtRd, w_d, wdot_d,
                                      p.braking[3] * p.moment_max)
     gyro = jnp.cross(meas.w, p.J @ meas.w) - m_ff + p.angular_ff * ff_att
@@ -208,7 +212,8 @@ def cascade_step(law: Law1D, params: CascadeParams, state: CascadeState, meas: M
     att, alpha = law.step(p.att, state.att, sigma_rot, (-m_max - gyro) / Jd,
                           (m_max - gyro) / Jd)
     moment = p.J @ alpha + gyro
-    new = CascadeState(pos=pos, att=att, R_d=R_ff, started=jnp.asarray(1.0), w_d=w_d)
+    new = CascadeState(pos=pos, att=att, R_d=R_ff, started=jnp.asarray(1.0), w_d=w_d,
+                       wdot_d=wdot_d)
     return new, Wrench(thrust=thrust, moment=moment)
 
 
@@ -219,6 +224,7 @@ def _vec(default, low=0.0, strict=False, doc=""):
 
 
 LOOP_KEYS = ("K", "B", "H", "F")
+OMEGA_D_WINDOW_S = 0.01  #: s, default tau + dt of the difference omega_d's filter
 #: units of a loop's gains: position loop (per unit mass) and attitude loop (per unit inertia)
 LOOP_UNITS = {"K": ("1/s^2", "1/s^2"), "B": ("1/s", "1/s"), "H": ("s", "s"),
               "F": ("m/s^2", "rad/s^2"), "F1": ("m^(1/2)/s^2", "rad^(1/2)/s^2"),
@@ -265,10 +271,13 @@ COMMON_SCHEMA = {
                                 "reference source, the difference for the others (the "
                                 "analytic rate leaves out the rotation of a command or an "
                                 "estimate)"),
-    "omega_d_filter_s": Field("float", 0.0, low=0.0,
-                              doc="time constant of the low-pass on the finite-difference "
-                                  "omega_d (sensor noise on p would otherwise reach the "
-                                  "moments through a 1/dt derivative)"),
+    "omega_d_filter_s": Field("float", None, low=0.0,
+                              doc="time constant of the critically damped low-pass on omega_d "
+                                  "that also gives its rate (control_math.rate_filter); "
+                                  "default: 0 for the analytic omega_d, max(0, "
+                                  "OMEGA_D_WINDOW_S - dt) for the difference (its rounding "
+                                  "and sensor noise reach dw_d/dt as through a difference "
+                                  "over 10 ms at any control rate)"),
     "horizontal_reserve": Field("float", 0.7, low=0.0, high=1.0,
                                 doc="share of the horizontal acceleration available at hover "
                                     "that the vertical loop may not take when xy needs it"),
@@ -287,6 +296,7 @@ COMMON_SCHEMA = {
         "attitude": Field("float", 0.5, low=0.0, high=1.0, strict=True),
     },
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
+    **predictor.SCHEMA,
 }
 
 
@@ -295,6 +305,20 @@ def omega_d_method(gains: dict) -> str:
     if gains["omega_d_method"] != "auto":
         return gains["omega_d_method"]
     return "analytic" if gains["omega_d_source"] == "reference" else "difference"
+
+
+def omega_d_filter_s(gains: dict, dt: float) -> float:
+    """The ``omega_d_filter_s`` of validated gains, s, the default resolved (schema doc).
+
+    A difference of attitudes divided by ``dt`` and then differenced again for ``dw_d/dt``
+    turns float32 rounding (and sensor noise) into moment chattering that grows as
+    ``1/dt^2`` (docs/results/float32); :func:`psta.controllers.control_math.rate_filter`
+    with ``tau + dt = OMEGA_D_WINDOW_S`` caps that gain at a difference over the window's
+    length, and leaves a control rate of ``1/OMEGA_D_WINDOW_S`` or lower unfiltered.
+    """
+    if gains["omega_d_filter_s"] is not None:
+        return float(gains["omega_d_filter_s"])
+    return 0.0 if omega_d_method(gains) == "analytic" else max(0.0, OMEGA_D_WINDOW_S - dt)
 
 
 def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
@@ -316,7 +340,7 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
         moment_max=m.moment_max, rotors=f(m.rotors), mixer_inv=f(m.allocation_inv),
         rotor_sq_max=f(float(m.rotor_speed_max) ** 2), tan_tilt_max=f(np.tan(np.radians(tilt))),
         omega_d_max=f(g["omega_d_max_rad_s"]),
-        omega_d_alpha=f(ctx.dt / (g["omega_d_filter_s"] + ctx.dt)),
+        omega_d_alpha=f(ctx.dt / (omega_d_filter_s(g, ctx.dt) + ctx.dt)),
         omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
                           "feedforward": [1.0, 1.0]}[g["omega_d_source"]]),
         omega_d_analytic=f(1.0 if omega_d_method(g) == "analytic" else 0.0),
@@ -329,13 +353,14 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
     )
 
 
-def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att) -> Controller:
+def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att) -> ControllerFns:
     params = _common_params(ctx, gains, pos, att)
     state = CascadeState(pos=law.init(pos, (3,)), att=law.init(att, (3,)), R_d=jnp.eye(3),
-                         started=jnp.asarray(0.0), w_d=jnp.zeros(3))
+                         started=jnp.asarray(0.0), w_d=jnp.zeros(3), wdot_d=jnp.zeros(3))
     step = functools.partial(cascade_step, law)
-    return Controller(name=name, params=params, state=state, step=step, jittable=True,
-                      gains=gains)
+    built = ControllerFns(name=name, params=params, state=state, step=step, jittable=True,
+                          gains=gains)
+    return predictor.compensated(built, ctx.model._replace(mass=params.mass), ctx.dt)
 
 
 PSTA_SCHEMA = {
@@ -418,7 +443,7 @@ def _derive(ctx: ControllerContext, gains: dict) -> dict:
 
 def psta_default_gains(ctx: ControllerContext) -> dict:
     """Every default gain of PSTA's rule, the derived ones included (:func:`_psta_defaults`,
-    :func:`_derive`): what ``make_controller("psta", ctx)`` resolves."""
+    :func:`_derive`): what ``build_controller("psta", ctx)`` resolves."""
     rule = _psta_defaults(ctx)
     filled = {loop: {**{k: None for k in DERIVED}, **g} for loop, g in rule.items()}
     filled["position"]["L"] = None
@@ -434,7 +459,7 @@ def _psmc_defaults(ctx: ControllerContext) -> dict:
 
 @register("psta", "PSTA cascade (paper Section III-C, errata 6-8 fixed)", PSTA_SCHEMA,
           _psta_defaults)
-def make_psta(ctx: ControllerContext, gains: dict) -> Controller:
+def make_psta(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The paper's cascaded PSTA controller."""
     scheme = gains["scheme"]
 
@@ -459,7 +484,7 @@ PSMC_SCHEMA = {
 
 @register("psmc", "PSMC cascade (Kikuuwe 2010 law in the Section III-C cascade)", PSMC_SCHEMA,
           _psmc_defaults)
-def make_psmc(ctx: ControllerContext, gains: dict) -> Controller:
+def make_psmc(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The paper's predecessor: the same cascade with Kikuuwe's PSMC as the 1-D law."""
     law = Law1D(step=psmc_step, init=psmc_init)
     gains = _derive(ctx, gains)

@@ -34,6 +34,9 @@ The pieces, in the order a position loop uses them:
 ``attitude_and_rate``
     an attitude map and its exact body-frame angular velocity along given
     input rates (forward-mode differentiation).
+``rate_filter``
+    a critically damped second-order low-pass of a rate that also gives its
+    derivative (the desired angular velocity and acceleration).
 ``braking_shape``
     square-root shaping of large errors so that the sliding surface never
     asks for more deceleration than the vehicle can brake with.
@@ -241,6 +244,29 @@ def attitude_and_rate(fn, primals, tangents):
     """
     R, R_dot = jax.jvp(fn, primals, tangents)
     return R, so3.vee(R.T @ R_dot)
+
+
+def rate_filter(w0, wdot0, raw, alpha, dt):
+    r"""Critically damped second-order low-pass of a rate: ``(w, w')``, its own derivative too.
+
+    Backward Euler of :math:`\tau^2 \ddot w + 2\tau \dot w + w = w_{raw}` over one step
+    ``dt``, with ``alpha = dt / (tau + dt)``:
+
+    .. math::
+
+        \dot w_k = (1 - \alpha)^2 \dot w_{k-1} + \frac{\alpha^2}{dt} (w_{raw} - w_{k-1}),
+        \qquad w_k = w_{k-1} + dt\, \dot w_k
+
+    (``w_k`` evaluated as :math:`\alpha^2 w_{raw} + (1 - \alpha^2) w_{k-1} + dt (1 -
+    \alpha)^2 \dot w_{k-1}`, exactly ``w_raw`` at ``alpha = 1``).  ``alpha = 1`` (no filter)
+    gives ``w = w_raw`` and its backward difference; with ``tau > 0`` the derivative is the
+    filter's state, not a difference of rates: a rate that is itself a difference of
+    attitudes reaches ``w'`` with the gain :math:`1/(\tau + dt)^2` instead of
+    :math:`1/dt^2` (float32 rounding and sensor noise at a high control rate).
+    """
+    wdot = (1.0 - alpha) ** 2 * wdot0 + alpha * alpha / dt * (raw - w0)
+    w = alpha * alpha * raw + (1.0 - alpha * alpha) * w0 + dt * (1.0 - alpha) ** 2 * wdot0
+    return w, wdot
 
 
 def braking_shape(e, e0):

@@ -41,6 +41,34 @@ axis: :math:`\omega_p = \min(\omega_{a,1}, \omega_{a,2}) / 3`.  Each
 controller maps the two frequencies onto its own gains (:func:`pd`; damping 1
 unless its source says otherwise).
 
+With latency compensation
+-------------------------
+
+A controller with ``latency_compensation`` predicts the measured state forward
+over its assumed latency ``L`` (:mod:`psta.controllers.predictor`: the
+commands already sent replayed on the nominal model, ``n = round(L / T_s)``
+periods).  The known part of the delay is then gone from the loop, and the
+budget counts only what the predictor leaves
+(:func:`uncompensated_latency`):
+
+.. math::
+
+    \tau_{lat} = \max(\tau_{budget} - n T_s,\ 0) + \rho\, n T_s,
+
+the part of the budget beyond the prediction horizon, plus a share
+``rho`` = ``RESIDUAL_SHARE`` = 0.2 of the horizon for what the predictor
+cannot know: jitter, a real delay other than the assumed one, and the model
+error over the horizon while its estimate (time constant ``T_e``) catches up.
+``tau`` and the three bounds above follow as before; the motor lag and the
+zero-order hold stay in ``tau`` (they delay what the command does, not what
+the controller sees).  ``rho`` comes from the latency mismatch study
+(``benchmarks/latency_compensation.py``, docs/results/latency-compensation.md):
+a share that keeps PSTA's force-step peak at twice the assumed latency close
+to its peak at the assumed one (a smaller share let PSTA-obs's grow far more).
+The hummingbird at
+100 Hz with a 20 ms budget compensated: tau = 21.5 ms, omega_a = 18.1 rad/s,
+omega_p = 6.0 rad/s.
+
 Examples (``python -m psta.controllers.design``): the RotorS hummingbird at
 100 Hz with 20 ms of latency: tau = 37.5 ms, omega_a = 10.4 rad/s,
 omega_p = 3.5 rad/s; without latency 22 and 7.4 rad/s.  The paper's vehicle
@@ -62,6 +90,8 @@ CROSSOVER_PER_OMEGA = 2.058  #: crossover / natural frequency of a PD with dampi
 RATE_FRACTION = 0.1  #: attitude natural frequency at most this share of 2 pi / T_s
 LINEAR_ATTITUDE_RAD = 0.075  #: attitude error at which the moment clamp is reached
 CASCADE_RATIO = 3.0  #: attitude / position natural frequency
+#: share of the compensated latency the gains still budget for (mismatch, jitter, model error)
+RESIDUAL_SHARE = 0.2
 
 
 class DesignPoint(NamedTuple):
@@ -118,6 +148,25 @@ def effective_delay(model, dt: float, latency_s: float) -> float:
     """``tau = latency + T_s / 2 + tau_motor`` (the motor's speed-up constant), s."""
     motor = float(model.tau_up) if float(model.rotors) > 0.5 else 0.0
     return float(latency_s) + 0.5 * float(dt) + motor
+
+
+def delay_steps(latency_s: float, dt: float) -> int:
+    """Whole control periods a predictor over ``latency_s`` covers: ``round(L / T_s)``."""
+    return int(np.floor(float(latency_s) / float(dt) + 0.5))
+
+
+def uncompensated_latency(budget_s: float, assumed_s: float, dt: float) -> float:
+    r"""The latency budget left behind a predictor over ``assumed_s`` (module docstring), s.
+
+    .. math::
+
+        \tau_{lat} = \max(\tau_{budget} - n T_s,\ 0) + \rho\, n T_s,
+        \qquad n = \mathrm{round}(L / T_s),
+
+    with ``rho`` = ``RESIDUAL_SHARE``.
+    """
+    compensated = delay_steps(assumed_s, dt) * float(dt)
+    return max(float(budget_s) - compensated, 0.0) + RESIDUAL_SHARE * compensated
 
 
 def design_point(model, dt: float, latency_s: float = LATENCY_BUDGET_S,

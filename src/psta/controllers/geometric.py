@@ -107,7 +107,7 @@ import numpy as np
 from psta._jax import jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
 from psta.geometry import so3
 from psta.schema import Field
@@ -280,7 +280,7 @@ def geometric_defaults(ctx: ControllerContext) -> dict:
 
 @register("geometric", "Lee-Leok-McClamroch 2010 SE(3) tracking control (RotorS gains)",
           GEOMETRIC_SCHEMA, geometric_defaults)
-def make_geometric(ctx: ControllerContext, gains: dict) -> Controller:
+def make_geometric(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The geometric tracking controller of Lee et al. 2010."""
     m = ctx.model
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
@@ -307,5 +307,5 @@ def make_geometric(ctx: ControllerContext, gains: dict) -> Controller:
         dt=f(ctx.dt),
     )
     state = GeometricState(R_d=jnp.eye(3), w_d=jnp.zeros(3), steps=f(0.0))
-    return Controller(name="geometric", params=params, state=state, step=geometric_step,
+    return ControllerFns(name="geometric", params=params, state=state, step=geometric_step,
                       jittable=True, gains=gains)

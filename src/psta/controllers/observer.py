@@ -34,8 +34,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jnp
-from psta.controllers import design
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers import design, predictor
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
 from psta.schema import Field
 from psta.vehicles.quadrotor import clamp_wrench
@@ -49,6 +49,7 @@ class ObserverParams(NamedTuple):
     K_f: jnp.ndarray  #: force observer gain, 1/s
     K_M: jnp.ndarray  #: moment observer gain, 1/s
     model: Any  #: the nominal QuadParams (rotor allocation and limits)
+    predictor: Any = None  #: PredictorParams with latency_compensation, else None
 
 
 class ObserverState(NamedTuple):
@@ -63,6 +64,7 @@ class ObserverState(NamedTuple):
     R_prev: jnp.ndarray  #: (3, 3) previous attitude
     w_prev: jnp.ndarray  #: (3,) previous body rate, rad/s
     started: jnp.ndarray  #: 0.0 before the first step
+    predictor: Any = None  #: PredictorState with latency_compensation, else None
 
 
 def observer_update(params: ObserverParams, state: ObserverState, meas: Measurement):
@@ -104,12 +106,26 @@ def achievable(model, cmd: Wrench) -> Wrench:
 
 def psta_obs_step(cascade_step, params: ObserverParams, state: ObserverState,
                   meas: Measurement, ref: Reference):
-    """Observer update, then the PSTA cascade with the estimate cancelled."""
+    """Observer update, then the PSTA cascade with the estimate cancelled.
+
+    With ``latency_compensation`` (:mod:`psta.controllers.predictor`) the observer runs
+    on the delayed measurement with the command that acted over its period (the one
+    leaving the predictor's buffer), and the cascade on the predicted state, the
+    estimate joining the model over the horizon.
+    """
     st = observer_update(params, state, meas)
-    inner, cmd = cascade_step(params.cascade, st.cascade, meas, ref, (st.f_hat, st.M_hat))
-    applied = achievable(params.model, cmd)
+    wrench = (st.f_hat, st.M_hat)
+    pred, sent = st.predictor, None
+    if params.predictor is not None:  # structure, fixed when built (not a data branch)
+        meas_now, pred = predictor.predict(params.predictor, pred, meas, wrench)
+    else:
+        meas_now = meas
+    inner, cmd = cascade_step(params.cascade, st.cascade, meas_now, ref, wrench)
+    if params.predictor is not None:
+        pred, sent = predictor.push(pred, cmd)
+    applied = achievable(params.model, cmd if sent is None else sent)
     st = st._replace(cascade=inner, prev=applied, R_prev=meas.R, w_prev=meas.w,
-                     started=jnp.asarray(1.0))
+                     started=jnp.asarray(1.0), predictor=pred)
     return st, cmd
 
 
@@ -161,7 +177,7 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
 
 @register("psta-obs", "PSTA cascade + momentum-based external wrench observer (Ruggiero 2014)",
           OBS_SCHEMA, _obs_defaults)
-def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
+def make_psta_obs(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The PSTA cascade with the observer's estimate fed forward."""
     import functools
 
@@ -171,7 +187,8 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
         if k * ctx.dt >= 2.0:
             raise ValueError(f"controller 'psta-obs' gains field 'observer.{name}': {k}; "
                              f"allowed: < 2 / dt = {2.0 / ctx.dt:g} (stability of the filter)")
-    inner = make_psta(ctx, {k: v for k, v in gains.items() if k != "observer"})
+    inner = make_psta(ctx, {**{k: v for k, v in gains.items() if k != "observer"},
+                            "latency_compensation": False})
     c = inner.params
     z = jnp.zeros(3)
     state = ObserverState(cascade=inner.state, f_hat=z, M_hat=z, sum_f=z, sum_m=z, p0=z, q0=z,
@@ -180,6 +197,12 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> Controller:
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     params = ObserverParams(cascade=c, K_f=f(obs["force_gain_per_s"]),
                             K_M=f(obs["moment_gain_per_s"]), model=ctx.model)
-    return Controller(name="psta-obs", params=params, state=state,
+    if gains["latency_compensation"]:
+        pp, ps = predictor.predictor_init(
+            ctx.model._replace(mass=c.mass), ctx.dt,
+            design.delay_steps(gains["assumed_latency_s"], ctx.dt), gains["model_error_time_s"])
+        params, state = params._replace(predictor=pp), state._replace(predictor=ps)
+    return ControllerFns(name="psta-obs", params=params, state=state,
                       step=functools.partial(psta_obs_step, inner.step), jittable=True,
-                      gains={**inner.gains, "observer": obs})
+                      gains={**inner.gains, **{k: gains[k] for k in predictor.SCHEMA},
+                             "observer": obs})

@@ -142,7 +142,7 @@ import numpy as np
 from psta._jax import jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
 from psta.geometry import so3
 from psta.schema import Field
@@ -479,7 +479,7 @@ def _pid_defaults(ctx: ControllerContext) -> dict:
 
 @register("pid", "cascaded PID, PX4 style, anti-windup (presets: px4, platform)", PID_SCHEMA,
           _pid_defaults)
-def make_pid(ctx: ControllerContext, gains: dict) -> Controller:
+def make_pid(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The cascaded PID of the module docstring."""
     g = resolve_preset(ctx, gains)
     m = ctx.model
@@ -505,5 +505,5 @@ def make_pid(ctx: ControllerContext, gains: dict) -> Controller:
     )
     state = PIDState(vel_int=jnp.zeros(3), rate_int=jnp.zeros(3), v_prev=jnp.zeros(3),
                      w_prev=jnp.zeros(3), started=f(0.0))
-    return Controller(name="pid", params=params, state=state, step=pid_step, jittable=True,
+    return ControllerFns(name="pid", params=params, state=state, step=pid_step, jittable=True,
                       gains=g)

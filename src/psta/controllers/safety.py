@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jax, jnp
-from psta.controllers.base import Controller, ControllerContext
+from psta.controllers.base import ControllerContext, ControllerFns
 from psta.vehicles.types import Measurement, Reference, Wrench
 
 
@@ -65,7 +65,7 @@ def _host_guarded_step(inner_step, params, state: GuardState, meas: Measurement,
     return GuardState(state.inner, state.last, state.faults + 1.0, 1.0), state.last
 
 
-def guarded(ctrl: Controller, ctx: ControllerContext) -> Controller:
+def guarded(ctrl: ControllerFns, ctx: ControllerContext) -> ControllerFns:
     """``ctrl`` behind the guard of the module docstring."""
     import functools
 

@@ -98,7 +98,7 @@ import numpy as np
 
 from psta._jax import jnp
 from psta.controllers import design
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.geometry import so3
 from psta.schema import Field
 from psta.vehicles.types import Measurement, Reference, Wrench
@@ -357,8 +357,8 @@ def smc_params(ctx: ControllerContext, gains: dict) -> SMCParams:
 
 @register("smc", "conventional SMC (L'Afflitto et al. 2018), nonlinearquad's port, NED adapter",
           SMC_SCHEMA, _smc_defaults)
-def make_smc(ctx: ControllerContext, gains: dict) -> Controller:
+def make_smc(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The platform's conventional SMC (module docstring)."""
     params: Any = smc_params(ctx, gains)
-    return Controller(name="smc", params=params, state=smc_init(), step=smc_step, jittable=True,
+    return ControllerFns(name="smc", params=params, state=smc_init(), step=smc_step, jittable=True,
                       gains=gains)

@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.crazyflie import interface
 from psta.schema import Field
 from psta.vehicles.types import Wrench
@@ -71,15 +71,15 @@ def check_rate(name: str, ctx: ControllerContext, fw) -> None:
 
 
 def firmware_controller(name: str, ctx: ControllerContext, call_of, gains: dict | None = None
-                        ) -> Controller:
-    """A :class:`Controller` around the firmware's controller ``call_of(fw)`` returns."""
+                        ) -> ControllerFns:
+    """A :class:`ControllerFns` around the firmware's controller ``call_of(fw)`` returns."""
     from psta.crazyflie.firmware import bindings
 
     fw = bindings()
     check_rate(name, ctx, fw)
     loop = FirmwareLoop(fw, call_of(fw), fw.control_t(), fw.setpoint_t(), fw.sensorData_t(),
                         fw.state_t(), fw.motors_thrust_uncapped_t(), fw.motors_thrust_pwm_t())
-    return Controller(name=name, params=loop, state=FirmwareState(tick=0), step=firmware_step,
+    return ControllerFns(name=name, params=loop, state=FirmwareState(tick=0), step=firmware_step,
                       jittable=False, gains=gains or {})
 
 
@@ -115,14 +115,14 @@ def _model_mass(ctx: ControllerContext) -> dict:
 
 @register("cf-pid", "Crazyflie firmware PID cascade (controller_pid.c), its C code and "
           "default gains", {}, _none, vehicles=CRAZYFLIE)
-def make_cf_pid(ctx: ControllerContext, gains: dict) -> Controller:
+def make_cf_pid(ctx: ControllerContext, gains: dict) -> ControllerFns:
     return firmware_controller("cf-pid", ctx, lambda fw: _static(fw, "controllerPidInit",
                                                                  "controllerPid"))
 
 
 @register("cf-mellinger", "Crazyflie firmware Mellinger controller (controller_mellinger.c)",
           MASS_SCHEMA, _model_mass, vehicles=CRAZYFLIE)
-def make_cf_mellinger(ctx: ControllerContext, gains: dict) -> Controller:
+def make_cf_mellinger(ctx: ControllerContext, gains: dict) -> ControllerFns:
     return firmware_controller("cf-mellinger", ctx, lambda fw: _with_self(
         fw, "controllerMellinger_t", "controllerMellingerInit", "controllerMellinger",
         gains["mass_kg"]), gains)
@@ -130,14 +130,14 @@ def make_cf_mellinger(ctx: ControllerContext, gains: dict) -> Controller:
 
 @register("cf-lee", "Crazyflie firmware Lee geometric controller (controller_lee.c)",
           MASS_SCHEMA, _model_mass, vehicles=CRAZYFLIE)
-def make_cf_lee(ctx: ControllerContext, gains: dict) -> Controller:
+def make_cf_lee(ctx: ControllerContext, gains: dict) -> ControllerFns:
     return firmware_controller("cf-lee", ctx, lambda fw: _with_self(
         fw, "controllerLee_t", "controllerLeeInit", "controllerLee", gains["mass_kg"]), gains)
 
 
 @register("cf-brescianini", "Crazyflie firmware Brescianini controller "
           "(controller_brescianini.c)", {}, _none, vehicles=CRAZYFLIE)
-def make_cf_brescianini(ctx: ControllerContext, gains: dict) -> Controller:
+def make_cf_brescianini(ctx: ControllerContext, gains: dict) -> ControllerFns:
     return firmware_controller("cf-brescianini", ctx, lambda fw: _static(
         fw, "controllerBrescianiniInit", "controllerBrescianini"))
 
@@ -178,7 +178,7 @@ def _register_oot(name: str, kind: int, what: str) -> None:
     @register(name, f"{what} through psta's out-of-tree Crazyflie app (firmware/crazyflie), "
               "host build, at the firmware's rates", OOT_SCHEMA, _oot_defaults,
               vehicles=CRAZYFLIE)
-    def factory(ctx: ControllerContext, gains: dict) -> Controller:
+    def factory(ctx: ControllerContext, gains: dict) -> ControllerFns:
         return firmware_controller(name, ctx, lambda fw: _oot(fw, kind, gains["latency_ms"]),
                                    gains)
 

@@ -44,6 +44,7 @@ import math
 import numpy as np
 
 from psta.crazyflie import params as cf
+from psta.geometry import so3
 
 GRAVITY_M_S2 = 9.81  #: firmware ``GRAVITY_MAGNITUDE`` (physicalConstants.h), m/s^2
 
@@ -67,10 +68,8 @@ def quaternion_xyzw(R: np.ndarray) -> tuple:
 
 def euler_deg_legacy(R: np.ndarray) -> tuple:
     """The firmware's ``state.attitude``: ZYX roll, *minus* pitch, yaw, in degrees."""
-    roll = math.atan2(R[2, 1], R[2, 2])
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    return math.degrees(roll), -math.degrees(pitch), math.degrees(yaw)
+    roll, pitch, yaw = (math.degrees(float(x)) for x in so3.to_euler_zyx(R, xp=np))
+    return roll, -pitch, yaw
 
 
 def flat_body_rates(a, j, yaw, yaw_rate, g: float = GRAVITY_M_S2) -> np.ndarray:
@@ -89,7 +88,7 @@ def flat_body_rates(a, j, yaw, yaw_rate, g: float = GRAVITY_M_S2) -> np.ndarray:
 
 def fill_state(fw, state, sensors, meas) -> None:
     """Write a psta ``Measurement`` into the firmware's ``state_t`` and ``sensorData_t``."""
-    p, v, R, w = (np.asarray(x, float) for x in meas)
+    p, v, R, w = (np.asarray(x, float) for x in (meas.p, meas.v, meas.R, meas.w))
     state.position.x, state.position.y, state.position.z = (float(x) for x in p)
     state.velocity.x, state.velocity.y, state.velocity.z = (float(x) for x in v)
     q = state.attitudeQuaternion

@@ -66,9 +66,9 @@ def _cname(controller: str, latency_ms: int) -> str:
 
 def design(controller: str, latency_ms: float):
     """``psta_params_t`` (ctypes) of ``controller`` for the Crazyflie at the app's rate."""
+    from psta.experiments.assembly import build_run
     from psta.firmware.params import c_params
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
 
     sc = load_scenario(SCENARIO, [f"control_rate_hz={RATE_HZ}",
                                   f"latency_budget_s={latency_ms / 1000.0}"])

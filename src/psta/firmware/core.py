@@ -95,9 +95,9 @@ class State(ctypes.Structure):
 
     _fields_ = [
         ("pos", LawState * 3), ("att", LawState * 3), ("R_d", f32 * 9), ("w_d", f32 * 3),
-        ("started", i32), ("f_hat", f32 * 3), ("M_hat", f32 * 3), ("sum_f", f32 * 3),
-        ("sum_m", f32 * 3), ("p0", f32 * 3), ("q0", f32 * 3), ("prev_thrust", f32),
-        ("prev_moment", f32 * 3), ("R_prev", f32 * 9), ("w_prev", f32 * 3),
+        ("wdot_d", f32 * 3), ("started", i32), ("f_hat", f32 * 3), ("M_hat", f32 * 3),
+        ("sum_f", f32 * 3), ("sum_m", f32 * 3), ("p0", f32 * 3), ("q0", f32 * 3),
+        ("prev_thrust", f32), ("prev_moment", f32 * 3), ("R_prev", f32 * 9), ("w_prev", f32 * 3),
         ("obs_started", i32), ("last_thrust", f32), ("last_moment", f32 * 3), ("faults", u32),
         ("params_ok", i32),
     ]

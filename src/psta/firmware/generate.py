@@ -10,7 +10,7 @@ Run:  .venv/bin/python -m psta.firmware.generate [--check] [--print SCENARIO CON
 
 ``--print`` writes one ``psta_params_t`` initializer for any scenario, controller and rate to
 stdout (for a vehicle of your own: a scenario file of your own).  This module builds runs
-from scenarios (:mod:`psta.sim.assembly`): a tool at the command line's layer.
+from scenarios (:mod:`psta.experiments.assembly`): a tool at the command line's layer.
 """
 
 from __future__ import annotations
@@ -84,9 +84,9 @@ def initializer(p: Params, indent: str = "    ") -> str:
 
 def preset_params(scenario: str, controller: str, rate_hz: float) -> Params:
     """``c_params`` of ``controller`` on ``scenario`` at ``rate_hz`` (psta's own build)."""
+    from psta.experiments.assembly import build_run
     from psta.firmware.params import c_params
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
 
     sc = load_scenario(scenario, [f"control_rate_hz={rate_hz}"])
     run = build_run(sc, controller)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from psta.controllers.base import Controller, ControllerContext
+from psta.controllers.base import ControllerContext, ControllerFns
 from psta.firmware.core import MAX_ROTORS, LawParams, Params
 
 KINDS = {"psta": 0, "psmc": 1, "psta-obs": 2}  #: psta_kind of each Python controller
@@ -30,13 +30,13 @@ def _fill(array, values) -> None:
         array[i] = float(x)
 
 
-def c_params(ctrl: Controller, ctx: ControllerContext) -> Params:
+def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
     """``psta_params_t`` of a built ``psta``, ``psmc`` or ``psta-obs`` controller.
 
     Parameters
     ----------
-    ctrl : Controller
-        As :func:`psta.controllers.base.make_controller` built it (not guarded).
+    ctrl : ControllerFns
+        As :func:`psta.controllers.base.build_controller` built it (not guarded).
     ctx : ControllerContext
         Its context: the nominal model's allocation, clamps and the guard's hover thrust.
     """

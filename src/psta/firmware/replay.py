@@ -22,13 +22,13 @@ import warnings
 
 import numpy as np
 
-from psta.controllers.base import Controller
+from psta.controllers.base import ControllerFns
 from psta.vehicles.types import Measurement, Reference
 
 FIELDS = ("p", "v", "R", "w", "ref_p", "ref_v", "ref_a", "ref_j", "ref_yaw", "ref_yaw_rate")
 
 
-def replay_c(ctrl: Controller, rec: dict) -> np.ndarray:
+def replay_c(ctrl: ControllerFns, rec: dict) -> np.ndarray:
     """The C-core controller ``ctrl`` (``psta-c`` ...) over ``rec``: ``(n, 4)`` float32."""
     from psta.firmware import core
 
@@ -48,7 +48,7 @@ def replay_c(ctrl: Controller, rec: dict) -> np.ndarray:
     return out
 
 
-def replay_jax(ctrl: Controller, rec: dict, single: bool = False) -> np.ndarray:
+def replay_jax(ctrl: ControllerFns, rec: dict, single: bool = False) -> np.ndarray:
     """The JAX controller ``ctrl`` over ``rec`` (one ``lax.scan``): ``(n, 4)``.
 
     ``single``: parameters, state and inputs rounded to float32 and the program traced
@@ -87,8 +87,8 @@ def _main(spec_path: str, out_path: str) -> None:
     from psta._jax import configure_process
 
     configure_process()
+    from psta.experiments.assembly import build_run
     from psta.scenarios.loader import load_scenario
-    from psta.sim.assembly import build_run
 
     out = {}
     with open(spec_path) as f:

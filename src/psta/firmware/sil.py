@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from psta.controllers.base import Controller, ControllerContext, register
+from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.cascade import (
     PSMC_SCHEMA,
     PSTA_SCHEMA,
@@ -34,6 +34,7 @@ from psta.controllers.cascade import (
 from psta.controllers.observer import OBS_SCHEMA, _obs_defaults, make_psta_obs
 from psta.firmware.core import Measurement, Output, Params, Reference, State, load
 from psta.firmware.params import c_params
+from psta.schema import SchemaError
 from psta.vehicles.types import Wrench
 
 
@@ -59,7 +60,7 @@ def c_step(params: CCoreParams, state: State, meas, ref) -> tuple[State, Wrench]
     return new, Wrench(thrust=np.float64(out.thrust), moment=np.array(out.moment, np.float64))
 
 
-def c_controller(name: str, inner: Controller, ctx: ControllerContext) -> Controller:
+def c_controller(name: str, inner: ControllerFns, ctx: ControllerContext) -> ControllerFns:
     """The C core configured as the built Python controller ``inner``."""
     p = c_params(inner, ctx)
     lib = load()
@@ -69,14 +70,17 @@ def c_controller(name: str, inner: Controller, ctx: ControllerContext) -> Contro
         raise ValueError(f"controller '{name}' gains: the C core refused the parameters "
                          f"(psta_init: {lib.psta_error_name(code).decode()}); allowed: what "
                          f"the Python controller '{inner.name}' accepts")
-    return Controller(name=name, params=CCoreParams(p, lib), state=state, step=c_step,
+    return ControllerFns(name=name, params=CCoreParams(p, lib), state=state, step=c_step,
                       jittable=False, gains=inner.gains)
 
 
 def _register(name: str, base: str, summary: str, schema: dict, defaults, make) -> None:
     @register(name, f"{summary} -- the float32 C core (firmware/core), software in the loop",
               schema, defaults, inherits=base)
-    def factory(ctx: ControllerContext, gains: dict) -> Controller:
+    def factory(ctx: ControllerContext, gains: dict) -> ControllerFns:
+        if gains.get("latency_compensation"):
+            raise SchemaError(f"controller '{name}' gains", "latency_compensation", True,
+                              f"false (the C core has no predictor; '{base}' has one)")
         return c_controller(name, make(ctx, gains), ctx)
 
 

@@ -126,13 +126,17 @@ def from_euler_zyx(rpy):
     )
 
 
-def to_euler_zyx(R):
-    """``(roll, pitch, yaw)`` of ``R = Rz Ry Rx``; pitch in ``[-pi/2, pi/2]``."""
-    R = jnp.asarray(R)
-    roll = jnp.arctan2(R[..., 2, 1], R[..., 2, 2])
-    pitch = jnp.arcsin(jnp.clip(-R[..., 2, 0], -1.0, 1.0))
-    yaw = jnp.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return jnp.stack([roll, pitch, yaw], -1)
+def to_euler_zyx(R, xp=jnp):
+    """``(roll, pitch, yaw)`` of ``R = Rz Ry Rx``; pitch in ``[-pi/2, pi/2]``.
+
+    ``xp`` is the array module (``jax.numpy``, or ``numpy`` for host code such
+    as the MPC's NumPy loop).
+    """
+    R = xp.asarray(R)
+    roll = xp.arctan2(R[..., 2, 1], R[..., 2, 2])
+    pitch = xp.arcsin(xp.clip(-R[..., 2, 0], -1.0, 1.0))
+    yaw = xp.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return xp.stack([roll, pitch, yaw], -1)
 
 
 def to_quaternion(R):
@@ -170,6 +174,9 @@ def from_quaternion(q):
     ], -2)
 
 
-def wrap_angle(a):
-    """Wrap to ``(-pi, pi]``."""
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+def wrap_angle(a, xp=jnp):
+    """Wrap angles (rad) to ``[-pi, pi]`` (``pi`` and ``-pi`` map to themselves).
+
+    ``xp`` is the array module (``jax.numpy``, or ``numpy`` for host code).
+    """
+    return xp.arctan2(xp.sin(a), xp.cos(a))

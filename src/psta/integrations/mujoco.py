@@ -29,10 +29,13 @@ mujoco = require("mujoco", "psta.integrations.mujoco")
 
 
 def _quat_to_R(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    """``R`` (body -> world) of a quaternion ``(w, x, y, z)`` of any non-zero norm
+    (``s = 2 / |q|^2``; Python floats: a call in a control loop is a few µs)."""
+    w, x, y, z = np.asarray(q, dtype=float).tolist()
+    s = 2.0 / (w * w + x * x + y * y + z * z)
+    return np.array([[1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+                     [s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)],
+                     [s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)]])
 
 
 class MujocoVehicle:
@@ -56,6 +59,7 @@ class MujocoVehicle:
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         self.ipos = np.array(model.body_ipos[self.body])  # CoM in the body frame
+        self._ipos = tuple(self.ipos.tolist())
         mass = float(model.body_subtreemass[self.body])
         # inertia of the subtree about its CoM, body frame (mj_forward's composite inertia)
         J = self._subtree_inertia(model, data)
@@ -76,6 +80,7 @@ class MujocoVehicle:
                                      max(abs(km), 1e-9)))
             tmax.append(hi * gear[2])
         self.gear = np.array([model.actuator_gear[a][2] for a in self.actuators])
+        self._ctrl_index = np.array(self.actuators)
         self.vehicle = psta.Vehicle(mass_kg=mass, inertia_kgm2=J, rotors=rotors,
                                     rotor_speed_max_rad_s=float(np.sqrt(min(tmax))),
                                     gravity_m_s2=float(-model.opt.gravity[2]))
@@ -101,13 +106,31 @@ class MujocoVehicle:
 
     def state(self, data) -> dict:
         """CoM position and velocity (world), attitude (body -> world), body rates."""
-        q = data.qpos[self.qpos + 3:self.qpos + 7]
-        R = _quat_to_R(q)
-        w = np.array(data.qvel[self.qvel + 3:self.qvel + 6])  # body frame
-        r = R @ self.ipos
-        return {"position": data.qpos[self.qpos:self.qpos + 3] + r,
-                "velocity": data.qvel[self.qvel:self.qvel + 3] + np.cross(R @ w, r),
-                "attitude": R, "angular_velocity": w}
+        p, v, w = self._motion(data)
+        return {"position": p, "velocity": v,
+                "attitude": _quat_to_R(data.qpos[self.qpos + 3:self.qpos + 7]),
+                "angular_velocity": w}
+
+    def _motion(self, data):
+        """``(p_c, v_c, omega)`` from the free joint (:meth:`state`), with ``r`` the CoM in
+        the body frame (a rotation keeps cross products):
+
+        .. math:: p_c = p + R r, \\quad v_c = v + (R \\omega) \\times (R r)
+                  = v + R (\\omega \\times r)
+
+        In Python floats: a call in a control loop costs a few µs, NumPy's small-array
+        calls several times that.
+        """
+        R = _quat_to_R(data.qpos[self.qpos + 3:self.qpos + 7]).tolist()
+        w = data.qvel[self.qvel + 3:self.qvel + 6].tolist()  # body frame
+        r = self._ipos
+        c = (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
+        p = data.qpos[self.qpos:self.qpos + 3].tolist()
+        v = data.qvel[self.qvel:self.qvel + 3].tolist()
+        return (np.array([p[i] + row[0] * r[0] + row[1] * r[1] + row[2] * r[2]
+                          for i, row in enumerate(R)]),
+                np.array([v[i] + row[0] * c[0] + row[1] * c[1] + row[2] * c[2]
+                          for i, row in enumerate(R)]), np.array(w))
 
 
 class MujocoController:
@@ -130,10 +153,11 @@ class MujocoController:
 
     def step(self, data, ref_position, ref_velocity=0.0, ref_acceleration=0.0, ref_yaw=0.0,
              ref_yaw_rate=0.0):
-        s = self.craft.state(data)
-        cmd = self.controller.step(**s, ref_position=ref_position, ref_velocity=ref_velocity,
-                                   ref_acceleration=ref_acceleration, ref_yaw=ref_yaw,
-                                   ref_yaw_rate=ref_yaw_rate, t=float(data.time))
+        craft = self.craft
+        p, v, w = craft._motion(data)
+        q = data.qpos[craft.qpos + 3:craft.qpos + 7]  # (w, x, y, z), as psta takes it
+        cmd = self.controller.step(p, v, q, w, ref_position, ref_velocity, ref_acceleration,
+                                   ref_yaw, ref_yaw_rate, t=float(data.time))
         thrusts = cmd.rotor_speeds_rad_s ** 2  # kf = 1: a rotor's "speed squared" is its thrust
-        data.ctrl[self.craft.actuators] = thrusts / self.craft.gear
+        data.ctrl[craft._ctrl_index] = thrusts / craft.gear
         return cmd

@@ -70,32 +70,38 @@ class PstaControl:
         self.controller = psta.make_controller(controller, self.vehicle, rate_hz,
                                                latency_s=latency_s, **gains)
         self.mass = float(quad_params["mass"])
+        self._kf = self.vehicle.allocation[0]  # each rotor's thrust coefficient
+        self._q_wxyz = np.zeros(4)  # the attitude, reordered in place each call
 
     def reset(self) -> None:
         self.controller.reset()
 
     def update(self, t, state, flat_output) -> dict:
-        q = np.asarray(state["q"], float)
+        q, q_wxyz = state["q"], self._q_wxyz
+        q_wxyz[0], q_wxyz[1:] = q[3], q[:3]  # rotorpy (x, y, z, w) -> psta (w, x, y, z)
         cmd = self.controller.step(
-            position=state["x"], velocity=state["v"], attitude=np.r_[q[3], q[:3]],
+            position=state["x"], velocity=state["v"], attitude=q_wxyz,
             angular_velocity=state["w"], ref_position=flat_output["x"],
             ref_velocity=flat_output["x_dot"], ref_acceleration=flat_output["x_ddot"],
-            ref_jerk=flat_output.get("x_dddot", np.zeros(3)), ref_yaw=flat_output["yaw"],
+            ref_jerk=flat_output.get("x_dddot", 0.0), ref_yaw=flat_output["yaw"],
             ref_yaw_rate=flat_output.get("yaw_dot", 0.0), t=float(t))
         speeds = cmd.rotor_speeds_rad_s
-        kf = self.vehicle.allocation[0]  # each rotor's thrust coefficient
         return {
             "cmd_motor_speeds": speeds,
-            "cmd_motor_thrusts": kf * speeds**2,
+            "cmd_motor_thrusts": self._kf * speeds**2,
             "cmd_thrust": cmd.thrust_N,
             "cmd_moment": cmd.moment_Nm,
-            "cmd_q": q,
+            "cmd_q": np.array(q, float),
             "cmd_w": np.zeros(3),
-            "cmd_v": np.asarray(flat_output["x_dot"], float),
-            "cmd_acc": cmd.thrust_N / self.mass * _body_z(q),
+            "cmd_v": np.array(flat_output["x_dot"], float),
+            "cmd_acc": _body_z(q, cmd.thrust_N / self.mass),
         }
 
 
-def _body_z(q_xyzw) -> np.ndarray:
-    x, y, z, w = q_xyzw / np.linalg.norm(q_xyzw)
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+def _body_z(q_xyzw, scale: float) -> np.ndarray:
+    """``scale`` times the body z axis in the world frame (the third column of ``R(q)``)
+    for a quaternion ``(x, y, z, w)`` of any non-zero norm: ``s = 2 / |q|^2``."""
+    x, y, z, w = np.asarray(q_xyzw, dtype=float).tolist()
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    return scale * np.array([s * (x * z + w * y), s * (y * z - w * x),
+                             1.0 - s * (x * x + y * y)])

@@ -1,30 +1,26 @@
-"""1-D control laws, plant-agnostic: PSTA, PSMC, STA (pure steps + stateful wrappers)."""
+"""1-D control laws, plant-agnostic: PSTA, PSMC, STA (pure steps + stateful wrappers).
 
-from psta.laws.inclusion import solve_sta_inclusion, spow
-from psta.laws.psmc import PSMCParams, PSMCState, psmc_init, psmc_params, psmc_step
-from psta.laws.psta import PSTAParams, PSTAState, psta_init, psta_params, psta_step
-from psta.laws.sta import STAParams, STAState, sta_init, sta_params, sta_step
-from psta.laws.stateful import PSMC, PSTA, STA
+The names below are loaded on first use (PEP 562), so that
+:mod:`psta.laws.validation` (NumPy only) is importable without JAX.
+"""
 
-__all__ = [
-    "PSMC",
-    "PSTA",
-    "STA",
-    "PSMCParams",
-    "PSMCState",
-    "PSTAParams",
-    "PSTAState",
-    "STAParams",
-    "STAState",
-    "psmc_init",
-    "psmc_params",
-    "psmc_step",
-    "psta_init",
-    "psta_params",
-    "psta_step",
-    "solve_sta_inclusion",
-    "spow",
-    "sta_init",
-    "sta_params",
-    "sta_step",
-]
+import importlib
+
+_HOME = {
+    "solve_sta_inclusion": "inclusion", "spow": "inclusion",
+    "PSMCParams": "psmc", "PSMCState": "psmc", "psmc_init": "psmc", "psmc_params": "psmc",
+    "psmc_step": "psmc",
+    "PSTAParams": "psta", "PSTAState": "psta", "psta_init": "psta", "psta_params": "psta",
+    "psta_step": "psta",
+    "STAParams": "sta", "STAState": "sta", "sta_init": "sta", "sta_params": "sta",
+    "sta_step": "sta",
+    "PSMC": "stateful", "PSTA": "stateful", "STA": "stateful",
+}
+
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name):
+    if name in _HOME:
+        return getattr(importlib.import_module(f"psta.laws.{_HOME[name]}"), name)
+    raise AttributeError(f"module 'psta.laws' has no attribute {name!r}")

@@ -30,6 +30,13 @@ Three discretizations with step ``h`` (``scheme``):
 ``"explicit"``
     forward Euler of the same law: the chattering reference.
 
+The implicit and printed steps return the proxy's rate ``a_2'`` from the step's own
+quantities (the implicit ODE, :func:`_implicit_free`), and the output is
+``u = K a_2 + B a_2'`` with ``a_2 = a_2^- + h a_2'``: the same numbers as the
+discretization note's ``u = K a_2 + B (a_2 - a_2^-)/h``, without dividing a difference of
+nearly equal offsets by ``h`` (in float32 at 1 kHz that difference is rounding noise,
+amplified by ``B/h``).
+
 Saturation is the conditioned super-twisting algorithm (``sat_active02``):
 when ``|u| > F`` the output is ``u* = F sgn(u)`` and the integrator ``v``
 moves towards ``u*/B`` by at most ``h kappa_2`` per step, so it cannot wind
@@ -49,7 +56,8 @@ Integral gain ``L`` (beyond the paper, which sets ``L = 0``; its
 proxy becomes ``-(K a_2 + L a_1)/B`` and the output ``u = L a_1 + K a_2 + B
 a_2'``, so a constant disturbance no longer leaves the ``-d/K`` error.  In
 the implicit step ``a_1 = a_1^- + h a_2`` is substituted, which only shifts
-``c -> c + h L / B`` and ``a_2^- -> a_2^- - (h L / B) a_1^-``.
+``c -> c' = c + h L / B`` and adds ``(L / B) a_1^-`` to the model part ``c' a_2^-``
+(:func:`_model_part`).
 """
 
 from __future__ import annotations
@@ -112,36 +120,42 @@ def psta_init(params: PSTAParams, shape=()) -> PSTAState:
     return PSTAState(a=z, v=z, u=z, a1=z)
 
 
-def _shifted(p: PSTAParams, a0, a1_0):
-    """``(lambda_1, a0 - (h L/B) a1_0)``: the integral gain folded into the step."""
-    lam1 = (p.H + p.h) / (1.0 + p.h * (p.K + p.h * p.L) / p.B)
-    return lam1, a0 - p.h * p.L / p.B * a1_0
+def _model_part(p: PSTAParams, a0, a1_0):
+    """``(m0, 1 + h c')``: the proxy's model part ``m0 = c' a0 + (L/B) a1_0`` at the implicit
+    step, ``c' = (K + h L)/B`` (``a_1 = a_1^- + h a_2`` substituted: ``L`` folded in)."""
+    c = (p.K + p.h * p.L) / p.B
+    return c * a0 + p.L / p.B * a1_0, 1.0 + p.h * c
 
 
 def _implicit_free(p: PSTAParams, a0, v0, sigma, a1_0):
-    """Unsaturated implicit-Euler step (docs/psta-discretization section 2).
+    """Unsaturated implicit-Euler step (docs/psta-discretization section 2): ``(a', v)``.
+
+    The section's inclusion in ``w = h s_k``, divided by ``h``, in the sliding variable
+    ``s = s_k`` itself:
 
     .. math::
 
-        w + \\lambda_1\\sqrt h\\,\\kappa_1 \\lfloor w\\rceil^{1/2}
-          + \\lambda_1 h^2 \\kappa_2\\, \\mathrm{Sgn}(w) \\ni
-        h\\sigma_1 + H a_0 - \\lambda_1 (a_0 + h v_0),
-        \\qquad \\lambda_1 = \\frac{H + h}{1 + h c}
+        s + \\lambda_1 \\kappa_1 \\lfloor s\\rceil^{1/2}
+          + \\lambda_1 h \\kappa_2\\, \\mathrm{Sgn}(s) \\ni
+        \\sigma_1 - a_0 - \\lambda_1 (v_0 - m_0),
+        \\qquad \\lambda_1 = \\frac{H + h}{1 + h c'}
 
-    with ``w = h s_k``; then ``a = (h sigma + H a0 - w)/(H + h)`` and
-    ``v = v0 + h kappa_2 Sgn(w)``.
+    then ``v = v0 + h kappa_2 Sgn(s)`` and the proxy's rate from the implicit ODE,
+    ``a' = (v - m0 + kappa_1 ⌊s⌉^{1/2}) / (1 + h c')`` (:func:`_model_part`), which
+    equals the section's ``(a - a0)/h`` without forming that difference: in float32 the
+    difference of two nearly equal offsets divided by a small ``h`` is rounding noise.
     """
     h, H = p.h, p.H
     k1, k2 = p.F1 / p.B, p.F2 / p.B
-    lam1, a0s = _shifted(p, a0, a1_0)
-    base = h * sigma + H * a0
-    r = base - lam1 * (a0s + h * v0)
-    w, sel = solve_sta_inclusion(r, lam1 * jnp.sqrt(h) * k1, lam1 * h * h * k2)
-    return (base - w) / (H + h), v0 + h * k2 * sel
+    m0, one_hc = _model_part(p, a0, a1_0)
+    lam1 = (H + h) / one_hc
+    s, sel = solve_sta_inclusion(sigma - a0 - lam1 * (v0 - m0), lam1 * k1, lam1 * h * k2)
+    v = v0 + h * k2 * sel
+    return (v - m0 + k1 * spow(s, 0.5)) / one_hc, v
 
 
 def _printed_free(p: PSTAParams, a0, v0, sigma, a1_0):
-    """The paper's ``nominal_imp_lemma`` with errata 1-3 fixed, approximation kept.
+    """The paper's ``nominal_imp_lemma`` with errata 1-3 fixed, approximation kept: ``(a', v)``.
 
     .. math::
 
@@ -152,16 +166,21 @@ def _printed_free(p: PSTAParams, a0, v0, sigma, a1_0):
         a_k &= \\lambda_2 z_k - \\lambda_2 \\mathrm{Proj}_{[-\\kappa_3,\\kappa_3]}(\\rho_{k-1}),
             \\quad z_k = h\\sigma_{1,k} + H a_{k-1} + \\rho_{k-1}\\\\
         v_k &= v_{k-1} - h\\kappa_2\\, \\mathrm{Proj}(\\rho_{k-1}) / \\kappa_3
+
+    evaluated divided by ``h`` (``rho = h (lambda_1 (v0 - m0) - (sigma - a0))``,
+    ``kappa_3 = h lambda_1 (kappa_1 |rho/h|^{1/2} + h kappa_2)``), and ``a_k`` as its rate
+    ``(a_k - a_{k-1})/h = (v0 - m0)/(1 + h c') - Proj(rho/h)/(H + h)`` (as
+    :func:`_implicit_free`: no difference of nearly equal offsets).
     """
     h, H = p.h, p.H
     k1, k2 = p.F1 / p.B, p.F2 / p.B
-    lam1, a0s = _shifted(p, a0, a1_0)
-    base = h * sigma + H * a0
-    rho = lam1 * (a0s + h * v0) - base
-    kappa3 = lam1 * (jnp.sqrt(h) * k1 * jnp.sqrt(jnp.abs(rho)) + h * h * k2)
+    m0, one_hc = _model_part(p, a0, a1_0)
+    lam1 = (H + h) / one_hc
+    rho = lam1 * (v0 - m0) - (sigma - a0)  # erratum 1, divided by h
+    kappa3 = lam1 * (k1 * jnp.sqrt(jnp.abs(rho)) + h * k2)  # erratum 2, divided by h
     proj = jnp.clip(rho, -kappa3, kappa3)
     sel = jnp.clip(proj / jnp.maximum(kappa3, TINY), -1.0, 1.0)
-    return (base + rho - proj) / (H + h), v0 - h * k2 * sel
+    return (v0 - m0) / one_hc - proj / (H + h), v0 - h * k2 * sel
 
 
 def _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy):
@@ -219,8 +238,9 @@ def psta_step(
         a, v, u, a1 = _explicit(p, a0, v0, a1_0, sigma, lo, hi, saturated_proxy)
     else:
         free = _implicit_free if scheme == "implicit" else _printed_free
-        a, v = free(p, a0, v0, sigma, a1_0)
-        u = p.L * (a1_0 + p.h * a) + p.K * a + p.B * (a - a0) / p.h  # erratum 3
+        a_dot, v = free(p, a0, v0, sigma, a1_0)
+        a = a0 + p.h * a_dot
+        u = p.L * (a1_0 + p.h * a) + p.K * a + p.B * a_dot  # erratum 3
         a, v, u, sat = _saturated(p, a0, v0, a1_0, a, v, u, lo, hi, saturated_proxy)
         a1 = jnp.where(sat, a1_0, a1_0 + p.h * a)  # held while saturated: no wind-up
     new = guard(PSTAState(a=a, v=v, u=u, a1=a1), state, sigma)

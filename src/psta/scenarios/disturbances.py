@@ -31,7 +31,7 @@ M_ext (body, N m)]`` (paper Eq. (1)):
 function runs batched over disturbance parameters; every array's shape
 depends only on the scenario's terms and duration (not on the seeds or the
 amplitudes), apart from the number of gusts (see
-:func:`psta.sim.batch.seeded_disturbances`).
+:func:`psta.experiments.batches.seeded_disturbances`).
 """
 
 from __future__ import annotations

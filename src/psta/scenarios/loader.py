@@ -16,7 +16,7 @@ import numpy as np
 
 from psta._jax import in_x64, jnp
 from psta.controllers.base import check_gains, scenario_gains
-from psta.scenarios import disturbances, trajectories, turbulence
+from psta.scenarios import disturbances, trajectories, trajectory_file, turbulence, yaw_profiles
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
     FAULTS,
@@ -33,7 +33,7 @@ from psta.scenarios.sources import apply_overrides, holder, read_chain
 from psta.schema import REQUIRED, Field, SchemaError, suggestion, validate
 from psta.vehicles.physical import PhysicalError, physical_params
 from psta.vehicles.presets import PRESETS, preset
-from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
+from psta.vehicles.quadrotor import QuadParams, QuadState, hover_start, quad_state
 
 MAX_GUSTS = 20_000  #: mean number of gusts a scenario may ask for
 MAX_STEPS = 10_000_000  #: control steps a run may take without ``force``
@@ -206,10 +206,9 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
         config=cfg, vehicle=vehicle, model=_model(vehicle, cfg["vehicle"]),
         trajectory=_trajectory(cfg["trajectory"], where),
         disturbance=disturbances.build(cfg["disturbance"], T, drag=wind_drag),
-        initial=quad_state(p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
-                           rpy=cfg["initial"]["rpy_rad"],
-                           w=cfg["initial"]["angular_velocity_rad_s"],
-                           rotor_speed=hover_rotor_speed(vehicle)),  # no spin-up transient
+        initial=hover_start(vehicle, quad_state(  # no spin-up transient
+            p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
+            rpy=cfg["initial"]["rpy_rad"], w=cfg["initial"]["angular_velocity_rad_s"])),
         dt=dt, n_steps=n, window_s=(float(window[0]), float(window[1])),
     )
 
@@ -446,8 +445,8 @@ def _trajectory(t: dict, where: str) -> trajectories.Trajectory:
                               f"segment durations of comparable length ({exc})") from exc
         span = (0.0, float(np.sum(t["durations_s"])))
     else:  # csv
-        samples = trajectories.read_samples(t["file"], where, "trajectory.file",
-                                            POSITION_LIMIT_M)
+        samples = trajectory_file.read_samples(t["file"], where, "trajectory.file",
+                                               POSITION_LIMIT_M)
         if yaw is not None and samples.yaw is not None and mode == "constant":
             raise SchemaError(where, "trajectory.yaw_rad", yaw,
                               f"not given: {t['file']} has a yaw column, which yaw_mode = "
@@ -461,7 +460,7 @@ def _trajectory(t: dict, where: str) -> trajectories.Trajectory:
     if kind in ("circle", "ellipse", "lemniscate", "helix"):
         period = 1.0 / t["frequency_hz"]
     if mode == "rate":
-        tr = trajectories.with_yaw_rate(tr, yaw, t["yaw_rate_rad_s"])
+        tr = yaw_profiles.with_yaw_rate(tr, yaw, t["yaw_rate_rad_s"])
     elif mode == "velocity":
-        tr = trajectories.facing_velocity(tr, *span, period, t["yaw_min_speed_m_s"], yaw)
+        tr = yaw_profiles.facing_velocity(tr, *span, period, t["yaw_min_speed_m_s"], yaw)
     return trajectories.time_warp(tr, t["hover_s"], t["ramp_s"])

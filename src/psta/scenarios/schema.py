@@ -199,6 +199,10 @@ FAULTS = {
     "velocity_noise_m_s": Field("float", 0.0, low=0.0, high=10.0),
     "attitude_noise_rad": Field("float", 0.0, low=0.0, high=1.0, doc="rotation vector std dev"),
     "rate_noise_rad_s": Field("float", 0.0, low=0.0, high=10.0),
+    "accel_noise_m_s2": Field("float", 0.0, low=0.0, high=100.0,
+                              doc="accelerometer (specific force) std dev per axis, body"),
+    "accel_bias_m_s2": Field("floats", [0.0, 0.0, 0.0], size=3, broadcast=True, low=-50.0,
+                             high=50.0, doc="constant accelerometer bias, body x, y, z"),
     "latency_steps": Field("int", 0, low=0, high=1000, doc="measurement delay, control steps"),
     "rotor_loss": {
         "time_s": Field("float", None, low=0.0),

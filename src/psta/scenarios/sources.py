@@ -10,6 +10,7 @@ applies ``key=value`` strings.  Validation happens later, in
 from __future__ import annotations
 
 import copy
+import functools
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -21,8 +22,13 @@ DATA = "psta.scenarios.data"
 
 def builtin_names() -> list[str]:
     """Names of the scenarios shipped with the package."""
-    return sorted(p.name[:-5] for p in resources.files(DATA).iterdir()
-                  if p.name.endswith(".toml"))
+    return list(_builtin_names())
+
+
+@functools.cache
+def _builtin_names() -> tuple[str, ...]:  # the package's files: listed once per process
+    return tuple(sorted(p.name[:-5] for p in resources.files(DATA).iterdir()
+                        if p.name.endswith(".toml")))
 
 
 MAX_EXTENDS = 8  #: files an ``extends`` chain may pass through above the first

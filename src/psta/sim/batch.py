@@ -1,21 +1,24 @@
 """Compiled, batched closed-loop rollouts with streaming metrics and decimated logs.
 
 One control period is :func:`psta.sim.runner.loop_step` (the same function
-:func:`~psta.sim.runner.rollout` runs), with the rigid-body plant of Eq. (1)
-and the scenario's disturbance.  :func:`batch_rollout` compiles the whole
-loop (reference, disturbance, controller, plant, metrics) with ``jax.jit`` +
-``lax.scan`` and maps it with ``jax.vmap`` over any of
+:func:`~psta.sim.runner.rollout` runs), with a rigid-body plant of Eq. (1)
+(:class:`~psta.vehicles.plant.RigidBodyPlant`) and its forcing.
+:func:`batch_rollout` compiles the whole loop of a
+:class:`~psta.sim.runner.Flight` (reference, forcing, controller, plant,
+metrics) with ``jax.jit`` + ``lax.scan`` and maps it with ``jax.vmap`` over
+any of
 
 * ``controller_params``: the controller's ``params`` pytree (gains, nominal model);
 * ``vehicle``: the true plant's :class:`~psta.vehicles.quadrotor.QuadParams`;
-* ``disturbance``: :class:`~psta.scenarios.disturbances.DisturbanceParams`
-  (:func:`seeded_disturbances` draws one per seed of its gusts and Dryden winds);
+* ``disturbance``: the plant's ``forcing_data`` (a disturbance's parameters;
+  :func:`psta.experiments.batches.seeded_disturbances` draws one per seed of a
+  scenario's gusts and Dryden winds);
 * ``initial``: the plant's :class:`~psta.vehicles.quadrotor.QuadState`;
 
 each a pytree whose leaves all carry a leading batch axis (``None``: the
-scenario's own, shared by every run).  The reference trajectory is the
-scenario's, shared.  The controller only ever sees its own nominal model, so
-batching ``vehicle`` alone is a robustness study (true plant != model).
+plant's and the flight's own, shared by every run).  The reference trajectory
+is the flight's, shared.  The controller only ever sees its own nominal
+model, so batching ``vehicle`` alone is a robustness study (true plant != model).
 
 Memory does not grow with steps x batch: the metrics are running sums in the
 scan carry, and the trajectory is stored every ``log_every``-th sample
@@ -24,7 +27,7 @@ Decimation is a nested scan: an outer scan over ``n // k`` blocks of ``k``
 steps, each block keeping the sample of its first step, then a tail of
 ``n mod k`` steps that keeps its first one.
 
-Streaming metrics (window ``[t0, t1]`` of the scenario unless given; the
+Streaming metrics (window ``[t0, t1]`` of the flight unless given; the
 definitions of :func:`psta.analysis.metrics.tracking_metrics`, which the
 tests check equal on the same run; ``T = t1 - t0``):
 
@@ -58,8 +61,9 @@ rewrites ``x / constant`` as ``x * (1 / constant)`` and folds differently),
 so it is one rounding apart, amplified by the closed loop like any 1-ulp
 perturbation (tests: <= 1e-12 over 0.5-1 s).
 
-Only jittable controllers and the rigid-body plant without ``[faults]`` run
-here (the others need :func:`~psta.sim.runner.rollout`).  The batch runs as
+Only jittable controllers and the rigid-body plant (no
+:class:`~psta.sim.faults.FaultyPlant`) run here (the others need
+:func:`~psta.sim.runner.rollout`).  The batch runs as
 one XLA CPU kernel per call; ``threads > 1`` splits it into shards called
 from that many Python threads (same results; on this shared 2-core machine
 it measured no gain, the CPU client appearing to run them one at a time).
@@ -76,12 +80,11 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from psta._jax import in_x64, jax, jnp, x64
-from psta.controllers.base import Controller
-from psta.scenarios import disturbances
-from psta.scenarios.disturbances import DisturbanceParams
-from psta.scenarios.loader import Scenario
+from psta.controllers.base import ControllerFns
+from psta.sim.faults import FaultyPlant
 from psta.sim.health import saturation
-from psta.sim.runner import RunLog, loop_step
+from psta.sim.runner import Flight, RunLog, loop_step
+from psta.vehicles.plant import Plant, RigidBodyPlant
 from psta.vehicles.quadrotor import QuadParams, QuadState, measure, quad_step
 
 #: XLA CPU options of the batch programs: no YNNPACK library fusions for the
@@ -208,6 +211,7 @@ class _Spec(NamedTuple):
 
     trajectory: Any
     ctrl_step: Any
+    external: Any  #: ``(forcing data, t) -> (f_ext, M_ext)`` of the plant
     dt: float
     substeps: int
     n_steps: int
@@ -217,12 +221,12 @@ class _Spec(NamedTuple):
     axes: tuple  #: vmap in_axes of (controller_params, vehicle, disturbance, initial)
 
 
-def _advance(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams):
+def _advance(spec: _Spec, cparams, vehicle: QuadParams, dist):
     """One vehicle's control period with its metrics: ``((loop, acc), k) -> (carry, sample)``."""
 
-    def plant_step(xs, cmd, t):  # = RigidBodyPlant.step with make_plant's disturbance
+    def plant_step(xs, cmd, t):  # = RigidBodyPlant.step with the forcing data dist
         return quad_step(vehicle, xs, cmd, t, spec.dt, spec.substeps,
-                         lambda tt: disturbances.evaluate(dist, tt))
+                         lambda tt: spec.external(dist, tt))
 
     step = functools.partial(loop_step, spec.trajectory, measure, spec.ctrl_step, cparams,
                              plant_step, spec.dt)
@@ -241,8 +245,7 @@ def _initial(spec: _Spec, x0: QuadState, cstate):
     return (x0, cstate), _acc_init() if spec.metrics else None
 
 
-def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist: DisturbanceParams,
-              x0: QuadState, cstate):
+def _simulate(spec: _Spec, cparams, vehicle: QuadParams, dist, x0: QuadState, cstate):
     """One vehicle's closed loop: ``(final carry, accumulators or None, log or None)``."""
     advance = _advance(spec, cparams, vehicle, dist)
     carry = _initial(spec, x0, cstate)
@@ -364,52 +367,73 @@ class BatchProgram(NamedTuple):
                            log_every=self.spec.log_every)
 
 
-def _has_faults(scenario: Scenario) -> bool:
-    """Whether the scenario asks for injected faults (a table other than its defaults)."""
-    faults = scenario.config.get("faults")
-    if not faults:
-        return False
-    try:
-        from psta.scenarios.schema import FAULTS
-        from psta.schema import validate
-    except ImportError:  # pragma: no cover - a scenario schema without faults
-        return True
-    return faults != validate(FAULTS, {}, "faults")
+def _external(plant: RigidBodyPlant):
+    """``(forcing data, default data)`` of ``plant`` for :func:`_advance`."""
+    if plant.forcing_data is not None:
+        return plant.external, plant.forcing_data
+    return _Ignoring(plant.external), None
+
+
+class _Ignoring:
+    """``(data, t) -> external(t)``: a plant whose forcing has no data (hashable by value)."""
+
+    __slots__ = ("external",)
+
+    def __init__(self, external):
+        self.external = external
+
+    def __call__(self, data, t):
+        return self.external(t)
+
+    def __hash__(self):
+        return hash(self.external)
+
+    def __eq__(self, other):
+        return isinstance(other, _Ignoring) and other.external == self.external
 
 
 @in_x64
-def prepare(scenario: Scenario, controller: Controller, *, controller_params=None,
-            vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
+def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controller_params=None,
+            vehicle: QuadParams | None = None, disturbance=None,
             initial: QuadState | None = None, log_every: int | None = None,
             metrics: bool = True, window=None) -> BatchProgram:
     """Build the program of :func:`batch_rollout` without running it (same arguments)."""
     if not controller.jittable:
         raise ValueError(f"batch_rollout needs a jittable controller; '{controller.name}' "
                          "runs from Python (use psta.sim.runner.rollout)")
-    if scenario.config["plant"] != "rigid":
-        raise ValueError("batch_rollout runs the rigid-body plant only (scenario plant = "
-                         f"{scenario.config['plant']!r})")
-    if _has_faults(scenario):
-        raise ValueError("batch_rollout does not model the scenario's [faults] (use rollout)")
+    if isinstance(plant, FaultyPlant):
+        raise ValueError("batch_rollout does not model faults (a FaultyPlant: the scenario's "
+                         "[faults]); use rollout")
+    if not isinstance(plant, RigidBodyPlant):
+        raise ValueError("batch_rollout runs the rigid-body plant only (RigidBodyPlant), got "
+                         f"{type(plant).__name__}")
+    if abs(plant.dt - flight.dt) > 1e-12 * flight.dt:
+        raise ValueError(f"batch_rollout: the plant's period {plant.dt} s is not the flight's "
+                         f"dt = {flight.dt} s")
+    external, forcing_data = _external(plant)
+    if disturbance is not None and forcing_data is None:
+        raise ValueError("batch_rollout: disturbance= needs a plant with forcing_data (its "
+                         "external reads no data)")
     if log_every is not None and (int(log_every) != log_every or log_every < 1):
         raise ValueError(f"log_every must be a positive integer or None, got {log_every!r}")
     given = dict(zip(BATCHED, (controller_params, vehicle, disturbance, initial), strict=True))
     B = _batch_size(given)
-    window = tuple(float(w) for w in (scenario.window_s if window is None else window))
+    if window is None:
+        window = flight.window_s or (0.0, (flight.n_steps - 1) * flight.dt)
+    window = tuple(float(w) for w in window)
     if metrics:
-        t = np.arange(scenario.n_steps) * scenario.dt
+        t = np.arange(flight.n_steps) * flight.dt
         if np.sum((t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)) < 2:
             raise ValueError(f"metrics window {list(window)} holds fewer than two samples")
-    defaults = (controller.params, scenario.vehicle, scenario.disturbance, scenario.initial,
-                controller.state)
+    defaults = (controller.params, plant.params, forcing_data, flight.initial, controller.state)
     # batched arguments are run-time arrays; the shared ones are closed over as constants,
     # exactly as in rollout, so that XLA folds them the same way (an unbatched program is
     # then bit-identical to rollout).
     consts = tuple(_Const(d) if g is None else None
                    for g, d in zip((*given.values(), None), defaults, strict=True))
     args = tuple(jax.tree_util.tree_map(jnp.asarray, g) for g in given.values() if g is not None)
-    spec = _Spec(trajectory=scenario.trajectory, ctrl_step=controller.step, dt=scenario.dt,
-                 substeps=scenario.substeps, n_steps=scenario.n_steps, window=window,
+    spec = _Spec(trajectory=flight.trajectory, ctrl_step=controller.step, external=external,
+                 dt=flight.dt, substeps=plant.substeps, n_steps=flight.n_steps, window=window,
                  log_every=None if log_every is None else int(log_every), metrics=bool(metrics),
                  axes=tuple(None if g is None else 0 for g in given.values()))
     return BatchProgram(fn=_program(spec, consts), args=args, spec=spec, batch_size=B,
@@ -417,22 +441,26 @@ def prepare(scenario: Scenario, controller: Controller, *, controller_params=Non
 
 
 @in_x64
-def batch_rollout(scenario: Scenario, controller: Controller, *, controller_params=None,
-                  vehicle: QuadParams | None = None, disturbance: DisturbanceParams | None = None,
+def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
+                  controller_params=None, vehicle: QuadParams | None = None, disturbance=None,
                   initial: QuadState | None = None, log_every: int | None = None,
                   metrics: bool = True, window=None, threads: int = 1,
                   backend: str = "xla") -> BatchResult:
-    """Run ``controller`` on ``scenario`` for a batch of parameters, compiled end to end.
+    """Fly ``flight`` with ``controller`` on ``plant`` for a batch of parameters, compiled
+    end to end.
 
     Parameters
     ----------
-    scenario : Scenario
-        Trajectory, duration, control period, plant sub-steps and defaults.
-    controller : Controller
+    flight : Flight
+        Trajectory, control period, steps, initial state and metrics window.
+    plant : RigidBodyPlant
+        The nominal plant: vehicle, sub-steps and forcing (``external``,
+        ``forcing_data``).
+    controller : ControllerFns
         A jittable controller; its ``step`` and initial ``state`` are used for every run.
     controller_params, vehicle, disturbance, initial : pytree, optional
-        Batched replacements of ``controller.params``, ``scenario.vehicle``,
-        ``scenario.disturbance`` and ``scenario.initial``: every leaf has the
+        Batched replacements of ``controller.params``, ``plant.params``,
+        ``plant.forcing_data`` and ``flight.initial``: every leaf has the
         same leading batch axis (see :func:`stack`).  ``None``: the default,
         shared.  Controller params must come from a controller of the same
         kind and static options as ``controller`` (same ``step``).
@@ -441,7 +469,7 @@ def batch_rollout(scenario: Scenario, controller: Controller, *, controller_para
     metrics : bool
         Stream the metrics of the module docstring.
     window : (float, float), optional
-        Metrics window, s (default: the scenario's ``metrics_window_s``).
+        Metrics window, s (default: ``flight.window_s``).
     threads : int
         Split the batch into this many shards run concurrently (CPU cores).
     backend : {"xla", "native"}
@@ -457,7 +485,8 @@ def batch_rollout(scenario: Scenario, controller: Controller, *, controller_para
     """
     if backend not in ("xla", "native"):
         raise ValueError(f"batch_rollout backend: {backend!r}; allowed: xla, native")
-    prog = prepare(scenario, controller, controller_params=controller_params, vehicle=vehicle,
+    prog = prepare(flight, plant, controller, controller_params=controller_params,
+                   vehicle=vehicle,
                    disturbance=disturbance, initial=initial, log_every=log_every,
                    metrics=metrics, window=window)
     B = prog.batch_size
@@ -547,7 +576,8 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
         carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
         return (ravel_pytree(carry)[0],)
 
-    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch", lanes=lanes)
+    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch", lanes=lanes,
+                               schedule=True)
     initial = jax.jit(jax.vmap(lambda p: ravel_pytree(_initial(spec, *arguments(p)[3:]))[0]))
     return native, initial, jax.jit(jax.vmap(unravel_c))
 
@@ -596,44 +626,6 @@ def vehicle_variants(vehicle: QuadParams, mass_scale=None, inertia_scale=None) -
     out = broadcast(vehicle, B)
     return out._replace(mass=jnp.asarray(ms) * vehicle.mass,
                         J=jnp.asarray(js)[:, None, None] * vehicle.J)
-
-
-def seeded_disturbances(scenario: Scenario, seeds) -> DisturbanceParams:
-    """The scenario's disturbance redrawn for each seed (batch axis: seeds).
-
-    The ``j``-th seeded term (``gusts``, or ``wind`` with Dryden turbulence)
-    gets seed ``seed + j``; the gust arrays are padded to a common length with
-    zero-amplitude gusts (which add exactly 0), the turbulence tables have the
-    scenario's length already.  Raises ``ValueError`` when the scenario has no
-    seeded term.
-    """
-    terms = scenario.config["disturbance"]
-
-    def seeded(t):
-        return t["kind"] == "gusts" or (t["kind"] == "wind" and t["turbulence"] == "dryden")
-
-    if not any(seeded(t) for t in terms):
-        raise ValueError(f"scenario '{scenario.name}' has no seeded disturbance term (gusts, "
-                         "or wind with turbulence = 'dryden')")
-    T = scenario.config["duration_s"]
-    built = []
-    for seed in seeds:
-        j, redrawn = 0, []
-        for term in terms:
-            if seeded(term):
-                term = {**term, "seed": int(seed) + j}
-                j += 1
-            redrawn.append(term)
-        built.append(disturbances.build(redrawn, T, drag=scenario.disturbance.wind_drag))
-    n = max(d.gust_t0.shape[0] for d in built)
-
-    def pad(d: DisturbanceParams) -> DisturbanceParams:
-        extra = n - d.gust_t0.shape[0]
-        return d._replace(gust_t0=jnp.concatenate([d.gust_t0, jnp.zeros(extra)]),
-                          gust_len=jnp.concatenate([d.gust_len, jnp.ones(extra)]),
-                          gust_amp=jnp.concatenate([d.gust_amp, jnp.zeros((extra, 6))]))
-
-    return stack(pad(d) for d in built)
 
 
 def metrics_row(result: BatchResult, i: int | None = None) -> dict:

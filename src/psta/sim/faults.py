@@ -4,7 +4,8 @@
 
 * **measurement noise**: zero-mean Gaussian, seeded, added to the position
   (m), velocity (m/s), attitude (rotation vector, rad: ``R exp(n^)``) and
-  body rates (rad/s); drawn with JAX's counter-based PRNG from the
+  body rates (rad/s) and the accelerometer's specific force (m/s^2, body,
+  plus a constant bias); drawn with JAX's counter-based PRNG from the
   scenario's ``seed``, so a seed gives the same noise on every machine;
 * **latency**: the controller sees the (noisy) measurement of ``k`` control
   steps ago (a ring buffer in the state; before ``k`` steps have passed it
@@ -27,7 +28,7 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.geometry import so3
-from psta.vehicles.plant import Plant
+from psta.vehicles.plant import Plant, PlantCapabilities
 from psta.vehicles.quadrotor import quad_step
 from psta.vehicles.types import Measurement, Wrench
 
@@ -47,10 +48,12 @@ class FaultyPlant:
 
     def __init__(self, inner: Plant, faults: dict, seed: int):
         self.inner, self.faults = inner, faults
-        self.jittable, self.dt, self.params = inner.jittable, inner.dt, inner.params
+        self.dt, self.params = inner.dt, inner.params
         self.latency = int(faults["latency_steps"])
         self.noise = jnp.asarray([faults["position_noise_m"], faults["velocity_noise_m_s"],
-                                  faults["attitude_noise_rad"], faults["rate_noise_rad_s"]])
+                                  faults["attitude_noise_rad"], faults["rate_noise_rad_s"],
+                                  faults["accel_noise_m_s2"]])
+        self.accel_bias = jnp.asarray(faults["accel_bias_m_s2"])  #: m/s^2, body
         self.seed = int(seed)
         rl, pl = faults["rotor_loss"], faults["payload"]
         self._varies = rl["time_s"] is not None or pl["time_s"] is not None
@@ -64,6 +67,12 @@ class FaultyPlant:
                 mass=p.mass * (1.0 + (pl["mass_fraction"] if pl["time_s"] is not None else 0.0)))
             self._t_rotor = jnp.inf if rl["time_s"] is None else rl["time_s"]
             self._t_payload = jnp.inf if pl["time_s"] is None else pl["time_s"]
+        cap = inner.capabilities
+        # noise and latency wrap the compiled loop of a native plant; the host-split loop
+        # (advance on the inner state) does not know the wrapper's state
+        self.capabilities = PlantCapabilities(
+            jittable=cap.jittable, compiled_period=cap.compiled_period,
+            native_handle=cap.native_handle and not self._varies)
 
     def initial_state(self, x0) -> FaultyState:
         key = jax.random.key(self.seed)
@@ -81,7 +90,7 @@ class FaultyPlant:
         if self._varies:
             inner = self.inner
             x1, applied = quad_step(self._params_at(t), state.inner, cmd, t, inner.dt,
-                                    inner.substeps, inner.external)
+                                    inner.substeps, inner.forcing)
         else:
             x1, applied = self.inner.step(state.inner, cmd, t)
         return self._observed(state, x1, self.inner.measure), applied
@@ -104,7 +113,7 @@ class FaultyPlant:
         """The inner plant's handle (noise and latency wrap any native plant), or why not."""
         if self._varies:
             return None, "rotor loss and payload faults change the rigid plant only"
-        if not hasattr(self.inner, "compiled_handle"):
+        if not self.capabilities.native_handle:
             return None, "the inner plant has no compiled loop"
         return self.inner.compiled_handle(log)
 
@@ -126,8 +135,11 @@ class FaultyPlant:
         return self._observed(state, x1, self.inner.measure_traced)
 
     def _noisy(self, m: Measurement, key) -> Measurement:
-        n = jax.random.normal(key, (4, 3)) * self.noise[:, None]
-        return Measurement(p=m.p + n[0], v=m.v + n[1], R=m.R @ so3.exp(n[2]), w=m.w + n[3])
+        n = jax.random.normal(key, (4, 3)) * self.noise[:4, None]
+        # the accelerometer's noise from its own key: the other sensors' draws stay as they were
+        n_acc = jax.random.normal(jax.random.fold_in(key, 1), (3,)) * self.noise[4]
+        return Measurement(p=m.p + n[0], v=m.v + n[1], R=m.R @ so3.exp(n[2]), w=m.w + n[3],
+                           f_sp=m.f_sp + self.accel_bias + n_acc)
 
     def measure(self, state: FaultyState) -> Measurement:
         """What the controller sees: the measurement of ``latency`` steps ago, with noise."""

@@ -12,26 +12,42 @@ holds the samples at ``t_k`` (before the step) and the command of step k;
 its pose is the plant's *true* state (``plant.truth`` when the plant has
 one, e.g. with sensor faults), while the controller sees ``plant.measure``.
 
+What to fly is a :class:`Flight`: the reference, the control period, the
+number of steps, the initial state and the abort bound (:mod:`psta.experiments`
+builds it from a scenario); the engine never reads a scenario.  The loop path
+follows the plant's declared :class:`~psta.vehicles.plant.PlantCapabilities`
+(:func:`loop_path`).
+
 Divergence: a run whose true state becomes non-finite, or whose
-``|p - p_d|`` exceeds the scenario's ``abort_position_error_m``, stops
-there; the log keeps every sample up to and including the first bad one,
-whose ``flags`` say why (:func:`run_status`).
+``|p - p_d|`` exceeds the flight's ``abort_m``, stops there; the log keeps
+every sample up to and including the first bad one, whose ``flags`` say why
+(:func:`run_status`).
 """
 
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from psta._jax import in_x64, jax, jnp, join_small, split_small, unless
-from psta.controllers.base import Controller
+from psta.controllers.base import ControllerFns
 from psta.controllers.safety import GuardState
-from psta.scenarios.loader import Scenario
-from psta.sim.plants import make_plant
-from psta.vehicles.plant import Plant
+from psta.vehicles.plant import Plant, PlantCapabilities
+
+
+class Flight(NamedTuple):
+    """What the engine flies: reference, clock, start and abort bound."""
+
+    trajectory: Callable  #: ``t (s) -> Reference`` (world frame)
+    dt: float  #: control period, s
+    n_steps: int  #: control periods flown
+    initial: Any  #: the plant's initial state
+    abort_m: float  #: ``|p - p_d|`` beyond which the run stops, m
+    window_s: tuple | None = None  #: the metrics window ``(t0, t1)``, s (None: every sample)
 
 
 class RunLog(NamedTuple):
@@ -105,15 +121,15 @@ def loop_step(trajectory, measure, ctrl_step, ctrl_params, plant_step, dt, carry
     return (xs1, cs), sample
 
 
-def _body(plant: Plant, controller: Controller, trajectory, dt, compile_parts: bool = False):
+def _body(plant: Plant, controller: ControllerFns, trajectory, dt, compile_parts: bool = False):
     """The loop body; with ``compile_parts`` each jittable piece is jitted on its own."""
     jit = jax.jit if compile_parts else (lambda f: f)
     ref_fn = jit(trajectory)
-    measure = jit(plant.measure) if plant.jittable else plant.measure
+    measure = jit(plant.measure) if plant.capabilities.jittable else plant.measure
     truth = getattr(plant, "truth", None)
-    if truth is not None and plant.jittable:
+    if truth is not None and plant.capabilities.jittable:
         truth = jit(truth)
-    plant_step = jit(plant.step) if plant.jittable else plant.step
+    plant_step = jit(plant.step) if plant.capabilities.jittable else plant.step
     ctrl_step = jit(controller.step) if controller.jittable else controller.step
     return functools.partial(loop_step, ref_fn, measure, ctrl_step, controller.params,
                              plant_step, dt, truth=truth)
@@ -141,8 +157,8 @@ def _with_stop(body, abort_m):
     return step
 
 
-def _actuated_period(scenario: Scenario, controller: Controller, params, plant, abort_m: float,
-                     xs, cs, k, data) -> tuple:
+def _actuated_period(flight: Flight, controller: ControllerFns, params, plant, xs, cs, k,
+                     data) -> tuple:
     """``(actuation, controller state, sample, stop)`` of period ``k`` from ``(xs, cs)``.
 
     :func:`loop_step` with the plant's actuation (motor lag, set points,
@@ -156,14 +172,14 @@ def _actuated_period(scenario: Scenario, controller: Controller, params, plant, 
         act = plant.actuation_at(xs, cmd, t, data)
         return act, act.applied
 
-    (act, cs), sample = loop_step(scenario.trajectory, plant.measure_traced, controller.step,
-                                  params, actuate, scenario.dt, (xs, cs), k,
+    (act, cs), sample = loop_step(flight.trajectory, plant.measure_traced, controller.step,
+                                  params, actuate, flight.dt, (xs, cs), k,
                                   truth=getattr(plant, "truth_traced", None))
-    sample, stop = _stop_flags(sample, abort_m)
+    sample, stop = _stop_flags(sample, flight.abort_m)
     return act, cs, sample, stop
 
 
-def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, abort_m: float,
+def _host_split_rollout(flight: Flight, controller: ControllerFns, plant,
                         progress=None) -> RunLog:
     """The loop for a plant whose period is a compiled part and a host part (MuJoCo).
 
@@ -183,20 +199,21 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
 
     def program(c_pieces, xvec, k, f_pieces):
         act, cs, sample, stop = _actuated_period(
-            scenario, controller, controller.params, plant, abort_m, plant.unpack(xvec),
+            flight, controller, controller.params, plant, plant.unpack(xvec),
             c_unravel(join_small(c_pieces)), k, f_unravel(join_small(f_pieces)))
         layouts["act"], layouts["log"] = _layout(act), _layout(sample)  # when traced
         return (split_small(ravel_pytree(cs)[0]),
                 split_small(ravel_pytree((act, sample, stop * 1.0))[0]))
 
+    x0 = flight.initial
     xvec0 = plant.pack(x0)
     # the gains are compile-time constants: as inputs the step costs about 3 times as much
     # (their products and the laws' implicit coefficients would be computed every period)
     run = jax.jit(program).lower(c0, xvec0, 0.0, f0).compile()
     (act_layout, n_act), (log_layout, n_log) = layouts["act"], layouts["log"]
-    rows = np.empty((scenario.n_steps, n_log))
+    rows = np.empty((flight.n_steps, n_log))
     x, c, n = x0, c0, 0
-    for k in range(scenario.n_steps):
+    for k in range(flight.n_steps):
         c, out = run(c, plant.pack(x), float(k), f0)
         out = np.concatenate(out)
         rows[k] = out[n_act:n_act + n_log]
@@ -205,7 +222,7 @@ def _host_split_rollout(scenario: Scenario, controller: Controller, plant, x0, a
             progress(100)
         if out[-1]:
             break
-        x = plant.advance(x, _unflatten(out[:n_act], act_layout), k * scenario.dt)
+        x = plant.advance(x, _unflatten(out[:n_act], act_layout), k * flight.dt)
     if progress:
         progress(n % 100)
     return _unflatten(rows[:n], log_layout, batch=n)
@@ -230,7 +247,8 @@ class NativeLoop:
     the other on the calling thread: with the log as the scan's output it
     handed them to its thread pool, 8-15 µs more per period.
 
-    Calling it with ``(x0, forcing_data)`` runs one flight from the plant state
+    Calling it with ``(x0, forcing_data)`` runs ``flight`` (its reference,
+    period, steps and abort bound) from the plant state
     ``x0`` with the disturbance's arrays ``forcing_data`` (the plant's
     :attr:`~psta.vehicles.manipulator.ManipulatorPlant.forcing_data` structure):
     both are inputs, so flights that differ only in them (sweep samples) share
@@ -241,9 +259,9 @@ class NativeLoop:
     recomputing what the gains determine (one rounding apart from constants).
     """
 
-    def __init__(self, scenario: Scenario, controller: Controller, plant, abort_m: float,
+    def __init__(self, flight: Flight, controller: ControllerFns, plant,
                  params_input: bool = False):
-        self.n_steps, self._plant, self._params_input = scenario.n_steps, plant, params_input
+        self.n_steps, self._plant, self._params_input = flight.n_steps, plant, params_input
         c0, c_unravel = ravel_pytree(controller.state)
         self._c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
         p0, p_unravel = ravel_pytree(controller.params)
@@ -256,20 +274,19 @@ class NativeLoop:
             def period(xs, c, k, data, pv):
                 params = p_unravel(join_small(pv)) if params_input else controller.params
                 act, cs, sample, stop = _actuated_period(
-                    scenario, controller, params, plant, abort_m, xs,
-                    c_unravel(join_small(c)), k, data)
+                    flight, controller, params, plant, xs, c_unravel(join_small(c)), k, data)
                 self._layouts["log"] = _layout(sample)  # when traced
                 return (act.speeds[-1], plant.mujoco_controls(act),
                         split_small(ravel_pytree(cs)[0]), ravel_pytree(sample)[0], stop)
 
             speed, controls, c1, row, stop = unless(stopped, period, xs, c, k, data, pv)
-            xs1 = plant.compiled_advance(xs, speed, controls, k * scenario.dt, handle, row, k)
+            xs1 = plant.compiled_advance(xs, speed, controls, k * flight.dt, handle, row, k)
             return (xs1, c1, k + 1, stopped | stop), None
 
         def run(xs, data, handle, c, pv):
             body = functools.partial(step, data, handle, pv)
             init = (xs, c, jnp.asarray(0), jnp.asarray(False))
-            return jax.lax.scan(body, init, length=scenario.n_steps)[0][3]
+            return jax.lax.scan(body, init, length=flight.n_steps)[0][3]
 
         self._run = jax.jit(run)
 
@@ -299,7 +316,7 @@ class ProtocolOnly:
     split: the reference the split loop is checked and measured against.
     """
 
-    jittable = False
+    capabilities = PlantCapabilities()
 
     def __init__(self, plant: Plant):
         self.inner, self.dt, self.params = plant, plant.dt, plant.params
@@ -330,8 +347,7 @@ def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
         treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
-def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | None = None,
-                    initial=None) -> RunLog:
+def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant) -> RunLog:
     """:func:`rollout`'s compiled loop (controller, reference, rigid-body plant) in float32.
 
     Single precision as a flight controller's FPU computes: parameters and
@@ -344,8 +360,7 @@ def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | N
     """
     import warnings
 
-    plant, x0 = _plant_and_start(scenario, plant, initial)
-    if not (plant.jittable and controller.jittable):
+    if loop_path(plant, controller) != "fused":
         raise ValueError("rollout_float32 needs a compiled plant and controller (the rigid "
                          "body)")
 
@@ -357,28 +372,19 @@ def rollout_float32(scenario: Scenario, controller: Controller, plant: Plant | N
     ctrl = controller._replace(params=single(controller.params), state=single(controller.state))
     with jax.enable_x64(False), warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
-        log = _fused_log(scenario, plant, ctrl, single(x0),
-                         np.float32(scenario.config["abort_position_error_m"]))
+        log = _fused_log(flight._replace(initial=single(flight.initial),
+                                         abort_m=np.float32(flight.abort_m)), plant, ctrl)
         if log.p.dtype != jnp.float32:  # pragma: no cover - a JAX change would show here
             raise RuntimeError(f"float32 rollout computed in {log.p.dtype}")
         log = RunLog(*(np.asarray(x, dtype=np.float64) for x in log))
     return _truncate(log)
 
 
-def _plant_and_start(scenario: Scenario, plant: Plant | None, initial):
-    """``(plant, initial state)``: the given ones, else the scenario's (:func:`make_plant`)."""
-    if plant is None:
-        plant, default_x0 = make_plant(scenario)
-    else:
-        default_x0 = scenario.initial
-    return plant, default_x0 if initial is None else initial
-
-
-def _fused_log(scenario: Scenario, plant: Plant, controller: Controller, x0, abort_m):
+def _fused_log(flight: Flight, plant: Plant, controller: ControllerFns):
     """The raw log of the loop compiled end to end (``jax.jit`` + ``lax.scan``)."""
-    step = _with_stop(_body(plant, controller, scenario.trajectory, scenario.dt), abort_m)
-    run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(scenario.n_steps))[1])
-    return run(((x0, controller.state), jnp.asarray(False)))
+    step = _with_stop(_body(plant, controller, flight.trajectory, flight.dt), flight.abort_m)
+    run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(flight.n_steps))[1])
+    return run(((flight.initial, controller.state), jnp.asarray(False)))
 
 
 def run_status(log: RunLog) -> dict:
@@ -400,36 +406,54 @@ def _truncate(log: RunLog) -> RunLog:
     return log if not len(stop) else RunLog(*(x[: stop[0] + 1] for x in log))
 
 
-@in_x64
-def rollout(scenario: Scenario, controller: Controller, plant: Plant | None = None,
-            initial=None, progress=None) -> RunLog:
-    """Run ``controller`` on ``scenario`` (default plant: the rigid body) and return the log.
+def loop_path(plant: Plant, controller: ControllerFns) -> str:
+    """The path :func:`rollout` takes, from ``plant.capabilities`` (docs/architecture.md).
 
-    ``progress`` (optional) is called with the number of steps done since its
-    last call (:func:`rollout_float32`: the same loop in single precision).
+    ``"native"`` (:class:`NativeLoop`): a jittable controller on a plant with a
+    compiled period and a native handle available now; ``"host-split"``
+    (:func:`_host_split_rollout`): with a compiled period and host stepping;
+    ``"fused"``: a jittable plant and controller, one ``lax.scan``; else
+    ``"python"``, the generic loop.
     """
-    plant, x0 = _plant_and_start(scenario, plant, initial)
-    abort = scenario.config["abort_position_error_m"]
-    native = hasattr(plant, "compiled_handle") and plant.compiled_handle()[0] is not None
-    if controller.jittable and native:
-        log = NativeLoop(scenario, controller, plant, abort)(x0, plant.forcing_data)
+    cap = plant.capabilities
+    if controller.jittable and cap.compiled_period:
+        if cap.native_handle and plant.compiled_handle()[0] is not None:
+            return "native"
+        if cap.host_stepping:
+            return "host-split"
+    if controller.jittable and cap.jittable:
+        return "fused"
+    return "python"
+
+
+@in_x64
+def rollout(flight: Flight, controller: ControllerFns, plant: Plant, progress=None) -> RunLog:
+    """Fly ``flight`` with ``controller`` on ``plant`` and return the log.
+
+    The loop is :func:`loop_path`'s.  ``progress`` (optional) is called with
+    the number of steps done since its last call (:func:`rollout_float32`:
+    the fused loop in single precision).
+    """
+    path = loop_path(plant, controller)
+    if path == "native":
+        log = NativeLoop(flight, controller, plant)(flight.initial, plant.forcing_data)
         if progress:
-            progress(scenario.n_steps)
+            progress(flight.n_steps)
         return log
-    if controller.jittable and hasattr(plant, "actuation") and hasattr(plant, "advance"):
-        return _host_split_rollout(scenario, controller, plant, x0, abort, progress)
-    if plant.jittable and controller.jittable:
-        log = _fused_log(scenario, plant, controller, x0, abort)
+    if path == "host-split":
+        return _host_split_rollout(flight, controller, plant, progress)
+    if path == "fused":
+        log = _fused_log(flight, plant, controller)
         if progress:
-            progress(scenario.n_steps)
+            progress(flight.n_steps)
         return _truncate(RunLog(*(np.asarray(x) for x in log)))
-    body = _body(plant, controller, scenario.trajectory, scenario.dt, compile_parts=True)
-    carry, logs = (x0, controller.state), []
-    for k in range(scenario.n_steps):
+    body = _body(plant, controller, flight.trajectory, flight.dt, compile_parts=True)
+    carry, logs = (flight.initial, controller.state), []
+    for k in range(flight.n_steps):
         carry, log = body(carry, float(k))
         log = jax.tree_util.tree_map(np.asarray, log)
         bad = not all(np.all(np.isfinite(x)) for x in (log.p, log.v, log.R, log.w))
-        far = not bad and float(np.linalg.norm(log.p - log.ref_p)) > abort
+        far = not bad and float(np.linalg.norm(log.p - log.ref_p)) > flight.abort_m
         log = log._replace(flags=log.flags + FLAG_NONFINITE * bad + FLAG_ERROR * far)
         logs.append(log)
         if progress and (k + 1) % 100 == 0:

@@ -10,8 +10,8 @@ before :mod:`psta.cli`.
     ``(seed, i)`` only), chunking;
 ``worker``
     what a Dask worker runs: one chunk of samples as batched rollouts
-    (:func:`psta.sim.batch.batch_rollout`), falling back to
-    :func:`psta.sim.runner.rollout` per sample where a batch cannot express
+    (:func:`psta.experiments.batches.fly_batch`), falling back to
+    :func:`psta.experiments.assembly.fly` per sample where a batch cannot express
     the sample (sensor noise and other faults, non-jittable controllers,
     the MuJoCo plant); one tuning trial;
 ``engine``

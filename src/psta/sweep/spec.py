@@ -91,11 +91,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from psta.analysis.tables import DIVERGED_ERROR_M
+from psta.experiments.assembly import controller_context, scenario_controller
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.scenarios.schema import FAULTS
 from psta.scenarios.sources import apply_overrides, builtin_names, read_source
-from psta.schema import Field, SchemaError, merge, validate
-from psta.sim.assembly import controller_context
+from psta.schema import Field, SchemaError, validate
 from psta.sweep.samples import (
     INT_LIMIT,
     check_support,
@@ -275,12 +275,13 @@ def resolve_scenario(source, overrides, extra, where: str, prefix: str,
     return raw, label, build_scenario(raw, f"scenario {label}")
 
 
-def check_gains(name: str, ctx, overrides: dict, where: str, field: str, value) -> None:
-    """Build controller ``name`` with ``overrides``; any refusal names ``field``."""
-    from psta.controllers.base import make_controller
-
+def check_buildable(scenario: Scenario, name: str, ctx, overrides: list, where: str, field: str,
+                    value) -> None:
+    """Build controller ``name`` of ``scenario`` as a run does
+    (:func:`psta.experiments.assembly.scenario_controller` with ``overrides``); any refusal
+    names ``field``."""
     try:
-        make_controller(name, ctx, overrides)
+        scenario_controller(scenario, ctx, name, *overrides)
     except (ValueError, TypeError, ArithmeticError) as exc:
         allowed = exc.allowed if isinstance(exc, SchemaError) else str(exc)
         if isinstance(exc, SchemaError):
@@ -302,9 +303,8 @@ def check_parameters(params: dict, scenario: Scenario, controllers: list[str], c
             if ctrl not in controllers:
                 raise SchemaError(where, name, path,
                                   f"a gain of one of the controllers {controllers}")
-            base = scenario.gains(ctrl)
             for key, v in support(d, n_samples):
-                check_gains(ctrl, ctx, merge(base, nested(gain, v)), where, f"{name}.{key}", v)
+                check_buildable(scenario, ctrl, ctx, [nested(gain, v)], where, f"{name}.{key}", v)
             out[path] = d
             continue
         t = target_of(path)
@@ -379,7 +379,7 @@ def parse_sweep_spec(data, where: str = "sweep", base_dir=".") -> SweepSpec:
                                       where, "", Path(base_dir))
     ctx = controller_context(sc)
     for c in controllers:
-        check_gains(c, ctx, sc.gains(c), where, "scenario", f"[controllers.{c}] gains")
+        check_buildable(sc, c, ctx, [], where, "scenario", f"[controllers.{c}] gains")
     params = flatten(top["parameters"], where, "parameters", ("dist",))
     params = check_parameters(params, sc, controllers, ctx, where, "parameters",
                               top["samples"])
@@ -520,8 +520,7 @@ def parse_tune_spec(data, where: str = "tune", base_dir=".") -> TuneSpec:
         raw, label, sc = resolve_scenario(e["source"], e["overrides"], e["disturbance"], where,
                                           f"{name}.", Path(base_dir))
         ctx = controller_context(sc)
-        base = merge(sc.gains(ctrl), top["gains"])
-        check_gains(ctrl, ctx, base, where, "gains", top["gains"])
+        check_buildable(sc, ctrl, ctx, [top["gains"]], where, "gains", top["gains"])
         own = flatten(e["parameters"], where, f"{name}.parameters", ("dist",))
         merged = {**shared, **own}
         for p in merged:
@@ -534,7 +533,8 @@ def parse_tune_spec(data, where: str = "tune", base_dir=".") -> TuneSpec:
         for p, d in search.items():
             values = d["choices"] if "choices" in d else [d["low"], d["high"]]
             for v in values:
-                check_gains(ctrl, ctx, merge(base, nested(p, v)), where, f"search.{p}", v)
+                check_buildable(sc, ctrl, ctx, [top["gains"], nested(p, v)], where,
+                                f"search.{p}", v)
         scenarios.append({"scenario": raw, "label": label, "weight": e["weight"],
                           "parameters": params})
     plan = {

@@ -6,7 +6,7 @@ one row per rollout:
 
 * samples the compiled batch can express (jittable controller, rigid-body
   plant, no ``[faults]`` after the sample's values) run together as one
-  :func:`psta.sim.batch.batch_rollout` per controller, with the sample's
+  :func:`psta.experiments.batches.fly_batch` per controller, with the sample's
   vehicle (mass and inertia scaled), disturbance (rebuilt from the modified
   terms; gust arrays zero-padded to a common length), initial state and
   controller params batched.  The batch is padded to ``pad_to`` elements by
@@ -14,13 +14,16 @@ one row per rollout:
   program (one compilation per worker process and controller);
 * the others (sensor noise, latency or other faults, the non-jittable
   ``mpc``, the MuJoCo plant) run one by one through
-  :func:`psta.sim.runner.rollout` on the same variant of the scenario, and
+  :func:`psta.experiments.assembly.fly` on the same variant of the scenario, and
   their metrics come from :func:`psta.analysis.metrics.tracking_metrics`
   (the MuJoCo plant's samples and tuning trials of one controller differ
   only in data -- the disturbance's arrays, the start, the gains -- and share
   one compiled :class:`psta.sim.runner.NativeLoop`, kept per worker process)
   (plus ``window_samples``, ``finite`` and ``orthonormality_error_max`` as
-  the batch defines them).  With a :class:`~psta.sim.faults.FaultyPlant` the
+  the batch defines them).  Every controller is built by
+:func:`psta.experiments.assembly.scenario_controller` (the scenario's gains,
+then the run-wide ones, then the sample's).  With a
+:class:`~psta.sim.faults.FaultyPlant` the
   controller sees the noisy, delayed measurement and the metrics the true
   state (the runner logs ``plant.truth``).
 
@@ -59,18 +62,18 @@ import numpy as np
 
 from psta._jax import configure_process, jax, jnp
 from psta.analysis.metrics import tracking_metrics
-from psta.controllers.base import Controller, ControllerContext, make_controller
+from psta.controllers.base import ControllerContext, ControllerFns
+from psta.experiments.assembly import controller_context, flight_spec, fly, scenario_controller
+from psta.experiments.batches import fly_batch
+from psta.experiments.plants import NO_FAULTS, make_plant
 from psta.scenarios import disturbances
 from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario, build_scenario
-from psta.schema import merge
 from psta.sim import batch
-from psta.sim.assembly import controller_context
 from psta.sim.health import classify, tilt_deg
-from psta.sim.plants import NO_FAULTS, make_plant
-from psta.sim.runner import NativeLoop, rollout
+from psta.sim.runner import NativeLoop
 from psta.sweep.samples import chunk_bounds, draw_sample
-from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_state
+from psta.vehicles.quadrotor import QuadParams, QuadState, hover_start, quad_state
 
 #: metric columns of a row, in order (``pos_rmse_xyz_m`` is split per axis)
 METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_z_m",
@@ -127,7 +130,7 @@ def _numbers_blanked(x):
     return x
 
 
-def static_key(ctrl: Controller) -> str:
+def static_key(ctrl: ControllerFns) -> str:
     """What must agree for two controllers to share one compiled batch program.
 
     The non-numeric gains (options such as ``scheme``), the structure and
@@ -144,7 +147,7 @@ def static_key(ctrl: Controller) -> str:
                       sort_keys=True, default=str)
 
 
-def _base(scenario_key: str, ctrl: Controller) -> Controller:
+def _base(scenario_key: str, ctrl: ControllerFns) -> ControllerFns:
     key = (scenario_key, ctrl.name, static_key(ctrl))
     return _BASES.setdefault(key, ctrl)
 
@@ -225,8 +228,8 @@ def make_variant(sc: Scenario, values: dict) -> Variant:
             init[offsets[parts[1]]][_axis(parts[2])] += float(val)
     dist = disturbances.build(terms, float(cfg["duration_s"]),
                               drag=np.asarray(sc.disturbance.wind_drag))
-    x0 = quad_state(p=init["position_m"], v=init["velocity_m_s"], rpy=init["rpy_rad"],
-                    w=init["angular_velocity_rad_s"], rotor_speed=hover_rotor_speed(v))
+    x0 = hover_start(v, quad_state(p=init["position_m"], v=init["velocity_m_s"],
+                                   rpy=init["rpy_rad"], w=init["angular_velocity_rad_s"]))
     return Variant(vehicle=vehicle, disturbance=dist, initial=x0, faults=faults, seed=seed)
 
 
@@ -281,8 +284,8 @@ def _variant_scenario(sc: Scenario, var: Variant) -> Scenario:
                                initial=var.initial)
 
 
-def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
-    """Metrics of one sample through :func:`~psta.sim.runner.rollout` (module docstring).
+def rollout_metrics(sc: Scenario, ctrl: ControllerFns, var: Variant) -> dict:
+    """Metrics of one sample through :func:`~psta.experiments.assembly.fly` (module docstring).
 
     The runner logs the true state (``plant.truth`` of a
     :class:`~psta.sim.faults.FaultyPlant`) and stops a run early beyond the
@@ -291,11 +294,11 @@ def rollout_metrics(sc: Scenario, ctrl: Controller, var: Variant) -> dict:
     still holds two samples.
     """
     vsc = _variant_scenario(sc, var)
-    plant, x0 = make_plant(vsc)
-    return log_metrics(sc, var, rollout(vsc, ctrl, plant=plant, initial=x0))
+    return log_metrics(sc, var, fly(vsc, ctrl))
 
 
-def native_metrics(scenario_key: str, sc: Scenario, ctrl: Controller, var: Variant) -> dict | None:
+def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
+                   var: Variant) -> dict | None:
     """:func:`rollout_metrics` of a MuJoCo sample through a shared :class:`NativeLoop`.
 
     One loop (plant and compiled program, the controller's params an input)
@@ -312,7 +315,7 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: Controller, var: Varia
         # no native loop (no compiler, rotor drag): remembered, so that the fallback does not
         # build a second plant for every sample
         _LOOPS[key] = None if plant.compiled_handle()[0] is None else (plant, NativeLoop(
-            sc, ctrl, plant, sc.config["abort_position_error_m"], params_input=True))
+            flight_spec(sc), ctrl, plant, params_input=True))
         while len(_LOOPS) > 8:
             _LOOPS.popitem(last=False)
     if _LOOPS[key] is None:
@@ -376,7 +379,7 @@ def _error(exc: BaseException) -> str:
     return f"{exc.__class__.__name__}: {exc}"
 
 
-def _batchable(sc: Scenario, ctrl: Controller, var: Variant) -> bool:
+def _batchable(sc: Scenario, ctrl: ControllerFns, var: Variant) -> bool:
     return ctrl.jittable and sc.config["plant"] == "rigid" and var.faults == NO_FAULTS
 
 
@@ -397,8 +400,9 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
     diverged_error_m : float
         Window max of ``|p - p_d|`` beyond which a run is ``diverged``, m.
     gains : dict, optional
-        ``{controller: gain overrides}`` applied to every sample (after the
-        scenario's own ``[controllers.NAME]`` and before the sample's).
+        ``{controller: [gain overrides, ...]}`` applied to every sample, in
+        order (after the scenario's own ``[controllers.NAME]`` and before the
+        sample's).
     """
     key, sc, ctx = scenario_of(raw)
     diverged_error_m = (diverged_error_m, sc.config["tracking_bound_m"],
@@ -417,13 +421,12 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                 rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
                                        _error(var))
                 continue
-            over = merge(sc.gains(name), (gains or {}).get(name, {}))
             prefix = f"controllers.{name}."
-            for path, val in vals.items():
-                if path.startswith(prefix):
-                    over = merge(over, _nested(path[len(prefix):], val))
+            sample_gains = [_nested(path[len(prefix):], val) for path, val in vals.items()
+                            if path.startswith(prefix)]
             try:
-                ctrl = make_controller(name, ctx, over)
+                ctrl = scenario_controller(sc, ctx, name, *(gains or {}).get(name, ()),
+                                           *sample_gains)
             except (ValueError, TypeError, ArithmeticError) as exc:
                 rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
                                        _error(exc))
@@ -460,7 +463,7 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows) -> None
     try:
         ctrls = [members[j][1] for j in idx]
         vars_ = [members[j][2] for j in idx]
-        res = batch.batch_rollout(
+        res = fly_batch(
             sc, base, controller_params=batch.stack(c.params for c in ctrls),
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
@@ -566,9 +569,7 @@ def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> di
     setup(jax_cache)
     t0 = time.perf_counter()
     name, obj = plan["controller"], plan["objective"]
-    gains = dict(plan["gains"])
-    for path, val in params.items():
-        gains = merge(gains, _nested(path, val))
+    gains = [plan["gains"], *(_nested(path, val) for path, val in params.items())]
     n = plan["samples"]
     total_w, total, per = 0.0, 0.0, []
     for j, entry in enumerate(plan["scenarios"]):

@@ -23,8 +23,9 @@ pipeline, RotorS's motor model):
    ``0.025 s`` down (:func:`~psta.vehicles.rotors.motor_lag`), then rotor
    thrusts ``kf Omega_i^2`` (N) to the rotor actuators (thrust along the
    rotor's z axis and the yaw reaction ``-d_i km kf Omega_i^2``), the arm
-   servo set points, the optional rotor drag and external wrench, then
-   ``mj_step``; ``n = round(dt / h)`` steps.
+   servo set points (the schedule the plant is given,
+   :mod:`psta.vehicles.arm_motion`), the optional rotor drag and external
+   wrench, then ``mj_step``; ``n = round(dt / h)`` steps.
 
    Because ``Omega_cmd`` is held over the period, the lag never changes
    direction inside it, so the speed after ``i`` steps is exactly
@@ -41,7 +42,10 @@ with the arm; the controllers' model ("position of the centre of mass") is
 therefore approximate here, as on the real system.  ``R`` is base body ->
 world, ``w`` the base's angular velocity in the body frame (MuJoCo's free
 joint: ``qvel[0:3]`` is the world-frame velocity of the body origin,
-``qvel[3:6]`` the body-frame angular velocity).
+``qvel[3:6]`` the body-frame angular velocity).  The accelerometer ``f_sp``
+reads the base's mean specific force over the control period, as an IMU's
+delta-velocity output does: ``R^T ((v_k - v_{k-1}) / dt + g e3)`` (body,
+m/s^2; ``R`` at the period's end).
 
 Rotor drag (optional, RotorS's ``gazebo_motor_model``): per rotor ``i`` with
 speed ``Omega_i`` and velocity ``v_i`` of the rotor centre (world),
@@ -87,8 +91,9 @@ import numpy as np
 
 from psta._jax import in_x64, jax, jnp
 from psta.geometry import so3
+from psta.vehicles.arm_motion import HOLD, ArmMotion
 from psta.vehicles.presets import HUMMINGBIRD_ROTORS, RotorSpec, quad_params
-from psta.vehicles.quadrotor import QuadParams, QuadState
+from psta.vehicles.quadrotor import QuadState, hover_rotor_speed
 from psta.vehicles.render import select_gl_backend
 from psta.vehicles.rotors import allocation_matrix, motor_lag, plus_layout, rotor_speed_command
 from psta.vehicles.types import Measurement, Wrench
@@ -100,6 +105,7 @@ from psta._extras import require  # noqa: E402
 mujoco = require("mujoco", "the MuJoCo manipulator")  # after the GL back-end choice
 
 from psta.vehicles import mujoco_ffi  # noqa: E402  (imports mujoco)
+from psta.vehicles.plant import PlantCapabilities  # noqa: E402
 
 MODEL_PATH = Path(__file__).with_name("models") / "hummingbird_arm.xml"
 #: the base's nominal inertia about its CoM, body frame, kg m^2 (RotorS, section B)
@@ -127,58 +133,7 @@ class ManipulatorState(NamedTuple):
     qvel: np.ndarray  #: (12,) base velocity m/s (world), angular velocity rad/s (body), arm rad/s
     act: np.ndarray  #: (na,) actuator activations (empty for this model)
     rotor_speed: np.ndarray  #: (4,) rad/s, RotorS order (+x, +y, -x, -y)
-
-
-class ArmMotion(NamedTuple):
-    """Set-point schedule of the arm (one joint moves sinusoidally, the others hold home)."""
-
-    joint: int  #: 1..6, the joint that moves (2 = shoulder pitch)
-    amplitude_rad: float  #: rad
-    frequency_hz: float  #: Hz
-    start_s: float  #: s, when the motion starts
-    fade_s: float  #: s, duration of the smooth amplitude fade-in (0 = none)
-    lock_arm: bool  #: True: every joint holds home, whatever the above
-
-
-def smooth_fade(x):
-    """Quintic smooth step ``10 x^3 - 15 x^4 + 6 x^5`` on ``[0, 1]`` (0 below, 1 above).
-
-    Continuous up to the second derivative, so the faded-in set point has a
-    continuous acceleration.
-    """
-    x = jnp.clip(jnp.asarray(x, dtype=float), 0.0, 1.0)
-    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-
-
-def arm_setpoints(motion: ArmMotion, home, t):
-    """Joint set points at times ``t`` (pure JAX).
-
-    ``q_j(t) = home_j + a s(t) sin(2 pi f (t - t_0))`` for ``t >= t_0`` with
-    ``s`` the fade-in :func:`smooth_fade` over ``fade_s``; every other joint
-    (all of them with ``lock_arm``) holds ``home``.
-
-    Parameters
-    ----------
-    motion : ArmMotion
-        The schedule.
-    home : (6,) array_like
-        Home angles, rad.
-    t : float or (n,) array_like
-        Times, s.
-
-    Returns
-    -------
-    (6,) or (n, 6) array
-        Set points, rad.
-    """
-    t = jnp.asarray(t, dtype=float)
-    tau = t - motion.start_s
-    fade = max(motion.fade_s, 1e-12)  # fade_s = 0: a step at start_s (sin(0) = 0, continuous)
-    scale = smooth_fade(tau / fade)
-    offset = motion.amplitude_rad * scale * jnp.sin(2.0 * jnp.pi * motion.frequency_hz * tau)
-    offset = jnp.where(tau >= 0.0, offset, 0.0) * (0.0 if motion.lock_arm else 1.0)
-    q = jnp.broadcast_to(jnp.asarray(home, dtype=float), (*t.shape, 6))
-    return q.at[..., motion.joint - 1].add(offset)
+    f_sp: np.ndarray  #: (3,) mean specific force of the last period, m/s^2, body
 
 
 class Actuation(NamedTuple):
@@ -206,17 +161,6 @@ def rotor_limits(spec: RotorSpec) -> tuple[float, np.ndarray]:
     return 4.0 * f_max, np.array([spec.arm_m * f_max, spec.arm_m * f_max, 2.0 * spec.km * f_max])
 
 
-def hover_rotor_speed(params: QuadParams) -> np.ndarray:
-    """Rotor speeds (rad/s, RotorS order) giving ``m g`` with zero moment.
-
-    For :attr:`ManipulatorPlant.params` (true total mass, home pose with the
-    arm's centre of mass on the body z axis) this is the exact hover of the
-    MuJoCo model, about 517 rad/s per rotor.
-    """
-    vec = np.concatenate([[float(params.mass) * float(params.g)], np.zeros(3)])
-    return np.asarray(rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max))
-
-
 class ManipulatorPlant:
     """The hummingbird-with-arm MuJoCo model as a :class:`~psta.vehicles.plant.Plant`.
 
@@ -226,20 +170,12 @@ class ManipulatorPlant:
         Control period, s (a multiple of ``timestep_s``).
     timestep_s : float
         MuJoCo time step, s (``<= 0.001``; the model's default is 0.001).
-    joint : int
-        Arm joint that moves, 1..6 (2 = shoulder pitch).
-    amplitude_rad : float
-        Amplitude of its sinusoidal set point, rad.
-    frequency_hz : float
-        Its frequency, Hz.
-    start_s : float
-        When it starts moving, s.
-    fade_s : float
-        Duration of the smooth (quintic) amplitude fade-in, s.
+    arm : ArmMotion
+        The servo set-point schedule (:mod:`psta.vehicles.arm_motion`; any
+        object with a pure-JAX ``setpoints(home, t)``); default: every joint
+        holds ``home``.
     rotor_drag : bool
         Apply RotorS's rotor drag and rolling moment (module docstring).
-    lock_arm : bool
-        Hold every joint at home.
     external : callable, optional
         ``t -> (f_ext N world, M_ext N m body)`` applied to the base.
     wind : callable, optional
@@ -276,13 +212,12 @@ class ManipulatorPlant:
         MuJoCo steps per control period.
     """
 
-    jittable = False
+    capabilities = PlantCapabilities(compiled_period=True, host_stepping=True,
+                                      native_handle=True)
 
-    def __init__(self, dt: float = 0.01, timestep_s: float = 0.001, joint: int = 2,
-                 amplitude_rad: float = 0.5, frequency_hz: float = 0.5, start_s: float = 5.0,
-                 fade_s: float = 1.0, rotor_drag: bool = False, lock_arm: bool = False,
-                 external: ExternalWrench | None = None, wind: WindVelocity | None = None,
-                 forcing_data=None, home=None,
+    def __init__(self, dt: float = 0.01, timestep_s: float = 0.001, arm: ArmMotion = HOLD,
+                 rotor_drag: bool = False, external: ExternalWrench | None = None,
+                 wind: WindVelocity | None = None, forcing_data=None, home=None,
                  rotors: RotorSpec = HUMMINGBIRD_ROTORS, nominal_inertia=NOMINAL_INERTIA,
                  model_path=MODEL_PATH, native_loop: bool = True):
         self.dt, self.native_loop = float(dt), bool(native_loop)
@@ -293,16 +228,13 @@ class ManipulatorPlant:
         if n < 1 or abs(n * h - self.dt) > 1e-9 * self.dt:
             raise ValueError(f"manipulator: control period dt = {self.dt} s must be a multiple "
                              f"of 'timestep_s' = {h} s")
-        if not 1 <= int(joint) <= 6:
-            raise ValueError(f"manipulator 'joint' must be 1..6, got {joint}")
         self.n_substeps, self.timestep = n, h
         self.model = mujoco.MjModel.from_xml_path(str(model_path))
         self.model.opt.timestep = h
         self._data = mujoco.MjData(self.model)
         self._warnings = self._data.warning.number
         m = self.model
-        self.motion = ArmMotion(int(joint), float(amplitude_rad), float(frequency_hz),
-                                float(start_s), float(fade_s), bool(lock_arm))
+        self.arm = arm
         self.home = np.zeros(6) if home is None else np.asarray(home, dtype=float).reshape(6)
         self.rotor_drag, self.external, self.spec = bool(rotor_drag), external, rotors
         if wind is not None and not self.rotor_drag:
@@ -314,7 +246,8 @@ class ManipulatorPlant:
         self._base_quat = int(m.jnt_qposadr[m.body_jntadr[self._base]]) + 3  # free joint
         self._rotor_act = np.array([m.actuator(a).id for a in ROTOR_NAMES])
         self._servo_act = np.array([m.actuator(a).id for a in SERVO_NAMES])
-        self._arm_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in ARM_JOINTS])
+        #: qpos addresses of the arm joints j1..j6 (also read by ``render.replay_qpos``)
+        self.arm_qpos_adr = np.array([m.jnt_qposadr[m.joint(j).id] for j in ARM_JOINTS])
         self._arm_dof = np.array([m.jnt_dofadr[m.joint(j).id] for j in ARM_JOINTS])
         # rotor centres in the base frame, m (children of the base: body_pos is body-frame)
         self.rotor_positions = np.array([m.body_pos[m.body(r).id] for r in ROTOR_NAMES])
@@ -355,7 +288,9 @@ class ManipulatorPlant:
         w : (3,) array_like
             Angular velocity, rad/s, body.
         rotor_speed : (4,) array_like, optional
-            Rad/s; default :func:`hover_rotor_speed` (no motor transient).
+            Rad/s; default :func:`psta.vehicles.quadrotor.hover_rotor_speed` of
+            :attr:`params` (the exact hover of the model at the home pose, the arm's
+            centre of mass on the body z axis; no motor transient).
         t : float
             Time, s.
         """
@@ -368,43 +303,23 @@ class ManipulatorPlant:
         mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).reshape(9))
         qpos = np.array(self.model.qpos0, dtype=float)
         qpos[0:3], qpos[3:7] = np.asarray(p, dtype=float), quat
-        qpos[self._arm_qpos] = self.home
+        qpos[self.arm_qpos_adr] = self.home
         qvel = np.zeros(self.model.nv)
         qvel[0:3], qvel[3:6] = np.asarray(v, dtype=float), np.asarray(w, dtype=float)
-        speed = (hover_rotor_speed(self.params) if rotor_speed is None
+        speed = (np.asarray(hover_rotor_speed(self.params)) if rotor_speed is None
                  else np.asarray(rotor_speed, dtype=float).reshape(4))
         return ManipulatorState(t=np.asarray(float(t)), qpos=qpos, qvel=qvel,
-                                act=np.zeros(self.model.na), rotor_speed=speed)
+                                act=np.zeros(self.model.na), rotor_speed=speed,
+                                f_sp=R.T @ (float(self.params.g) * np.array([0.0, 0.0, 1.0])))
 
     @in_x64
     def arm_setpoint(self, t):
-        """Servo set points at ``t`` (s): (6,) or (n, 6) rad (:func:`arm_setpoints`)."""
-        return arm_setpoints(self.motion, self.home, t)
+        """Servo set points at ``t`` (s): (6,) or (n, 6) rad, from the schedule :attr:`arm`."""
+        return self.arm.setpoints(self.home, t)
 
     def arm_angles(self, state: ManipulatorState) -> np.ndarray:
         """Arm joint angles j1..j6, rad."""
-        return np.asarray(state.qpos)[self._arm_qpos]
-
-    def replay_qpos(self, p, R, q_arm=None, t=None) -> np.ndarray:
-        """Model configurations ``(n, nq)`` from logged base poses and joint angles.
-
-        ``p`` (n, 3) m world, ``R`` (n, 3, 3) body -> world, ``q_arm`` (n, 6)
-        rad (default: the set points at ``t``, s).
-        """
-        p, R = np.atleast_2d(np.asarray(p, dtype=float)), np.asarray(R, dtype=float)
-        R = R.reshape(-1, 3, 3)
-        if q_arm is None:
-            if t is None:
-                raise ValueError("replay_qpos needs q_arm or t")
-            q_arm = self.arm_setpoint(np.atleast_1d(np.asarray(t, dtype=float)))
-        q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
-        out = np.tile(np.asarray(self.model.qpos0, dtype=float), (len(p), 1))
-        quat = np.zeros(4)
-        for k in range(len(p)):
-            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R[k]).reshape(9))
-            out[k, 0:3], out[k, 3:7] = p[k], quat
-            out[k, self._arm_qpos] = q_arm[k]
-        return out
+        return np.asarray(state.qpos)[self.arm_qpos_adr]
 
     # --- Plant interface --------------------------------------------------------------------
 
@@ -417,13 +332,13 @@ class ManipulatorPlant:
         """
         qpos, qvel = np.asarray(state.qpos), np.asarray(state.qvel)
         return Measurement(p=qpos[0:3].copy(), v=qvel[0:3].copy(), R=_quat_to_R(qpos[3:7]),
-                           w=qvel[3:6].copy())
+                           w=qvel[3:6].copy(), f_sp=np.asarray(state.f_sp).copy())
 
     def measure_traced(self, state: ManipulatorState) -> Measurement:
         """:meth:`measure` in pure JAX."""
         qpos, qvel = jnp.asarray(state.qpos), jnp.asarray(state.qvel)
         return Measurement(p=qpos[0:3], v=qvel[0:3], R=so3.from_quaternion(qpos[3:7]),
-                           w=qvel[3:6])
+                           w=qvel[3:6], f_sp=jnp.asarray(state.f_sp))
 
     def actuation(self, rotor_speed, cmd: Wrench, t, forcing_data=None) -> Actuation:
         """The period's :class:`Actuation` for ``cmd`` held from ``t`` (s); pure JAX.
@@ -526,8 +441,9 @@ class ManipulatorPlant:
                                        wrench, row, k, thrust_act=self._rotor_act,
                                        setpoint_act=self._servo_act, body=self._base,
                                        quat_adr=self._base_quat, bad_warnings=_BAD_WARNINGS)
+        f_sp = self._specific_force(so3.from_quaternion(qpos[3:7]), state.qvel, qvel)
         return ManipulatorState(t=t + self.n_substeps * self.timestep, qpos=qpos, qvel=qvel,
-                                act=state.act, rotor_speed=rotor_speed)
+                                act=state.act, rotor_speed=rotor_speed, f_sp=f_sp)
 
     def advance(self, state: ManipulatorState, act: Actuation, t) -> ManipulatorState:
         """MuJoCo over one control period from ``state`` at ``t`` (s) with ``act`` (NumPy)."""
@@ -553,21 +469,28 @@ class ManipulatorPlant:
             if forcing:
                 d.xfrc_applied[self._base] = self._base_forcing(act, i)
             mujoco.mj_step(m, d)
+        f_sp = np.asarray(self._specific_force(_quat_to_R(d.qpos[3:7]), state.qvel, d.qvel))
         new = ManipulatorState(t=np.asarray(t + n * h), qpos=d.qpos.copy(), qvel=d.qvel.copy(),
-                               act=d.act.copy(), rotor_speed=act.speeds[-1].copy())
+                               act=d.act.copy(), rotor_speed=act.speeds[-1].copy(), f_sp=f_sp)
         if warnings[_BAD_WARNINGS].any():
             new = self._failed(state, t)  # MuJoCo reset or ignored something: do not hide it
         return new
 
+    def _specific_force(self, R, v_start, v_end):
+        """The period's mean specific force (module docstring), m/s^2, body; NumPy or JAX."""
+        g = float(self.params.g) * np.array([0.0, 0.0, 1.0])
+        return R.T @ ((v_end[0:3] - v_start[0:3]) / self.dt + g)
+
     def pack(self, state: ManipulatorState) -> np.ndarray:
-        """``[qpos, qvel, rotor_speed]`` of ``state`` as one vector (for compiled loops)."""
-        return np.concatenate([state.qpos, state.qvel, state.rotor_speed])
+        """``[qpos, qvel, rotor_speed, f_sp]`` of ``state`` as one vector (for compiled loops)."""
+        return np.concatenate([state.qpos, state.qvel, state.rotor_speed, state.f_sp])
 
     def unpack(self, vec) -> ManipulatorState:
         """The inverse of :meth:`pack` (time and activations not included); pure JAX."""
         nq, nv = self.model.nq, self.model.nv
         return ManipulatorState(t=jnp.zeros(()), qpos=vec[:nq], qvel=vec[nq:nq + nv],
-                                act=jnp.zeros(self.model.na), rotor_speed=vec[nq + nv:])
+                                act=jnp.zeros(self.model.na), rotor_speed=vec[nq + nv:nq + nv + 4],
+                                f_sp=vec[nq + nv + 4:])
 
     def _failed(self, state: ManipulatorState, t: float) -> ManipulatorState:
         """The state after a non-finite command or a MuJoCo instability: all NaN.
@@ -579,7 +502,7 @@ class ManipulatorPlant:
         return ManipulatorState(t=np.asarray(t + self.dt), qpos=np.full_like(state.qpos, np.nan),
                                 qvel=np.full_like(state.qvel, np.nan),
                                 act=np.full_like(state.act, np.nan),
-                                rotor_speed=np.full(4, np.nan))
+                                rotor_speed=np.full(4, np.nan), f_sp=np.full(3, np.nan))
 
     # --- forcing ----------------------------------------------------------------------------
 

@@ -10,17 +10,19 @@ is allowed; callers prefix where the field came from.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64
-from psta.vehicles.presets import RotorSet, validated_params
-from psta.vehicles.quadrotor import QuadParams
+from psta.vehicles.presets import RotorSet, params_of, validated_numbers
 from psta.vehicles.rotors import LAYOUTS
 from psta.vehicles.validity import PhysicalError, inertia_matrix, number
 
-__all__ = ["PhysicalError", "Rotor", "inertia_matrix", "physical_params", "rotor_list"]
+if TYPE_CHECKING:
+    from psta.vehicles.quadrotor import QuadParams
+
+__all__ = ["PhysicalError", "Rotor", "inertia_matrix", "physical_numbers", "physical_params",
+           "rotor_list"]
 
 MAX_ROTORS = 64  #: rotors of a physical description
 
@@ -75,15 +77,21 @@ def rotor_list(rotors, arm_m=None, kf=None, km=None) -> tuple[Rotor, ...]:
     return tuple(out)
 
 
-@in_x64
-def physical_params(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
-                    rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
-                    thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
-                    gravity_m_s2=9.81) -> tuple[QuadParams, tuple[Rotor, ...]]:
-    """``(QuadParams, rotors)`` from a physical description (:class:`psta.Vehicle`'s fields).
+def physical_params(*args, **kwargs) -> tuple[QuadParams, tuple[Rotor, ...]]:
+    """``(QuadParams, rotors)`` from a physical description (:func:`physical_numbers`)."""
+    numbers, rotors = physical_numbers(*args, **kwargs)
+    return params_of(numbers), rotors
+
+
+def physical_numbers(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
+                     rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
+                     thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
+                     gravity_m_s2=9.81) -> tuple[dict[str, np.ndarray], tuple[Rotor, ...]]:
+    """``(QuadParams' fields as NumPy arrays, rotors)`` from a physical description
+    (:class:`psta.Vehicle`'s fields), validated; NumPy only.
 
     With rotors the thrust and moment limits default to the rotors' authority
-    (:func:`psta.vehicles.presets.validated_params`) and the thrust floor to 0;
+    (:func:`psta.vehicles.presets.validated_numbers`) and the thrust floor to 0;
     without rotors (a wrench actuator) ``thrust_max_N`` and ``moment_max_Nm``
     are required and the floor defaults to ``-thrust_max_N``.
     """
@@ -94,7 +102,7 @@ def physical_params(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, 
                             "a number >= 0 (s) or (speeding up, slowing down)")
     taus = np.broadcast_to(taus, (2,))
     drag = number("drag_Ns_per_m", drag_Ns_per_m, strict=False)
-    # mass, inertia, gravity, thrust range: checked by validated_params (psta.vehicles.validity)
+    # mass, inertia, gravity, thrust range: checked by validated_numbers (psta.vehicles.validity)
     kw: dict[str, Any] = dict(mass=mass_kg, J=inertia_kgm2, g=gravity_m_s2, drag=drag)
     if thrust_max_N is not None:
         kw["thrust_max"] = number("thrust_max_N", thrust_max_N, allow_inf=True)
@@ -112,11 +120,11 @@ def physical_params(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, 
                                 "of rotors; or thrust_max_N and moment_max_Nm for a wrench "
                                 "actuator")
         kw["thrust_min"] = -float(kw["thrust_max"]) if thrust_min_N is None else tmin
-        return validated_params(**kw), ()
+        return validated_numbers(**kw), ()
     rl = rotor_list(rotors, arm_m, kf, km)
     speed = number("rotor_speed_max_rad_s", rotor_speed_max_rad_s)
     rs = RotorSet(np.array([r.position_m[:2] for r in rl], float),
                   np.array([r.direction for r in rl], float), np.array([r.kf for r in rl], float),
                   np.array([r.km for r in rl], float), speed, float(taus[0]), float(taus[1]))
     kw["thrust_min"] = 0.0 if thrust_min_N is None else tmin
-    return validated_params(**kw, actuator="rotors", rotors=rs), rl
+    return validated_numbers(**kw, actuator="rotors", rotors=rs), rl

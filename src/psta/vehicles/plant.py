@@ -4,13 +4,19 @@ A plant advances one *control period* with a held command and reports what a
 vehicle measures.  Controllers only ever see :class:`Measurement` and the
 reference, so every controller runs on every plant unchanged.
 
-``jittable`` plants are pure JAX (the runner compiles them into ``lax.scan``);
-others (MuJoCo) are stepped from a Python loop with the same calls.
+A plant declares what else it can do in :attr:`Plant.capabilities`
+(:class:`PlantCapabilities`), and :func:`psta.sim.runner.loop_path` chooses
+the loop from that declaration: ``jittable`` plants are pure JAX (the runner
+compiles them into ``lax.scan``); a plant with a compiled period and host
+stepping (MuJoCo) runs one compiled call and one host step per period, or the
+whole loop compiled when it also has a native handle; any other plant is
+stepped from a Python loop with the same calls.
 """
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+import functools
+from typing import Any, NamedTuple, Protocol
 
 from psta._jax import jnp
 from psta.vehicles.quadrotor import (
@@ -24,10 +30,30 @@ from psta.vehicles.quadrotor import (
 from psta.vehicles.types import Measurement, Wrench
 
 
+class PlantCapabilities(NamedTuple):
+    """What a plant can do beyond :class:`Plant`'s ``step`` and ``measure``.
+
+    Each flag promises the methods it names; :func:`psta.sim.runner.loop_path`
+    reads them (never ``hasattr``) to choose the loop.
+    """
+
+    #: ``step``, ``measure`` (and ``truth``) are pure JAX: the whole loop is one ``lax.scan``
+    jittable: bool = False
+    #: the pure part of a period compiles apart from the physics: ``actuation_at(state, cmd,
+    #: t, data)``, ``measure_traced``, ``pack``/``unpack`` (state <-> flat vector) and
+    #: ``forcing_data`` (the disturbance's arrays, an input of the compiled part)
+    compiled_period: bool = False
+    #: the physics of a period runs on the host: ``advance(state, actuation, t)``
+    host_stepping: bool = False
+    #: the host physics may run inside a compiled program: ``compiled_handle(log)`` gives a
+    #: handle (or None and why not, at run time), ``mujoco_controls``, ``compiled_advance``
+    native_handle: bool = False
+
+
 class Plant(Protocol):
     """What the closed-loop runner needs from a plant."""
 
-    jittable: bool
+    capabilities: PlantCapabilities  #: what else it can do (:class:`PlantCapabilities`)
     dt: float  #: control period, s
     params: QuadParams  #: nominal rigid-body parameters (mass, inertia, limits)
 
@@ -50,18 +76,29 @@ class RigidBodyPlant:
     substeps : int
         Plant sub-steps per control period.
     external : callable, optional
-        ``t -> (f_ext world N, M_ext body N m)``.
+        ``t -> (f_ext world N, M_ext body N m)``; with ``forcing_data``,
+        ``(forcing_data, t) -> (f_ext, M_ext)``.
+    forcing_data : pytree, optional
+        The arrays ``external`` reads (a disturbance's parameters): a batch
+        (:mod:`psta.sim.batch`) can then replace them per run.
     """
 
-    jittable = True
+    capabilities = PlantCapabilities(jittable=True)
 
     def __init__(self, params: QuadParams, dt: float, substeps: int = 1,
-                 external: ExternalWrench = no_external):
+                 external: ExternalWrench = no_external, forcing_data=None):
         self.params, self.dt, self.substeps = params, float(dt), int(substeps)
-        self.external = external
+        self.external, self.forcing_data = external, forcing_data
+
+    @property
+    def forcing(self) -> ExternalWrench:
+        """``t -> (f_ext world N, M_ext body N m)`` of this plant."""
+        if self.forcing_data is None:
+            return self.external
+        return functools.partial(self.external, self.forcing_data)
 
     def step(self, state: QuadState, cmd: Wrench, t):
-        return quad_step(self.params, state, cmd, t, self.dt, self.substeps, self.external)
+        return quad_step(self.params, state, cmd, t, self.dt, self.substeps, self.forcing)
 
     def measure(self, state: QuadState) -> Measurement:
         return measure(state)

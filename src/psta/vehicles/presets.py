@@ -27,15 +27,16 @@ Presets (facts: ``../shared/docs/reference-systems.md``):
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64, jnp
 from psta.laws.validation import check, check_choice
 from psta.vehicles import validity
-from psta.vehicles.quadrotor import QuadParams
 from psta.vehicles.rotors import allocation_matrix, plus_layout
+
+if TYPE_CHECKING:
+    from psta.vehicles.quadrotor import QuadParams
 
 
 class RotorSpec(NamedTuple):
@@ -90,14 +91,28 @@ def quad_params(**kw) -> QuadParams:
         raise exc.renamed(PARAM_NAMES) from None
 
 
-@in_x64
-def validated_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
-                     moment_max=np.inf, actuator="wrench",
-                     rotors: RotorSpec | RotorSet | None = None) -> QuadParams:
-    """:class:`QuadParams` checked by :mod:`psta.vehicles.validity`, the one validator of every
-    vehicle (a physical inertia, a thrust range that can hold the weight, positive rotor
-    coefficients); its :class:`~psta.vehicles.validity.PhysicalError` (a ``ValueError``)
-    names the physical description's field (``mass_kg``, ``inertia_kgm2`` ...).
+def validated_params(**kw) -> QuadParams:
+    """:class:`QuadParams` (float64 JAX arrays) of :func:`validated_numbers` ``(**kw)``."""
+    return params_of(validated_numbers(**kw))
+
+
+def params_of(numbers: dict) -> QuadParams:
+    """:class:`QuadParams` of float64 JAX arrays from :func:`validated_numbers`' dict."""
+    from psta._jax import jnp, x64  # here: validating a vehicle needs no JAX
+    from psta.vehicles.quadrotor import QuadParams
+
+    with x64():
+        return QuadParams(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in numbers.items()})
+
+
+def validated_numbers(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
+                      moment_max=np.inf, actuator="wrench",
+                      rotors: RotorSpec | RotorSet | None = None) -> dict[str, np.ndarray]:
+    """:class:`QuadParams`' fields as float64 NumPy arrays, checked by
+    :mod:`psta.vehicles.validity`, the one validator of every vehicle (a physical inertia, a
+    thrust range that can hold the weight, positive rotor coefficients); its
+    :class:`~psta.vehicles.validity.PhysicalError` (a ``ValueError``) names the physical
+    description's field (``mass_kg``, ``inertia_kgm2`` ...).
 
     ``J`` may be a 3-vector (principal moments) or a 3 x 3 matrix.
     """
@@ -130,8 +145,8 @@ def validated_params(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_ma
         A, A_inv, speed_max, tau_up, tau_down = np.eye(4), np.eye(4), 1.0, 0.0, 0.0
     g = validity.number("gravity_m_s2", g)
     validity.thrust_range(float(m), g, float(tmin), float(tmax), actuator == "rotors")
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    return QuadParams(
+    f = lambda x: np.array(x, dtype=np.float64)  # noqa: E731
+    return dict(
         mass=f(m), J=f(J), g=f(g),
         drag=f(np.broadcast_to(check(law, "drag", drag, low=0.0, strict=False), (3,))),
         thrust_min=f(tmin), thrust_max=f(tmax), moment_max=f(mmax),
@@ -155,7 +170,6 @@ def crazyflie_rotors() -> RotorSet:
                     np.full(4, cf.THRUST2TORQUE_M), cf.SPEED_MAX_RAD_S, tau, tau)
 
 
-@in_x64
 def preset(name: str, **overrides) -> QuadParams:
     """A named parameter set (module docstring), with keyword overrides."""
     base = {

@@ -68,6 +68,9 @@ class QuadState(NamedTuple):
     R: jnp.ndarray  #: (3, 3) body -> world
     w: jnp.ndarray  #: (3,) rad/s, body
     rotor_speed: jnp.ndarray  #: (4,) rad/s (unused by the wrench actuator)
+    #: (3,) specific force at the state's instant, m/s^2, body (:func:`specific_force`;
+    #: zero, as in free fall, until a step or :func:`hover_start` sets it)
+    f_sp: jnp.ndarray = np.zeros(3)
 
 
 ExternalWrench = Callable[[jnp.ndarray], tuple[jnp.ndarray, jnp.ndarray]]
@@ -193,6 +196,30 @@ def actuate(params: QuadParams, rotor_speed, cmd: Wrench, dt):
     return jnp.where(use, speed, rotor_speed), clamp_wrench(params, applied)
 
 
+def specific_force(params: QuadParams, R, v, thrust, f_ext):
+    r"""What an accelerometer at the centre of mass reads, m/s^2, body (Eq. (1)).
+
+    .. math::
+
+        f_{sp} = R^T (\dot v + g e_3) = \frac{f_u}{m} e_3 + \frac{1}{m} R^T (f_{ext} - D v)
+
+    ``thrust`` N along body z, ``f_ext`` N world, ``v`` m/s world.  Gravity is
+    not sensed: in hover the reading is ``+g e3``.
+    """
+    return thrust / params.mass * E3 + R.T @ (f_ext - params.drag * v) / params.mass
+
+
+def hover_start(params: QuadParams, state: QuadState) -> QuadState:
+    """``state`` with the rotors at hover speed and the accelerometer reading hover thrust.
+
+    The specific force of :func:`specific_force` with the thrust ``m g`` and no
+    external force: the instant before the first step of a flight that starts in
+    hover (no spin-up transient).
+    """
+    f_sp = specific_force(params, state.R, state.v, params.mass * params.g, jnp.zeros(3))
+    return state._replace(rotor_speed=hover_rotor_speed(params), f_sp=f_sp)
+
+
 def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps: int = 1,
               external: ExternalWrench = no_external):
     """Advance the plant over one control period ``dt`` with ``cmd`` held.
@@ -200,7 +227,8 @@ def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps
     Returns
     -------
     state : QuadState
-        State at ``t + dt``.
+        State at ``t + dt``, its specific force (:func:`specific_force`) from the
+        last sub-step's applied thrust and ``external(t + dt)``.
     applied : Wrench
         Mean wrench the actuators produced over the period.
     """
@@ -208,19 +236,21 @@ def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps
     J_inv = inertia_inverse(params.J)
 
     def body(i, carry):
-        st, thrust_sum, moment_sum = carry
+        st, thrust_sum, moment_sum, _last = carry
         speed, applied = actuate(params, st.rotor_speed, cmd, h)
         st = rkmk4_substep(params, st._replace(rotor_speed=speed), applied, t + i * h, h, external,
                            J_inv)
-        return st, thrust_sum + applied.thrust, moment_sum + applied.moment
+        return st, thrust_sum + applied.thrust, moment_sum + applied.moment, applied.thrust
 
-    state, ts, ms = jax.lax.fori_loop(0, substeps, body, (state, 0.0, jnp.zeros(3)))
+    state, ts, ms, last = jax.lax.fori_loop(0, substeps, body, (state, 0.0, jnp.zeros(3), 0.0))
+    f_end, _ = external(t + dt)
+    state = state._replace(f_sp=specific_force(params, state.R, state.v, last, f_end))
     return state, Wrench(thrust=ts / substeps, moment=ms / substeps)
 
 
 def measure(state: QuadState) -> Measurement:
-    """Noise-free measurement of the base: pose and velocities."""
-    return Measurement(p=state.p, v=state.v, R=state.R, w=state.w)
+    """Noise-free measurement of the base: pose, velocities and specific force."""
+    return Measurement(p=state.p, v=state.v, R=state.R, w=state.w, f_sp=state.f_sp)
 
 
 def hover_rotor_speed(params: QuadParams):

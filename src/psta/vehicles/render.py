@@ -156,6 +156,38 @@ def _add_trail(scene, trail: np.ndarray, width: float) -> None:
         scene.ngeom += 1
 
 
+def replay_qpos(plant, p, R, q_arm=None, t=None) -> np.ndarray:
+    """Model configurations ``(n, nq)`` of a ``ManipulatorPlant`` from logged poses and angles.
+
+    Parameters
+    ----------
+    plant : ManipulatorPlant
+        Its model and arm schedule.
+    p : (n, 3) array_like
+        Base position, m, world.
+    R : (n, 3, 3) array_like
+        Base attitude, body -> world.
+    q_arm : (n, 6) array_like, optional
+        Arm joint angles j1..j6, rad; default: the plant's set points at ``t``.
+    t : (n,) array_like, optional
+        Log times, s (needed when ``q_arm`` is not given).
+    """
+    p, R = np.atleast_2d(np.asarray(p, dtype=float)), np.asarray(R, dtype=float)
+    R = R.reshape(-1, 3, 3)
+    if q_arm is None:
+        if t is None:
+            raise ValueError("replay_qpos needs q_arm (rad) or t (s) for the arm set points")
+        q_arm = plant.arm_setpoint(np.atleast_1d(np.asarray(t, dtype=float)))
+    q_arm = np.atleast_2d(np.asarray(q_arm, dtype=float))
+    out = np.tile(np.asarray(plant.model.qpos0, dtype=float), (len(p), 1))
+    quat = np.zeros(4)
+    for k in range(len(p)):
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R[k]).reshape(9))
+        out[k, 0:3], out[k, 3:7] = p[k], quat
+        out[k, plant.arm_qpos_adr] = q_arm[k]
+    return out
+
+
 def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 480,
                   camera="track", trails: Sequence[np.ndarray] | None = None
                   ) -> list[np.ndarray]:
@@ -168,7 +200,7 @@ def render_frames(model, qpos: np.ndarray, *, width: int = 640, height: int = 48
     qpos : (n, nq) array_like
         Configurations to show: for the manipulator, base position (m, world),
         attitude quaternion ``(w, x, y, z)`` (body -> world) and the six arm
-        joint angles (rad); see ``ManipulatorPlant.replay_qpos``.
+        joint angles (rad); see :func:`replay_qpos`.
     width, height : int
         Frame size, pixels; at most the model's offscreen buffer
         (``visual/global offwidth x offheight``).
@@ -303,8 +335,8 @@ def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
     out = {"video": None, "still": None, "frames": 0}
     if video_path is not None:
         idx = frame_times(t, fps)
-        qpos = plant.replay_qpos(p[idx], np.asarray(R)[idx],
-                                 None if q_arm is None else np.asarray(q_arm)[idx], t[idx])
+        qpos = replay_qpos(plant, p[idx], np.asarray(R)[idx],
+                           None if q_arm is None else np.asarray(q_arm)[idx], t[idx])
         trails = [p[idx[:i + 1]] for i in range(len(idx))] if on_path else None
         frames = render_frames(plant.model, qpos, width=width, height=height, camera=cam,
                                trails=trails)
@@ -312,9 +344,8 @@ def render_run(plant, t, p, R, q_arm=None, *, video_path=None, still_path=None,
     if still_path is not None:
         ts = 0.5 * (t[0] + t[-1]) if still_time is None else float(still_time)
         k = int(np.argmin(np.abs(t - ts)))
-        qpos = plant.replay_qpos(p[k:k + 1], np.asarray(R)[k:k + 1],
-                                 None if q_arm is None else np.asarray(q_arm)[k:k + 1],
-                                 t[k:k + 1])
+        qpos = replay_qpos(plant, p[k:k + 1], np.asarray(R)[k:k + 1],
+                           None if q_arm is None else np.asarray(q_arm)[k:k + 1], t[k:k + 1])
         frame = render_frames(plant.model, qpos, width=width, height=height, camera=cam,
                               trails=[p[:k + 1]] if on_path else None)[0]
         out["still"] = write_still(still_path, frame)

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from psta._jax import jnp
-
 
 def allocation_matrix(positions_xy, directions, kf: float, km: float) -> np.ndarray:
     """``A`` with ``[T, Mx, My, Mz] = A Omega^2`` (rows), one column per rotor.
@@ -66,6 +64,8 @@ LAYOUTS = {
 
 def rotor_speed_command(A_inv, wrench_vec, speed_max):
     """Inverse allocation with limits: ``Omega = sqrt(clip(A^{-1} w, 0, Omega_max^2))``."""
+    from psta._jax import jnp  # here: the layouts above are NumPy, importable without JAX
+
     sq = jnp.einsum("...ij,...j->...i", A_inv, wrench_vec)
     return jnp.sqrt(jnp.clip(sq, 0.0, speed_max**2))
 
@@ -76,6 +76,8 @@ def motor_lag(speed, speed_cmd, dt, tau_up, tau_down):
     ``tau = tau_up`` when speeding up, ``tau_down`` otherwise; ``tau = 0`` is
     an ideal motor.
     """
+    from psta._jax import jnp
+
     tau = jnp.where(speed_cmd > speed, tau_up, tau_down)
     alpha = jnp.where(tau > 0.0, -jnp.expm1(-dt / jnp.where(tau > 0.0, tau, 1.0)), 1.0)
     return speed + alpha * (speed_cmd - speed)

@@ -19,12 +19,20 @@ class Wrench(NamedTuple):
 
 
 class Measurement(NamedTuple):
-    """What a real vehicle measures: pose and velocities of the base."""
+    """What a real vehicle measures: pose and velocities of the base, and its accelerometer.
+
+    ``f_sp`` is the specific force an accelerometer at the base reads,
+    ``R^T (dv/dt + g e3)`` (body, m/s^2: ``+g e3`` in hover).  It is ``None``
+    where the source has none (a log, the :mod:`psta.api` input vector, the
+    firmware's replay); the controllers that need it say so when built on such a
+    source (:func:`psta.controllers.indi.specific_force`).
+    """
 
     p: jnp.ndarray  #: (3,) position of the centre of mass, m, world
     v: jnp.ndarray  #: (3,) velocity, m/s, world
     R: jnp.ndarray  #: (3, 3) attitude, body -> world
     w: jnp.ndarray  #: (3,) angular velocity, rad/s, body
+    f_sp: jnp.ndarray | None = None  #: (3,) specific force, m/s^2, body (accelerometer)
 
 
 class Reference(NamedTuple):

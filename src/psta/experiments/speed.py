@@ -27,7 +27,7 @@ whether the loop was compiled into one kernel (:mod:`psta._jax`), and the
 time of the plant, the controller and the reference + disturbance each run
 alone on the inputs recorded from a real run.
 
-``python -m psta.sim.speed [--smoke] [--profile] [--threads N]`` prints the results.
+``python -m psta.experiments.speed [--smoke] [--profile] [--threads N]`` prints the results.
 """
 
 from __future__ import annotations
@@ -41,10 +41,11 @@ import time
 import numpy as np
 
 from psta._jax import jax, jnp, xla_configured
+from psta.experiments.assembly import build_run
+from psta.experiments.batches import prepare_batch
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
 from psta.sim import batch
-from psta.sim.assembly import build_run
 from psta.vehicles.quadrotor import quad_step
 
 SCENARIO = "paper-circle"
@@ -115,7 +116,7 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
     if smoke:
         repeats = 1
     sc, ctrl = _scenario(50 if smoke else None)
-    prog = batch.prepare(sc, ctrl)
+    prog = prepare_batch(sc, ctrl)
     say(f"compiling the {sc.n_steps}-step rollout ({backend})")
     t0 = time.perf_counter()
     if backend == "native":
@@ -133,7 +134,7 @@ def measure_speed(smoke: bool = False, repeats: int = 3, threads: int = 1,
         n = 20 if smoke else max(MIN_BATCH_STEPS, min(20_000, BATCH_VEHICLE_STEPS // B))
         say(f"batch of {B} vehicles, {n} steps each ...")
         sc_b, ctrl_b = _scenario(n)
-        prog_b = batch.prepare(sc_b, ctrl_b, **batch_inputs(sc_b, B))
+        prog_b = prepare_batch(sc_b, ctrl_b, **batch_inputs(sc_b, B))
         if backend == "native":
             run = lambda p=prog_b: batch.run_native(p, threads)  # noqa: E731
         elif threads > 1 and 2 * threads <= B:
@@ -165,16 +166,16 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
     sc, ctrl = _scenario()
     n = sc.n_steps
     out = {"xla_flags_in_time": xla_configured()}
-    prog = batch.prepare(sc, ctrl)
+    prog = prepare_batch(sc, ctrl)
     compiled = prog.lower().compile()
     out["single_one_kernel"] = "xla_cpu_small_call" in compiled.as_text()
     # the fused kernel hides its body from XLA's cost analysis: count one step instead
     sc1, ctrl1 = _scenario(1)
-    cost = batch.prepare(sc1, ctrl1, metrics=False).lower().compile().cost_analysis() or {}
+    cost = prepare_batch(sc1, ctrl1, metrics=False).lower().compile().cost_analysis() or {}
     out["cost_per_step"] = {k: float(cost.get(k, 0.0))
                             for k in ("flops", "transcendentals", "bytes accessed")}
     out["single_us_per_step"] = 1e6 * _best(lambda: prog.run(compiled), repeats) / n
-    full = batch.prepare(sc, ctrl, log_every=1)
+    full = prepare_batch(sc, ctrl, log_every=1)
     fc = full.lower().compile()
     out["single_full_log_us_per_step"] = 1e6 * _best(lambda: full.run(fc), repeats) / n
     log = full.result(full.run(fc)).log
@@ -217,7 +218,7 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
     out["reference_disturbance_alone_us_per_step"] = timed(ref_dist_alone, jnp.arange(n))
 
     sc_b, ctrl_b = _scenario(n_batch)
-    prog_b = batch.prepare(sc_b, ctrl_b, **batch_inputs(sc_b, batch_size))
+    prog_b = prepare_batch(sc_b, ctrl_b, **batch_inputs(sc_b, batch_size))
     cb = prog_b.lower().compile()
     out[f"batch_{batch_size}_one_kernel"] = "xla_cpu_small_call" in cb.as_text()
     out[f"batch_{batch_size}_us_per_vehicle_step"] = (
@@ -228,11 +229,11 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
 
 
 def main(argv=None) -> int:
-    """``python -m psta.sim.speed``: print :func:`measure_speed` (and :func:`profile`)."""
+    """``python -m psta.experiments.speed``: print :func:`measure_speed` (and :func:`profile`)."""
     from psta._jax import configure_process
 
     configure_process()
-    ap = argparse.ArgumentParser(prog="python -m psta.sim.speed", description=__doc__.split(
+    ap = argparse.ArgumentParser(prog="python -m psta.experiments.speed", description=__doc__.split(
         "\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CI)")
     ap.add_argument("--profile", action="store_true", help="also print the profile")

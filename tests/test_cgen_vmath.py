@@ -1,0 +1,136 @@
+"""The vector code's own math (psta._cgen_prelude): inline sin and cos, division by constants.
+
+GIVEN arguments over ranges (near zero, one period, near multiples of pi/2,
+up to the reduction's limit) and special values, WHEN ``sin`` and ``cos`` run
+as translated vector code (this CPU's lanes, one argument row per lane) THEN
+they are within 3 ulp of the C library's (Python's ``math``), with the lanes
+beyond the limit, infinities and NaN the C library's own values, bit for bit,
+and no lane changed by what its neighbours hold.  A division by a constant is
+the product by its reciprocal, as XLA computes it.
+"""
+
+from __future__ import annotations
+
+import math
+from decimal import Decimal, localcontext
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cgen_harness import native_lanes, xla
+from psta import _cgen, _cgen_prelude
+from psta._jax import jnp
+
+ROW = 64  #: arguments per lane
+LIMIT = _cgen_prelude.SINCOS_LIMIT
+ULPS = 3.0  #: the stated bound (measured: 1 for |x| <= pi/4, 2 beyond)
+
+pytestmark = pytest.mark.skipif(_cgen.cpu_lanes() == 1, reason="no vector lanes here")
+
+
+def _sincos(x):
+    return (jnp.concatenate([jnp.sin(x), jnp.cos(x)]),)
+
+
+def _run(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(sin, cos)`` of ``values`` (a multiple of :data:`ROW` long) in vector lanes, padded
+    to whole vectors by repeating the last row."""
+    rows = values.reshape(-1, ROW)
+    lanes = _cgen.cpu_lanes()
+    pad = -rows.shape[0] % lanes
+    rows = np.concatenate([rows, np.repeat(rows[-1:], pad, 0)])
+    out = native_lanes(_sincos, rows)[:values.size // ROW]
+    return out[:, :ROW].reshape(-1), out[:, ROW:].reshape(-1)
+
+
+def _ulps(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """``|got - want|`` in units of the last place of ``want`` (the smallest normal's ulp
+    at zero)."""
+    unit = np.spacing(np.maximum(np.abs(want), np.finfo(np.float64).tiny))
+    return np.abs(got - want) / unit
+
+
+def _libm(values):
+    """The C library's ``sin`` and ``cos`` (NaN at infinities, where ``math`` raises)."""
+    return tuple(np.array([f(v) if math.isfinite(v) else math.nan for v in values])
+                 for f in (math.sin, math.cos))
+
+
+def _ranges() -> np.ndarray:
+    rng = np.random.default_rng(7)
+    k = rng.integers(-60000, 60000, ROW * 4).astype(float)
+    near_half_pi = k * (np.pi / 2) + rng.uniform(-1e-6, 1e-6, k.size)
+    return np.concatenate([
+        rng.uniform(-1e-3, 1e-3, ROW * 2), rng.uniform(-np.pi, np.pi, ROW * 8),
+        rng.uniform(-100.0, 100.0, ROW * 4), near_half_pi[np.abs(near_half_pi) <= LIMIT],
+        rng.uniform(-LIMIT, LIMIT, ROW * 4), np.arange(-64, 64) * (np.pi / 4)])
+
+
+def test_sin_cos_within_3_ulp_over_ranges():
+    values = _ranges()
+    values = values[:values.size // ROW * ROW]
+    (s, c), (ws, wc) = _run(values), _libm(values)
+    assert _ulps(s, ws).max() <= ULPS, values[np.argmax(_ulps(s, ws))]
+    assert _ulps(c, wc).max() <= ULPS, values[np.argmax(_ulps(c, wc))]
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.floats(-LIMIT, LIMIT, allow_nan=False), min_size=ROW, max_size=ROW))
+def test_sin_cos_within_3_ulp_property(xs):
+    values = np.array(xs)
+    (s, c), (ws, wc) = _run(values), _libm(values)
+    assert _ulps(s, ws).max() <= ULPS
+    assert _ulps(c, wc).max() <= ULPS
+
+
+def test_special_values_and_beyond_the_limit_are_the_c_library_s():
+    """GIVEN signed zeros, values past the reduction's limit, infinities and NaN in some
+    lanes WHEN run THEN those lanes are the C library's values (zeros keep their sign), and
+    the other lanes are bit for bit what they are next to ordinary neighbours."""
+    special = np.array([0.0, -0.0, LIMIT, -LIMIT, np.nextafter(LIMIT, np.inf), 1e6, -3e7,
+                        1e300, -1e300, np.inf, -np.inf, np.nan])
+    ordinary = np.linspace(-3.0, 3.0, ROW)
+    rows = np.tile(ordinary, (2 * _cgen.cpu_lanes(), 1))
+    rows[1::2, :special.size] = special  # every other lane holds the special values
+    s, c = _run(rows.reshape(-1))
+    s, c = s.reshape(rows.shape), c.reshape(rows.shape)
+    ws, wc = _libm(special)
+    for got, want in ((s[1, :special.size], ws), (c[1, :special.size], wc)):
+        assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(np.signbit(s[1, :2]), [False, True])  # sin(-0) = -0
+    assert np.array_equal(s[0], s[2]) and np.array_equal(c[0], c[2])
+    assert np.array_equal(s[1, special.size:], s[0, special.size:])
+
+
+def test_coefficients_fit_the_series():
+    """GIVEN the polynomials' coefficients WHEN compared with the Taylor coefficients THEN
+    they agree where the interpolation must (the low orders), and pi/2's three parts sum to
+    pi/2 with the first two short enough for exact products ``k P`` (``|k| < 2^20``)."""
+    S, C, P = _cgen_prelude.sincos_constants()
+    assert S[0] == -1 / 6 and math.isclose(S[1], 1 / 120, rel_tol=1e-12)
+    assert C[0] == 1 / 24 and math.isclose(C[1], -1 / 720, rel_tol=1e-12)
+    half_pi = Decimal("1.57079632679489661923132169163975144209858469968755291")
+    with localcontext() as ctx:
+        ctx.prec = 60
+        assert abs(sum(Decimal(p) for p in P) - half_pi) < Decimal("1e-36")
+    for part in P[:2]:
+        mantissa = math.frexp(part)[0] * 2.0 ** 33
+        assert mantissa == int(mantissa)
+
+
+def test_division_by_a_constant_is_xla_s_product():
+    """GIVEN a division by constants (0.1, 3, 1e-3, a power of two) and by one whose
+    reciprocal is not a normal number WHEN run in vector lanes THEN it equals XLA's
+    results bit for bit (the product by the reciprocal), and the last the quotient."""
+    def fn(x):
+        return (jnp.concatenate([x / 0.1, x / 3.0, x / 1e-3, x / 0.25, x / 1e-310]),)
+
+    rows = np.random.default_rng(3).normal(size=(_cgen.cpu_lanes(), ROW))
+    got = native_lanes(fn, rows)
+    want = np.stack([xla(fn, r) for r in rows])
+    n = 4 * ROW
+    assert np.array_equal(got[:, :n], want[:, :n])
+    assert np.array_equal(got[:, :ROW], rows * (1 / 0.1))
+    assert np.array_equal(got[:, n:], rows / 1e-310)
