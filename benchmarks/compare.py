@@ -31,7 +31,7 @@ Gain sets (column "gain set"):
     files set the paper's ``L = 0``.
 
 Columns: "status" is ``diverged`` when ``|p - p_d|`` exceeds 5 m in the
-window or is not finite (:func:`psta.analysis.tables.diverged`), else ``ok``;
+window or is not finite (:func:`psta.sim.health.diverged`), else ``ok``;
 "max, arm_moving" is the error maximum while the arm moves (manipulator only).
 
 Compute time per control step (2-core CPU, float64):
@@ -76,13 +76,14 @@ import numpy as np
 
 import docs_page
 from psta._jax import configure_process, jax, jnp
-from psta.analysis.tables import COLUMNS, RATES, comparison_table, diverged, gain_overrides
+from psta.analysis.tables import COLUMNS, RATES, comparison_table, gain_overrides
 from psta.atomic import write_text
 from psta.controllers.base import ControllerContext, build_controller, controller_names
 from psta.controllers.cascade import psta_default_gains
 from psta.controllers.mpc_stats import solve_stats
 from psta.experiments.assembly import controller_context
 from psta.experiments.plants import make_plant
+from psta.sim.health import diverged
 from psta.sim.runner import loop_step
 from psta.vehicles.types import Measurement, Reference
 

@@ -20,7 +20,7 @@ def main(argv=None) -> None:
     configure_process()  # a psta program: float64 and psta's XLA options
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--smoke", action="store_true", help="2 s runs (CI)")
-    ap.add_argument("--controllers", default="psta,smc")
+    ap.add_argument("--controllers", default="psta,psta-obs,smc")
     docs_page.add_argument(ap, "results/paper.md", "paper-numerical")
     args = ap.parse_args(argv)
     docs_page.check(ap, args)

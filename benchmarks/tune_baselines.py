@@ -14,7 +14,7 @@ One procedure, applied the same way to every baseline and vehicle class:
   (the scenario as shipped).
 * **constraints** -- a candidate is rejected when
   1. it diverges (window max ``|p - p_d|`` above 5 m or not finite,
-     :func:`psta.analysis.tables.diverged`) while the current best does not;
+     :func:`psta.sim.health.diverged`) while the current best does not;
   2. its moment total variation exceeds 3x that of the controller's defaults
      on the same scenario (no buying RMSE with chattering);
   3. on the other vehicle variant of the class, at 100 Hz or at 1 kHz, it
@@ -57,11 +57,12 @@ from pathlib import Path
 
 from psta._jax import configure_process
 from psta.analysis.runs import run_controllers
-from psta.analysis.tables import diverged, gain_overrides, toml_value
+from psta.analysis.tables import gain_overrides, toml_value
 from psta.atomic import write_text
 from psta.controllers.base import build_controller
 from psta.experiments.assembly import controller_context
 from psta.scenarios.loader import load_scenario
+from psta.sim.health import diverged
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "tuned_gains.toml"

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
 import functools
 import hashlib
 import importlib.util
@@ -92,6 +93,16 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
     if out.exists():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
+    # one build per library: a second process waits for the first and finds it built
+    with open(out.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not out.exists():
+            _compile(cxx, stem, source, flags, lang, out)
+    return out
+
+
+def _compile(cxx: str, stem: str, source: str, flags: list[str], lang: str, out: Path) -> None:
+    """Compile ``source`` into ``out`` through a temporary file in its folder (atomic)."""
     fd, src = tempfile.mkstemp(suffix=".c" if lang == "c" else ".cc", dir=out.parent)
     with os.fdopen(fd, "w") as f:
         f.write(source)
@@ -106,7 +117,6 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
         for path in (src, tmp):
             if os.path.exists(path):
                 os.unlink(path)
-    return out
 
 
 class BoundStep:

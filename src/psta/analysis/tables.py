@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Iterable
 
 from psta.analysis.runs import run_controllers
@@ -11,10 +10,6 @@ from psta.analysis.toml_out import toml_value
 from psta.scenarios.loader import load_scenario
 
 RATES = {"100 Hz": [], "1 kHz": ["control_rate_hz=1000", "plant_substeps=1"]}
-
-#: a run whose ``|p - p_d|`` exceeds this anywhere in the metrics window (or is not finite)
-#: has diverged (:func:`diverged`), m
-DIVERGED_ERROR_M = 5.0
 
 #: (header, function of one controller's metrics) -- the columns of :func:`comparison_table`
 COLUMNS = {
@@ -35,14 +30,6 @@ def period_columns(period: str) -> dict:
         f"RPE RMSE, {period} [mm]":
             lambda m: f"{m['periods'][period]['rpe_trans_rmse_m'] * 1e3:.1f}",
     }
-
-
-def diverged(m: dict, limit_m: float = DIVERGED_ERROR_M) -> bool:
-    """Whether a run was stopped by the runner (``status`` not ``"ok"``) or its window
-    maximum of ``|p - p_d|`` is not finite or above ``limit_m``."""
-    if m.get("status", "ok") != "ok":
-        return True
-    return not (math.isfinite(m["pos_max_m"]) and m["pos_max_m"] <= limit_m)
 
 
 def gain_overrides(controller: str, gains: dict) -> list[str]:

@@ -30,10 +30,15 @@ by more than 0.5 % of that axis' clamp (the thrust likewise).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SAT_TOLERANCE = 0.005  #: share of a limit within which a command counts as saturated
 STATUSES = ("ok", "lost-track", "tilt-exceeded", "flipped", "diverged")
+#: a run whose ``|p - p_d|`` exceeds this anywhere in the metrics window (or is not finite)
+#: has diverged (:func:`diverged`): the sweeps' and the tables' default, m
+DIVERGED_ERROR_M = 5.0
 
 
 def saturation(f_cmd, M_cmd, vehicle, xp=np):
@@ -113,3 +118,11 @@ def flight_status(run: dict, log, window, tracking_bound_m: float,
         "diverged": "non-finite error",
     }[status]
     return {"status": status, "reason": reason}
+
+
+def diverged(m: dict, limit_m: float = DIVERGED_ERROR_M) -> bool:
+    """Whether a run was stopped by the runner (``status`` not ``"ok"``) or its window
+    maximum of ``|p - p_d|`` is not finite or above ``limit_m``."""
+    if m.get("status", "ok") != "ok":
+        return True
+    return not (math.isfinite(m["pos_max_m"]) and m["pos_max_m"] <= limit_m)

@@ -90,12 +90,12 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from psta.analysis.tables import DIVERGED_ERROR_M
 from psta.experiments.assembly import controller_context, scenario_controller
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.scenarios.schema import FAULTS
 from psta.scenarios.sources import apply_overrides, builtin_names, read_source
 from psta.schema import Field, SchemaError, validate
+from psta.sim.health import DIVERGED_ERROR_M
 from psta.sweep.samples import (
     INT_LIMIT,
     check_support,
