@@ -71,3 +71,17 @@ def test_euler_numpy_path_matches_jax_path(rpy):
     assert isinstance(host, np.ndarray)
     assert np.allclose(host, so3.to_euler_zyx(jnp.asarray(R)), atol=1e-12)
     assert np.allclose(host, rpy, atol=1e-9)
+
+
+@given(rpy=st.lists(st.floats(-3.1, 3.1), min_size=3, max_size=3))
+def test_quaternion_and_rotation_numpy_paths_match_the_jax_paths(rpy):
+    # GIVEN an attitude from Euler angles (either array module)
+    R = so3.from_euler_zyx(np.asarray(rpy), xp=np)
+    assert isinstance(R, np.ndarray)
+    assert np.allclose(R, so3.from_euler_zyx(jnp.asarray(rpy)), atol=1e-14)
+    # WHEN its quaternion is taken on the host (the TUM export) and in JAX
+    q = so3.to_quaternion(R, xp=np)
+    # THEN both agree, the scalar part is not negative and the rotation comes back
+    assert isinstance(q, np.ndarray) and q[0] >= 0.0
+    assert np.allclose(q, so3.to_quaternion(jnp.asarray(R)), atol=1e-14)
+    assert np.allclose(so3.from_quaternion(jnp.asarray(q)), R, atol=1e-12)

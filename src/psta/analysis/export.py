@@ -44,7 +44,7 @@ def write_csv(path, log: RunLog) -> None:
 
 def write_tum(path, t, p, R) -> None:
     """Atomically write poses in the TUM format."""
-    q = np.asarray(so3.to_quaternion(R))  # w, x, y, z
+    q = so3.to_quaternion(np.asarray(R), xp=np)  # w, x, y, z
     rows = np.column_stack([t, p, q[:, 1:], q[:, :1]])
     with atomic_path(path) as tmp:
         np.savetxt(tmp, rows, fmt="%.9f")
@@ -52,4 +52,5 @@ def write_tum(path, t, p, R) -> None:
 
 def reference_rotations(yaw) -> np.ndarray:
     """Yaw-only rotations for the reference poses (the reference has no roll/pitch)."""
-    return np.asarray(so3.from_euler_zyx(np.stack([0 * yaw, 0 * yaw, yaw], -1)))
+    yaw = np.asarray(yaw)
+    return so3.from_euler_zyx(np.stack([0 * yaw, 0 * yaw, yaw], -1), xp=np)

@@ -111,16 +111,17 @@ def orthonormality_error(R):
     return jnp.max(jnp.abs(jnp.swapaxes(R, -1, -2) @ R - jnp.eye(3)), axis=(-2, -1))
 
 
-def from_euler_zyx(rpy):
-    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` from ``rpy = (roll, pitch, yaw)``, rad."""
-    rpy = jnp.asarray(rpy)
+def from_euler_zyx(rpy, xp=jnp):
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` from ``rpy = (roll, pitch, yaw)``, rad (``xp``: the
+    array module, as in :func:`to_euler_zyx`)."""
+    rpy = xp.asarray(rpy)
     r, p, y = rpy[..., 0], rpy[..., 1], rpy[..., 2]
-    cr, sr, cp, sp, cy, sy = jnp.cos(r), jnp.sin(r), jnp.cos(p), jnp.sin(p), jnp.cos(y), jnp.sin(y)
-    return jnp.stack(
+    cr, sr, cp, sp, cy, sy = xp.cos(r), xp.sin(r), xp.cos(p), xp.sin(p), xp.cos(y), xp.sin(y)
+    return xp.stack(
         [
-            jnp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-            jnp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-            jnp.stack([-sp, cp * sr, cp * cr], -1),
+            xp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            xp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            xp.stack([-sp, cp * sr, cp * cr], -1),
         ],
         -2,
     )
@@ -139,24 +140,25 @@ def to_euler_zyx(R, xp=jnp):
     return xp.stack([roll, pitch, yaw], -1)
 
 
-def to_quaternion(R):
-    """Unit quaternion ``(w, x, y, z)`` of ``R`` (Shepperd's method, ``w >= 0``)."""
-    R = jnp.asarray(R)
-    tr = jnp.trace(R, axis1=-2, axis2=-1)
-    d = jnp.diagonal(R, axis1=-2, axis2=-1)
-    cand = jnp.stack([tr, d[..., 0], d[..., 1], d[..., 2]], -1)
-    i = jnp.argmax(cand, -1)
-    w0 = jnp.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                    R[..., 1, 0] - R[..., 0, 1]], -1)
-    x0 = jnp.stack([R[..., 2, 1] - R[..., 1, 2], 1 + 2 * d[..., 0] - tr,
-                    R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1)
-    y0 = jnp.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
-                    1 + 2 * d[..., 1] - tr, R[..., 1, 2] + R[..., 2, 1]], -1)
-    z0 = jnp.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
-                    R[..., 1, 2] + R[..., 2, 1], 1 + 2 * d[..., 2] - tr], -1)
-    q = jnp.choose(i[..., None], [w0, x0, y0, z0], mode="clip")
-    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
-    return jnp.where(q[..., :1] < 0.0, -q, q)
+def to_quaternion(R, xp=jnp):
+    """Unit quaternion ``(w, x, y, z)`` of ``R`` (Shepperd's method, ``w >= 0``; ``xp``: the
+    array module, as in :func:`to_euler_zyx`)."""
+    R = xp.asarray(R)
+    tr = xp.trace(R, axis1=-2, axis2=-1)
+    d = xp.diagonal(R, axis1=-2, axis2=-1)
+    cand = xp.stack([tr, d[..., 0], d[..., 1], d[..., 2]], -1)
+    i = xp.argmax(cand, -1)
+    w0 = xp.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                   R[..., 1, 0] - R[..., 0, 1]], -1)
+    x0 = xp.stack([R[..., 2, 1] - R[..., 1, 2], 1 + 2 * d[..., 0] - tr,
+                   R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0]], -1)
+    y0 = xp.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0],
+                   1 + 2 * d[..., 1] - tr, R[..., 1, 2] + R[..., 2, 1]], -1)
+    z0 = xp.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0],
+                   R[..., 1, 2] + R[..., 2, 1], 1 + 2 * d[..., 2] - tr], -1)
+    q = xp.choose(i[..., None], [w0, x0, y0, z0], mode="clip")
+    q = q / xp.linalg.norm(q, axis=-1, keepdims=True)
+    return xp.where(q[..., :1] < 0.0, -q, q)
 
 
 def from_quaternion(q):

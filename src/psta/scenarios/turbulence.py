@@ -44,8 +44,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
-from scipy.special import gammainc
 
 GRID_STEP_S = 0.01  #: largest grid step of the turbulence table, s (100 Hz)
 STEPS_PER_TIME_SCALE = 20  #: grid steps per shortest time scale L / V at least
@@ -110,9 +108,19 @@ def second_order_step(tau_s: float, step_s: float) -> tuple[np.ndarray, np.ndarr
     x = step_s / tau_s
     rho = math.exp(-x)
     phi = rho * np.array([[1.0, 0.0], [x, 1.0]])
+    from scipy.special import gammainc  # on first use, as in _recursion
+
     j = [math.factorial(n) / 2.0 ** (n + 1) * float(gammainc(n + 1, 2.0 * x)) for n in range(3)]
     q_d = math.pi / tau_s * np.array([[j[0], j[1]], [j[1], j[2]]])
     return phi, q_d
+
+
+def _recursion(rho: float, e: np.ndarray) -> np.ndarray:
+    """``y_k = rho y_{k-1} + e_k`` from ``y_{-1} = 0`` (scipy's ``lfilter``, imported on first
+    use: scipy.signal costs every scenario's load about a second)."""
+    from scipy.signal import lfilter
+
+    return lfilter([1.0], [1.0, -rho], e)
 
 
 def first_order_series(sigma: float, tau_s: float, step_s: float, xi: np.ndarray) -> np.ndarray:
@@ -121,7 +129,7 @@ def first_order_series(sigma: float, tau_s: float, step_s: float, xi: np.ndarray
     rho = math.exp(-step_s / tau_s)
     e = sigma * math.sqrt(-math.expm1(-2.0 * step_s / tau_s)) * xi
     e[0] = sigma * xi[0]
-    return lfilter([1.0], [1.0, -rho], e)
+    return _recursion(rho, e)
 
 
 def second_order_series(sigma: float, tau_s: float, step_s: float, xi: np.ndarray) -> np.ndarray:
@@ -134,10 +142,10 @@ def second_order_series(sigma: float, tau_s: float, step_s: float, xi: np.ndarra
     rho, x = phi[0, 0], step_s / tau_s
     e = xi @ np.linalg.cholesky(q_d).T
     e[0] = np.linalg.cholesky(stationary_covariance(tau_s)) @ xi[0]
-    z1 = lfilter([1.0], [1.0, -rho], e[:, 0])
+    z1 = _recursion(rho, e[:, 0])
     u2 = e[:, 1].copy()
     u2[1:] += rho * x * z1[:-1]
-    z2 = lfilter([1.0], [1.0, -rho], u2)
+    z2 = _recursion(rho, u2)
     gain = sigma * math.sqrt(tau_s / math.pi)
     return gain * (math.sqrt(3.0) * z1 + (1.0 - math.sqrt(3.0)) * z2)
 
