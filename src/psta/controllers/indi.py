@@ -123,6 +123,13 @@ def filter_step(params: INDIParams, x, u, started):
                      jnp.stack([u, jnp.zeros_like(u)]))
 
 
+def actuators(act: Wrench, prev: Wrench, motor) -> Wrench:
+    """The actuators' output after the last period: a first-order model of the held
+    command ``prev`` from ``act`` (``motor``: the share of the gap closed per period)."""
+    return Wrench(thrust=act.thrust + motor * (prev.thrust - act.thrust),
+                  moment=act.moment + motor * (prev.moment - act.moment))
+
+
 def specific_force(meas: Measurement):
     """The accelerometer's reading of ``meas`` (m/s^2, body), or why there is none."""
     if meas.f_sp is None:
@@ -143,9 +150,7 @@ def flatness_rate(R_d, ref: Reference, g):
 def indi_step(params: INDIParams, state: INDIState, meas: Measurement, ref: Reference):
     """One control step: ``(state, Wrench)`` (module docstring)."""
     p, go = params, state.started
-    # the actuators over the last period (first-order model of the held command)
-    act = Wrench(thrust=state.act.thrust + p.motor * (state.prev.thrust - state.act.thrust),
-                 moment=state.act.moment + p.motor * (state.prev.moment - state.act.moment))
+    act = actuators(state.act, state.prev, p.motor)
     b3 = meas.R @ E3
     accel = filter_step(p, state.accel, meas.R @ specific_force(meas) - p.g * E3, go)
     tau = filter_step(p, state.tau, act.thrust / p.mass * b3, go)

@@ -35,6 +35,7 @@ from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.cascade import _psta_defaults, make_psta
 from psta.controllers.indi import (
     FILTER_DAMPING,
+    actuators,
     filter_bandwidth,
     filter_step,
     lowpass,
@@ -71,8 +72,7 @@ def estimate(params: AccelEstimatorParams, state: AccelEstimatorState, meas: Mea
     The filter is linear, so ``H[a] - H[b] = H[a - b]``: one filter per difference.
     """
     c, go = params.cascade, state.started
-    act = Wrench(thrust=state.act.thrust + params.motor * (state.prev.thrust - state.act.thrust),
-                 moment=state.act.moment + params.motor * (state.prev.moment - state.act.moment))
+    act = actuators(state.act, state.prev, params.motor)
     f = meas.R @ (c.mass * specific_force(meas) - act.thrust * E3)
     force = filter_step(params, state.force, f, go)
     rate = filter_step(params, state.rate, meas.w, go)
