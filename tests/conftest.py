@@ -28,3 +28,13 @@ def pytest_collection_modifyitems(items):
     the end of both workers' runs instead of one worker finishing a long test alone.
     """
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+@pytest.fixture
+def other_compiler(tmp_path) -> str:
+    """A C++ "compiler" that only answers ``--version`` with another version: set it as
+    ``$CXX`` to check that a native cache key follows the compiler."""
+    fake = tmp_path / "fake-cxx"
+    fake.write_text("#!/bin/sh\necho 'fake-cxx 99.1'\n")
+    fake.chmod(0o755)
+    return str(fake)

@@ -277,7 +277,7 @@ def test_law_without_compiler_warns_and_runs_xla(monkeypatch, tmp_path):
         assert law.step(x) == ref.step(np.asarray(x))
 
 
-def test_cache_key_follows_translator_prelude_versions_and_compiler(monkeypatch, tmp_path):
+def test_cache_key_follows_translator_prelude_versions_and_compiler(monkeypatch, other_compiler):
     """GIVEN one traced step WHEN the translator's version, the prelude (vector lanes), JAX's
     version, the compiler (its --version) or a flag changes THEN the native library's cache
     key changes, so no stale library is loaded; unchanged, the key is the same."""
@@ -289,10 +289,7 @@ def test_cache_key_follows_translator_prelude_versions_and_compiler(monkeypatch,
     assert key() == base
     assert key(flags=[*_cgen.FLAGS, "-O3"]) != base
     assert key(lanes=4) != base
-    fake = tmp_path / "fake-cxx"
-    fake.write_text("#!/bin/sh\necho 'fake-cxx 99.1'\n")
-    fake.chmod(0o755)
-    monkeypatch.setenv("CXX", str(fake))
+    monkeypatch.setenv("CXX", other_compiler)
     assert key() != base
     monkeypatch.undo()
     assert key() == base

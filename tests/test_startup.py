@@ -138,7 +138,7 @@ def test_a_cached_controller_is_bound_without_jax_and_steps_the_same(tmp_path):
     assert len(list(tmp_path.glob("controller-psta-inputs-*.json"))) == 1
 
 
-def test_the_prebuilt_key_follows_every_input(monkeypatch, tmp_path):
+def test_the_prebuilt_key_follows_every_input(monkeypatch, other_compiler):
     """GIVEN one controller's inputs WHEN the controller, its period, latency, a gain, a
     vehicle number or the compiler changes THEN the key changes; the same inputs give the
     same key, and gains that are not plain data give none (the traced build)."""
@@ -155,10 +155,7 @@ def test_the_prebuilt_key_follows_every_input(monkeypatch, tmp_path):
               key(vehicle=psta.Vehicle(**{**QUADX, "mass_kg": 1.3}))]
     assert len({base_key, *others}) == 1 + len(others)
     assert key(gains={"position": {"K": object()}}) is None
-    fake = tmp_path / "fake-cxx"
-    fake.write_text("#!/bin/sh\necho 'fake-cxx 99.1'\n")
-    fake.chmod(0o755)
-    monkeypatch.setenv("CXX", str(fake))
+    monkeypatch.setenv("CXX", other_compiler)
     assert key() != base_key
     monkeypatch.undo()
     assert key() == base_key
