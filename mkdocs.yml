@@ -62,6 +62,7 @@ nav:
       - Faults: results/faults.md
       - Disturbance rejection: results/disturbance.md
       - Latency compensation: results/latency-compensation.md
+      - "Latency and noise: the trade-offs": results/latency-tradeoff.md
       - PSTA against PSMC: results/sta-study.md
       - Speed: results/speed.md
       - A controller in your loop: results/embed.md

@@ -81,11 +81,11 @@ from psta.atomic import write_text
 from psta.controllers.base import ControllerContext, build_controller, controller_names
 from psta.controllers.cascade import psta_default_gains
 from psta.controllers.mpc_stats import solve_stats
+from psta.core.types import Measurement, Reference
 from psta.experiments.assembly import controller_context
 from psta.experiments.plants import make_plant
 from psta.sim.health import diverged
 from psta.sim.runner import loop_step
-from psta.vehicles.types import Measurement, Reference
 
 HERE = Path(__file__).resolve().parent
 TUNED = HERE / "tuned_gains.toml"

@@ -8,26 +8,28 @@ float64 and float32, same inputs:
   d = 2, target 1, 20 s), law and plant in float32 (parameters rounded,
   traced with JAX's 64-bit mode off): the steady output's peak-to-peak
   (chattering), the largest output and position differences.
-* **The cascade** (:func:`psta.sim.runner.rollout_float32`: the whole compiled
-  loop, controller, reference and rigid-body plant, in float32): tracking
-  RMSE, the largest position difference and the moment total variation
-  (chattering) over each scenario's window.
+* **The cascade** (:func:`psta.sim.runner.rollout_float32`: the JAX controller
+  in float32 on the float64 plant, measurement and reference rounded on the way in, as a
+  flight computer receives them), each formulation: tracking RMSE, the largest position
+  difference and the moment total variation (chattering) over each scenario's window.
 
-* **The C core** (``firmware/core``, :mod:`psta.firmware.sil`: ``psta-c`` and
-  ``psta-obs-c``, the float32 controller a flight computer runs, software in the loop on
-  psta's float64 plants, the MuJoCo manipulator included) against the float64 Python
-  controller at 100 Hz, 500 Hz and 1 kHz on hummingbird-circle, paper-circle and
-  manipulator-ellipse at their defaults: the goal is moment TV at most 1.5x float64 and
-  tracking within 1 mm (``--sil`` runs this study alone).
+* **The goal** at the defaults, 100 Hz, 500 Hz and 1 kHz on hummingbird-circle,
+  paper-circle and manipulator-ellipse, PSTA and PSTA-obs: moment TV at most 1.5x float64
+  and tracking within 1 mm, for the two float32 controllers, the C core (``firmware/core``,
+  :mod:`psta.firmware.sil`: ``psta-c`` and ``psta-obs-c``, software in the loop) and the
+  JAX controller (``rollout_float32``), both on psta's float64 plants, the MuJoCo
+  manipulator included; beside them the whole loop in float32 (``rollout_float32(...,
+  whole_loop=True)``: plant and reference single precision too, rigid body only)
+  (``--sil`` runs this study alone).
 
 * **Speed**: the same compiled loop (``paper-circle``, PSTA, 1 kHz, 1 s,
   no metrics: the summed tracking error is the only output) vmapped over
   4096 start offsets, vehicle-steps per second in float64 and in float32,
   best of three, one thread.
 
-Every float32 run happens in a second process that runs nothing in float64
-(``rollout_float32``'s docstring says why); the speed runs each have a
-process of their own.
+Every float32 run happens in a process that traces no float64 controller
+(``rollout_float32``'s docstring says why), the whole-loop runs in another one (no float64
+plant either); the speed runs each have a process of their own.
 
 Run:  .venv/bin/python benchmarks/float32.py [--out FILE] [--smoke] [--sil]
 """
@@ -58,6 +60,7 @@ CASES = (("psta", {}), ("psta", {"angular_acceleration_ff": False}),
 SIL_SCENARIOS = ("hummingbird-circle", "paper-circle", "manipulator-ellipse")
 SIL_RATES = (100, 500, 1000)
 SIL_NAMES = ("psta", "psta-obs")
+RIGID = ("hummingbird-circle", "paper-circle")  #: the scenarios the whole loop can fly
 
 
 def _law_log(scheme: str, h: float, single: bool, T: float):
@@ -92,18 +95,33 @@ def _scenarios(smoke: bool):
             yield scen, rate, load_scenario(scen, over)
 
 
-def _cascade_log(sc, name, gains, single: bool):
+def _cascade_log(sc, name, gains, single: bool, whole_loop: bool = False):
     from psta.experiments.assembly import build_run
     from psta.sim.runner import rollout, rollout_float32
 
     run = build_run(sc, name, gains)
-    loop = rollout_float32 if single else rollout
-    log = loop(run.flight, run.guarded, run.plant)
+    if single:
+        log = rollout_float32(run.flight, run.guarded, run.plant, whole_loop=whole_loop)
+    else:
+        log = rollout(run.flight, run.guarded, run.plant)
     return {k: np.asarray(v) for k, v in log._asdict().items()}
 
 
+def _goal_scenarios(smoke: bool, scenarios=SIL_SCENARIOS):
+    """``(scenario name, rate, Scenario)`` of the goal study."""
+    from psta.scenarios.loader import load_scenario
+
+    for scen in scenarios[:1] if smoke else scenarios:
+        for rate in SIL_RATES[::2] if smoke else SIL_RATES:
+            over = [f"control_rate_hz={rate}"]
+            if smoke:
+                over += ["duration_s=3", "metrics_window_s=[2, 3]"]
+            yield scen, rate, load_scenario(scen, over)
+
+
 def _all_logs(smoke: bool, single: bool) -> dict:
-    """Every log of the study in one precision: ``{key: {field: array}}``."""
+    """Every log of the study in one precision: ``{key: {field: array}}`` (float32: the
+    goal study's JAX controller too; the float64 side of that study is :func:`sil_table`'s)."""
     from psta.analysis.law_study import SCHEMES
 
     T = 2.0 if smoke else 20.0
@@ -114,14 +132,28 @@ def _all_logs(smoke: bool, single: bool) -> dict:
     for scen, rate, sc in _scenarios(smoke):
         for i, (name, gains) in enumerate(CASES[:1] if smoke else CASES):
             logs[f"cascade/{scen}/{rate}/{i}"] = _cascade_log(sc, name, gains, single)
+    if single:
+        logs.update(_goal_logs(smoke))
     return logs
 
 
-def _float32_logs(smoke: bool) -> dict:
-    """:func:`_all_logs` in float32, from a process of its own (``rollout_float32``)."""
+def _goal_logs(smoke: bool, whole_loop: bool = False) -> dict:
+    """The goal study's float32 JAX logs (``whole_loop``: the rigid-body scenarios' whole
+    loop in float32), ``{"goal/scenario/rate/name": {field: array}}``."""
+    return {f"goal/{scen}/{rate}/{name}": _cascade_log(sc, name, {}, True, whole_loop)
+            for scen, rate, sc in _goal_scenarios(smoke, RIGID if whole_loop else SIL_SCENARIOS)
+            for name in SIL_NAMES}
+
+
+PARTS = ("all", "goal", "whole")  #: what a float32 process logs (:func:`_float32_logs`)
+
+
+def _float32_logs(smoke: bool, part: str = "all") -> dict:
+    """Float32 logs from a process of their own (``rollout_float32``): ``part`` "all"
+    (:func:`_all_logs`), "goal" (:func:`_goal_logs`) or "whole" (its whole loop)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "f32.npz"
-        subprocess.run([sys.executable, __file__, "--float32-logs", str(out)]
+        subprocess.run([sys.executable, __file__, "--float32-logs", str(out), "--part", part]
                        + (["--smoke"] if smoke else []), check=True)
         data = np.load(out)
         logs: dict = {}
@@ -179,47 +211,56 @@ def _speed_in_process(single: bool, smoke: bool) -> float:
     return float(res.stdout.split()[-1])
 
 
-def sil_table(smoke: bool) -> str:
-    """The C core (float32) against the Python controller (float64), software in the loop."""
+def _window_diff(a, b, window) -> float:
+    """The largest ``|p_a - p_b|`` over the window, m (the shorter log's samples)."""
+    w = (a.t >= window[0]) & (a.t <= window[1])
+    n = min(len(a.t), len(b.t))
+    return float(np.linalg.norm(a.p[:n] - b.p[:n], axis=1)[w[:n]].max())
+
+
+def sil_table(smoke: bool, jax32: dict | None = None, whole: dict | None = None) -> str:
+    """The goal study (module docstring): the float64 Python controller against the C core
+    and the JAX controller in float32 (``jax32``, ``whole``: :func:`_goal_logs`' logs, by
+    default from processes of their own)."""
     from psta.analysis.metrics import tracking_metrics
     from psta.experiments.assembly import build_run, fly
-    from psta.scenarios.loader import load_scenario
     from psta.sim.health import flight_status
-    from psta.sim.runner import run_status
+    from psta.sim.runner import RunLog, run_status
 
-    out = ["| scenario | rate | controller | omega_d | pos RMSE float64 / C [mm] | max Δp [mm] "
-           "| TV moment float64 / C [N m/s] | TV ratio | C status |",
-           "|---|---:|---|---|---:|---:|---:|---:|---|"]
-    for scen in SIL_SCENARIOS[:1] if smoke else SIL_SCENARIOS:
-        for rate in SIL_RATES[::2] if smoke else SIL_RATES:
-            over = [f"control_rate_hz={rate}"]
-            if smoke:
-                over += ["duration_s=3", "metrics_window_s=[2, 3]"]
-            sc = load_scenario(scen, over)
-            for name in SIL_NAMES:
-                logs, metrics = [], []
-                for n in (name, name + "-c"):
-                    run = build_run(sc, n)
-                    logs.append(fly(sc, run.guarded, run.plant, run.initial))
-                    metrics.append(tracking_metrics(logs[-1], sc.vehicle, sc.window_s))
-                c = run.controller.params.c
-                how = ("analytic" if c.omega_d_analytic else "difference") + " of the " + (
-                    ("reference + estimate" if c.omega_d_include_estimate else "reference")
-                    if c.omega_d_from_reference else "command")
-                if c.omega_d_alpha < 1.0:  # the rate filter's tau = dt (1/alpha - 1)
-                    how += f", filtered {c.dt * (1.0 / c.omega_d_alpha - 1.0) * 1e3:.0f} ms"
-                w = (logs[0].t >= sc.window_s[0]) & (logs[0].t <= sc.window_s[1])
-                n_ = min(len(logs[0].t), len(logs[1].t))
-                dp = float(np.linalg.norm(logs[0].p[:n_] - logs[1].p[:n_], axis=1)[w[:n_]].max())
-                status = flight_status(run_status(logs[1]), logs[1], sc.window_s,
-                                       sc.config["tracking_bound_m"],
-                                       sc.config["tilt_bound_deg"])["status"]
-                tv = [m["tv_moment_Nm_per_s"] for m in metrics]
-                out.append(f"| {scen} | {rate} Hz | {name} | {how} | "
-                           f"{metrics[0]['pos_rmse_m'] * 1e3:.3f} / "
-                           f"{metrics[1]['pos_rmse_m'] * 1e3:.3f} | {dp * 1e3:.3f} | "
-                           f"{tv[0]:.4g} / {tv[1]:.4g} | {tv[1] / tv[0]:.2f}x | {status} |")
-                print(out[-1], flush=True)
+    jax32 = _float32_logs(smoke, "goal") if jax32 is None else jax32
+    whole = _float32_logs(smoke, "whole") if whole is None else whole
+    out = ["| scenario | rate | controller | omega_d | pos RMSE float64 / C / JAX [mm] "
+           "| max Δp C / JAX [mm] | TV moment float64 [N m/s] | TV ratio C / JAX "
+           "| TV ratio, whole loop | status C / JAX |",
+           "|---|---:|---|---|---:|---:|---:|---:|---:|---|"]
+    for scen, rate, sc in _goal_scenarios(smoke):
+        for name in SIL_NAMES:
+            key = f"goal/{scen}/{rate}/{name}"
+            ref, run = build_run(sc, name), build_run(sc, name + "-c")
+            logs = [fly(sc, ref.guarded, ref.plant, ref.initial),
+                    fly(sc, run.guarded, run.plant, run.initial), RunLog(**jax32[key])]
+            m = [tracking_metrics(log, sc.vehicle, sc.window_s) for log in logs]
+            tv = [x["tv_moment_Nm_per_s"] for x in m]
+            c = run.controller.params.c
+            how = ("analytic" if c.omega_d_analytic else "difference") + " of the " + (
+                ("reference + estimate" if c.omega_d_include_estimate else "reference")
+                if c.omega_d_from_reference else "command")
+            if c.omega_d_alpha < 1.0:  # the rate filter's tau = dt (1/alpha - 1)
+                how += f", filtered {c.dt * (1.0 / c.omega_d_alpha - 1.0) * 1e3:.0f} ms"
+            dp = [_window_diff(logs[0], x, sc.window_s) * 1e3 for x in logs[1:]]
+            status = [flight_status(run_status(x), x, sc.window_s, sc.config["tracking_bound_m"],
+                                    sc.config["tilt_bound_deg"])["status"] for x in logs[1:]]
+            if key in whole:
+                w = tracking_metrics(RunLog(**whole[key]), sc.vehicle, sc.window_s)
+                whole_tv = f"{w['tv_moment_Nm_per_s'] / tv[0]:.2f}x"
+            else:
+                whole_tv = "-"
+            out.append(f"| {scen} | {rate} Hz | {name} | {how} | "
+                       + " / ".join(f"{x['pos_rmse_m'] * 1e3:.3f}" for x in m)
+                       + f" | {dp[0]:.3f} / {dp[1]:.3f} | {tv[0]:.4g} | "
+                       f"{tv[1] / tv[0]:.2f}x / {tv[2] / tv[0]:.2f}x | {whole_tv} | "
+                       f"{status[0]} / {status[1]} |")
+            print(out[-1], flush=True)
     return "\n".join(out)
 
 
@@ -241,7 +282,8 @@ def tables(smoke: bool) -> str:
         out.append(f"| {scheme} | {float(h) * 1e3:g} ms | {pp[0]:.1e} / {pp[1]:.1e} | "
                    f"{np.abs(a['u'] - b['u']).max() / GAINS['F']:.1e} | "
                    f"{np.abs(a['p'] - b['p']).max():.1e} |")
-    out += ["", "The cascade (the whole loop in float32, in a process of its own):", "",
+    out += ["", "The cascade (the JAX controller in float32 on the float64 plant, in a process "
+            "of its own):", "",
             "| scenario | rate | controller | pos RMSE float64 / float32 [mm] | max Δp [mm] | "
             "TV moment float64 / float32 [N m/s] | float32 status |",
             "|---|---:|---|---:|---:|---:|---|"]
@@ -250,9 +292,7 @@ def tables(smoke: bool) -> str:
             key = f"cascade/{scen}/{rate}/{i}"
             logs = [RunLog(**x[key]) for x in (f64, f32)]
             m = [tracking_metrics(log, sc.vehicle, sc.window_s) for log in logs]
-            w = (logs[0].t >= sc.window_s[0]) & (logs[0].t <= sc.window_s[1])
-            n = min(len(logs[0].t), len(logs[1].t))
-            dp = float(np.abs(logs[0].p[:n] - logs[1].p[:n])[w[:n]].max())
+            dp = _window_diff(logs[0], logs[1], sc.window_s)
             status = flight_status(run_status(logs[1]), logs[1], sc.window_s,
                                    sc.config["tracking_bound_m"],
                                    sc.config["tilt_bound_deg"])["status"]
@@ -261,8 +301,10 @@ def tables(smoke: bool) -> str:
                        f"{m[1]['pos_rmse_m'] * 1e3:.3f} | {dp * 1e3:.3f} | "
                        f"{m[0]['tv_moment_Nm_per_s']:.4g} / {m[1]['tv_moment_Nm_per_s']:.4g} | "
                        f"{status} |")
-    out += ["", "The C core (`firmware/core`, float32, software in the loop on the float64 "
-            "plants; defaults of each scenario):", "", sil_table(smoke)]
+    out += ["", "The goal at the defaults of each scenario: the float32 controllers, the C "
+            "core (`firmware/core`, software in the loop) and the JAX controller, on the "
+            "float64 plants; the whole loop in float32 (plant and reference too) beside them:",
+            "", sil_table(smoke, f32, _float32_logs(smoke, "whole"))]
     speed = [_speed_in_process(single, smoke) for single in (False, True)]
     out += ["", "Speed (the bare batched loop, `paper-circle`, PSTA, 1 kHz, "
             f"{64 if smoke else 4096} vehicles, one thread, a process each):", "",
@@ -277,8 +319,9 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, help="also write the tables to this file")
     ap.add_argument("--smoke", action="store_true", help="short runs, one controller (CI)")
-    ap.add_argument("--sil", action="store_true", help="only the C core's study (printed)")
+    ap.add_argument("--sil", action="store_true", help="only the goal study (printed)")
     ap.add_argument("--float32-logs", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--part", choices=PARTS, default="all", help=argparse.SUPPRESS)
     ap.add_argument("--batch-speed", choices=("float32", "float64"), help=argparse.SUPPRESS)
     docs_page.add_argument(ap, "results/float32.md", "float32")
     args = ap.parse_args(argv)
@@ -286,12 +329,14 @@ def main(argv=None) -> None:
     if args.batch_speed:  # a speed process: one number
         print(_batch_speed(args.batch_speed == "float32", args.smoke))
         return
-    if args.float32_logs:  # the float32 process: every log to an .npz
-        logs = _all_logs(args.smoke, single=True)
+    if args.float32_logs:  # a float32 process: its part's logs to an .npz
+        logs = {"all": lambda: _all_logs(args.smoke, single=True),
+                "goal": lambda: _goal_logs(args.smoke),
+                "whole": lambda: _goal_logs(args.smoke, whole_loop=True)}[args.part]()
         np.savez(args.float32_logs, **{f"{case}|{field}": arr for case, fields in logs.items()
                                        for field, arr in fields.items()})
         return
-    if args.sil:  # the C core's study alone, not published
+    if args.sil:  # the goal study alone, not published
         sil_table(args.smoke)
         return
     text = tables(args.smoke)

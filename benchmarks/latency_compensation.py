@@ -35,6 +35,14 @@ RATES = {100: ("diagonal up", "down, sideways"), 1000: ("diagonal up",)}
 def peak_after_step(name: str, rate_hz: int, latency_ms: int, direction, compensate: bool,
                     duration_s: float = 5.0) -> float:
     """Peak ``|p - p_d|`` after the step, m (``inf`` for a run that stopped early)."""
+    return step_response(name, rate_hz, latency_ms, direction,
+                         {"latency_compensation": compensate}, duration_s)[0]
+
+
+def step_response(name: str, rate_hz: int, latency_ms: int, direction, gains: dict | None,
+                  duration_s: float = 5.0) -> tuple[float, float]:
+    """``(peak, tail)`` of ``|p - p_d|`` after the step and over the run's last second, m
+    (both ``inf`` for a run that stopped early); ``gains`` override the defaults."""
     f = W_HB * np.asarray(direction, float) / np.linalg.norm(direction)
     over = [f"faults.latency_steps={round(latency_ms * rate_hz / 1000)}",
             f"duration_s={duration_s}", f"metrics_window_s=[{STEP_S}, {duration_s}]",
@@ -43,13 +51,13 @@ def peak_after_step(name: str, rate_hz: int, latency_ms: int, direction, compens
     if rate_hz != 100:
         over += [f"control_rate_hz={rate_hz}", "plant_substeps=1"]
     sc = load_scenario("limits-force", over)
-    run = build_run(sc, name, {"latency_compensation": compensate})
+    run = build_run(sc, name, gains)
     log = rollout(run.flight, run.guarded, run.plant)
     t = np.asarray(log.t)
     err = np.linalg.norm(np.asarray(log.p) - np.asarray(log.ref_p), axis=1)
     if t[-1] < duration_s - 2.0 * sc.dt or not np.all(np.isfinite(err)):
-        return float("inf")
-    return float(err[t >= STEP_S].max())
+        return float("inf"), float("inf")
+    return float(err[t >= STEP_S].max()), float(err[t >= t[-1] - 1.0].max())
 
 
 def _mm(x: float) -> str:

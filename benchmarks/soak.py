@@ -51,7 +51,7 @@ def soak(seconds: float, batch: int) -> dict:
     thread = threading.Thread(target=sample, daemon=True)
     t0 = time.perf_counter()
     thread.start()
-    res = fly_batch(sc, ctrl, vehicle=vehicles, log_every=None)
+    res = fly_batch(sc, ctrl, vehicle=vehicles, log_every=None, backend="xla")  # the scan's memory
     stop.set()
     thread.join()
     wall = time.perf_counter() - t0

@@ -88,8 +88,8 @@ def test_controller_flies_the_simulator_and_resets():
     """The API's controller in a hand-written loop on psta's rigid body reaches the set point;
     reset() reproduces the first command exactly; a jittered time stamp changes the step."""
     from psta._jax import jax, x64
+    from psta.core.types import Wrench
     from psta.vehicles.quadrotor import QuadState, quad_step
-    from psta.vehicles.types import Wrench
 
     v = psta.Vehicle(**QUADX)
     c = psta.make_controller("psta", v, 200.0)

@@ -21,11 +21,11 @@ from psta.controllers.base import (
     controller_names,
     resolve_gains,
 )
+from psta.core.types import Reference
 from psta.experiments.assembly import fly
 from psta.scenarios.loader import build_scenario, load_scenario
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import measure, quad_state
-from psta.vehicles.types import Reference
 
 W = 2.0 * math.pi * 0.1  #: rad/s, the circle's angular rate (1 m, 0.1 Hz)
 OFFSET = (0.6, -0.48, 0.64)  #: m, a 1 m start offset from the hover point

@@ -10,7 +10,13 @@ which run-time parameters replace the runner's constants (XLA rewrites
 it is one rounding apart, and the closed loop amplifies that by about 1e5
 (1 ulp of the initial altitude moves the commanded moment by ~1e-10 N m
 over 20 s): those equalities are to 1e-12 over a 1 s horizon.
+
+These are the oracles of XLA's batch program, so every batch here runs
+``backend="xla"``; the native loop (the default where a compiler builds it) is
+checked against it in ``tests/test_native_step.py`` and ``tests/test_sweep.py``.
 """
+
+import functools
 
 import numpy as np
 import pytest
@@ -18,8 +24,9 @@ import pytest
 from psta._jax import jax, jnp
 from psta.analysis.metrics import tracking_metrics
 from psta.controllers.base import build_controller
+from psta.experiments import batches
 from psta.experiments.assembly import controller_context, fly
-from psta.experiments.batches import fly_batch, seeded_disturbances
+from psta.experiments.batches import seeded_disturbances
 from psta.geometry import so3
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
@@ -27,6 +34,8 @@ from psta.sim import batch
 from psta.vehicles.plant import RigidBodyPlant
 
 pytestmark = pytest.mark.slow  # outside `make test-fast`
+
+fly_batch = functools.partial(batches.fly_batch, backend="xla")
 
 SHORT = ["duration_s=1", "metrics_window_s=[0.2, 1]"]
 GAINS = [None, {"position": {"K": 16.0, "B": 8.0}}, {"attitude": {"K": 600.0, "B": 50.0}}]

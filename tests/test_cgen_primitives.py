@@ -384,17 +384,14 @@ def test_every_rule_has_cases():
 
 
 def test_refusals_name_what_they_refuse():
-    """GIVEN a float32 step, a scan longer than the unrolling bound, a primitive without a
-    rule (a sort) and an equation carrying a parameter the translator does not know WHEN
-    translated THEN each raises TranslationError naming the cause."""
+    """GIVEN a float32 step, a primitive without a rule (a sort) and an equation carrying a
+    parameter the translator does not know WHEN translated THEN each raises
+    TranslationError naming the cause."""
     with x64():
         x = np.zeros(3)
         with pytest.raises(_cgen.TranslationError, match="float32"):
             _cgen.translate(lambda v: (jnp.sin(v.astype(jnp.float32)).astype(float),), [x],
                             "f")
-        with pytest.raises(_cgen.TranslationError, match="MAX_SCAN_STATEMENTS"):
-            _cgen.translate(lambda v: (lax.fori_loop(0, 100_000, lambda i, c: jnp.sin(c) * v,
-                                                     v),), [x], "f")
         with pytest.raises(_cgen.TranslationError, match="sort"):
             _cgen.translate(lambda v: (jnp.sort(v),), [x], "f")
         closed = jax.make_jaxpr(lambda v: (v + 1.0,))(x)
@@ -405,6 +402,39 @@ def test_refusals_name_what_they_refuse():
             closed.replace(eqns=[eqn.replace(params={**eqn.params, "rounding": "toward_zero"})])
         with pytest.raises(_cgen.TranslationError, match=re.escape("parameter rounding=")):
             _cgen.translate(None, [x], "f", closed=odd)
+
+
+@pytest.mark.parametrize("lanes", [1, 4])
+@pytest.mark.slow  # two builds
+def test_scan_over_the_bound_is_a_loop_equal_to_xla(lanes):
+    """GIVEN scans too long to unroll (a 100 000-step fori_loop; a reversed 9000-step scan
+    with xs and stacked ys of two shapes, its carry swapped) WHEN translated, scalar and
+    in 4-lane vectors THEN each is one C++ loop and the native results equal XLA's (1e-12:
+    the C library's sin against XLA's)."""
+    if lanes > _cgen.cpu_lanes():
+        pytest.skip(f"this CPU has no {lanes}-lane float64 vectors")
+
+    def fn(c, k, p):
+        long = lax.fori_loop(0, 100_000, lambda i, y: jnp.sin(y) * p + 1.0, c)
+
+        def body(carry, x):
+            a, b = carry
+            return (b * 0.5 + x * p[0], a), (a * x, jnp.stack([b, x]))
+
+        xs = jnp.linspace(0.0, 1.0, 9000) * p[1]
+        (a, b), (ys, zs) = lax.scan(body, (c[0], c[1]), xs, reverse=True)
+        return (long + jnp.stack([a, b, ys[3] + zs[7, 0] + zs[11, 1]]),)
+
+    with x64():
+        src = _cgen.translate(fn, [np.zeros(3), np.zeros(1), np.zeros(3)], "f")
+        assert src.count("for (int ") == 2
+        rng = np.random.default_rng(4)
+        C, P = rng.normal(size=(4, 3)), rng.uniform(-0.9, 0.9, size=(4, 3))
+        want = np.stack([np.asarray(jax.jit(fn)(C[i], np.zeros(1), P[i])[0])
+                         for i in range(4)])
+        native = _cgen.NativeBatch(fn, np.zeros(3), np.zeros(3), stem="test", lanes=lanes)
+        native.run(C, P, 1)
+    np.testing.assert_allclose(C, want, rtol=1e-12, atol=1e-12)
 
 
 def test_scan_under_the_bound_is_unrolled():

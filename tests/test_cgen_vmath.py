@@ -1,4 +1,4 @@
-"""The vector code's own math (psta._cgen_prelude): inline sin and cos, division by constants.
+"""The vector code's own math (psta._cgen_prelude): inline sin and cos, rewrites by constants.
 
 GIVEN arguments over ranges (near zero, one period, near multiples of pi/2,
 up to the reduction's limit) and special values, WHEN ``sin`` and ``cos`` run
@@ -6,7 +6,8 @@ as translated vector code (this CPU's lanes, one argument row per lane) THEN
 they are within 3 ulp of the C library's (Python's ``math``), with the lanes
 beyond the limit, infinities and NaN the C library's own values, bit for bit,
 and no lane changed by what its neighbours hold.  A division by a constant is
-the product by its reciprocal, as XLA computes it.
+the product by its reciprocal, as XLA computes it; ``max``/``min`` against a constant
+and the power 1/2 keep XLA's values.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cgen_harness import native_lanes, xla
+from cgen_harness import native_lanes, native_scalar, xla
 from psta import _cgen, _cgen_prelude
 from psta._jax import jnp
 
@@ -134,3 +135,75 @@ def test_division_by_a_constant_is_xla_s_product():
     assert np.array_equal(got[:, :n], want[:, :n])
     assert np.array_equal(got[:, :ROW], rows * (1 / 0.1))
     assert np.array_equal(got[:, n:], rows / 1e-310)
+
+
+#: operands of the rewrites against constants: signed zeros, infinities, NaN, ordinary
+EDGES = np.array([0.0, -0.0, 1.5, -1.5, 2.0, -2.0, 0.5, 3.0, 1e-300, -1e-300, 1e300, -1e300,
+                  np.inf, -np.inf, np.nan])
+
+
+def _xla_max(a, b):
+    """XLA's ``max``: NaN if either is NaN, ``+0`` above ``-0``."""
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    if a == b:
+        return a if not math.copysign(1.0, a) < 0 else b
+    return max(a, b)
+
+
+def _xla_min(a, b):
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    if a == b:
+        return a if math.copysign(1.0, a) < 0 else b
+    return min(a, b)
+
+
+def test_min_max_against_constants_are_xla_s():
+    """GIVEN ``max``/``min``/``clip`` of a run-time value and a constant (zeros of either
+    sign, ordinary values, the constant first or second) WHEN run in vector lanes (one
+    instruction of the processor against the constant) THEN every value is XLA's: NaN
+    propagates and ``-0 < +0``, zeros keep their sign."""
+    consts = [0.0, -0.0, 1.5, -2.0]
+
+    def fn(x):
+        parts = [f(x, c) for c in consts for f in (jnp.maximum, jnp.minimum)]
+        parts += [f(c, x) for c in consts for f in (jnp.maximum, jnp.minimum)]
+        return (jnp.concatenate([*parts, jnp.clip(x, -1.0, 1.0), jnp.clip(x, 0.0, 2.0),
+                                 jnp.clip(x, -0.0, 0.0)]),)
+
+    lanes = _cgen.cpu_lanes()
+    rows = np.stack([np.roll(EDGES, k) for k in range(lanes)])
+    got = native_lanes(fn, rows).reshape(lanes, -1, EDGES.size)
+    for row, out in zip(rows, got, strict=True):
+        want = [[f(x, c) for x in row] for c in consts for f in (_xla_max, _xla_min)] * 2
+        want += [[_xla_min(_xla_max(x, lo), hi) for x in row]
+                 for lo, hi in ((-1.0, 1.0), (0.0, 2.0), (-0.0, 0.0))]
+        want = np.array(want)
+        assert np.array_equal(out, want, equal_nan=True)
+        signed = ~np.isnan(want)
+        assert np.array_equal(np.signbit(out[signed]), np.signbit(want[signed]))
+
+
+def test_square_root_power_is_the_square_root():
+    """GIVEN ``|x|^0.5`` and ``x^0.5`` (``spow``'s power, a literal exponent) WHEN run
+    natively, scalar and in vector lanes THEN the first is XLA's (its simplifier's ``sqrt``)
+    bit for bit and both are the correctly rounded square root, with ``pow``'s special
+    values: ``(-0)^0.5 = +0``, ``(-inf)^0.5 = +inf``, NaN below zero."""
+    rng = np.random.default_rng(11)
+    x = np.concatenate([EDGES, rng.uniform(0.0, 1e3, 49), 10.0 ** rng.uniform(-300, 300, 64)])
+
+    def fn(v):
+        return (jnp.concatenate([jnp.abs(v) ** 0.5, v ** 0.5]),)
+
+    with np.errstate(invalid="ignore"):
+        want = np.concatenate([np.sqrt(np.abs(x)),
+                               np.where(x == -np.inf, np.inf, np.sqrt(x) + 0.0)])
+    lanes = _cgen.cpu_lanes()
+    got = native_lanes(fn, np.stack([np.roll(x, k) for k in range(lanes)]))
+    for k, out in enumerate([*got, native_scalar(fn, x)]):
+        k = k if k < lanes else 0
+        w = np.concatenate([np.roll(want[:x.size], k), np.roll(want[x.size:], k)])
+        assert np.array_equal(out, w, equal_nan=True)
+        assert np.array_equal(np.signbit(out[~np.isnan(w)]), np.signbit(w[~np.isnan(w)]))
+    assert np.array_equal(got[0][:x.size], xla(fn, x)[:x.size], equal_nan=True)

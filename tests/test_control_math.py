@@ -16,12 +16,12 @@ from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, build_controller
+from psta.core.types import Reference
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import psta_init, psta_params, psta_step
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import measure, quad_state
-from psta.vehicles.types import Reference
 
 G = 9.81
 PAPER = dict(a_top=40.0 / 3.81, a_floor=0.2 * G, g=G, tan_tilt=math.tan(math.radians(40.0)))
@@ -194,7 +194,7 @@ def test_omega_d_source(source):
     differentiates the reference's own attitude, no measured signal), with "command" it
     is not (it differentiates the commanded attitude)."""
     c = build_controller("psta", ControllerContext(model=preset("hummingbird"), dt=0.01),
-                        {"omega_d_source": source})
+                         {"omega_d_source": source, "motor_lead": False})  # the cascade's state
     step = jax.jit(c.step)
     w_d = []
     for dx in (0.0, 0.05):
@@ -247,7 +247,8 @@ def test_analytic_omega_d_equals_the_difference_on_a_smooth_reference():
     ctx = ControllerContext(model=preset("hummingbird"), dt=0.001)
     w_d = {}
     for method in ("difference", "analytic"):
-        c = build_controller("psta", ctx, {"omega_d_method": method, "omega_d_filter_s": 0.0})
+        c = build_controller("psta", ctx, {"omega_d_method": method, "omega_d_filter_s": 0.0,
+                                           "motor_lead": False})  # the cascade's state
         step, st = jax.jit(c.step), c.state
         for k in range(50):
             t, om = 0.001 * k, 2.0
@@ -306,9 +307,10 @@ def test_difference_omega_d_is_filtered_over_ten_ms_by_default(source, rate, exp
     (none at 100 Hz): alpha = dt / (tau + dt); a given value is kept."""
     dt = 1.0 / rate
     ctx = ControllerContext(model=preset("hummingbird"), dt=dt)
-    c = build_controller("psta", ctx, {"omega_d_source": source})
+    c = build_controller("psta", ctx, {"omega_d_source": source, "motor_lead": False})
     assert float(c.params.omega_d_alpha) == pytest.approx(dt / (expected + dt), rel=1e-12)
-    c = build_controller("psta", ctx, {"omega_d_source": source, "omega_d_filter_s": 0.05})
+    c = build_controller("psta", ctx, {"omega_d_source": source, "omega_d_filter_s": 0.05,
+                                       "motor_lead": False})
     assert float(c.params.omega_d_alpha) == pytest.approx(dt / (0.05 + dt), rel=1e-12)
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from crazyflie_support import firmware_bindings
+from psta.core.types import Measurement, Reference
 from psta.crazyflie import interface
 from psta.crazyflie import params as cf
 from psta.geometry.so3 import from_euler_zyx
-from psta.vehicles.types import Measurement, Reference
 
 
 def test_quaternion_of_a_yaw_is_half_the_angle_about_z():

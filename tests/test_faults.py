@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
+from psta.core.types import Wrench
 from psta.experiments.plants import make_plant
 from psta.scenarios.loader import load_scenario
 from psta.schema import SchemaError
-from psta.vehicles.types import Wrench
 
 
 def steps(plant, x, cmd, n):

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from psta._jax import jax
+from psta.controllers import motor_lead
 from psta.controllers.base import build_controller, controller_names
 from psta.experiments.assembly import build_run, controller_context
 from psta.firmware import core
@@ -302,17 +303,26 @@ def test_quaternion_to_rotation_is_psta_s(lib, q):
 
 
 def test_c_params_are_the_python_controllers_own(hover_ctrl):
-    """GIVEN psta-obs built by psta's factory on the hummingbird
+    """GIVEN psta-obs built by psta's factory on the hummingbird, by default (no motor lead:
+    its 12.5 ms lag is shorter than the latency budget) and with ``motor_lead = true``
     WHEN its parameters are written into psta_params_t
     THEN each field is the Python controller's value rounded to float32 (a few checked by
-    name: the design rule's attitude K, the thrust floor, the observer gain)."""
+    name: the design rule's attitude K, the thrust floor, the observer gain, the lead's
+    discrete lag coefficients)."""
     sc = load_scenario("limits-force", HOVER_SC)
     py = build_run(sc, "psta-obs").controller
     c = hover_ctrl.controller.params.c
-    cas = py.params.cascade
+    obs, cas = py.params, py.params.cascade
     assert float(c.att[0].K) == float(np.float32(np.asarray(cas.att.K)[0]))
-    assert c.thrust_min == np.float32(cas.thrust_min) and c.K_f == np.float32(py.params.K_f)
-    assert c.kind == 2 and c.n_rotors == 4 and c.rotors == 1
+    assert c.thrust_min == np.float32(cas.thrust_min) and c.K_f == np.float32(obs.K_f)
+    assert c.kind == 2 and c.n_rotors == 4 and c.rotors == 1 and c.motor_lead == 0
+    led = build_run(sc, "psta-obs", {"motor_lead": True}).controller
+    lead = led.params  # the motor lead around it (psta.controllers.motor_lead)
+    c = c_params(led, hover_ctrl.context)
+    assert float(c.att[0].K) == float(np.float32(np.asarray(lead.inner.cascade.att.K)[0]))
+    a_up, a_down, a_r = (float(a) for a in motor_lead.alphas(lead))
+    assert c.motor_lead == 1 and c.motor_alpha_lead == np.float32(a_r)
+    assert c.motor_alpha_down == np.float32(a_down) < c.motor_alpha_up == np.float32(a_up)
     with pytest.raises(ValueError, match="allowed"):
         c_params(build_run(sc, "geometric").controller, hover_ctrl.context)
 

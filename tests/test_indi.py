@@ -7,6 +7,7 @@ from psta._jax import jax, jnp
 from psta.analysis.metrics import tracking_metrics
 from psta.controllers.base import build_controller
 from psta.controllers.indi import lowpass
+from psta.core.types import Measurement, Reference, Wrench
 from psta.experiments.assembly import controller_context, fly
 from psta.experiments.plants import make_plant
 from psta.geometry import so3
@@ -14,7 +15,6 @@ from psta.scenarios.loader import load_scenario
 from psta.schema import SchemaError
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import hover_start, measure, quad_state, quad_step
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 F_EXT, M_EXT = [0.9, -0.6, 0.4], [0.01, -0.008, 0.005]
 HOVER = ["trajectory={kind='hover', point_m=[0, 0, 1]}", "initial.position_m=[0, 0, 1]",

@@ -14,6 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "psta"
 
 #: bottom to top; the packages of one row are siblings: neither imports the other
 LAYERS = (
+    ("core",),  # below everything, the neutral modules too: the validation error, constants, types
     ("laws",),
     ("geometry",),
     ("vehicles",),
@@ -26,6 +27,7 @@ LAYERS = (
     ("api", "integrations"),
     ("cli",),
 )
+CORE = 0  #: the row of psta.core
 #: usable by every layer (docs/architecture.md, first paragraph)
 NEUTRAL = {"psta", "psta.schema", "psta._jax", "psta._extras", "psta._native", "psta._cgen",
            "psta._cgen_prelude", "psta.atomic", "psta.outdir", "psta.crazyflie.params"}
@@ -93,7 +95,8 @@ def _violations(graph: dict[str, set[str]]) -> list[str]:
             if dst is None:
                 continue
             if src is None:
-                bad.append(f"{importer} (neutral) imports {target}")
+                if dst[0] != CORE:  # a neutral module may use the core only
+                    bad.append(f"{importer} (neutral) imports {target}")
                 continue
             (row, pkg), (trow, tpkg) = src, dst
             allowed = (importer, target) in EXCEPTIONS
@@ -139,6 +142,8 @@ def test_every_module_has_a_layer():
     ("psta.experiments.assembly", "psta.analysis.metrics"),
     ("psta.controllers.cascade", "psta.firmware.generate"),  # a tool from a lower layer
     ("psta._jax", "psta.sim.runner"),  # a neutral module depending on a layer
+    ("psta.core.errors", "psta.laws.validation"),  # the core depending on a layer
+    ("psta.core.types", "psta.vehicles.quadrotor"),
 ])
 def test_an_upward_import_is_reported(importer, target):
     """GIVEN the real import graph with one upward edge added

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from psta._jax import jnp
+from psta.core.types import Wrench
 from psta.vehicles.arm_motion import ArmMotion, smooth_fade
 from psta.vehicles.manipulator import (
     ARM_JOINTS,
@@ -27,7 +28,6 @@ from psta.vehicles.manipulator import (
 from psta.vehicles.presets import HUMMINGBIRD_ROTORS
 from psta.vehicles.quadrotor import hover_rotor_speed
 from psta.vehicles.rotors import motor_lag
-from psta.vehicles.types import Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])
 G = 9.81
@@ -363,7 +363,7 @@ def test_arm_schedule_fades_in_smoothly(plant):
     home = np.array([0.1, -0.2, 0.3, 0.0, 0.2, -0.1])
     locked = ArmMotion(2, 0.5, 0.5, 0.0, 0.5, lock_arm=True)
     np.testing.assert_array_equal(locked.setpoints(home, t), np.broadcast_to(home, (len(t), 6)))
-    with pytest.raises(ValueError, match=r"'joint' must be 1\.\.6, got 7"):
+    with pytest.raises(ValueError, match=r"'joint': 7; allowed: an integer 1\.\.6"):
         ArmMotion(7, 0.5, 0.5, 0.0, 0.5)
 
 

@@ -28,13 +28,13 @@ import scipy.linalg as sla
 from psta._jax import jax, jnp
 from psta.controllers import mpc, mpc_model, mpc_stats
 from psta.controllers.base import ControllerContext, build_controller
+from psta.core.types import Reference
 from psta.experiments.assembly import fly
 from psta.geometry.so3 import wrap_angle
 from psta.scenarios.loader import build_scenario
 from psta.vehicles.plant import RigidBodyPlant
 from psta.vehicles.presets import preset
 from psta.vehicles.quadrotor import no_external, quad_step
-from psta.vehicles.types import Reference
 
 DT = 0.01
 

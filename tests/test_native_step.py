@@ -190,7 +190,7 @@ def test_no_compiler_falls_back_to_xla(monkeypatch, tmp_path):
                                  [0, 0, 1]).thrust_N)
     with pytest.raises(ValueError, match="backend 'native': unavailable"):
         psta.make_controller("psta", vehicle, rate_hz=100.0, backend="native")
-    with pytest.raises(ValueError, match="allowed: auto, native, xla"):
+    with pytest.raises(ValueError, match=r"allowed: one of \['auto', 'native', 'xla'\]"):
         psta.make_controller("psta", vehicle, rate_hz=100.0, backend="gpu")
 
 
@@ -249,8 +249,53 @@ def test_native_batch_refuses_logs_and_unknown_backends():
     sc, ctrl, inputs = _small_batch(B=2, n=20)
     with pytest.raises(ValueError, match="native batch keeps no log"):
         fly_batch(sc, ctrl, backend="native", log_every=1, **inputs)
-    with pytest.raises(ValueError, match="allowed: xla, native"):
+    with pytest.raises(ValueError, match="allowed: auto, native, xla"):
         fly_batch(sc, ctrl, backend="gpu", **inputs)
+
+
+def test_batch_without_a_compiler_falls_back_to_xla_with_one_warning(monkeypatch, tmp_path):
+    """GIVEN no C++ compiler and an empty native cache WHEN a batch runs with the default
+    backend THEN it warns once, runs XLA's program (the same metrics as backend='xla') and
+    says so and why; backend='native' refuses with the reason."""
+    from psta.experiments.batches import fly_batch
+
+    monkeypatch.setenv("CXX", "no-such-compiler-psta-batch")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    sc, ctrl, inputs = _small_batch(B=3, n=30)
+    with pytest.warns(RuntimeWarning, match="XLA's program runs instead of the native batch "
+                      "loop: no C\\+\\+ compiler 'no-such-compiler-psta-batch'"):
+        auto = fly_batch(sc, ctrl, **inputs)
+    assert auto.backend == "xla" and "no-such-compiler-psta-batch" in auto.fallback
+    xla = fly_batch(sc, ctrl, backend="xla", **inputs)
+    assert (xla.backend, xla.fallback) == ("xla", "")
+    for key, want in xla.metrics.items():
+        np.testing.assert_array_equal(auto.metrics[key], want, err_msg=key)
+    with pytest.raises(ValueError, match="backend 'native': unavailable \\(no C"):
+        fly_batch(sc, ctrl, backend="native", **inputs)
+    assert not list(tmp_path.glob("*.so"))
+
+
+@pytest.mark.slow  # translates the loop before the build fails
+def test_batch_whose_build_fails_falls_back_once(monkeypatch, tmp_path):
+    """GIVEN a compiler command that fails on every source (``false``) WHEN a batch runs with
+    the default backend, twice THEN both run XLA's program, the first says the build failed
+    (one warning), and the failure is remembered: the second neither translates nor builds."""
+    import shutil
+
+    from psta.experiments.batches import fly_batch
+    from psta.sim import batch
+
+    if shutil.which("false") is None:
+        pytest.skip("no `false` command")
+    monkeypatch.setenv("CXX", "false")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    sc, ctrl, inputs = _small_batch(B=2, n=20)
+    with pytest.warns(RuntimeWarning, match="BuildError: false failed"):
+        first = fly_batch(sc, ctrl, **inputs)
+    assert first.backend == "xla" and first.fallback.startswith("BuildError")
+    monkeypatch.setattr(batch, "_native_batch", None)  # would raise if called again
+    again = fly_batch(sc, ctrl, **inputs)
+    assert (again.backend, again.fallback) == ("xla", first.fallback)
 
 
 @pytest.mark.slow  # among the longest: outside `make test-fast`

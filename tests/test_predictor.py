@@ -6,13 +6,13 @@ import pytest
 from psta._jax import jax, jnp
 from psta.controllers import design, predictor
 from psta.controllers.base import ControllerContext, build_controller
+from psta.core.types import Measurement, Wrench
 from psta.experiments.assembly import build_run, controller_context
 from psta.experiments.plants import make_plant
 from psta.scenarios.loader import load_scenario
 from psta.schema import SchemaError
 from psta.sim.runner import rollout
 from psta.vehicles.presets import preset
-from psta.vehicles.types import Measurement, Wrench
 
 W_HB = 0.4 * 0.731 * 9.81  #: N, 40 % of the hummingbird's weight
 
@@ -118,7 +118,7 @@ def test_the_design_rule_counts_what_the_predictor_leaves():
     ctx = ControllerContext(model=m, dt=0.01, vehicle="hummingbird")
     plain = build_controller("psta", ctx)
     comp = build_controller("psta", ctx, {"latency_compensation": True})
-    d = design.design_point(m, 0.01, rho * 0.02)
+    d = design.design_point(m, 0.01, rho * 0.02)  # a predictor: the motor's own lag counts
     assert comp.gains["assumed_latency_s"] == 0.02
     assert comp.gains["position"]["K"][0] == pytest.approx(d.omega_pos ** 2)
     assert comp.gains["position"]["K"][0] > plain.gains["position"]["K"][0]

@@ -6,6 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from psta._jax import jax, jnp
+from psta.core.types import Wrench
 from psta.geometry import so3
 from psta.vehicles.presets import preset, quad_params
 from psta.vehicles.quadrotor import (
@@ -15,7 +16,6 @@ from psta.vehicles.quadrotor import (
     quad_step,
 )
 from psta.vehicles.rotors import rotor_speed_command
-from psta.vehicles.types import Wrench
 
 
 def run(params, state, cmd, dt, n, substeps=1, external=None):

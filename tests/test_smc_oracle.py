@@ -38,13 +38,13 @@ import pytest
 from psta._jax import jax, jnp
 from psta.controllers import smc
 from psta.controllers.base import ControllerContext, build_controller
+from psta.core.types import Measurement, Reference, Wrench
 from psta.experiments.assembly import fly
 from psta.geometry import so3
 from psta.scenarios.loader import build_scenario
 from psta.schema import SchemaError
 from psta.vehicles.plant import PlantCapabilities
 from psta.vehicles.presets import preset
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 FLIP = np.array([1.0, -1.0, -1.0])
 DT = 0.01

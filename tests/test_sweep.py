@@ -23,6 +23,7 @@ from dask_procs import dask_processes, jax_cache
 from psta import cli
 from psta.cli import main
 from psta.schema import SchemaError
+from psta.sim import batch
 from psta.sweep import samples
 from psta.sweep.engine import chunk_path, dask_client, run_sweep
 from psta.sweep.spec import load_sweep_spec, parse_sweep_spec
@@ -247,8 +248,8 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
     noisy = {**vals[1], "faults.position_noise_m": 0.003}
     got = worker.run_samples(spec.plan["scenario"], ["geometric"], [0, 1, 2, 3],
-                             [*vals, noisy], 3, 5.0)
-    assert [r["path"] for r in got] == ["batch", "batch", "batch", "rollout"]
+                             [*vals, noisy], 3, 5.0, backend="xla")
+    assert [r["path"] for r in got] == ["xla", "xla", "xla", "rollout"]
     assert [r["sample"] for r in got] == [0, 1, 2, 3]
     assert {r["status"] for r in got} == {"ok"}
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
@@ -261,6 +262,49 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     assert np.ptp([r["pos_rmse_m"] for r in got[:3]]) > 1e-3  # the samples really differ
     clean, noise = got[1]["pos_rmse_m"], got[3]["pos_rmse_m"]
     assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
+
+
+def test_native_and_xla_rows_of_a_small_sweep_agree():
+    """GIVEN four samples of paper-circle at 100 Hz with 10 plant sub-steps (rolled into a
+    C++ loop by the translator) over the true mass and inertia, the disturbance, a gust
+    seed (gust arrays padded per batch), the start and two gains of psta
+    WHEN one worker call runs them on the native batch loop and on XLA's batch program
+    THEN the rows state their paths, the statuses are identical and every metric agrees to
+    1e-8 relative (the native loop's inline sin/cos are within 3 ulp of the C library's,
+    and the closed loop amplifies any rounding difference)."""
+    import shutil
+
+    from psta.sweep import worker
+
+    if shutil.which(os.environ.get("CXX", "g++")) is None:
+        pytest.skip("no C++ compiler: the native loop cannot be built")
+    spec = parse_sweep_spec({
+        "name": "paths", "scenario": "paper-circle", "controllers": ["psta"], "samples": 4,
+        "overrides": ["duration_s=1", "metrics_window_s=[0.3, 1]",
+                      "initial.position_m=[1, 0, 0.3]"],
+        "disturbance": [{"kind": "gusts", "amplitude_N": 3.0, "mean_interval_s": 0.2}],
+        "parameters": {
+            "vehicle.mass_scale": {"dist": "uniform", "low": 0.9, "high": 1.02},
+            "vehicle.inertia_scale": {"dist": "uniform", "low": 0.8, "high": 1.2},
+            "disturbance.0.amplitude_scale": {"dist": "uniform", "low": 0.5, "high": 1.5},
+            "disturbance.2.seed": {"dist": "index", "start": 11},
+            "initial.position_offset_m.y": {"dist": "uniform", "low": -0.3, "high": 0.3},
+            "controllers.psta.position.K": {"dist": "uniform", "low": 15.0, "high": 30.0},
+            "controllers.psta.attitude.K": {"dist": "choice", "values": [400.0, 600.0]}}})
+    vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(4)]
+    rows = {}
+    for backend in ("native", "xla"):
+        notes: set = set()
+        rows[backend] = worker.run_samples(spec.plan["scenario"], ["psta"], [0, 1, 2, 3], vals,
+                                           4, 5.0, backend=backend, notes=notes)
+        assert not notes
+        assert [r["path"] for r in rows[backend]] == [backend] * 4
+    for nat, xla in zip(rows["native"], rows["xla"], strict=True):
+        assert nat["status"] == xla["status"] and nat["error"] == xla["error"] == ""
+        for key in worker.METRICS:
+            assert nat[key] == pytest.approx(xla[key], rel=1e-8, abs=1e-12), key
+    assert np.ptp([r["pos_rmse_m"] for r in rows["native"]]) > 1e-3  # the samples differ
+    assert cli.BACKEND_CHOICES == batch.BACKENDS  # the CLI's choices, without importing JAX
 
 
 def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts():
@@ -344,7 +388,7 @@ def test_embedded_cluster_sweep_interrupted_and_resumed_without_recomputation(tm
     ra, rb = rows(a), rows(b)
     assert_complete(ra, spec)
     assert_same(comparable(ra), comparable(rb))  # same seed: same samples, same metrics
-    assert {r["path"] for r in ra} == {"batch"}
+    assert len({r["path"] for r in ra}) == 1 and ra[0]["path"] in ("native", "xla")
     ok = [r for r in ra if r["status"] == "ok"]
     assert len(ok) == len(ra), [(r["sample"], r["controller"], r["status"]) for r in ra]
     assert all(r["pos_rmse_m"] < 2.0 and r["finite"] == 1.0 for r in ok)

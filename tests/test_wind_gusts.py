@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from psta._jax import jax, jnp
+from psta.core.types import Wrench
 from psta.experiments.assembly import build_run, fly
 from psta.experiments.batches import seeded_disturbances
 from psta.experiments.plants import make_plant
@@ -22,7 +23,6 @@ from psta.scenarios.schema import DISTURBANCE_KINDS
 from psta.scenarios.sources import builtin_names
 from psta.schema import Field, SchemaError, validate
 from psta.sim import batch
-from psta.vehicles.types import Wrench
 
 SHORT = ["duration_s=2", "metrics_window_s=[1, 2]"]
 DRAG = 0.4  # N s/m

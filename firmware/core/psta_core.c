@@ -5,6 +5,7 @@
 #include "psta_internal.h"
 
 static int finite_positive(float x) { return isfinite(x) && x > 0.0f; }
+static int in_unit(float x) { return x > 0.0f && x <= 1.0f; }
 
 static int law_ok(const psta_law_params_t *l)
 {
@@ -42,6 +43,10 @@ static int32_t check_params(const psta_params_t *p)
     if (p->kind == PSTA_KIND_PSTA_OBS
         && !(p->K_f > 0.0f && p->K_f * p->dt < 2.0f && p->K_M > 0.0f && p->K_M * p->dt < 2.0f))
         return PSTA_ERR_OBSERVER;
+    if (p->motor_lead
+        && !(p->rotors && in_unit(p->motor_alpha_up) && in_unit(p->motor_alpha_down)
+             && in_unit(p->motor_alpha_lead) && finite_positive(p->rotor_speed_max)))
+        return PSTA_ERR_MOTOR_LEAD;
     return PSTA_OK;
 }
 
@@ -57,6 +62,8 @@ void psta_reset(psta_state_t *s, const psta_params_t *p)
     }
     for (i = 0; i < 9; ++i)
         s->R_d[i] = s->R_prev[i] = (i % 4) == 0 ? 1.0f : 0.0f; /* identity */
+    for (i = 0; i < PSTA_MAX_ROTORS; ++i)
+        s->rotor_speed[i] = p->rotor_speed_hover[i];
     s->started = 0;
     s->obs_started = 0;
     s->prev_thrust = p->mass * p->g;   /* the observer's "previous command": hover */
@@ -85,6 +92,41 @@ static int inputs_finite(const psta_measurement_t *m, const psta_reference_t *r)
                  + psta_nonfinite3(r->a) + psta_nonfinite3(r->j) + (r->yaw - r->yaw)
                  + (r->yaw_rate - r->yaw_rate);
     return zero == 0.0f;
+}
+
+/*
+ * The motor lead (psta.controllers.motor_lead.lead_step): per rotor, the speed of the
+ * controller's wrench Omega_d = sqrt(clip(A^-1 [f; M], 0, Omega_max^2)), the command
+ * Omega_c = clip(Omega_hat + a_r / a_m (Omega_d - Omega_hat), 0, Omega_max) (a_m = a_up when
+ * speeding up, a_down otherwise), the model Omega_hat += a_m (Omega_c - Omega_hat); the
+ * wrench sent is A Omega_c^2.
+ */
+static void motor_lead(const psta_params_t *p, psta_state_t *s, float *thrust, float moment[3])
+{
+    float vec[4], sent_sq[PSTA_MAX_ROTORS], w_max = p->rotor_speed_max, out[4];
+    int r, k;
+    vec[0] = *thrust;
+    vec[1] = moment[0];
+    vec[2] = moment[1];
+    vec[3] = moment[2];
+    for (r = 0; r < p->n_rotors; ++r) {
+        float sq = 0.0f, target, a_m, sent, speed = s->rotor_speed[r];
+        for (k = 0; k < 4; ++k)
+            sq += p->allocation_inv[4 * r + k] * vec[k];
+        target = sqrtf(psta_clip(sq, 0.0f, w_max * w_max));
+        a_m = target > speed ? p->motor_alpha_up : p->motor_alpha_down;
+        sent = psta_clip(speed + p->motor_alpha_lead / a_m * (target - speed), 0.0f, w_max);
+        s->rotor_speed[r] = speed + a_m * (sent - speed);
+        sent_sq[r] = sent * sent;
+    }
+    for (k = 0; k < 4; ++k) {
+        out[k] = 0.0f;
+        for (r = 0; r < p->n_rotors; ++r)
+            out[k] += p->allocation[PSTA_MAX_ROTORS * k + r] * sent_sq[r];
+    }
+    *thrust = out[0];
+    for (k = 0; k < 3; ++k)
+        moment[k] = out[k + 1];
 }
 
 static uint32_t hold(psta_state_t *s, psta_output_t *out, uint32_t flag)
@@ -117,6 +159,8 @@ uint32_t psta_step(const psta_params_t *p, psta_state_t *s, const psta_measureme
     }
     if (flags & PSTA_FLAG_HELD_OUTPUT)
         return hold(s, out, PSTA_FLAG_HELD_OUTPUT);
+    if (p->motor_lead)
+        motor_lead(p, s, &thrust, moment);
     s->last_thrust = out->thrust = thrust;
     for (i = 0; i < 3; ++i)
         s->last_moment[i] = out->moment[i] = moment[i];
@@ -155,6 +199,7 @@ const char *psta_error_name(int32_t code)
     case PSTA_ERR_ROTORS: return "n_rotors";
     case PSTA_ERR_OBSERVER: return "K_f/K_M";
     case PSTA_ERR_OMEGA_D: return "omega_d_max/omega_d_alpha/omega_d_analytic";
+    case PSTA_ERR_MOTOR_LEAD: return "motor_lead/motor_alpha_*/rotor_speed_max";
     default: return "unknown";
     }
 }

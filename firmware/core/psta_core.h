@@ -83,7 +83,8 @@ enum psta_error {
     PSTA_ERR_THRUST = -8,        /* thrust_min <= thrust_max, thrust_max > 0 */
     PSTA_ERR_ROTORS = -9,        /* n_rotors in 1..PSTA_MAX_ROTORS when rotors != 0 */
     PSTA_ERR_OBSERVER = -10,     /* PSTA-obs: 0 < K_f dt, K_M dt < 2 */
-    PSTA_ERR_OMEGA_D = -11       /* omega_d_max > 0, 0 < omega_d_alpha <= 1 */
+    PSTA_ERR_OMEGA_D = -11,      /* omega_d_max > 0, 0 < omega_d_alpha <= 1 */
+    PSTA_ERR_MOTOR_LEAD = -12    /* motor lead: rotors, 0 < a_up, a_down, a_r <= 1, speed > 0 */
 };
 
 /* --- the 1-D laws -------------------------------------------------------------------------- */
@@ -184,6 +185,14 @@ typedef struct {
     /* PSTA-obs only (Ruggiero et al. 2014) */
     float K_f; /* force observer gain, 1/s */
     float K_M; /* moment observer gain, 1/s */
+
+    /* motor lead (psta.controllers.motor_lead): the rotor speeds led over the motor lag */
+    int32_t motor_lead;       /* 1: lead the command (rotors with a lag), 0: send it as is */
+    float motor_alpha_up;     /* a_up = 1 - exp(-dt / tau_up) */
+    float motor_alpha_down;   /* a_down = 1 - exp(-dt / tau_down) */
+    float motor_alpha_lead;   /* a_r = 1 - exp(-dt / tau_r), tau_r the residual lag */
+    float rotor_speed_max;    /* rad/s */
+    float rotor_speed_hover[PSTA_MAX_ROTORS]; /* the modelled speeds' start, rad/s */
 } psta_params_t;
 
 /** The measured state of the base (psta.vehicles.types.Measurement). */
@@ -238,6 +247,8 @@ typedef struct {
     float last_moment[3]; /* N m */
     uint32_t faults;      /* steps held so far */
     int32_t params_ok;    /* 1 once psta_init() accepted the params */
+    /* motor lead */
+    float rotor_speed[PSTA_MAX_ROTORS]; /* modelled rotor speeds, rad/s */
 } psta_state_t;
 
 /**

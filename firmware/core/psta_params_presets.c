@@ -40,6 +40,12 @@ const psta_params_t psta_params_hummingbird_psta_100hz = {
     .dt = 0.01f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta on hummingbird-circle's vehicle at 500 Hz */
@@ -76,6 +82,12 @@ const psta_params_t psta_params_hummingbird_psta_500hz = {
     .dt = 0.002f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta on hummingbird-circle's vehicle at 1000 Hz */
@@ -112,6 +124,12 @@ const psta_params_t psta_params_hummingbird_psta_1000hz = {
     .dt = 0.001f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psmc on hummingbird-circle's vehicle at 100 Hz */
@@ -148,6 +166,12 @@ const psta_params_t psta_params_hummingbird_psmc_100hz = {
     .dt = 0.01f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psmc on hummingbird-circle's vehicle at 500 Hz */
@@ -184,6 +208,12 @@ const psta_params_t psta_params_hummingbird_psmc_500hz = {
     .dt = 0.002f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psmc on hummingbird-circle's vehicle at 1000 Hz */
@@ -220,6 +250,12 @@ const psta_params_t psta_params_hummingbird_psmc_1000hz = {
     .dt = 0.001f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta-obs on hummingbird-circle's vehicle at 100 Hz */
@@ -256,6 +292,12 @@ const psta_params_t psta_params_hummingbird_psta_obs_100hz = {
     .dt = 0.01f,
     .K_f = 8.0f,
     .K_M = 8.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta-obs on hummingbird-circle's vehicle at 500 Hz */
@@ -292,6 +334,12 @@ const psta_params_t psta_params_hummingbird_psta_obs_500hz = {
     .dt = 0.002f,
     .K_f = 8.0f,
     .K_M = 8.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta-obs on hummingbird-circle's vehicle at 1000 Hz */
@@ -328,6 +376,12 @@ const psta_params_t psta_params_hummingbird_psta_obs_1000hz = {
     .dt = 0.001f,
     .K_f = 8.0f,
     .K_M = 8.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta on paper-circle's vehicle at 100 Hz */
@@ -364,6 +418,12 @@ const psta_params_t psta_params_paper_psta_100hz = {
     .dt = 0.01f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta-obs on paper-circle's vehicle at 100 Hz */
@@ -400,6 +460,12 @@ const psta_params_t psta_params_paper_psta_obs_100hz = {
     .dt = 0.01f,
     .K_f = 31.098154f,
     .K_M = 31.098154f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta on manipulator-ellipse's vehicle at 100 Hz */
@@ -436,6 +502,12 @@ const psta_params_t psta_params_manipulator_psta_100hz = {
     .dt = 0.01f,
     .K_f = 0.0f,
     .K_M = 0.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 /* psta-obs on manipulator-ellipse's vehicle at 100 Hz */
@@ -472,6 +544,12 @@ const psta_params_t psta_params_manipulator_psta_obs_100hz = {
     .dt = 0.01f,
     .K_f = 8.0f,
     .K_M = 8.0f,
+    .motor_lead = 0,
+    .motor_alpha_up = 0.0f,
+    .motor_alpha_down = 0.0f,
+    .motor_alpha_lead = 0.0f,
+    .rotor_speed_max = 0.0f,
+    .rotor_speed_hover = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f},
 };
 
 static const struct {

@@ -19,7 +19,7 @@ so ``psta --version`` and a bad command line answer at once.  A
 from the same inputs is loaded from the cache without JAX (:mod:`psta.api`).
 """
 
-__all__ = ["PSMC", "PSTA", "STA", "Rotor", "Vehicle", "make_controller"]
+__all__ = ["PSMC", "PSTA", "STA", "Rotor", "ValidationError", "Vehicle", "make_controller"]
 __version__ = "0.1.0"
 
 _LAWS = ("PSMC", "PSTA", "STA")
@@ -34,4 +34,8 @@ def __getattr__(name):  # PEP 562: nothing heavy is imported before it is used
         from psta import api
 
         return getattr(api, name)
+    if name == "ValidationError":  # what every refused value raises (psta.core.errors)
+        from psta.core.errors import ValidationError
+
+        return ValidationError
     raise AttributeError(f"module 'psta' has no attribute {name!r}")

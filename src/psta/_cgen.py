@@ -16,13 +16,13 @@ shape whose elements are C++ expressions (a local's name or a literal):
 shape operations (reshape, broadcast, slice, transpose, concatenate, gather
 with indices known at translation time, ...) only rearrange those elements,
 and each arithmetic element becomes one ``const`` local.  Sub-jaxprs (``jit``,
-custom derivatives, ``cond``, ``scan`` -- unrolled) are inlined; a ``cond`` on a
+custom derivatives, ``cond``, ``scan`` -- unrolled, or a C++ loop when unrolling would
+emit more than :data:`MAX_SCAN_STATEMENTS` statements) are inlined; a ``cond`` on a
 run-time index evaluates every branch and selects, which the branch-free step
 functions allow.  Equations whose inputs are all known are evaluated at
 translation time by JAX itself.  A primitive, dtype or equation parameter
-without a rule raises :class:`TranslationError` (naming the source line), and
-so does a ``scan`` that would unroll into more than :data:`MAX_SCAN_STATEMENTS`
-statements; callers then keep the XLA program.
+without a rule raises :class:`TranslationError` (naming the source line);
+callers then keep the XLA program.
 
 Only JAX's public API: jaxprs from :func:`jax.make_jaxpr`, their types from
 :mod:`jax.extend.core`, source lines from :mod:`jax.extend.source_info_util`,
@@ -57,13 +57,13 @@ zero.
 from __future__ import annotations
 
 import ctypes
-import functools
 import hashlib
 import importlib.metadata
 import inspect
 import itertools
 import math
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -82,9 +82,15 @@ class TranslationError(Exception):
     """The jaxpr uses a primitive, dtype or parameter this translator has no rule for."""
 
 
-#: Most statements one unrolled ``scan`` may emit; a longer scan is refused (the caller
-#: keeps the XLA program) instead of handing the compiler a function of that size.
+#: Most statements one unrolled ``scan`` may emit; a longer scan becomes a C++ loop
+#: (:meth:`_Translator.scan_loop`) instead of handing the compiler a function of that size.
 MAX_SCAN_STATEMENTS = 20_000
+#: Most evaluations of one operation on selects among a batch's parameters
+#: (:meth:`_Translator.pushed`).
+MAX_PUSHED = 4
+#: The dependency bit of every local a rolled ``scan`` defines (no input's bit): such a
+#: local and what reads it stay in the step (:func:`_hoisted`).
+_LOOP_DEP = 1 << 62
 
 _ISA = prelude.ISA
 _INT = "i"  #: the kind of every integer dtype in the rule tables (``d``, ``b``: its own)
@@ -261,10 +267,17 @@ class _Known:
 
 
 class _Translator:
-    def __init__(self, vector: bool = False):
+    def __init__(self, vector: bool = False, hoist: bool = False):
         self.lines: list[str] = []
         self.count = 0
         self.vector = vector  #: one vehicle per lane of ``VD``/``VI`` values, else scalars
+        #: per local: its C++ type and the inputs it depends on (bit ``j``: ``in[j]``)
+        self.types: dict[str, str] = {}
+        self.deps: dict[str, int] = {}
+        #: a batch's step (:func:`_hoisted`): operations on selects among values of
+        #: ``params`` become selects among the operations (:meth:`pushed`)
+        self.hoist = hoist
+        self.selects: dict[str, tuple] = {}  #: a boolean select's local: (mask, [false, true])
 
     def ctype(self, dtype) -> str:
         scalar = _ctype(dtype)
@@ -287,6 +300,10 @@ class _Translator:
         self.count += 1
         if self.vector:  # a scalar-valued expression (all literals) becomes a broadcast
             expr = f"{'bcd' if ctype == 'VD' else 'bci'}({expr})"
+        deps = 0
+        for ref in _REFS.findall(expr):
+            deps |= 1 << int(ref[3:-1]) if ref.startswith("in[") else self.deps.get(ref, 0)
+        self.types[name], self.deps[name] = ctype, deps
         self.lines.append(f"  const {ctype} {name} = {expr};")
         return name
 
@@ -305,9 +322,50 @@ class _Translator:
         out = np.empty(arrays[0].shape, dtype=object)
         ctype = self.ctype(out_dtype)
         for idx in np.ndindex(out.shape):
-            args = [self.text(a[idx], d) for a, d in zip(arrays, dtypes, strict=True)]
-            out[idx] = self.local(ctype, fmt.format(*args))
+            out[idx] = self.pushed(lambda es: fmt.format(*(
+                self.text(e, d) for e, d in zip(es, dtypes, strict=True))),
+                [a[idx] for a in arrays], ctype)
         return out
+
+    def _leaves(self, elem) -> int | None:
+        """How many values a select tree ``elem`` chooses among, if each is known or reads
+        only ``params`` (``in[2]``), else None; an element that is no select: 1."""
+        if isinstance(elem, _Known):
+            return 1
+        if elem in self.selects:
+            counts = [self._leaves(c) for c in self.selects[elem][1]]
+            return None if None in counts else sum(counts)
+        return 1 if self.deps.get(elem, 1) & ~(1 << 2) == 0 else None
+
+    def pushed(self, build: Callable, elems: list, ctype: str) -> str:
+        """A local of ``build(elems)`` (C++ from the operand elements).
+
+        In a batch's step an operation ``f(select(m, a, b), c)`` whose operands
+        are selects among values of ``params`` (a vehicle's time constants picked by a
+        run-time condition) and such values is computed as ``select(m, f(a, c),
+        f(b, c))``: the same values, the ``f`` of each reading only ``params``, so
+        computed once per row (:func:`_hoisted`) -- a blend per step instead of
+        ``f``.  At most :data:`MAX_PUSHED` evaluations of ``f``.
+        """
+        counts = [self._leaves(e) for e in elems] if self.hoist else [None]
+        if None in counts or math.prod(counts) > MAX_PUSHED or not any(
+                isinstance(e, str) and e in self.selects for e in elems):
+            name = self.local(ctype, build(elems))
+            if self.hoist and all(isinstance(e, _Known) for e in elems):
+                self.deps[name] = 1 << 2  # a pushed case of literals: with the row's values
+            return name
+        k = next(i for i, e in enumerate(elems) if isinstance(e, str) and e in self.selects)
+        mask, cases = self.selects[elems[k]]
+        vals = [self.pushed(build, [*elems[:k], c, *elems[k + 1:]], ctype) for c in cases]
+        return self.select(ctype, mask, vals)
+
+    def select(self, ctype: str, mask: str, vals: list, dtype=None) -> str:
+        """A local choosing ``vals[1]`` where ``mask`` holds, else ``vals[0]`` (elements;
+        ``dtype``: of those known)."""
+        texts = [self.text(v, dtype) for v in vals]
+        name = self.local(ctype, _select_chain([(mask, texts[1]), (None, texts[0])]))
+        self.selects[name] = (mask, vals)
+        return name
 
     # -- arrays ---------------------------------------------------------------------------
     def read(self, env, atom) -> np.ndarray:
@@ -410,28 +468,115 @@ class _Translator:
         return outs
 
     def scan(self, eqn, ins) -> list[np.ndarray]:
-        """``lax.scan`` unrolled: the body once per iteration, the outputs stacked; refused
-        when it would emit more than :data:`MAX_SCAN_STATEMENTS` statements."""
+        """``lax.scan`` unrolled: the body once per iteration, the outputs stacked; a C++
+        loop instead (:meth:`scan_loop`) when unrolling would emit more than
+        :data:`MAX_SCAN_STATEMENTS` statements."""
         (body,) = _sub_jaxprs(eqn.params)
         length, reverse = int(eqn.params["length"]), bool(eqn.params["reverse"])
         num_consts, num_carry = _scan_layout(eqn, _parts(body)[0])
         consts, carry = ins[:num_consts], ins[num_consts:num_consts + num_carry]
         xs = ins[num_consts + num_carry:]
         ys = [None] * length
-        first = len(self.lines)
+        first, carry0 = len(self.lines), carry
         for i in range(length):
             j = length - 1 - i if reverse else i
             outs = self.run_closed(body, [*consts, *carry, *(x[j, ...] for x in xs)])
             carry, ys[j] = outs[:num_carry], outs[num_carry:]
             if (len(self.lines) - first) * length > MAX_SCAN_STATEMENTS * (i + 1):
-                raise TranslationError(
-                    f"scan of length {length}: unrolled, about "
-                    f"{(len(self.lines) - first) * length // (i + 1)} statements, more than "
-                    f"MAX_SCAN_STATEMENTS = {MAX_SCAN_STATEMENTS}")
+                del self.lines[first:]
+                return self.scan_loop(eqn, body, reverse, consts, carry0, xs)
         stacked = [np.stack([y[k] for y in ys]) if length else
                    np.empty((0, *v.aval.shape), dtype=object)
                    for k, v in enumerate(eqn.outvars[num_carry:])]
         return [*carry, *stacked]
+
+    def scan_loop(self, eqn, body, reverse, consts, carry, xs) -> list[np.ndarray]:
+        """``lax.scan`` as a C++ ``for`` loop: the same operations in the same order as
+        unrolled, the carry in mutable locals, each iteration's ``xs`` and ``ys`` in arrays
+        indexed by the loop counter.
+
+        The loop is one entry of ``lines`` (its first line the definition of its length),
+        and every local it defines depends on :data:`_LOOP_DEP`, so it stays whole in the
+        step (:func:`_hoisted`); the body's statements that read nothing the loop changes
+        are emitted before it instead.
+        """
+        length = int(eqn.params["length"])
+        inner = _parts(body)[0]
+        n_carry = len(carry)
+        deps = _LOOP_DEP
+        for a in (*consts, *carry, *xs):
+            for e in a.reshape(-1):
+                if isinstance(e, str):
+                    for ref in _REFS.findall(e):
+                        deps |= (1 << int(ref[3:-1]) if ref.startswith("in[")
+                                 else self.deps.get(ref, 0))
+
+        def name(ctype: str) -> str:
+            out = f"t{self.count}"
+            self.count += 1
+            self.types[out], self.deps[out] = ctype, deps
+            return out
+
+        bound, it = name("int"), name("int")
+        head = [f"  const int {bound} = {length};"]
+        step = f"({bound} - 1LL - {it})" if reverse else it
+        cvars = []
+        for c, var in zip(carry, inner.outvars, strict=False):
+            ctype, a = self.ctype(var.aval.dtype), np.empty(c.shape, dtype=object)
+            for idx in np.ndindex(c.shape):
+                a[idx] = name(ctype)
+                head.append(f"  {ctype} {a[idx]} = {self.text(c[idx], var.aval.dtype)};")
+            cvars.append(a)
+
+        def table(aval, elems=None):
+            """An array of ``length`` slices shaped like ``aval``: ``(name, size)``."""
+            size, ctype = int(np.prod(aval.shape, dtype=int)), self.ctype(aval.dtype)
+            tab = name(ctype)
+            init = "" if elems is None else " = {" + ", ".join(
+                self.text(e, aval.dtype) for e in elems.reshape(-1)) + "}"
+            head.append(f"  {ctype} {tab}[{max(1, length * size)}]{init};")
+            return tab, size
+
+        x_tabs = [table(v.aval, x) for x, v in zip(xs, inner.invars[len(consts) + n_carry:],
+                                                    strict=True)]
+        y_tabs = [table(v.aval) for v in inner.outvars[n_carry:]]
+        first = len(self.lines)
+        x_at = []
+        for (tab, size), v in zip(x_tabs, inner.invars[len(consts) + n_carry:], strict=True):
+            at = np.empty(v.aval.shape, dtype=object)
+            for n, idx in enumerate(np.ndindex(*v.aval.shape)):
+                at[idx] = self.local(self.ctype(v.aval.dtype), f"{tab}[{step} * {size}LL + {n}LL]")
+            x_at.append(at)
+        outs = self.run_closed(body, [*consts, *cvars, *x_at])
+        # every new carry value first, and the ys stored before the carry changes: an
+        # output may read another carry's old value (a carry passed through)
+        updates = []
+        for a, o, v in zip(cvars, outs, inner.outvars, strict=False):
+            updates += [(a[idx], self.local(self.ctype(v.aval.dtype),
+                                            self.text(o[idx], v.aval.dtype)))
+                        for idx in np.ndindex(a.shape)]
+        stores = [f"  {tab}[{step} * {size}LL + {n}LL] = {self.text(y[idx], v.aval.dtype)};"
+                  for (tab, size), y, v in zip(y_tabs, outs[n_carry:], inner.outvars[n_carry:],
+                                               strict=True)
+                  for n, idx in enumerate(np.ndindex(*v.aval.shape))]
+        body_lines, before = [], []
+        for line in self.lines[first:]:
+            m = _DEF.match(line)
+            fixed = (self.deps[m.group(1)] & _LOOP_DEP) == 0 if m else \
+                line.lstrip().startswith("static const")
+            (before if fixed else body_lines).append(line)
+        del self.lines[first:]
+        self.lines += before
+        self.lines.append("\n".join([
+            *head, f"  for (int {it} = 0; {it} < {bound}; ++{it}) {{", *body_lines,
+            *stores, *(f"  {a} = {b};" for a, b in updates), "  }"]))
+        stacked = []
+        for (tab, _), v in zip(y_tabs, eqn.outvars[n_carry:], strict=True):
+            out = np.empty(v.aval.shape, dtype=object)
+            for n, idx in enumerate(np.ndindex(*v.aval.shape)):
+                out[idx] = self.local(self.ctype(v.aval.dtype), f"{tab}[{n}LL]")
+            stacked.append(out)
+        return [*cvars, *stacked]
 
     def reduce(self, fmt, x, dtype, out_dtype, axes) -> np.ndarray:
         axes = tuple(a % x.ndim for a in axes)
@@ -459,15 +604,32 @@ class _Translator:
         fmt = self.fmt("div", dtypes[0])
         if not self.vector or _kind(out_dtype) != "d":
             return self.elementwise(fmt, ins, dtypes, out_dtype)
+        def build(es):
+            x, y = es
+            inv = 1.0 / y.value if isinstance(y, _Known) and y.value != 0 else 0.0
+            if math.isfinite(inv) and abs(inv) >= np.finfo(np.float64).tiny:
+                return f"({self.text(x, dtypes[0])} * {self.lit(inv, np.float64)})"
+            return fmt.format(self.text(x, dtypes[0]), self.text(y, dtypes[1]))
+
         a, b = np.broadcast_arrays(*ins)
         out = np.empty(a.shape, dtype=object)
         for i in np.ndindex(a.shape):
-            x = self.text(a[i], dtypes[0])
-            inv = 1.0 / b[i].value if isinstance(b[i], _Known) and b[i].value != 0 else 0.0
-            if math.isfinite(inv) and abs(inv) >= np.finfo(np.float64).tiny:
-                out[i] = self.local("VD", f"({x} * {self.lit(inv, np.float64)})")
-            else:
-                out[i] = self.local("VD", fmt.format(x, self.text(b[i], dtypes[1])))
+            out[i] = self.pushed(build, [a[i], b[i]], "VD")
+        return out
+
+    def p_pow(self, ins, dtypes, out_dtype):
+        """``x^y``; for ``y = 1/2`` known at translation time ``sqrt(x)`` (``m_sqrtpow``:
+        with ``pow``'s ``(-0)^(1/2) = +0`` and ``(-inf)^(1/2) = +inf``), as XLA's simplifier
+        rewrites it for ``x >= 0``: correctly rounded, where the math library's ``pow`` may
+        be an ulp off, and in vector mode one instruction instead of a call."""
+        fmt = self.fmt("pow", dtypes[0])
+        x, y = np.broadcast_arrays(*ins)
+        out = np.empty(x.shape, dtype=object)
+        for i in np.ndindex(x.shape):
+            half = isinstance(y[i], _Known) and y[i].value == 0.5
+            out[i] = self.local(self.ctype(out_dtype), f"m_sqrtpow({self.text(x[i], dtypes[0])})"
+                                if half else fmt.format(self.text(x[i], dtypes[0]),
+                                                        self.text(y[i], dtypes[1])))
         return out
 
     def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype):
@@ -502,20 +664,56 @@ class _Translator:
         boolean = np.dtype(dtypes[0]) == np.bool_
         for i in np.ndindex(which.shape):
             w = self.text(which[i], dtypes[0])
-            vals = [self.text(c[i], out_dtype) for c in cases]
             if boolean:  # select_n(p, false_case, true_case)
-                expr = _select_chain([(w, vals[1]), (None, vals[0])])
-            else:
-                expr = _select_chain([(f"({w} <= {self.lit(j, dtypes[0])})", v)
-                                      for j, v in enumerate(vals)])
-            out[i] = self.local(ctype, expr)
+                out[i] = self.select(ctype, w, [c[i] for c in cases], out_dtype)
+                continue
+            vals = [self.text(c[i], out_dtype) for c in cases]
+            out[i] = self.local(ctype, _select_chain([(f"({w} <= {self.lit(j, dtypes[0])})", v)
+                                                      for j, v in enumerate(vals)]))
         return out
 
     def p_clamp(self, ins, dtypes, out_dtype):
-        lo, x, hi = ins
-        fmt = self.fmt("min", out_dtype).format(self.fmt("max", out_dtype).format("{1}", "{0}"),
-                                                "{2}")
-        return self.elementwise(fmt, [lo, x, hi], dtypes, out_dtype)
+        lo, x, hi = np.broadcast_arrays(*ins)
+        out = np.empty(x.shape, dtype=object)
+        for i in np.ndindex(x.shape):
+            low = self.minmax("max", x[i], lo[i], out_dtype)
+            out[i] = self.local(self.ctype(out_dtype), self.minmax("min", low, hi[i], out_dtype))
+        return out
+
+    def p_max(self, ins, dtypes, out_dtype):
+        return self._minmax_all("max", ins, out_dtype)
+
+    def p_min(self, ins, dtypes, out_dtype):
+        return self._minmax_all("min", ins, out_dtype)
+
+    def _minmax_all(self, name, ins, out_dtype):
+        a, b = np.broadcast_arrays(*ins)
+        out = np.empty(a.shape, dtype=object)
+        for i in np.ndindex(a.shape):
+            out[i] = self.local(self.ctype(out_dtype), self.minmax(name, a[i], b[i], out_dtype))
+        return out
+
+    def minmax(self, name, a, b, dtype) -> str:
+        """XLA's ``max``/``min`` of two elements (NaN propagating, ``-0 < +0``) as C++.
+
+        In vector mode, against a float ``c`` known at translation time (not NaN),
+        one instruction of the processor instead of three (``min``) or six (``max``):
+        ``vmaxpd(c, x)`` returns its second operand ``x`` when either is NaN or both
+        are equal, which is XLA's value unless ``x`` and ``c`` are zeros of
+        opposite signs; so ``c = +0`` adds ``+0`` to a ``max`` (``-0 + 0 = +0``), and a
+        ``min`` against ``-0`` keeps the general rule.
+        """
+        general = self.fmt(name, dtype).format(self.text(a, dtype), self.text(b, dtype))
+        known = [e for e in (a, b) if isinstance(e, _Known)]
+        if not self.vector or _kind(dtype) != "d" or len(known) != 1:
+            return general
+        c, x = known[0].value, b if known[0] is a else a
+        if math.isnan(c) or (name == "min" and c == 0 and math.copysign(1, c) < 0):
+            return general
+        expr = f"p_v{name}({self.lit(c, dtype)}, {x})"
+        if name == "max" and c == 0 and math.copysign(1, c) > 0:
+            expr = f"({expr} + bcd(0.0))"
+        return expr
 
     def p_round(self, ins, dtypes, out_dtype, rounding_method):
         if _kind(out_dtype) != "d":
@@ -779,6 +977,11 @@ def _select_chain(cases) -> str:
     return expr
 
 
+#: What a statement reads: locals (``t12``) and inputs (``in[2]``); tables (``c3``) depend on
+#: nothing.
+_REFS = re.compile(r"\bt\d+\b|\bin\[\d+\]")
+
+
 def _cpu_index(platforms) -> int:
     for i, names in enumerate(platforms):
         if names is not None and "cpu" in names:
@@ -805,7 +1008,7 @@ def _values(a: np.ndarray) -> np.ndarray:
 
 
 def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
-              lanes: int = 1, closed=None) -> str:
+              lanes: int = 1, closed=None, hoist: bool = False) -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
@@ -816,6 +1019,9 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     vector of that many float64 lanes (``VD``, GCC vector extensions; ``in`` and
     ``out`` point to arrays of ``VD``), as many independent evaluations at once.
     ``closed``: ``fn``'s jaxpr when the caller has traced it already.
+    ``hoist`` (with ``inline``, for :class:`NativeBatch`'s ``fn(carry, k, params)``): the
+    statements that read only ``params`` and those that read only ``k`` move out of the
+    step (:func:`_hoisted`).
     Raises :class:`TranslationError`.
     """
     closed = jax.make_jaxpr(fn)(*example_args) if closed is None else closed
@@ -824,7 +1030,7 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
         if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
             raise TranslationError("inputs and outputs must be 1-D float64 arrays")
     vector = lanes > 1
-    tr = _Translator(vector)
+    tr = _Translator(vector, hoist)
     args = []
     for j, v in enumerate(jaxpr.invars):
         a = np.empty(v.aval.shape, dtype=object)
@@ -834,25 +1040,97 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     outs = tr.run(jaxpr, [_known_array(np.asarray(c)) for c in consts], args)
     writes = [f"  out[{j}][{i}] = {tr.text(o[i], np.float64)};"
               for j, o in enumerate(outs) for i in range(o.shape[0])]
+    value = "VD" if vector else "double"
+    if hoist:
+        return f"{_prelude(lanes)}\n{_hoisted(tr, writes, symbol, lanes)}"
     body = "\n".join(tr.lines + writes)
     linkage = "static inline" if inline else 'extern "C"'
-    value = "VD" if vector else "double"
     return (f"{_prelude(lanes)}\n{linkage} void {symbol}(const {value}* const* in, "
             f"{value}* const* out) {{\n{body}\n}}\n")
+
+
+#: A local's definition: ``const T tN = ...``; tables (``static const T cN[]``) do not match.
+_DEF = re.compile(r"\s*const (?:\w+ )+(t\d+) = ")
+_LOCAL = re.compile(r"\bt\d+\b")
+
+
+def _hoisted(tr: _Translator, writes: list[str], symbol: str, lanes: int) -> str:
+    """The step ``fn(carry, k, params)`` as three ``static inline`` functions.
+
+    ``psta_pre(in, pre)`` computes the statements that read only ``params``
+    (``in[2]``: a vehicle's mass, inertia, gains), once per run of steps of a
+    row, and ``psta_time(in, kt)`` those that read only ``k`` (``in[1]``, the
+    same in every lane: the reference, the disturbance's time signals), once per
+    step for every row; ``symbol(in, pre, kt, out)``, the step, reads the values
+    it needs of both from those buffers (``psta_npre`` and ``psta_ntime`` 8-byte
+    slots: a vector's every lane in ``pre``, lane 0 in ``kt``) and computes the
+    rest.  The same statements, so the same values bit for bit; statements that
+    read no input (literals, tables) go into each function that needs them.
+    """
+    vector = tr.vector
+    pre_bit, time_bit = 1 << 2, 1 << 1
+    parts: dict[int, list[str]] = {pre_bit: [], time_bit: [], 0: []}
+    for line in tr.lines:
+        m = _DEF.match(line)
+        deps = tr.deps[m.group(1)] if m else 0
+        if deps == 0:
+            for part in parts.values():
+                part.append(line)
+        else:
+            parts[deps if deps in (pre_bit, time_bit) else 0].append(line)
+    used = set(_LOCAL.findall("\n".join(parts[0] + writes)))
+
+    def exported(bit):
+        names = (_DEF.match(line) for line in parts[bit])
+        return [m.group(1) for m in names if m and tr.deps[m.group(1)] == bit
+                and m.group(1) in used]
+
+    pre, time = exported(pre_bit), exported(time_bit)
+    width = lanes if vector else 1  # 8-byte slots per value in pre
+    lane0 = {"VD": "double", "VI": "long long"}
+    reads = [f"  const {tr.types[n]} {n} = p_get<{tr.types[n]}>(pre + {i * width});"
+             for i, n in enumerate(pre)]
+    if vector:
+        reads += [f"  const {tr.types[n]} {n} = {'bcd' if tr.types[n] == 'VD' else 'bci'}("
+                  f"p_get<{lane0[tr.types[n]]}>(kt + {i}));" for i, n in enumerate(time)]
+    else:
+        reads += [f"  const {tr.types[n]} {n} = p_get<{tr.types[n]}>(kt + {i});"
+                  for i, n in enumerate(time)]
+    value = "VD" if vector else "double"
+    return (f"static constexpr long long psta_npre = {len(pre) * width}, "
+            f"psta_ntime = {len(time)};\n"
+            f"static inline void psta_pre(const {value}* const* in, double* pre) {{\n"
+            + "\n".join([*parts[pre_bit], *(f"  p_put(pre + {i * width}, {n});"
+                                            for i, n in enumerate(pre))])
+            + f"\n}}\nstatic inline void psta_time(const {value}* const* in, double* kt) {{\n"
+            + "\n".join([*parts[time_bit], *(f"  p_put(kt + {i}, {n}{'[0]' if vector else ''});"
+                                             for i, n in enumerate(time))])
+            + f"\n}}\nstatic inline void {symbol}(const {value}* const* in, const double* pre, "
+            f"const double* kt, {value}* const* out) {{\n"
+            + "\n".join([*reads, *parts[0], *writes]) + "\n}\n")
 
 
 def _prelude(lanes: int) -> str:
     return prelude.vector_prelude(lanes) if lanes > 1 else prelude.scalar_prelude()
 
 
-@functools.cache
-def translator_version() -> str:
-    """A digest of the translator's own source (this module and its C++ prelude's): any
-    change to a rule gives new cache keys, so no library of an older translator is loaded."""
+def _source_digest() -> str:
     h = hashlib.sha256()
     for mod in (__file__, prelude.__file__):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:16]
+
+
+#: Read when this module is imported: the source the running translator was loaded from, even
+#: if the files change later (a key read then would name an older translator's libraries).
+_SOURCE_DIGEST = _source_digest()
+
+
+def translator_version() -> str:
+    """A digest of the translator's own source (this module and its C++ prelude's, as
+    imported): any change to a rule gives new cache keys, so no library of an older
+    translator is loaded."""
+    return _SOURCE_DIGEST
 
 
 def cache_key(closed, driver: str, flags, lanes: int) -> str:
@@ -877,7 +1155,7 @@ def _version(dist: str) -> str:
 
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
-             flags: tuple = (), lanes: int = 1) -> Path:
+             flags: tuple = (), lanes: int = 1, hoist: bool = False) -> Path:
     """The compiled library of ``fn``, found by :func:`cache_key` before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
@@ -894,7 +1172,7 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
     except OSError:
         pass
     source = translate(fn, example_args, "psta_step", inline=bool(driver), lanes=lanes,
-                       closed=closed) + driver
+                       closed=closed, hoist=hoist) + driver
     path = build_shared(stem, source, flags)
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
@@ -943,7 +1221,10 @@ class NativeBatch:
     run in parallel threads (``ctypes`` releases the GIL).  ``lanes`` vehicles
     run in the lanes of one vector (:func:`translate`; default: 8 with AVX-512,
     4 with AVX2, else 1); rows are padded to a multiple of ``lanes``.  ``schedule``: compiled
-    with :data:`SCHEDULE_FLAGS` too.
+    with :data:`SCHEDULE_FLAGS` too.  The step is translated in three parts
+    (:func:`_hoisted`): the driver computes what reads only ``k`` once per step for every
+    row, in chunks of :data:`CHUNK` steps, and what reads only ``params`` once per row and
+    chunk.
     """
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
@@ -954,11 +1235,11 @@ class NativeBatch:
             raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed: 1, 4, 8")
         driver = _VECTOR_DRIVER if self.lanes > 1 else _SCALAR_DRIVER
         driver = (driver.replace("NN", str(n)).replace("MM", str(m))
-                  .replace("LANES", str(self.lanes)))
+                  .replace("LANES", str(self.lanes)).replace("CHUNK", str(CHUNK)))
         flags = (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
                  *((*_ISA[self.lanes][1], "-lmvec") if self.lanes > 1 else ()))
         self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
-                             flags, lanes=self.lanes)
+                             flags, lanes=self.lanes, hoist=True)
         self._run = ctypes.CDLL(str(self.path)).psta_run
         self._run.restype = None
         self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,
@@ -984,17 +1265,29 @@ class NativeBatch:
         self._run(carries.ctypes.data, params.ctypes.data, rows, int(steps), int(k0))
 
 
+#: Steps per chunk of the drivers: ``psta_time`` runs for a chunk's steps (a table of
+#: ``CHUNK * psta_ntime`` values, a few kB), then every row runs that chunk.
+CHUNK = 64
+
 _SCALAR_DRIVER = """
+#include <vector>
 extern "C" void psta_run(double* carries, const double* params, long long rows,
                          long long steps, long long k0) {
-  for (long long r = 0; r < rows; ++r) {
-    double* c = carries + r * NNLL;
+  std::vector<double> kt(CHUNK * psta_ntime + 1), pre(psta_npre + 1);
+  for (long long j0 = 0; j0 < steps; j0 += CHUNK) {
+    const long long n = steps - j0 < CHUNK ? steps - j0 : CHUNK;
     double k[1];
-    const double* in[3] = {c, k, params + r * MMLL};
-    double* out[1] = {c};
-    for (long long j = 0; j < steps; ++j) {
-      k[0] = static_cast<double>(k0 + j);
-      psta_step(in, out);
+    const double* tin[3] = {nullptr, k, nullptr};
+    for (long long j = 0; j < n; ++j) {
+      k[0] = static_cast<double>(k0 + j0 + j);
+      psta_time(tin, kt.data() + j * psta_ntime);
+    }
+    for (long long r = 0; r < rows; ++r) {
+      double* c = carries + r * NNLL;
+      const double* in[3] = {c, k, params + r * MMLL};
+      double* out[1] = {c};
+      psta_pre(in, pre.data());
+      for (long long j = 0; j < n; ++j) psta_step(in, pre.data(), kt.data() + j * psta_ntime, out);
     }
   }
 }
@@ -1002,22 +1295,31 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
 
 #: ``LANES`` rows at a time, transposed into lanes (``rows`` a multiple of ``LANES``).
 _VECTOR_DRIVER = """
+#include <vector>
 extern "C" void psta_run(double* carries, const double* params, long long rows,
                          long long steps, long long k0) {
-  for (long long r = 0; r < rows; r += LANES) {
-    VD c[NN + 1], p[MM + 1], k[1];
-    for (long long i = 0; i < NN; ++i)
-      for (int l = 0; l < LANES; ++l) c[i][l] = carries[(r + l) * NN + i];
-    for (long long i = 0; i < MM; ++i)
-      for (int l = 0; l < LANES; ++l) p[i][l] = params[(r + l) * MM + i];
-    const VD* in[3] = {c, k, p};
-    VD* out[1] = {c};
-    for (long long j = 0; j < steps; ++j) {
-      k[0] = bcd(static_cast<double>(k0 + j));
-      psta_step(in, out);
+  std::vector<double> kt(CHUNK * psta_ntime + 1), pre(psta_npre + 1);
+  for (long long j0 = 0; j0 < steps; j0 += CHUNK) {
+    const long long n = steps - j0 < CHUNK ? steps - j0 : CHUNK;
+    VD k[1];
+    const VD* tin[3] = {nullptr, k, nullptr};
+    for (long long j = 0; j < n; ++j) {
+      k[0] = bcd(static_cast<double>(k0 + j0 + j));
+      psta_time(tin, kt.data() + j * psta_ntime);
     }
-    for (long long i = 0; i < NN; ++i)
-      for (int l = 0; l < LANES; ++l) carries[(r + l) * NN + i] = c[i][l];
+    for (long long r = 0; r < rows; r += LANES) {
+      VD c[NN + 1], p[MM + 1];
+      for (long long i = 0; i < NN; ++i)
+        for (int l = 0; l < LANES; ++l) c[i][l] = carries[(r + l) * NN + i];
+      for (long long i = 0; i < MM; ++i)
+        for (int l = 0; l < LANES; ++l) p[i][l] = params[(r + l) * MM + i];
+      const VD* in[3] = {c, k, p};
+      VD* out[1] = {c};
+      psta_pre(in, pre.data());
+      for (long long j = 0; j < n; ++j) psta_step(in, pre.data(), kt.data() + j * psta_ntime, out);
+      for (long long i = 0; i < NN; ++i)
+        for (int l = 0; l < LANES; ++l) carries[(r + l) * NN + i] = c[i][l];
+    }
   }
 }
 """

@@ -59,6 +59,11 @@ SINCOS_LIMIT = 1.0e5
 _PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494459")
 
 _HEADERS = "#include <cfloat>\n#include <climits>\n#include <cmath>\n#include <cstdint>\n"
+#: A value of any type into (and out of) 8-byte slots: the hoisted values of a batch's step.
+_SLOTS = ("template <class T> inline void p_put(double* s, T v) { "
+          "__builtin_memcpy(s, &v, sizeof v); }\n"
+          "template <class T> inline T p_get(const double* s) { "
+          "T v; __builtin_memcpy(&v, s, sizeof v); return v; }\n")
 
 
 def _scalar_ints() -> str:
@@ -119,6 +124,7 @@ def scalar_prelude() -> str:
             + "".join(f"inline double m_{f}(double x, double y) {{ return std::{f}(x, y); }}\n"
                       for f in MATH2)
             + r"""inline bool m_isfinite(double x) { return std::isfinite(x); }
+inline double m_sqrtpow(double x) { return x == -INFINITY ? INFINITY : std::sqrt(x) + 0.0; }
 inline double p_max(double a, double b) {
   return (a != a || b != b) ? a + b : (a > b || (a == b && !std::signbit(a))) ? a : b; }
 inline double p_min(double a, double b) {
@@ -130,7 +136,7 @@ inline bool b_le(bool a, bool b) { return !a | b; }
 inline bool b_gt(bool a, bool b) { return a & !b; }
 inline bool b_ge(bool a, bool b) { return a | !b; }
 template <class T> inline T m_take(const T* table, long long i) { return table[i]; }
-"""
+""" + _SLOTS
             + _scalar_ints() + _scalar_conversions() + "}  // namespace\n")
 
 
@@ -344,6 +350,7 @@ def vector_prelude(lanes: int) -> str:
                       "return r; }\n" for f in ("fmod", "nextafter"))
             + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
             + f"inline VD p_vmin(VD a, VD b) {{ return (VD){mm}_min_pd({m}a, {m}b); }}\n"
+            f"inline VD p_vmax(VD a, VD b) {{ return (VD){mm}_max_pd({m}a, {m}b); }}\n"
             f"inline VD p_fma(VD a, VD b, VD c) {{ return (VD){mm}_fmadd_pd({m}a, {m}b, {m}c); }}\n"
             + f"inline VI bci(long long x) {{ return VI{{{each}}}; }}\n"
             + f"inline VD m_take(const double* t, VI i) {{ return VD{{{take}}}; }}\n"
@@ -362,9 +369,10 @@ inline VI b_gt(VI a, VI b) { return a & ~b; }
 inline VI b_ge(VI a, VI b) { return a | ~b; }
 inline VD m_fabs(VD x) { return (VD)((VI)x & bci(0x7fffffffffffffffLL)); }
 inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(DBL_MAX); }
+inline VD m_sqrtpow(VD x) { return x == bcd(-INFINITY) ? bcd(INFINITY) : m_sqrt(x) + bcd(0.0); }
 inline VD p_min(VD a, VD b) { return (VD)((VI)p_vmin(a, b) | (VI)p_vmin(b, a)); }
 inline VD p_max(VD a, VD b) { return -p_min(-a, -b); }
 inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
-"""
+""" + _SLOTS
             + _vector_sincos(lanes)
             + _vector_ints() + _vector_conversions() + "}  // namespace\n")

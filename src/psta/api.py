@@ -42,8 +42,9 @@ import numpy as np
 
 from psta import _native
 from psta.controllers.catalog import controller_names
-from psta.schema import shown, suggestion
-from psta.vehicles.physical import PhysicalError, Rotor, physical_numbers
+from psta.core.constants import GRAVITY_M_S2, LATENCY_BUDGET_S
+from psta.core.errors import ValidationError, closest
+from psta.vehicles.physical import Rotor, physical_numbers
 from psta.vehicles.presets import params_of
 
 __all__ = ["Command", "Controller", "Rotor", "Vehicle", "make_controller"]
@@ -85,7 +86,7 @@ class Vehicle:
     def __init__(self, mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
                  rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
                  thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
-                 gravity_m_s2=9.81):
+                 gravity_m_s2=GRAVITY_M_S2):
         try:
             numbers, self.rotors = physical_numbers(
                 mass_kg, inertia_kgm2, rotors=rotors, arm_m=arm_m, kf=kf, km=km,
@@ -93,8 +94,8 @@ class Vehicle:
                 motor_time_constant_s=motor_time_constant_s, thrust_max_N=thrust_max_N,
                 thrust_min_N=thrust_min_N, moment_max_Nm=moment_max_Nm,
                 drag_Ns_per_m=drag_Ns_per_m, gravity_m_s2=gravity_m_s2)
-        except PhysicalError as exc:
-            raise ValueError(f"psta.Vehicle {exc}") from None
+        except ValidationError as exc:
+            raise exc.replace(where="psta.Vehicle") from None
         self._set(numbers, None)
 
     def _set(self, numbers: dict, params) -> None:
@@ -164,8 +165,7 @@ def _vec(x, n: int, name: str) -> np.ndarray:
     if a.size == 1 and n > 1:
         a = np.full(n, float(a[0]))
     if a.size != n:
-        raise ValueError(f"step argument '{name}': {np.asarray(x).tolist()!r}; allowed: "
-                         f"{n} numbers")
+        raise ValidationError("step argument", name, np.asarray(x).tolist(), f"{n} numbers")
     return a
 
 
@@ -188,14 +188,14 @@ def _pack_attitude(u: np.ndarray, attitude) -> None:
     a = np.asarray(attitude, dtype=np.float64)
     if a.shape == (4,):
         if not np.dot(a, a) > 0:
-            raise ValueError(f"step argument 'attitude': {a.tolist()!r}; allowed: a unit "
-                             "quaternion (w, x, y, z) or a 3 x 3 rotation matrix")
+            raise ValidationError("step argument", "attitude", a.tolist(), "a unit quaternion "
+                                  "(w, x, y, z) or a 3 x 3 rotation matrix")
         u[33:37], u[37] = a, 1.0
     elif a.shape == (3, 3):
         u[6:15], u[37] = a.reshape(-1), 0.0
     else:
-        raise ValueError(f"step argument 'attitude': shape {a.shape}; allowed: a quaternion "
-                         "(w, x, y, z) or a 3 x 3 rotation matrix")
+        raise ValidationError("step argument", "attitude", f"shape {a.shape}", "a quaternion "
+                              "(w, x, y, z) or a 3 x 3 rotation matrix")
 
 
 class Controller:
@@ -218,11 +218,11 @@ class Controller:
         except (TypeError, ValueError):
             self.rate_hz = float("nan")
         if not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
-            raise ValueError(f"make_controller rate_hz: {rate_hz!r}; allowed: a finite number "
-                             "> 0 (Hz)")
+            raise ValidationError("make_controller", "rate_hz", rate_hz,
+                                  "a finite number > 0 (Hz)")
         if backend not in BACKENDS:
-            raise ValueError(f"make_controller backend: {backend!r}; allowed: "
-                             f"{', '.join(BACKENDS)}")
+            raise ValidationError("make_controller", "backend", backend,
+                                  f"one of {list(BACKENDS)}", closest(backend, BACKENDS))
         self.dt = 1.0 / self.rate_hz
         self.latency_s = None if latency_s is None else float(latency_s)  # None: the budget
         self._u = np.zeros(N_IN)
@@ -254,11 +254,10 @@ class Controller:
 
         from psta._jax import jax, jnp, join_small, split_small, x64
         from psta.controllers.base import ControllerContext, build_controller
-        from psta.controllers.design import LATENCY_BUDGET_S
         from psta.controllers.safety import guarded
+        from psta.core.types import Measurement, Reference
         from psta.geometry import so3
         from psta.vehicles.rotors import rotor_speed_command
-        from psta.vehicles.types import Measurement, Reference
 
         if self.latency_s is None:
             self.latency_s = LATENCY_BUDGET_S
@@ -266,8 +265,8 @@ class Controller:
             ctx = ControllerContext(model=vehicle.params, dt=self.dt, latency_s=self.latency_s)
             inner = build_controller(name, ctx, gains)
             if not inner.jittable:
-                raise ValueError(f"make_controller name {name!r}: not a compiled controller; "
-                                 "allowed: psta, psmc, psta-obs, geometric, pid, smc")
+                raise ValidationError("make_controller", "name", name, "a compiled "
+                                      "controller: psta, psmc, psta-obs, geometric, pid, smc")
             self.gains = inner.gains
             ctrl = guarded(inner, ctx)
             s0, unravel = ravel_pytree(ctrl.state)
@@ -438,11 +437,10 @@ def make_controller(name: str, vehicle: Vehicle, rate_hz: float,
     it again, in any process, only loads it.
     """
     if not isinstance(vehicle, Vehicle):
-        raise ValueError(f"make_controller vehicle: {type(vehicle).__name__}; allowed: a "
-                         "psta.Vehicle")
+        raise ValidationError("make_controller", "vehicle", type(vehicle).__name__,
+                              "a psta.Vehicle")
     names = controller_names()
     if not isinstance(name, str) or name not in names:
-        raise ValueError(f"make_controller name: {shown(name)} (unknown controller); allowed: "
-                         f"one of {names}"
-                         + suggestion(name, names))
+        raise ValidationError("make_controller", "name", name,
+                              f"one of {names} (unknown controller)", closest(name, names))
     return Controller(name, vehicle, rate_hz, latency_s, backend, gains)

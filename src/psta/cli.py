@@ -4,8 +4,10 @@
 ``psta run SCENARIO [--controller NAME]... [--set key=value]... --out DIR``
 ``psta demo [--out results]``                    the paper's experiments (the main job)
 ``psta bench speed [--json FILE] [--threads N] [--backend xla|native]``  rollout and batch speed
-``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N]``   Monte Carlo
-``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N]``  gain tuning
+``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N] [--backend B]``
+    Monte Carlo
+``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N] [--backend B]``
+    gain tuning
 
 Exit codes: 0 success, 2 bad input (the message names the field, the value
 and what is allowed), 1 any other failure.
@@ -53,6 +55,7 @@ def _render(scenario, logs, out: Path) -> None:
 #: the signals a command stops at like Ctrl-C, and how its one line names them
 STOP_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)",
                 signal.SIGHUP: "stopped (SIGHUP)"}
+BACKEND_CHOICES = ("auto", "native", "xla")  #: = psta.sim.batch.BACKENDS (no JAX to parse)
 OUT_COMMANDS = ("run", "demo", "sweep", "tune")  #: commands whose --out is a folder of their kind
 NO_JAX_COMMANDS = ("list",)  #: commands that answer from files and tables, without JAX
 
@@ -97,18 +100,18 @@ def _install_stop_handlers(command: str) -> None:
 
 def _check_controllers(controllers) -> list[str]:
     from psta.controllers.base import controller_names
-    from psta.schema import suggestion
+    from psta.core.errors import ValidationError, closest
 
     names = list(controllers or DEFAULT_CONTROLLERS)
     known = controller_names()
     for n in names:
         if n not in known:
-            raise ValueError(f"--controller {n!r}: unknown; allowed: one of {known}"
-                             + suggestion(n, known))
+            raise ValidationError("command line", "--controller", n,
+                                  f"a registered controller, one of {known}", closest(n, known))
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
-        raise ValueError(f"--controller {repeated[0]!r}: given more than once; allowed: each "
-                         "controller once")
+        raise ValidationError("command line", "--controller", repeated[0],
+                              "each controller once (this one is given more than once)")
     return names
 
 
@@ -154,8 +157,28 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
                   f"{m['pos_rmse_m'] * 1e3:8.1f} mm   pos_max {m['pos_max_m'] * 1e3:8.1f} mm   "
                   f"tv_moment {m['tv_moment_Nm_per_s']:.3f} N m/s   {tilt}"
                   + (f"   held {m['held_steps']} steps" if m["held_steps"] else "") + why)
+        print(_flights_line(scenario.config["duration_s"], metrics))
         print(f"wrote {folder.label}")
     return metrics
+
+
+#: how ``psta run`` names the loop paths of :func:`psta.sim.runner.loop_path`
+LOOP_NAMES = {"native": "native MuJoCo loop", "host-split": "host split loop",
+              "fused": "fused scan", "python": "Python loop"}
+
+
+def _flights_line(duration_s: float, metrics: dict) -> str:
+    """``loop: NAME PATH (PROGRAM) WALL s, FACTORx real time; ...``: each flight's loop
+    path, how its compiled program was got (:mod:`psta.sim.programs`), its wall time and
+    real-time factor (simulated time over wall time; up to the stop for a diverged run)."""
+    parts = []
+    for name, m in metrics.items():
+        loop = m.get("loop", {})
+        how = f" ({loop['program']})" if loop.get("program") else ""
+        flown = m["stopped_at_s"] if m.get("stopped_at_s") is not None else duration_s
+        parts.append(f"{name} {LOOP_NAMES.get(loop.get('path'), loop.get('path'))}{how} "
+                     f"{m['wall_s']:.2f} s, {flown / m['wall_s']:.1f}x real time")
+    return "loop: " + "; ".join(parts)
 
 
 def _run(args) -> int:
@@ -217,6 +240,7 @@ def _engine_run(what: str, run, kept):
 def _sweep(args) -> int:
     from psta.sweep.engine import run_sweep
     from psta.sweep.spec import load_sweep_spec
+    from psta.sweep.summary import paths_line
 
     spec = load_sweep_spec(args.spec)
     out = Path(args.out)
@@ -229,7 +253,8 @@ def _sweep(args) -> int:
 
     report, code = _engine_run(
         "sweep", lambda: run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
-                                   resume=args.resume, progress=not args.quiet),
+                                   resume=args.resume, progress=not args.quiet,
+                                   backend=args.backend),
         kept)
     if code is not None:
         return code
@@ -239,12 +264,14 @@ def _sweep(args) -> int:
         print(f"{report['chunks_computed']} chunks computed, {report['chunks_skipped']} kept, "
               f"{report['rollouts']} rollouts, {report['wall_s']:.1f} s"
               + (f" ({rate:.2f} samples/s)" if rate else ""))
+        print(paths_line(report))
         print(f"wrote {out}")
     return 0
 
 
 def _tune(args) -> int:
     from psta.sweep.spec import load_tune_spec
+    from psta.sweep.summary import paths_line
     from psta.sweep.tune import run_tune
 
     spec = load_tune_spec(args.spec)
@@ -252,7 +279,7 @@ def _tune(args) -> int:
     report, code = _engine_run(
         "tune", lambda: run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
                                  storage=args.storage, trials=args.trials,
-                                 progress=not args.quiet),
+                                 progress=not args.quiet, backend=args.backend),
         lambda: "the study is kept, run the same command to continue" if args.storage
         or (out / "study.db").is_file() else "no trial was finished")
     if code is not None:
@@ -264,6 +291,7 @@ def _tune(args) -> int:
         if best:
             print(f"best trial {best['number']}: objective {best['value']:.6g}, "
                   f"params {best['params']}")
+        print(paths_line(report))
         print(f"wrote {out / 'best_gains.toml'}")
     return 0
 
@@ -390,6 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--workers", type=int, metavar="N",
                        help="worker processes of the embedded cluster (default: CPU count)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    sweep.add_argument("--backend", choices=BACKEND_CHOICES,
+                       help="loop of the batched samples: auto (the native loop where a C++ "
+                       "compiler builds it, else XLA), native or xla (default: the spec's "
+                       "backend, auto)")
     sweep.set_defaults(func=_sweep)
     tune = sub.add_parser("tune", help="Optuna gain tuning on a Dask cluster")
     tune.add_argument("spec", help="tuning spec TOML (see examples/tune-small.toml)")
@@ -403,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--workers", type=int, metavar="N",
                       help="worker processes of the embedded cluster (default: CPU count)")
     tune.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    tune.add_argument("--backend", choices=BACKEND_CHOICES,
+                      help="loop of the trials' batches, as psta sweep --backend")
     tune.set_defaults(func=_tune)
     return ap
 

@@ -45,6 +45,8 @@ import tempfile
 import threading
 from pathlib import Path
 
+from psta.core.errors import ValidationError
+
 MARKER = ".psta"  #: marker file of a folder psta wrote
 TMP_PREFIX = ".psta-tmp-"  #: new results being written
 OLD_PREFIX = ".psta-old-"  #: previous results during a swap
@@ -58,8 +60,8 @@ _HELD = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 _ACTIVE: list[OutFolder] = []  #: folders being written (a signal handler abandons them)
 
 
-def _error(out, why: str, allowed: str) -> ValueError:
-    return ValueError(f"--out {str(out)!r}: {why}; allowed: {allowed}")
+def _error(out, why: str, allowed: str) -> ValidationError:
+    return ValidationError("command line", "--out", str(out), f"{allowed} (this folder {why})")
 
 
 def _is_internal(name: str) -> bool:
@@ -135,7 +137,7 @@ def check_out(out, kind: str) -> Path:
     (module docstring).
     """
     if kind not in KINDS:
-        raise ValueError(f"kind {kind!r}: allowed: one of {KINDS}")
+        raise ValidationError("outdir", "kind", kind, f"one of {list(KINDS)}")
     if not str(out).strip():
         raise _error(out, "is empty", "a folder path")
     path = Path(out).expanduser()
@@ -151,10 +153,11 @@ def check_out(out, kind: str) -> Path:
     for parent in real.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise _error(out, f"{str(parent)!r} is a file", "a path whose parents are folders")
+                raise _error(out, f"has a parent that is a file, {str(parent)!r}",
+                             "a path whose parents are folders")
             free = shutil.disk_usage(parent).free
             if free < MIN_FREE_BYTES:
-                raise _error(out, f"{free / 1e6:.0f} MB free on its file system",
+                raise _error(out, f"has {free / 1e6:.0f} MB free on its file system",
                              f"at least {MIN_FREE_BYTES / 1e6:.0f} MB")
             break
     if real.is_dir():

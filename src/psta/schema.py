@@ -2,74 +2,31 @@
 
 A schema is a dict from key to :class:`Field` or to a nested schema dict.
 :func:`validate` returns a new dict with defaults filled in and values
-converted, or raises :class:`SchemaError` naming the dotted field, the
-value and what is allowed.  Unknown keys are errors.  A message echoes a
-value briefly (:func:`shown`: at most :data:`SHOWN_CHARS` characters, then its
-shape) and escapes control characters (:func:`escaped`), so it stays one line.
+converted, or raises :class:`~psta.core.errors.ValidationError` (``SchemaError``
+here) naming the dotted field, the value and what is allowed.  Unknown keys are
+errors.  Messages echo values as :mod:`psta.core.errors` does (:func:`shown`).
 """
 
 from __future__ import annotations
 
 import math
-import reprlib
 from dataclasses import dataclass
 from typing import Any
 
-REQUIRED = object()
-SHOWN_CHARS = 80  #: longest echo of a value in a message, characters (then its shape)
+from psta.core.errors import (  # noqa: F401 -- schema's own names since before psta.core
+    REQUIRED,
+    SHOWN_CHARS,
+    ValidationError,
+    Verbatim,
+    closest,
+    escaped,
+    shown,
+    suggestion,
+)
 
-
-def escaped(text: str) -> str:
-    """``text`` with control and other non-printable characters escaped (``\\n``, ``\\x00``)."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
-
-
-def _shape(value) -> str:
-    """What ``value`` is: ``"a list of 3 items"``, ``"a list of shape 3 x 2"``,
-    ``"a table of 4 keys"``, ``"a string of 90 characters"``."""
-    if isinstance(value, str):
-        return f"a string of {len(value)} characters"
-    if isinstance(value, dict):
-        return f"a table of {len(value)} keys"
-    dims, node = [], value
-    while isinstance(node, list | tuple):
-        dims.append(len(node))
-        if not node or any(not isinstance(x, list | tuple) or len(x) != len(node[0])
-                           for x in node):
-            break
-        node = node[0]
-    return (f"a list of {dims[0]} items" if len(dims) == 1
-            else "a list of shape " + " x ".join(map(str, dims)))
-
-
-class Verbatim(str):
-    """A value the program composed (``"file.csv: row 3 column 'x'"``), echoed whole by
-    :func:`shown`; whoever composes it bounds the parts that came from the user."""
-
-
-def shown(value) -> str:
-    """A value as a message echoes it: its ``repr`` (control characters escaped), cut to
-    :data:`SHOWN_CHARS` characters and followed by its shape or length when longer
-    (a :class:`Verbatim` text whole)."""
-    if isinstance(value, Verbatim):
-        return escaped(value)
-    brief = reprlib.Repr()
-    brief.maxlevel, brief.maxstring, brief.maxother = 4, 2 * SHOWN_CHARS, 2 * SHOWN_CHARS
-    brief.maxlist = brief.maxtuple = brief.maxdict = SHOWN_CHARS // 2
-    text = escaped(brief.repr(value))
-    if len(text) <= SHOWN_CHARS and "..." not in text:
-        return text
-    return f"{text[:SHOWN_CHARS - 3]}... ({_shape(value)})"
-
-
-class SchemaError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or out of range."""
-
-    def __init__(self, where: str, field: str, value: Any, allowed: str):
-        self.where, self.field, self.value, self.allowed = where, field, value, allowed
-        echo = "missing" if value is REQUIRED else shown(value)
-        super().__init__(f"{escaped(where)} field '{escaped(field)}': {echo}; "
-                         f"allowed: {allowed}")
+#: the validation error (:class:`psta.core.errors.ValidationError`) under its first name,
+#: kept for the callers that catch or raise ``SchemaError``: the same class
+SchemaError = ValidationError
 
 
 @dataclass(frozen=True)
@@ -165,16 +122,6 @@ def _is_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def suggestion(name: str, known) -> str:
-    """``"; did you mean 'x'?"`` for the closest of ``known`` to a misspelt ``name``, or ``""``."""
-    import difflib
-
-    if not isinstance(name, str):
-        return ""
-    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1, cutoff=0.6)
-    return f"; did you mean '{close[0]}'?" if close else ""
-
-
 def validate(schema: dict, data, where: str, prefix: str = "", partial: bool = False) -> dict:
     """Validate ``data`` against ``schema`` (see module docstring).
 
@@ -187,8 +134,7 @@ def validate(schema: dict, data, where: str, prefix: str = "", partial: bool = F
     unknown = sorted(set(data) - set(schema))
     if unknown:
         raise SchemaError(where, prefix + unknown[0], data[unknown[0]],
-                          f"known keys here are {sorted(schema)}"
-                          + suggestion(unknown[0], schema))
+                          f"known keys here are {sorted(schema)}", closest(unknown[0], schema))
     out = {}
     for key, spec in schema.items():
         name = prefix + key

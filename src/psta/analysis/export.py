@@ -27,8 +27,8 @@ def log_table(log: RunLog) -> np.ndarray:
     its last command), ``FLAG_NONFINITE`` (2) or ``FLAG_ERROR`` (4: the run
     stopped here), summed.
     """
-    q = np.asarray(so3.to_quaternion(log.R))
-    rpy = np.asarray(so3.to_euler_zyx(log.R))
+    q = so3.to_quaternion(np.asarray(log.R), xp=np)
+    rpy = so3.to_euler_zyx(np.asarray(log.R), xp=np)
     return np.column_stack([
         log.t, log.p, log.v, q, rpy, log.w, log.ref_p, log.ref_yaw, log.cmd_thrust,
         log.cmd_moment, log.thrust, log.moment, log.flags,

@@ -79,7 +79,7 @@ def _save(fig, path) -> None:
 
 
 def _yaw(R):
-    return np.asarray(so3.to_euler_zyx(R))[:, 2]
+    return so3.to_euler_zyx(np.asarray(R), xp=np)[:, 2]
 
 
 def _mark(ax, ctx: FigureContext) -> None:
@@ -368,7 +368,7 @@ def fig_attitude(logs: dict[str, RunLog], path, title: str = "",
                  ctx: FigureContext = NO_CONTEXT) -> None:
     """Fig. 10: roll, pitch, yaw (the reference yaw dashed)."""
     ref_yaw = next(iter(logs.values())).ref_yaw
-    _three_axes(logs, lambda log: np.asarray(so3.to_euler_zyx(log.R)), [None, None, ref_yaw],
+    _three_axes(logs, lambda log: so3.to_euler_zyx(log.R, xp=np), [None, None, ref_yaw],
                 [f"{a} [rad]" for a in ("roll", "pitch", "yaw")], 1.0,
                 title or "Attitude tracking", path, ctx)
 

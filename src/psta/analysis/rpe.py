@@ -22,16 +22,34 @@ def translation_rpe(reference_tum, estimate_tum, delta_s: float = 1.0, window=No
 
     ``window = (t0, t1)`` restricts both trajectories to that time span first.
     """
-    from evo.core import metrics, sync
-    from evo.core.trajectory import PoseTrajectory3D
+    return translation_rpes(reference_tum, estimate_tum, [window], delta_s)[0]
+
+
+def translation_rpes(reference_tum, estimate_tum, windows, delta_s: float = 1.0) -> list[dict]:
+    """:func:`translation_rpe` of each window in ``windows`` (None: the whole files), the
+    two files read once."""
     from evo.tools import file_interface
 
-    def positions(path):
-        tr = file_interface.read_tum_trajectory_file(str(path))
-        quat = np.tile([1.0, 0.0, 0.0, 0.0], (len(tr.timestamps), 1))
-        return PoseTrajectory3D(tr.positions_xyz, quat, tr.timestamps)
+    ref, est = (file_interface.read_tum_trajectory_file(str(p))
+                for p in (reference_tum, estimate_tum))
+    return [_rpe(ref, est, delta_s, w) for w in windows]
 
-    ref, est = positions(reference_tum), positions(estimate_tum)
+
+def _rpe(ref_file, est_file, delta_s: float, window) -> dict:
+    """:func:`translation_rpe` of the trajectories evo read from the two files."""
+    from evo.core import metrics, sync
+    from evo.core.trajectory import PoseTrajectory3D
+
+    def positions(tr):
+        n = len(tr.timestamps)
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        # the poses evo would make from these (identity rotations), made at once: evo builds
+        # them one by one from the quaternions, most of an RPE's time
+        poses = np.tile(np.eye(4), (n, 1, 1))
+        poses[:, :3, 3] = tr.positions_xyz
+        return PoseTrajectory3D(tr.positions_xyz, quat, tr.timestamps, poses_se3=list(poses))
+
+    ref, est = positions(ref_file), positions(est_file)
     if window is not None:
         for tr in (ref, est):
             keep = np.flatnonzero((tr.timestamps >= window[0] - 1e-9)

@@ -16,7 +16,7 @@ from psta._extras import extra_imports
 from psta._jax import in_x64
 from psta.analysis.metrics import run_tilt_metrics, tracking_metrics
 from psta.analysis.report import write_tums
-from psta.analysis.rpe import translation_rpe
+from psta.analysis.rpe import translation_rpes
 from psta.experiments.runs import Flown, fly_controllers
 from psta.scenarios.loader import Scenario
 from psta.sim.runner import RunLog
@@ -52,7 +52,7 @@ def run_metrics(scenario: Scenario, flown: Flown, out: Path, name: str) -> dict:
     if status["status"] == "diverged" or log.t[-1] < scenario.window_s[0]:
         m = {"pos_rmse_m": float("nan"), "pos_max_m": float("nan"),
              **run_tilt_metrics(log), **status}
-        m["wall_s"], m["gains"] = flown.wall_s, flown.gains
+        m["wall_s"], m["loop"], m["gains"] = flown.wall_s, flown.loop, flown.gains
         return m
     m = {**tracking_metrics(log, scenario.vehicle, scenario.window_s),
          **run_tilt_metrics(log), **status}
@@ -60,10 +60,10 @@ def run_metrics(scenario: Scenario, flown: Flown, out: Path, name: str) -> dict:
     if periods:
         m["periods"] = {k: tracking_metrics(log, scenario.vehicle, w)
                         for k, w in periods.items()}
-    m["wall_s"] = flown.wall_s
-    m["gains"] = flown.gains
+    m["wall_s"], m["loop"], m["gains"] = flown.wall_s, flown.loop, flown.gains
     ref_tum, est_tum = write_tums(out, name, log)
-    m.update(translation_rpe(ref_tum, est_tum, window=scenario.window_s))
-    for period, w in periods.items():
-        m["periods"][period].update(translation_rpe(ref_tum, est_tum, window=w))
+    window, *each = translation_rpes(ref_tum, est_tum, [scenario.window_s, *periods.values()])
+    m.update(window)
+    for period, rpe in zip(periods, each, strict=True):
+        m["periods"][period].update(rpe)
     return m

@@ -2,9 +2,9 @@
 
 A controller is a record of pure pieces: its gains ``params`` (a pytree),
 an initial ``state`` and ``step(params, state, meas, ref) -> (state, cmd)``.
-``step`` sees only the :class:`~psta.vehicles.types.Measurement` of the base
-and the :class:`~psta.vehicles.types.Reference` (never the disturbance),
-and returns the commanded :class:`~psta.vehicles.types.Wrench`.
+``step`` sees only the :class:`~psta.core.types.Measurement` of the base
+and the :class:`~psta.core.types.Reference` (never the disturbance),
+and returns the commanded :class:`~psta.core.types.Wrench`.
 
 ``jittable`` controllers are pure JAX; others (an OSQP-based MPC) run from
 the runner's Python loop with the same calls.
@@ -20,7 +20,8 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 from psta._jax import in_x64
-from psta.controllers.design import LATENCY_BUDGET_S, uncompensated_latency
+from psta.controllers.design import LATENCY_BUDGET_S, lead_pays, uncompensated_latency
+from psta.core.errors import ValidationError, closest
 from psta.schema import merge, validate
 from psta.vehicles.quadrotor import QuadParams
 
@@ -38,6 +39,9 @@ class ControllerContext(NamedTuple):
     dt: float  #: control period, s
     vehicle: str | None = None  #: preset name the model was built from (None: a user's vehicle)
     latency_s: float = LATENCY_BUDGET_S  #: latency the default gains must tolerate, s
+    #: a controller with ``motor_lead`` designs for the lag its lead leaves (off: for the
+    #: motor's; None: by :func:`psta.controllers.design.lead_pays`)
+    motor_lead: bool | None = None
 
 
 class ControllerFns(NamedTuple):
@@ -96,6 +100,8 @@ def scenario_gains(name: str, tables: dict) -> dict:
 def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = None) -> dict:
     """Default gains for ``ctx`` merged with ``overrides`` and validated.
 
+    ``motor_lead`` unset follows :func:`motor_lead_of` (off with ``latency_compensation``).
+
     With ``latency_compensation`` on (psta, psmc, psta-obs) the defaults are designed
     for :func:`design_context` (the part of the budget the predictor leaves), and
     ``assumed_latency_s`` defaults to the context's latency budget.
@@ -103,6 +109,14 @@ def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = No
     entry = _entry(name)
     where, over = f"controller '{name}' gains", overrides or {}
     gains = validate(entry.schema, merge(entry.defaults(ctx), over), where, "")
+    if "motor_lead" in gains:  # as asked for, else by the rule (off behind a predictor)
+        lead = gains["motor_lead"]
+        if lead is None:
+            lead = motor_lead_of(ctx) and not gains.get("latency_compensation")
+        over = merge(over, {"motor_lead": lead})
+        if lead != motor_lead_of(ctx):
+            ctx = ctx._replace(motor_lead=lead)
+        gains = validate(entry.schema, merge(entry.defaults(ctx), over), where, "")
     if not gains.get("latency_compensation"):
         return gains
     assumed = ctx.latency_s if gains["assumed_latency_s"] is None else gains["assumed_latency_s"]
@@ -112,9 +126,22 @@ def resolve_gains(name: str, ctx: ControllerContext, overrides: dict | None = No
                     where, "")
 
 
+def motor_lead_of(ctx: ControllerContext) -> bool:
+    """Whether the default gains for ``ctx`` lead the motor lag: ``ctx.motor_lead``, or by
+    :func:`psta.controllers.design.lead_pays` when it is None."""
+    if ctx.motor_lead is None:
+        return lead_pays(ctx.model)
+    return bool(ctx.motor_lead)
+
+
 def design_context(ctx: ControllerContext, gains: dict) -> ControllerContext:
     """The context the gains are designed for: with ``latency_compensation``, the latency
-    budget is what the predictor leaves (:func:`psta.controllers.design.uncompensated_latency`)."""
+    budget is what the predictor leaves (:func:`psta.controllers.design.uncompensated_latency`);
+    with ``motor_lead`` off, or with a predictor (its ``RESIDUAL_SHARE`` holds with the motor's
+    lag in the delay: with the lead's residual lag instead, the hummingbird at 100 Hz left a
+    40 % force step by 1.35 m), the motor's own lag counts (``ControllerContext.motor_lead``)."""
+    ctx = ctx._replace(motor_lead=bool(gains.get("motor_lead"))
+                       and not gains.get("latency_compensation"))
     if not gains.get("latency_compensation"):
         return ctx
     return ctx._replace(latency_s=uncompensated_latency(ctx.latency_s,
@@ -124,25 +151,23 @@ def design_context(ctx: ControllerContext, gains: dict) -> ControllerContext:
 def check_gains(name: str, table: dict, where: str, prefix: str = "") -> dict:
     """Check a ``[controllers.NAME]`` table before any vehicle is known: the controller
     name and every key and value present (``SchemaError`` with a suggestion otherwise)."""
-    from psta.schema import SchemaError, suggestion
-
     _load_all()
     if name not in REGISTRY:
-        raise SchemaError(where, f"{prefix}{name}", table,
-                          f"a registered controller, one of {sorted(REGISTRY)}"
-                          + suggestion(name, REGISTRY))
+        raise ValidationError(where, f"{prefix}{name}", table,
+                              f"a registered controller, one of {sorted(REGISTRY)}",
+                              closest(name, REGISTRY))
     return validate(REGISTRY[name].schema, table, where, f"{prefix}{name}.", partial=True)
 
 
 @in_x64
 def build_controller(name: str, ctx: ControllerContext,
                      overrides: dict | None = None) -> ControllerFns:
-    """Build the registered controller ``name`` (``ValueError`` for a vehicle it cannot fly)."""
+    """Build the registered controller ``name`` (``ValidationError`` for a vehicle it cannot
+    fly)."""
     entry = _entry(name)
     if entry.vehicles is not None and ctx.vehicle not in entry.vehicles:
-        raise ValueError(f"controller '{name}' flies only vehicle preset(s) "
-                         f"{list(entry.vehicles)}; the scenario's vehicle is "
-                         f"{ctx.vehicle or 'not a preset'!r}")
+        raise ValidationError(f"controller '{name}'", "vehicle", ctx.vehicle or "not a preset",
+                              f"it flies only vehicle preset(s) {list(entry.vehicles)}")
     gains = resolve_gains(name, ctx, overrides)
     return entry.factory(design_context(ctx, gains), gains)
 
@@ -157,7 +182,8 @@ def controller_names(vehicle: str | None = None) -> list[str]:
 def _entry(name: str) -> Entry:
     _load_all()
     if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; registered: {sorted(REGISTRY)}")
+        raise ValidationError("controller", "name", name, f"a registered controller, one of "
+                              f"{sorted(REGISTRY)}", closest(name, REGISTRY))
     return REGISTRY[name]
 
 

@@ -57,13 +57,13 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
-from psta.controllers import design, predictor
-from psta.controllers.base import ControllerContext, ControllerFns, register
+from psta.controllers import design, motor_lead, predictor
+from psta.controllers.base import ControllerContext, ControllerFns, motor_lead_of, register
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
 from psta.laws.psta import SCHEMES, psta_init, psta_params, psta_step
 from psta.schema import REQUIRED, Field, SchemaError
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
@@ -297,6 +297,7 @@ COMMON_SCHEMA = {
     },
     "mass_kg": Field("float", None, low=0.0, strict=True, doc="nominal mass (default: model)"),
     **predictor.SCHEMA,
+    **motor_lead.SCHEMA,
 }
 
 
@@ -360,6 +361,7 @@ def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att)
     step = functools.partial(cascade_step, law)
     built = ControllerFns(name=name, params=params, state=state, step=step, jittable=True,
                           gains=gains)
+    built = motor_lead.led(built, ctx.model, ctx.dt)  # inside the predictor: it replays the led
     return predictor.compensated(built, ctx.model._replace(mass=params.mass), ctx.dt)
 
 
@@ -386,7 +388,7 @@ def _psta_defaults(ctx: ControllerContext) -> dict:
     an override of ``K`` or ``B`` alone re-derives them.  The paper prints no
     gains, so no vehicle has a published set.
     """
-    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s, motor_lead=motor_lead_of(ctx))
     a_top = d.thrust_max / d.mass
     F_pos = a_top if np.isfinite(a_top) else 4.0 * d.g
     slew = _slews(ctx)
@@ -407,7 +409,7 @@ def _alpha(d: design.DesignPoint) -> np.ndarray:
 
 def _slews(ctx: ControllerContext) -> tuple:
     """``(position, attitude)`` slew rates of the PD demand the STA gains must follow."""
-    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s, motor_lead=motor_lead_of(ctx))
     return d.omega_pos * d.lateral, d.omega_att * _alpha(d)
 
 

@@ -69,6 +69,26 @@ The hummingbird at
 100 Hz with a 20 ms budget compensated: tau = 21.5 ms, omega_a = 18.1 rad/s,
 omega_p = 6.0 rad/s.
 
+With a motor lead
+-----------------
+
+A controller that leads its rotor-speed command over the nominal motor lag
+(:mod:`psta.controllers.motor_lead`: PSTA, PSMC and PSTA-obs, ``motor_lead``)
+makes the rotors follow its demand with the residual time constant
+
+.. math::
+
+    \tau_r = \tau_{up} / N_{lead}, \qquad N_{lead} = 4,
+
+(``LEAD_RATIO``), and ``tau`` counts ``tau_r`` in place of ``tau_up`` (not behind a
+predictor: :func:`psta.controllers.base.design_context`).  A first-order lag
+inverted this way is gone from the loop up to the lead's ratio: the led
+command of a demand step starts at about ``N_lead`` times the step (the usual
+upper end of a lead network's ratio, 37 deg of lead at its centre), and the
+rotor-speed limits clip it.  The Crazyflie 2.1 (70 ms lag) at 1 kHz with a
+2 ms budget: tau = 72.5 ms, omega_a = 5.4 rad/s without the lead; 20 ms,
+19.4 rad/s with it.
+
 Examples (``python -m psta.controllers.design``): the RotorS hummingbird at
 100 Hz with 20 ms of latency: tau = 37.5 ms, omega_a = 10.4 rad/s,
 omega_p = 3.5 rad/s; without latency 22 and 7.4 rad/s.  The paper's vehicle
@@ -83,8 +103,8 @@ from typing import NamedTuple
 import numpy as np
 
 from psta.controllers import control_math as cm
+from psta.core.constants import LATENCY_BUDGET_S  # the default latency budget, s
 
-LATENCY_BUDGET_S = 0.02  #: default latency the gains are designed to tolerate, s
 PHASE_BUDGET_RAD = 0.8  #: phase the delay may take at the attitude crossover, rad
 CROSSOVER_PER_OMEGA = 2.058  #: crossover / natural frequency of a PD with damping 1
 RATE_FRACTION = 0.1  #: attitude natural frequency at most this share of 2 pi / T_s
@@ -92,6 +112,7 @@ LINEAR_ATTITUDE_RAD = 0.075  #: attitude error at which the moment clamp is reac
 CASCADE_RATIO = 3.0  #: attitude / position natural frequency
 #: share of the compensated latency the gains still budget for (mismatch, jitter, model error)
 RESIDUAL_SHARE = 0.2
+LEAD_RATIO = 4.0  #: tau_up / tau_r of the motor lead (psta.controllers.motor_lead)
 
 
 class DesignPoint(NamedTuple):
@@ -144,9 +165,41 @@ def thrust_authority(model) -> float:
     return tmax
 
 
-def effective_delay(model, dt: float, latency_s: float) -> float:
-    """``tau = latency + T_s / 2 + tau_motor`` (the motor's speed-up constant), s."""
+def has_motor_lag(model) -> bool:
+    """Whether ``model`` has rotors with a motor lag (what :mod:`~psta.controllers.motor_lead`
+    inverts)."""
+    return (float(model.rotors) > 0.5 and float(model.tau_up) > 0.0
+            and float(model.tau_down) > 0.0)
+
+
+def lead_pays(model) -> bool:
+    r"""Whether the default gains lead ``model``'s motor lag (the module's "With a motor
+    lead"): a lag longer than the default latency budget,
+
+    .. math::
+
+        \tau_{up} > \tau_{budget} = 20\ \mathrm{ms}\ (\texttt{LATENCY\_BUDGET\_S}),
+
+    the delay the loops are built around is then the motor's (the Crazyflie 2.1: 70 ms).
+    A shorter lag (the hummingbird's 12.5 ms) is not led by default: there the lead's
+    high-frequency gain ``LEAD_RATIO`` costs more (moment total variation under sensor
+    noise, float32 rounding, margin behind a predictor) than the bandwidth it buys
+    (docs/controllers.md, *With a motor lead*).
+    """
+    return has_motor_lag(model) and float(model.tau_up) > LATENCY_BUDGET_S
+
+
+def residual_motor_lag(model) -> float:
+    """``tau_r = tau_up / LEAD_RATIO``: the lag a motor lead leaves (module docstring), s."""
+    return float(model.tau_up) / LEAD_RATIO
+
+
+def effective_delay(model, dt: float, latency_s: float, motor_lead: bool = False) -> float:
+    """``tau = latency + T_s / 2 + tau_motor``, s: ``tau_motor`` the motor's speed-up
+    constant, or with ``motor_lead`` (on a lagging motor) the residual lag ``tau_r``."""
     motor = float(model.tau_up) if float(model.rotors) > 0.5 else 0.0
+    if motor_lead and has_motor_lag(model):
+        motor = residual_motor_lag(model)
     return float(latency_s) + 0.5 * float(dt) + motor
 
 
@@ -170,13 +223,15 @@ def uncompensated_latency(budget_s: float, assumed_s: float, dt: float) -> float
 
 
 def design_point(model, dt: float, latency_s: float = LATENCY_BUDGET_S,
-                 tilt_cap_deg: float = cm.TILT_CAP_DEG) -> DesignPoint:
-    """The design point of the module docstring for a nominal model and control period."""
+                 tilt_cap_deg: float = cm.TILT_CAP_DEG,
+                 motor_lead: bool = False) -> DesignPoint:
+    """The design point of the module docstring for a nominal model and control period
+    (``motor_lead``: for a controller that leads its command over the motor lag)."""
     mass, g = float(model.mass), float(model.g)
     J = np.diagonal(np.asarray(model.J, dtype=float)).copy()
     mmax = moment_authority(model)
     tmax = thrust_authority(model)
-    tau = effective_delay(model, dt, latency_s)
+    tau = effective_delay(model, dt, latency_s, motor_lead)
     alpha = mmax / J
     bounds = [PHASE_BUDGET_RAD / (CROSSOVER_PER_OMEGA * max(tau, 1e-9)),
               RATE_FRACTION * 2.0 * np.pi / float(dt)]

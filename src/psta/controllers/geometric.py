@@ -1,6 +1,6 @@
 """Geometric tracking control on SE(3) (Lee, Leok, McClamroch, CDC 2010).
 
-World z up, body FLU, ``R`` body -> world (:mod:`psta.vehicles.types`).  The
+World z up, body FLU, ``R`` body -> world (:mod:`psta.core.types`).  The
 paper writes the law for world z *down* (``f = -(-k_x e_x - k_v e_v - m g e_3
 + m \\ddot x_d) . R e_3``); with z up the gravity term changes sign and the
 leading minus goes away.  Position loop (paper Eqs. (15)-(16), (11)-(12),
@@ -39,7 +39,7 @@ Desired angular velocity and acceleration (``desired_rates``):
     directional derivative of :func:`desired_attitude` (``jax.jvp``) along
     ``(\\dot A, \\dot psi_d)``,
     ``\\dot A = -k_x e_v - k_v \\dot e_v + m \\dddot p_d``, where the
-    reference jerk comes from :class:`~psta.vehicles.types.Reference` and the
+    reference jerk comes from :class:`~psta.core.types.Reference` and the
     vehicle acceleration from the model, ``\\dot e_v = (f/m) R e_3 - g e_3 -
     \\ddot p_d`` (no accelerometer; drag and disturbances are unknown to the
     law).  ``\\dot omega_d`` is the backward difference of ``omega_d``
@@ -109,9 +109,9 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 

@@ -20,7 +20,7 @@ second-order low-pass filter, so their increments are synchronous
 Outer loop (position, velocity, acceleration; Tal & Karaman's linear-acceleration
 INDI): the acceleration command, then the thrust-vector increment from the
 filtered measured acceleration ``a_f = H[R f_sp - g e3]`` (accelerometer,
-:class:`~psta.vehicles.types.Measurement`'s ``f_sp``) and the filtered thrust
+:class:`~psta.core.types.Measurement`'s ``f_sp``) and the filtered thrust
 vector of the actuators ``tau_f = H[T_act R e3 / m]``:
 
 .. math::
@@ -48,7 +48,7 @@ optical encoders): ``T_act, M_act`` are the controller's own previous command
 as the nominal rotors can produce it (:func:`psta.controllers.observer.achievable`)
 through a first-order motor model with the nominal time constant, Smeur et al.'s
 actuator model.  The reference's snap feed-forward (Tal & Karaman's angular
-acceleration feed-forward) is left out: a :class:`~psta.vehicles.types.Reference`
+acceleration feed-forward) is left out: a :class:`~psta.core.types.Reference`
 ends at the jerk.
 """
 
@@ -64,9 +64,10 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.observer import achievable
+from psta.core.errors import ValidationError
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 FILTER_DAMPING = 0.55  #: zeta_f of the second-order filter (Smeur et al. 2016)
@@ -229,8 +230,8 @@ def make_indi(ctx: ControllerContext, gains: dict) -> ControllerFns:
     dt, mass, g = float(ctx.dt), float(m.mass), float(m.g)
     w_f = gains["filter_rad_s"]
     if w_f * dt >= np.pi:
-        raise ValueError(f"controller 'indi' gains field 'filter_rad_s': {w_f}; allowed: "
-                         f"< pi / dt = {np.pi / dt:g} (below the Nyquist frequency)")
+        raise ValidationError("controller 'indi' gains", "filter_rad_s", w_f,
+                              f"< pi / dt = {np.pi / dt:g} (below the Nyquist frequency)")
     Ad, Bd = lowpass(w_f, gains["filter_damping"], dt)
     tmax = design.thrust_authority(m)
     tilt = gains["tilt_max_deg"]

@@ -5,7 +5,7 @@ the structure of ``ethz-asl/mav_control_rw`` (``mav_linear_mpc``,
 ``mav_disturbance_observer``, ``mav_lowlevel_attitude_controller``), of the
 disturbance-rejection MPC that Hentzen et al. 2019 compare against.  It is
 *not* jittable: it solves a QP with OSQP on the host every control step and
-returns a :class:`~psta.vehicles.types.Wrench` of numpy floats.
+returns a :class:`~psta.core.types.Wrench` of numpy floats.
 
 Frames: world z up (ENU), body FLU, as in mav_control_rw (RotorS is ENU/FLU).
 
@@ -22,7 +22,7 @@ the reference at ``t + i T_s``, ``i = 0..N-1`` (every ``T_s/dt``-th entry of the
 original's ``dt``-spaced queue), solves the QP from the current measurement and
 applies ``u_0`` for one control period only (receding horizon); the rate
 penalty couples ``u_0`` to the previous control step's command.  Our
-:class:`~psta.vehicles.types.Reference` is one instant, so the preview is its
+:class:`~psta.core.types.Reference` is one instant, so the preview is its
 Taylor polynomial ``p(t + tau) = p + v tau + a tau^2/2 + j tau^3/6`` (velocity:
 its derivative), truncated at ``preview_order`` (0: the point is held, which
 is what the original does with a single ``setCommandTrajectoryPoint``).
@@ -87,9 +87,10 @@ from psta.controllers.mpc_observer import (
 )
 from psta.controllers.mpc_qp import QPSolver
 from psta.controllers.mpc_stats import MPCStats
+from psta.core.errors import ValidationError
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry.so3 import to_euler_zyx, wrap_angle
 from psta.schema import Field
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 # --- parameters, state ------------------------------------------------------------------------
 
@@ -315,8 +316,8 @@ def make_mpc(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The mav_control_rw linear MPC with its observer and attitude PID (not jittable)."""
     g = gains
     if g["thrust_max_m_s2"] <= g["thrust_min_m_s2"]:
-        raise ValueError(f"controller 'mpc' gains: thrust_max_m_s2 ({g['thrust_max_m_s2']}) "
-                         f"must exceed thrust_min_m_s2 ({g['thrust_min_m_s2']})")
+        raise ValidationError("controller 'mpc' gains", "thrust_max_m_s2",
+                              g["thrust_max_m_s2"], f"> thrust_min_m_s2 = {g['thrust_min_m_s2']}")
     gravity = float(ctx.model.g) if g["gravity_m_s2"] is None else g["gravity_m_s2"]
     mass = float(ctx.model.mass) if g["mass_kg"] is None else g["mass_kg"]
     J = np.asarray(ctx.model.J, dtype=float) if g["inertia_kgm2"] is None \

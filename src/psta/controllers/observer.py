@@ -34,12 +34,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jnp
-from psta.controllers import design, predictor
-from psta.controllers.base import ControllerContext, ControllerFns, register
+from psta.controllers import design, motor_lead, predictor
+from psta.controllers.base import ControllerContext, ControllerFns, motor_lead_of, register
 from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
+from psta.core.errors import ValidationError
+from psta.core.types import Measurement, Reference, Wrench
 from psta.schema import Field
 from psta.vehicles.quadrotor import clamp_wrench
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
@@ -147,7 +148,9 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
 
         K_f = K_M = \min\big(2\,\omega_a,\ 0.1 / \tau_{motor},\ 0.5 / T_s\big)
 
-    with ``omega_a`` the slower roll/pitch design frequency
+    with ``tau_motor`` the motor's own ``tau_up`` (also behind a motor lead: a faster
+    estimate flips ``manipulator-ellipse`` at 32/s with the lead and without it) and
+    ``omega_a`` the slower roll/pitch design frequency
     (:func:`psta.controllers.design.design_point`): an estimate twice as fast
     as the attitude loop, but no faster than a tenth of the motor's bandwidth
     and with the discrete filter pole ``1 - K T_s`` at 0.5 or above.  The
@@ -166,7 +169,7 @@ def _obs_defaults(ctx: ControllerContext) -> dict:
     with the earlier fixed gains: 48 N m/s of moment total variation at 20/s
     against 0.09 at 5/s).
     """
-    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s)
+    d = design.design_point(ctx.model, ctx.dt, ctx.latency_s, motor_lead=motor_lead_of(ctx))
     k = min(2.0 * float(min(d.omega_att[0], d.omega_att[1])), 0.5 / float(ctx.dt))
     if d.rotors and float(ctx.model.tau_up) > 0.0:
         k = min(k, 0.1 / float(ctx.model.tau_up))
@@ -185,10 +188,10 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> ControllerFns:
     for name, k in (("force_gain_per_s", obs["force_gain_per_s"]),
                     ("moment_gain_per_s", obs["moment_gain_per_s"])):
         if k * ctx.dt >= 2.0:
-            raise ValueError(f"controller 'psta-obs' gains field 'observer.{name}': {k}; "
-                             f"allowed: < 2 / dt = {2.0 / ctx.dt:g} (stability of the filter)")
+            raise ValidationError("controller 'psta-obs' gains", f"observer.{name}", k,
+                                  f"< 2 / dt = {2.0 / ctx.dt:g} (stability of the filter)")
     inner = make_psta(ctx, {**{k: v for k, v in gains.items() if k != "observer"},
-                            "latency_compensation": False})
+                            "latency_compensation": False, "motor_lead": False})
     c = inner.params
     z = jnp.zeros(3)
     state = ObserverState(cascade=inner.state, f_hat=z, M_hat=z, sum_f=z, sum_m=z, p0=z, q0=z,
@@ -202,7 +205,8 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> ControllerFns:
             ctx.model._replace(mass=c.mass), ctx.dt,
             design.delay_steps(gains["assumed_latency_s"], ctx.dt), gains["model_error_time_s"])
         params, state = params._replace(predictor=pp), state._replace(predictor=ps)
-    return ControllerFns(name="psta-obs", params=params, state=state,
-                      step=functools.partial(psta_obs_step, inner.step), jittable=True,
-                      gains={**inner.gains, **{k: gains[k] for k in predictor.SCHEMA},
-                             "observer": obs})
+    built = ControllerFns(name="psta-obs", params=params, state=state,
+                          step=functools.partial(psta_obs_step, inner.step), jittable=True,
+                          gains={**inner.gains, **{k: gains[k] for k in predictor.SCHEMA},
+                                 "motor_lead": gains["motor_lead"], "observer": obs})
+    return motor_lead.led(built, ctx.model, ctx.dt)

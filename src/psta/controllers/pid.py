@@ -144,10 +144,10 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
 from psta.vehicles.presets import PLATFORM_J
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 G_REF = 9.81  #: m/s^2, g of the platform's small-angle conversion

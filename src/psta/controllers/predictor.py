@@ -58,9 +58,9 @@ from typing import Any, NamedTuple
 from psta._jax import jax, jnp
 from psta.controllers.base import ControllerFns
 from psta.controllers.design import delay_steps
+from psta.core.types import Measurement, Wrench
 from psta.schema import Field, SchemaError
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_step
-from psta.vehicles.types import Measurement, Wrench
 
 #: the options of a controller with a predictor (psta, psmc, psta-obs)
 SCHEMA = {

@@ -42,8 +42,9 @@ from psta.controllers.indi import (
     specific_force,
 )
 from psta.controllers.observer import OBS_SCHEMA, achievable
+from psta.core.errors import ValidationError
+from psta.core.types import Measurement, Reference, Wrench
 from psta.schema import Field
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 
@@ -91,7 +92,8 @@ def psta_indi_step(cascade_step, params: AccelEstimatorParams, state: AccelEstim
 
 
 PSTA_INDI_SCHEMA = {
-    **{k: v for k, v in OBS_SCHEMA.items() if k != "observer"},
+    # no motor lead (psta.controllers.motor_lead): the estimate models the lag of its command
+    **{k: v for k, v in OBS_SCHEMA.items() if k not in ("observer", "motor_lead")},
     "estimator": {
         "filter_rad_s": Field("float", None, low=0.0, strict=True,
                               doc="omega_f of the second-order filter H(s)"),
@@ -111,7 +113,7 @@ def _defaults(ctx: ControllerContext) -> dict:
     noise on the hummingbird in hover: 15.5 mm peak without, 5.9 mm with it; the 40 %
     sideways step 164 and 162 mm).
     """
-    return {**_psta_defaults(ctx),
+    return {**_psta_defaults(ctx._replace(motor_lead=False)),
             "estimator": {"filter_rad_s": filter_bandwidth(ctx.dt, ctx.latency_s)}}
 
 
@@ -122,10 +124,10 @@ def make_psta_indi(ctx: ControllerContext, gains: dict) -> ControllerFns:
     est = gains["estimator"]
     dt = float(ctx.dt)
     if est["filter_rad_s"] * dt >= np.pi:
-        raise ValueError(f"controller 'psta-indi' gains field 'estimator.filter_rad_s': "
-                         f"{est['filter_rad_s']}; allowed: < pi / dt = {np.pi / dt:g}")
+        raise ValidationError("controller 'psta-indi' gains", "estimator.filter_rad_s",
+                              est["filter_rad_s"], f"< pi / dt = {np.pi / dt:g}")
     inner = make_psta(ctx, {**{k: v for k, v in gains.items() if k != "estimator"},
-                            "latency_compensation": False})
+                            "latency_compensation": False, "motor_lead": False})
     c, m = inner.params, ctx.model
     Ad, Bd = lowpass(est["filter_rad_s"], est["filter_damping"], dt)
     tau_m = float(m.tau_up) if float(m.rotors) > 0.5 else 0.0

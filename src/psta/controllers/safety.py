@@ -23,7 +23,7 @@ import numpy as np
 
 from psta._jax import jax, jnp
 from psta.controllers.base import ControllerContext, ControllerFns
-from psta.vehicles.types import Measurement, Reference, Wrench
+from psta.core.types import Measurement, Reference, Wrench
 
 
 class GuardState(NamedTuple):

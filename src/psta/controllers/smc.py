@@ -99,9 +99,9 @@ import numpy as np
 from psta._jax import jnp
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
+from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
-from psta.vehicles.types import Measurement, Reference, Wrench
 
 #: ``T = diag(1, -1, -1)``: world z up <-> NED and body FLU <-> FRD.
 FLIP = np.array([1.0, -1.0, -1.0])

@@ -7,7 +7,7 @@ tick count, the controller itself running its parts at ``ATTITUDE_RATE``
 (500 Hz) and ``POSITION_RATE`` (100 Hz) by ``RATE_DO_EXECUTE`` and leaving
 ``control_t`` untouched in between; then the firmware's power distribution
 turns ``control_t`` into motor thrusts, and those into psta's
-:class:`~psta.vehicles.types.Wrench` (:mod:`psta.crazyflie.interface`).  The
+:class:`~psta.core.types.Wrench` (:mod:`psta.crazyflie.interface`).  The
 gains are the firmware's defaults (its ``*Init``); the scenario's control rate
 must be the firmware's 1000 Hz.  The vehicle mass of ``cf-lee`` and
 ``cf-mellinger`` is their firmware parameter (``ctrlLee.mass``,
@@ -28,9 +28,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta.controllers.base import ControllerContext, ControllerFns, register
+from psta.core.errors import ValidationError
+from psta.core.types import Wrench
 from psta.crazyflie import interface
 from psta.schema import Field
-from psta.vehicles.types import Wrench
 
 
 class FirmwareState(NamedTuple):
@@ -62,12 +63,11 @@ def firmware_step(loop: FirmwareLoop, state: FirmwareState, meas, ref):
 
 
 def check_rate(name: str, ctx: ControllerContext, fw) -> None:
-    """``ValueError`` unless the control period is the firmware's main-loop period."""
+    """``ValidationError`` unless the control period is the firmware's main-loop period."""
     rate = 1.0 / float(ctx.dt)
     if abs(rate - fw.RATE_MAIN_LOOP) > 1e-6 * fw.RATE_MAIN_LOOP:
-        raise ValueError(f"controller '{name}' runs at the firmware's RATE_MAIN_LOOP "
-                         f"({fw.RATE_MAIN_LOOP} Hz); the scenario's control_rate_hz is "
-                         f"{rate:g}: set control_rate_hz = {fw.RATE_MAIN_LOOP}")
+        raise ValidationError(f"controller '{name}'", "control_rate_hz", rate,
+                              f"the firmware's RATE_MAIN_LOOP, {fw.RATE_MAIN_LOOP} Hz")
 
 
 def firmware_controller(name: str, ctx: ControllerContext, call_of, gains: dict | None = None

@@ -76,6 +76,58 @@ def build_run(scenario: Scenario, name: str, *overrides: dict | None) -> Run:
                guarded=guarded(ctrl, ctx), flight=flight_spec(scenario, x0))
 
 
+def program_key(scenario: Scenario, name: str, controller: ControllerFns) -> str | None:
+    """The key under which :func:`psta.sim.runner.rollout` keeps the compiled loop of
+    controller ``name`` (as built: its resolved ``gains``) behind
+    :func:`~psta.controllers.safety.guarded` on ``scenario`` (:mod:`psta.sim.programs`).
+
+    Everything the traced loop is made of, known before tracing: the validated scenario
+    (``scenario.config``: vehicle, trajectory, disturbance, faults, plant, rates, with
+    the bytes of a ``csv`` trajectory's file), the controller's name and resolved gains,
+    and :func:`psta._native.source_key` (psta's own files, the versions of Python, NumPy,
+    JAX and jaxlib) with the versions of SciPy and MuJoCo when the run loaded them (the
+    Dryden tables, the MuJoCo plant).  None (trace, keep nothing)
+    for a controller registered from outside psta, whose source the key cannot see, or
+    for values that are not plain data.
+    """
+    import hashlib
+    import json
+    import sys
+
+    from psta._native import source_key
+    from psta.controllers.base import REGISTRY
+
+    entry = REGISTRY.get(name)
+    if entry is None or not entry.factory.__module__.startswith("psta."):
+        return None
+    h = hashlib.sha256()
+    try:
+        for part in (scenario.config, name, controller.gains):
+            h.update(json.dumps(part, sort_keys=True, allow_nan=True, default=_plain).encode())
+            h.update(b"\0")
+    except (TypeError, ValueError):
+        return None
+    trajectory = scenario.config["trajectory"]
+    if trajectory.get("kind") == "csv":
+        from pathlib import Path
+
+        h.update(Path(trajectory["file"]).read_bytes())
+    for lib in ("scipy", "mujoco"):  # a program that used one imported it before this
+        module = sys.modules.get(lib)
+        h.update(f"\0{lib} {getattr(module, '__version__', None)}".encode())
+    h.update(source_key().encode())
+    return h.hexdigest()
+
+
+def _plain(x):
+    """NumPy values as JSON (:func:`program_key`)."""
+    import numpy as np
+
+    if isinstance(x, np.ndarray | np.generic):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
 def fly(scenario: Scenario, controller: ControllerFns, plant: Plant | None = None,
         initial=None, progress=None) -> RunLog:
     """:func:`psta.sim.runner.rollout` of ``controller`` on ``scenario``.

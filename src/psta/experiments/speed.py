@@ -187,7 +187,7 @@ def profile(repeats: int = 3, batch_size: int = 1024, n_batch: int = 1000) -> di
         return 1e6 * _best(lambda: jax.block_until_ready(f(*xs)), repeats) / n
 
     d, veh = sc.disturbance, sc.vehicle
-    from psta.vehicles.types import Measurement, Wrench
+    from psta.core.types import Measurement, Wrench
 
     meas = Measurement(p=jnp.asarray(log.p), v=jnp.asarray(log.v), R=jnp.asarray(log.R),
                        w=jnp.asarray(log.w))

@@ -67,7 +67,9 @@ class Params(ctypes.Structure):
         ("approach_ratio", f32), ("omega_d_max", f32), ("omega_d_alpha", f32),
         ("omega_d_from_reference", i32), ("omega_d_include_estimate", i32),
         ("omega_d_analytic", i32), ("angular_ff", i32), ("dt", f32), ("K_f", f32),
-        ("K_M", f32),
+        ("K_M", f32), ("motor_lead", i32), ("motor_alpha_up", f32), ("motor_alpha_down", f32),
+        ("motor_alpha_lead", f32), ("rotor_speed_max", f32),
+        ("rotor_speed_hover", f32 * MAX_ROTORS),
     ]
 
 
@@ -99,7 +101,7 @@ class State(ctypes.Structure):
         ("sum_f", f32 * 3), ("sum_m", f32 * 3), ("p0", f32 * 3), ("q0", f32 * 3),
         ("prev_thrust", f32), ("prev_moment", f32 * 3), ("R_prev", f32 * 9), ("w_prev", f32 * 3),
         ("obs_started", i32), ("last_thrust", f32), ("last_moment", f32 * 3), ("faults", u32),
-        ("params_ok", i32),
+        ("params_ok", i32), ("rotor_speed", f32 * MAX_ROTORS),
     ]
 
 

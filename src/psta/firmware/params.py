@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from psta.controllers import motor_lead
 from psta.controllers.base import ControllerContext, ControllerFns
+from psta.controllers.motor_lead import LeadParams
 from psta.firmware.core import MAX_ROTORS, LawParams, Params
 
 KINDS = {"psta": 0, "psmc": 1, "psta-obs": 2}  #: psta_kind of each Python controller
@@ -44,7 +46,9 @@ def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
         raise ValueError(f"c_params controller {ctrl.name!r}: no C core; allowed: "
                          f"{sorted(KINDS)}")
     obs = ctrl.name == "psta-obs"
-    c = ctrl.params.cascade if obs else ctrl.params
+    lead = ctrl.params if isinstance(ctrl.params, LeadParams) else None
+    own = lead.inner if lead is not None else ctrl.params
+    c = own.cascade if obs else own
     m = ctx.model
     f = lambda x: float(np.asarray(x, float))  # noqa: E731
     out = Params()
@@ -80,5 +84,11 @@ def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
     out.omega_d_analytic = int(f(c.omega_d_analytic) > 0.5)
     out.angular_ff = int(f(c.angular_ff) > 0.5)
     if obs:
-        out.K_f, out.K_M = f(ctrl.params.K_f), f(ctrl.params.K_M)
+        out.K_f, out.K_M = f(own.K_f), f(own.K_M)
+    if lead is not None:  # psta.controllers.motor_lead
+        out.motor_lead = 1
+        a_up, a_down, a_r = motor_lead.alphas(lead)
+        out.motor_alpha_up, out.motor_alpha_down, out.motor_alpha_lead = f(a_up), f(a_down), f(a_r)
+        out.rotor_speed_max = f(lead.speed_max)
+        _fill(out.rotor_speed_hover, ctrl.state.speed)
     return out

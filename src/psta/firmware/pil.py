@@ -388,7 +388,7 @@ class Flight(NamedTuple):
     def pack(cls, dt: float, t, p, v, q, w, ref, params: bytes = b"") -> Flight:
         """A flight from arrays over the steps: ``t`` (n,) s; ``p``, ``v`` (n, 3) m, m/s,
         world; ``q`` (n, 4) body -> world ``(w, x, y, z)``; ``w`` (n, 3) rad/s, body; ``ref``
-        a :class:`~psta.vehicles.types.Reference` of (n, ...) arrays."""
+        a :class:`~psta.core.types.Reference` of (n, ...) arrays."""
         cols = dict(t=t, p=p, v=v, q=q, w=w, ref_p=ref.p, ref_v=ref.v, ref_a=ref.a,
                     ref_j=ref.j, ref_yaw=ref.yaw, ref_yaw_rate=ref.yaw_rate)
         n = len(np.asarray(t))

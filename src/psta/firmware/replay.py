@@ -23,7 +23,7 @@ import warnings
 import numpy as np
 
 from psta.controllers.base import ControllerFns
-from psta.vehicles.types import Measurement, Reference
+from psta.core.types import Measurement, Reference
 
 FIELDS = ("p", "v", "R", "w", "ref_p", "ref_v", "ref_a", "ref_j", "ref_yaw", "ref_yaw_rate")
 

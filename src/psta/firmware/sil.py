@@ -32,10 +32,10 @@ from psta.controllers.cascade import (
     make_psta,
 )
 from psta.controllers.observer import OBS_SCHEMA, _obs_defaults, make_psta_obs
+from psta.core.types import Wrench
 from psta.firmware.core import Measurement, Output, Params, Reference, State, load
 from psta.firmware.params import c_params
 from psta.schema import SchemaError
-from psta.vehicles.types import Wrench
 
 
 class CCoreParams(NamedTuple):

@@ -45,16 +45,17 @@ class MujocoVehicle:
         self.model = model
         self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
         if self.body < 0:
-            raise ValueError(f"MujocoVehicle body {body!r}: not in the model")
+            raise psta.ValidationError("MujocoVehicle", "body", body, "a body of the model")
         jnt = model.body_jntadr[self.body]
         if jnt < 0 or model.jnt_type[jnt] != mujoco.mjtJoint.mjJNT_FREE:
-            raise ValueError(f"MujocoVehicle body {body!r}: needs a free joint")
+            raise psta.ValidationError("MujocoVehicle", "body", body, "a body with a free joint")
         self.qpos, self.qvel = model.jnt_qposadr[jnt], model.jnt_dofadr[jnt]
         self.actuators = []
         for name in actuators:
             a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
             if a < 0:
-                raise ValueError(f"MujocoVehicle actuator {name!r}: not in the model")
+                raise psta.ValidationError("MujocoVehicle", "actuators", name,
+                                           "actuators of the model")
             self.actuators.append(a)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
@@ -64,17 +65,19 @@ class MujocoVehicle:
         # inertia of the subtree about its CoM, body frame (mj_forward's composite inertia)
         J = self._subtree_inertia(model, data)
         rotors, tmax = [], []
-        for a in self.actuators:
+        for k, a in enumerate(self.actuators):
             site = model.actuator_trnid[a, 0]
             if model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_SITE or \
                     model.site_bodyid[site] != self.body:
-                raise ValueError(f"MujocoVehicle actuator {a}: needs a site of body {body!r}")
+                raise psta.ValidationError("MujocoVehicle", "actuators", actuators[k],
+                                           f"actuators at a site of body {body!r}")
             pos = np.array(model.site_pos[site]) - self.ipos  # relative to the CoM, body frame
             gear = np.array(model.actuator_gear[a])
             hi = model.actuator_ctrlrange[a][1]
             if not model.actuator_ctrllimited[a] or hi <= 0 or abs(gear[2]) == 0:
-                raise ValueError(f"MujocoVehicle actuator {a}: needs gear[2] != 0 and a "
-                                 "positive ctrlrange (thrust, N)")
+                raise psta.ValidationError("MujocoVehicle", "actuators", actuators[k],
+                                           "actuators with gear[2] != 0 and a positive "
+                                           "ctrlrange (thrust, N)")
             km = gear[5] / gear[2]
             rotors.append(psta.Rotor((pos[0], pos[1]), -1.0 if km > 0 else 1.0, 1.0,
                                      max(abs(km), 1e-9)))

@@ -1,13 +1,16 @@
 """Validation of law parameters at construction time (outside ``jit``).
 
 Every public law validates its concrete parameters once, when its parameter
-record is built, and raises :class:`ValueError` naming the offending
+record is built, and raises :class:`~psta.core.errors.ValidationError` (a
+``ValueError``) whose ``where`` is the law and whose ``field`` the offending
 parameter.  The jitted step functions then assume valid parameters.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from psta.core.errors import ValidationError, closest
 
 
 def check(law: str, name: str, value, *, low: float, strict: bool, allow_inf: bool = False):
@@ -16,7 +19,7 @@ def check(law: str, name: str, value, *, low: float, strict: bool, allow_inf: bo
     Parameters
     ----------
     law, name : str
-        Used in the error message (``"PSTA parameter 'B' ..."``).
+        The error's ``where`` and ``field`` (``"PSTA field 'B': ..."``).
     value : float or array_like
         Scalar or per-channel values.
     low : float
@@ -28,25 +31,26 @@ def check(law: str, name: str, value, *, low: float, strict: bool, allow_inf: bo
 
     Raises
     ------
-    ValueError
+    ValidationError
         If any element is NaN, infinite (unless allowed) or out of range.
     """
+    op = ">" if strict else ">="
+    allowed = f"real numbers {op} {low:g}" + ("" if allow_inf else ", finite")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{law} parameter '{name}' must be a real number, got {value!r}") from exc
-    op = ">" if strict else ">="
-    allowed = f"{op} {low:g}" + ("" if allow_inf else " and finite")
+        raise ValidationError(law, name, value, allowed) from exc
     if np.any(np.isnan(arr)) or (not allow_inf and np.any(np.isinf(arr))):
-        raise ValueError(f"{law} parameter '{name}' must be {allowed}, got {value!r}")
+        raise ValidationError(law, name, value, allowed)
     bad = arr <= low if strict else arr < low
     if np.any(bad):
-        raise ValueError(f"{law} parameter '{name}' must be {allowed}, got {value!r}")
+        raise ValidationError(law, name, value, allowed)
     return arr
 
 
 def check_choice(law: str, name: str, value: str, choices: tuple[str, ...]) -> str:
     """Check that a string option is one of ``choices``."""
     if value not in choices:
-        raise ValueError(f"{law} option '{name}' must be one of {choices}, got {value!r}")
+        raise ValidationError(law, name, value, f"one of {list(choices)}",
+                              closest(value, choices))
     return value

@@ -3,12 +3,15 @@
 ``load_scenario(source, overrides)`` accepts a built-in name (``psta list``)
 or a path to a TOML file, applies ``--set key=value`` overrides (dotted keys,
 TOML values, list items by index: ``disturbance.0.amplitude=[1, 2, 3]``),
-validates everything and raises :class:`~psta.schema.SchemaError` (a
-``ValueError``) naming the field, the value and the allowed range.
+validates everything and raises :class:`~psta.core.errors.ValidationError` (a
+``ValueError``; ``SchemaError`` of :mod:`psta.schema`) naming the field, the value and
+the allowed range.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -16,6 +19,7 @@ import numpy as np
 
 from psta._jax import in_x64, jnp
 from psta.controllers.base import check_gains, scenario_gains
+from psta.core.errors import ValidationError, closest
 from psta.scenarios import disturbances, trajectories, trajectory_file, turbulence, yaw_profiles
 from psta.scenarios.schema import (
     DISTURBANCE_KINDS,
@@ -29,9 +33,9 @@ from psta.scenarios.schema import (
     VEHICLE,
     VEHICLE_PHYSICAL,
 )
-from psta.scenarios.sources import apply_overrides, holder, read_chain
-from psta.schema import REQUIRED, Field, SchemaError, suggestion, validate
-from psta.vehicles.physical import PhysicalError, physical_params
+from psta.scenarios.sources import apply_overrides, apply_values, holder, read_chain
+from psta.schema import REQUIRED, Field, SchemaError, validate
+from psta.vehicles.physical import physical_params
 from psta.vehicles.presets import PRESETS, preset
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_start, quad_state
 
@@ -63,6 +67,9 @@ class Scenario:
     dt: float  #: control period, s
     n_steps: int
     window_s: tuple[float, float]
+    #: the data it was built from (read, extended and overridden; before validation): what
+    #: :func:`rebuilt` changes
+    source: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @property
     def name(self) -> str:
@@ -107,8 +114,7 @@ def load_scenario(source: str, overrides=(), force: bool = False) -> Scenario:
         where = holder(chain, overrides, exc.field)
         if where == chain[0][1]:
             raise
-        raise SchemaError(f"scenario {where} (extended by {chain[0][1]})", exc.field,
-                          exc.value, exc.allowed) from None
+        raise exc.replace(where=f"scenario {where} (extended by {chain[0][1]})") from None
 
 
 @in_x64
@@ -210,7 +216,14 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
             p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
             rpy=cfg["initial"]["rpy_rad"], w=cfg["initial"]["angular_velocity_rad_s"])),
         dt=dt, n_steps=n, window_s=(float(window[0]), float(window[1])),
+        source=copy.deepcopy(raw),
     )
+
+
+def rebuilt(scenario: Scenario, values: dict, where: str) -> Scenario:
+    """``scenario`` with ``values`` (``{dotted field: value}``, the keys of ``--set``) set in
+    its :attr:`~Scenario.source` and validated and built again (:func:`build_scenario`)."""
+    return build_scenario(apply_values(scenario.source, values, where), where)
 
 
 def _check_samples(where: str, field: str, window, dt: float, n: int) -> None:
@@ -344,7 +357,7 @@ def _validate_kind(kinds: dict, data, where: str, name: str, extra: dict | None 
     kind = data.get("kind", REQUIRED)
     if not isinstance(kind, str) or kind not in kinds:
         raise SchemaError(where, f"{name}.kind", kind,
-                          f"one of {sorted(kinds)}" + suggestion(kind, kinds))
+                          f"one of {sorted(kinds)}", closest(kind, kinds))
     schema = {"kind": Field("str", choices=tuple(kinds)), **kinds[kind], **(extra or {})}
     return validate(schema, data, where, name + ".")
 
@@ -360,8 +373,8 @@ def _vehicle(v: dict, where: str) -> QuadParams:
         given.setdefault("inertia_kgm2", None)
         try:
             params, _ = physical_params(**given)
-        except PhysicalError as exc:
-            raise SchemaError(where, f"vehicle.{exc.field}", exc.value, exc.allowed) from None
+        except ValidationError as exc:
+            raise exc.replace(where=where, field=f"vehicle.{exc.field}") from None
         return params
     for key in VEHICLE_PHYSICAL:
         if v[key] is not None:
@@ -373,10 +386,10 @@ def _vehicle(v: dict, where: str) -> QuadParams:
     over = {keys[k]: val for k, val in given.items() if k in keys}
     try:  # the same validator as a physical description's (psta.vehicles.validity)
         return preset(v["preset"], **over)
-    except PhysicalError as exc:  # in preset()'s names: the scenario's again
+    except ValidationError as exc:  # in preset()'s names: the scenario's again
         exc = exc.renamed({name: key for key, name in keys.items()})
-        raise SchemaError(where, f"vehicle.{exc.field}", exc.value,
-                          exc.allowed + f" (vehicle.preset = '{v['preset']}')") from None
+        raise exc.replace(where=where, field=f"vehicle.{exc.field}",
+                          allowed=exc.allowed + f" (vehicle.preset = '{v['preset']}')") from None
     except ValueError as exc:
         raise SchemaError(where, "vehicle", given, str(exc)) from exc
 

@@ -7,7 +7,7 @@ See ``src/psta/scenarios/data/paper-circle.toml`` for a commented example.
 
 from __future__ import annotations
 
-from psta.controllers.design import LATENCY_BUDGET_S
+from psta.core.constants import GRAVITY_M_S2, LATENCY_BUDGET_S
 from psta.schema import Field
 from psta.vehicles.physical import MAX_ROTORS
 from psta.vehicles.presets import PRESETS
@@ -58,7 +58,7 @@ VEHICLE = {
     "thrust_max_N": Field("float", None, low=0.0, strict=True, high=1e7),
     "moment_max_Nm": Field("floats", None, size=3, broadcast=True, low=0.0, strict=True,
                            high=1e6),
-    "gravity_m_s2": Field("float", 9.81, low=0.0, strict=True, high=100.0),
+    "gravity_m_s2": Field("float", GRAVITY_M_S2, low=0.0, strict=True, high=100.0),
     "model_mass_kg": Field("float", None, low=1e-4, high=1e4,
                            doc="mass the controllers assume (default: the plant's)"),
     "model_inertia_kgm2": vec3(None, low=1e-12, high=1e6,

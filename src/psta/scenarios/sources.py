@@ -3,8 +3,9 @@
 ``read_source`` parses a built-in name (``psta list``) or a TOML path into a
 dict, following ``extends`` chains (tables merge onto the base; another
 ``kind`` or a ``replace`` list replaces a table whole); ``apply_overrides``
-applies ``key=value`` strings.  Validation happens later, in
-:mod:`psta.scenarios.loader`.
+applies ``key=value`` strings, and ``apply_values`` the same keys with values (a
+sweep sample's).  ``read_toml`` reads every TOML file psta takes (scenarios, specs).
+Validation happens later, in :mod:`psta.scenarios.loader`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import tomllib
 from importlib import resources
 from pathlib import Path
 
-from psta.schema import SchemaError, merge, shown, suggestion
+from psta.core.errors import closest
+from psta.schema import SchemaError, merge, shown
 
 DATA = "psta.scenarios.data"
 
@@ -32,7 +34,35 @@ def _builtin_names() -> tuple[str, ...]:  # the package's files: listed once per
 
 
 MAX_EXTENDS = 8  #: files an ``extends`` chain may pass through above the first
-MAX_FILE_BYTES = 16 * 2**20  #: size of a scenario file (long paths belong in a CSV file)
+MAX_FILE_BYTES = 16 * 2**20  #: size of a scenario or spec file (long paths belong in a CSV file)
+
+
+def read_toml(path, where: str) -> dict:
+    """The TOML file ``path`` parsed (a scenario's, or a sweep or tuning spec's).
+
+    Every problem is a :class:`~psta.core.errors.ValidationError` of ``where``: field
+    ``<file>`` (missing, larger than :data:`MAX_FILE_BYTES`, not UTF-8) or ``<toml>``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SchemaError(where, "<file>", str(path), "an existing TOML file")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise SchemaError(where, "<file>", f"{path.stat().st_size} bytes",
+                          f"a file of at most {MAX_FILE_BYTES // 2**20} MiB (a long "
+                          "trajectory belongs in a kind = 'csv' file)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (UnicodeDecodeError, OSError) as exc:
+        raise SchemaError(where, "<file>", str(path),
+                          f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
+    return _parsed(text, where)
+
+
+def _parsed(text: str, where: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(where, "<toml>", str(exc), "valid TOML") from exc
 
 
 def read_source(source: str) -> tuple[dict, str]:
@@ -56,27 +86,15 @@ def read_chain(source: str, _seen: tuple = ()) -> tuple[dict, list[tuple[dict, s
     from ``source`` to its first base, each file's own keys (for :func:`holder`)."""
     path = Path(source)
     if source in builtin_names():
-        text, where = resources.files(DATA).joinpath(f"{source}.toml").read_text(), source
+        where = source
+        data = _parsed(resources.files(DATA).joinpath(f"{source}.toml").read_text(),
+                       f"scenario {where}")
     elif path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise SchemaError(f"scenario '{source}'", "<file>", source, "an existing TOML file")
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise SchemaError(f"scenario '{source}'", "<file>", f"{path.stat().st_size} bytes",
-                              f"a file of at most {MAX_FILE_BYTES // 2**20} MiB (a long "
-                              "trajectory belongs in a kind = 'csv' file)")
-        try:
-            text, where = path.read_text(encoding="utf-8"), str(path)
-        except (UnicodeDecodeError, OSError) as exc:
-            raise SchemaError(f"scenario '{source}'", "<file>", source,
-                              f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
+        data, where = read_toml(path, f"scenario '{source}'"), str(path)
     else:
         raise SchemaError("scenario", "<name>", source,
-                          f"a TOML path or one of {builtin_names()}"
-                          + suggestion(source, builtin_names()))
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(f"scenario {where}", "<toml>", str(exc), "valid TOML") from exc
+                          f"a TOML path or one of {builtin_names()}",
+                          closest(source, builtin_names()))
     _resolve_files(data, Path(str(resources.files(DATA))) if where == source and
                    source in builtin_names() else path.parent)
     base = data.pop("extends", None)
@@ -190,25 +208,40 @@ def apply_overrides(data: dict, overrides, where: str = "--set") -> dict:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise SchemaError(where, item, item, "key=value")
-        parts = key.strip().split(".")
-        node = data
-        for i, part in enumerate(parts[:-1]):
-            if isinstance(node, list):
-                node = node[_index(where, key, part, node)]
-            else:
-                if part not in node:
-                    node[part] = [] if parts[i + 1].isdigit() else {}
-                node = node[part]
-            if not isinstance(node, dict | list):
-                raise SchemaError(where, key, raw,
-                                  f"a path through tables and lists; {'.'.join(parts[:i + 1])!r} "
-                                  f"is a value ({shown(node)}), not a table or a list")
-        last = parts[-1]
-        if isinstance(node, list):
-            node[_index(where, key, last, node)] = parse_value(raw)
-        else:
-            node[last] = parse_value(raw)
+        _set(data, key, parse_value(raw), raw, where)
     return data
+
+
+def apply_values(data: dict, values: dict, where: str) -> dict:
+    """``data`` with ``values`` (``{dotted key: value}``) set as :func:`apply_overrides` sets
+    a ``--set key=value`` (copying what it changes): a sweep sample's changes."""
+    data = copy.deepcopy(data)
+    for key, value in values.items():
+        _set(data, key, value, value, where)
+    return data
+
+
+def _set(data: dict, key: str, value, given, where: str) -> None:
+    """Set the dotted ``key`` of ``data`` (list items by index) to ``value``; errors echo
+    ``given``."""
+    parts = key.strip().split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            node = node[_index(where, key, part, node)]
+        else:
+            if part not in node:
+                node[part] = [] if parts[i + 1].isdigit() else {}
+            node = node[part]
+        if not isinstance(node, dict | list):
+            raise SchemaError(where, key, given,
+                              f"a path through tables and lists; {'.'.join(parts[:i + 1])!r} "
+                              f"is a value ({shown(node)}), not a table or a list")
+    last = parts[-1]
+    if isinstance(node, list):
+        node[_index(where, key, last, node)] = value
+    else:
+        node[last] = value
 
 
 def _index(where, key, part, node):

@@ -38,10 +38,10 @@ from collections.abc import Callable
 import numpy as np
 
 from psta._jax import jnp
+from psta.core.types import Reference
 from psta.scenarios.minimum_snap import minimum_snap_pp
 from psta.scenarios.piecewise import PiecewisePoly, piecewise_evaluator, spline_pp
 from psta.scenarios.trajectory_file import Samples
-from psta.vehicles.types import Reference
 
 Trajectory = Callable[[jnp.ndarray], Reference]
 

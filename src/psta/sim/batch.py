@@ -63,8 +63,11 @@ perturbation (tests: <= 1e-12 over 0.5-1 s).
 
 Only jittable controllers and the rigid-body plant (no
 :class:`~psta.sim.faults.FaultyPlant`) run here (the others need
-:func:`~psta.sim.runner.rollout`).  The batch runs as
-one XLA CPU kernel per call; ``threads > 1`` splits it into shards called
+:func:`~psta.sim.runner.rollout`).  By default (``backend="auto"``) a batch
+without a log runs as the native loop (:func:`run_native`: the same period
+translated to C++, the same metrics to rounding), and as XLA's program where
+that loop does not apply (:func:`native_unavailable`; one warning saying why).
+XLA's batch runs as one XLA CPU kernel per call; ``threads > 1`` splits it into shards called
 from that many Python threads (same results; on this shared 2-core machine
 it measured no gain, the CPU client appearing to run them one at a time).
 """
@@ -93,6 +96,7 @@ from psta.vehicles.quadrotor import QuadParams, QuadState, measure, quad_step
 COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 BATCHED = ("controller_params", "vehicle", "disturbance", "initial")
+BACKENDS = ("auto", "native", "xla")  #: loops of :func:`batch_rollout`
 
 
 class BatchResult(NamedTuple):
@@ -103,6 +107,8 @@ class BatchResult(NamedTuple):
     final: tuple  #: ``(QuadState, controller state)`` after the last step
     batch_size: int | None  #: B, or None for an unbatched run
     log_every: int | None  #: decimation factor of ``log``
+    backend: str = "xla"  #: the loop that ran: ``native`` or ``xla``
+    fallback: str = ""  #: why the native loop did not run when it was asked for (else "")
 
 
 class _Acc(NamedTuple):
@@ -127,13 +133,14 @@ class _Acc(NamedTuple):
     ortho: jnp.ndarray  #: max orthonormality error of R so far
 
 
-def _acc_init() -> _Acc:
-    z = jnp.zeros(())
-    return _Acc(count=z, e2=z, emax=jnp.asarray(-jnp.inf), e2_xyz=jnp.zeros(3), yaw2=z,
-                tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z, moment_sat_xyz=jnp.zeros(3),
-                cos_tilt_min=jnp.asarray(jnp.inf), cos_tilt_run=jnp.asarray(jnp.inf),
-                prev_thrust=z, prev_moment=jnp.zeros(3),
-                prev_in=jnp.asarray(False), finite=jnp.asarray(True), ortho=z)
+def _acc_init(xp=jnp) -> _Acc:
+    """The sums before the first sample (``xp``: ``jnp``, or ``np`` on the host)."""
+    z = xp.zeros(())
+    return _Acc(count=z, e2=z, emax=xp.asarray(-np.inf), e2_xyz=xp.zeros(3), yaw2=z,
+                tv_thrust=z, tv_moment=z, thrust_sat=z, moment_sat=z, moment_sat_xyz=xp.zeros(3),
+                cos_tilt_min=xp.asarray(np.inf), cos_tilt_run=xp.asarray(np.inf),
+                prev_thrust=z, prev_moment=xp.zeros(3),
+                prev_in=xp.asarray(False), finite=xp.asarray(True), ortho=z)
 
 
 def _acc_update(acc: _Acc, s: RunLog, vehicle: QuadParams, window) -> _Acc:
@@ -357,14 +364,14 @@ class BatchProgram(NamedTuple):
         out = (compiled or self.fn)(*(args or self.args))
         return jax.block_until_ready(out)
 
-    def result(self, raw) -> BatchResult:
+    def result(self, raw, backend: str = "xla", fallback: str = "") -> BatchResult:
         """Package raw outputs as a :class:`BatchResult` (metrics finished on the host)."""
         final, acc, log = raw
         metrics = _finish(acc, self.spec.window) if acc is not None else None
         if log is not None:
             log = RunLog(*(np.asarray(x) for x in log))
         return BatchResult(metrics=metrics, log=log, final=final, batch_size=self.batch_size,
-                           log_every=self.spec.log_every)
+                           log_every=self.spec.log_every, backend=backend, fallback=fallback)
 
 
 def _external(plant: RigidBodyPlant):
@@ -445,7 +452,7 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
                   controller_params=None, vehicle: QuadParams | None = None, disturbance=None,
                   initial: QuadState | None = None, log_every: int | None = None,
                   metrics: bool = True, window=None, threads: int = 1,
-                  backend: str = "xla") -> BatchResult:
+                  backend: str = "auto") -> BatchResult:
     """Fly ``flight`` with ``controller`` on ``plant`` for a batch of parameters, compiled
     end to end.
 
@@ -472,29 +479,73 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         Metrics window, s (default: ``flight.window_s``).
     threads : int
         Split the batch into this many shards run concurrently (CPU cores).
-    backend : {"xla", "native"}
+    backend : {"auto", "native", "xla"}
         ``"native"``: the loop as C++ translated from the same step
-        (:func:`run_native`; metrics only, about 2.6x faster here), the same
-        metrics to rounding; ``"xla"``: the compiled XLA program.
+        (:func:`run_native`; metrics only), the same metrics to rounding;
+        ``"xla"``: the compiled XLA program; ``"auto"``: the native loop
+        where it runs (:func:`native_unavailable`: no log asked for, a C++
+        compiler, a step the translator and compiler accept), else XLA's
+        program with one :class:`RuntimeWarning` saying why.
 
     Returns
     -------
     BatchResult
-        Metrics, decimated log and final states; without any batched
-        argument, one run without the batch axis.
+        Metrics, decimated log and final states (without any batched
+        argument, one run without the batch axis), the loop that ran
+        (``backend``) and why the native loop did not (``fallback``).
     """
-    if backend not in ("xla", "native"):
-        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: xla, native")
+    if backend not in BACKENDS:
+        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
     prog = prepare(flight, plant, controller, controller_params=controller_params,
                    vehicle=vehicle,
                    disturbance=disturbance, initial=initial, log_every=log_every,
                    metrics=metrics, window=window)
     B = prog.batch_size
-    if backend == "native":
-        return prog.result(run_native(prog, threads))
+    fallback = ""
+    if backend != "xla":
+        fallback = native_unavailable(prog)
+        if not fallback:
+            try:
+                return prog.result(run_native(prog, threads), backend="native")
+            except NativeUnavailableError as exc:
+                fallback = str(exc)
+        if backend == "native":
+            raise ValueError(f"batch_rollout backend 'native': unavailable ({fallback})")
+        from psta._native import warn_once
+
+        warn_once(f"batch_rollout: XLA's program runs instead of the native batch loop: "
+                  f"{fallback}")
     if threads <= 1 or B is None or 2 * threads > B:
-        return prog.result(prog.run())
-    return prog.result(run_sharded(prog, threads))
+        return prog.result(prog.run(), fallback=fallback)
+    return prog.result(run_sharded(prog, threads), fallback=fallback)
+
+
+class NativeUnavailableError(RuntimeError):
+    """The native batch loop cannot run this program (the message says why)."""
+
+
+#: why the native loop of a program key failed to build, per process (not tried again)
+_NATIVE_FAILED: dict = {}
+
+
+def native_unavailable(prog: BatchProgram) -> str:
+    """Why :func:`run_native` cannot run ``prog``, or ``""`` when it may.
+
+    A log asked for (the native loop keeps metrics only), no C++ compiler
+    (:func:`psta._native.compiler`), or an earlier failure to translate or
+    compile the same loop in this process.  A first translation or build
+    failure shows only when the loop is built (:class:`NativeUnavailableError`
+    from :func:`run_native`).
+    """
+    from psta._native import BuildError, compiler
+
+    if prog.spec.log_every is not None:
+        return f"the native batch keeps no log (log_every = {prog.spec.log_every})"
+    try:
+        compiler()
+    except BuildError as exc:
+        return str(exc)
+    return _NATIVE_FAILED.get((prog.spec, prog.consts), "")
 
 
 def run_sharded(prog: BatchProgram, threads: int):
@@ -528,62 +579,119 @@ def run_native(prog: BatchProgram, threads: int = 1):
     One vehicle's control period -- the same :func:`_advance` the XLA program
     scans, with the batched arguments as one input vector -- is translated to
     C++ and looped over the steps and the vehicles (``threads`` shards of
-    vehicles in parallel).  Metrics only: ``log_every`` must be None.
+    vehicles in parallel).  Metrics only: ``log_every`` must be None.  Raises
+    :class:`NativeUnavailableError` when the loop cannot be translated or compiled
+    (no compiler, or the compiler's error), remembered for the program.
     """
     from psta import _cgen
+    from psta._native import BuildError
 
     spec, B = prog.spec, prog.batch_size
     if spec.log_every is not None:
         raise ValueError("the native batch keeps no log: log_every must be None")
+    failed = _NATIVE_FAILED.get((spec, prog.consts))
+    if failed:
+        raise NativeUnavailableError(failed)
     with x64():
         leaves, treedef = jax.tree_util.tree_flatten(prog.args)
         shapes = tuple((x.shape[1:], str(x.dtype)) for x in leaves)  # one vehicle's
-        native, initial, unravel_c = _native_batch(spec, prog.consts, treedef, shapes,
-                                                   _cgen.cpu_lanes())
-        params = (np.asarray(jax.vmap(lambda *a: ravel_pytree(list(a))[0])(*prog.args))
-                  if B is not None else np.zeros((1, 0)))
-        carries = np.array(initial(jnp.asarray(params)), dtype=np.float64)
-        rows = carries.shape[0]
-        cuts = np.linspace(0, rows, max(1, min(threads, rows)) + 1).astype(int)
-        shards = [(carries[a:b], params[a:b]) for a, b in itertools.pairwise(cuts)]
-        with ThreadPoolExecutor(len(shards)) as pool:
-            list(pool.map(lambda cp: native.run(*cp, spec.n_steps), shards))
-        final = unravel_c(jnp.asarray(carries))
-        if B is None:
-            final = jax.tree_util.tree_map(lambda x: x[0], final)
+        try:
+            native, pack, unpack = _native_batch(spec, prog.consts, treedef, shapes,
+                                                 _cgen.cpu_lanes())
+        except (BuildError, _cgen.TranslationError) as exc:
+            reason = f"{exc.__class__.__name__}: {str(exc)[-300:]}"
+            _NATIVE_FAILED[(spec, prog.consts)] = reason
+            raise NativeUnavailableError(reason) from exc
+    rows = 1 if B is None else B
+    params = np.ascontiguousarray(np.concatenate(
+        [np.asarray(x, np.float64).reshape(rows, -1) for x in leaves] or [np.zeros((1, 0))],
+        axis=1))  # ravel_pytree's order and values, per vehicle
+    carries = pack(params)
+    cuts = np.linspace(0, rows, max(1, min(threads, rows)) + 1).astype(int)
+    shards = [(carries[a:b], params[a:b]) for a, b in itertools.pairwise(cuts)]
+    with ThreadPoolExecutor(len(shards)) as pool:
+        list(pool.map(lambda cp: native.run(*cp, spec.n_steps), shards))
+    final = unpack(carries)
+    if B is None:
+        final = jax.tree_util.tree_map(lambda x: x[0], final)
     loop, acc = final
     return loop, acc, None
+
+
+def _unraveller(tree) -> tuple[int, Any]:
+    """``(size, unravel)`` of :func:`ravel_pytree` on ``tree`` (arrays or
+    ``ShapeDtypeStruct`` leaves), computing nothing (no eager JAX operation to compile)."""
+    box = []
+
+    def flat(t):
+        vec, unravel = ravel_pytree(t)
+        box.append(unravel)
+        return vec
+
+    return jax.eval_shape(flat, tree).shape[0], box[0]
 
 
 @functools.lru_cache(maxsize=16)
 def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int):
     """The native loop of :func:`run_native` for batched arguments of structure ``treedef``
-    and one vehicle's ``shapes``, with its compiled initial-carry and unravel functions
-    (cached like :func:`_program`)."""
+    and one vehicle's ``shapes``, with NumPy functions from the vehicles' parameter rows to
+    their initial carries (``pack``) and from carries to ``(final loop state, metric
+    sums)`` (``unpack``), both in :func:`ravel_pytree`'s layout (cached like
+    :func:`_program`)."""
     from psta import _cgen
 
-    first = jax.tree_util.tree_unflatten(treedef, [jnp.zeros(shape, dtype)
+    first = jax.tree_util.tree_unflatten(treedef, [jax.ShapeDtypeStruct(shape, dtype)
                                                    for shape, dtype in shapes])
-    p0, unravel_p = ravel_pytree(first)
+    n_p, unravel_p = _unraveller(first)
 
     def arguments(p):
         it = iter(unravel_p(p))
         return [next(it) if c is None else c.value for c in consts]
 
-    c0, unravel_c = ravel_pytree(_initial(spec, *arguments(p0)[3:]))
+    carry = jax.eval_shape(lambda p: _initial(spec, *arguments(p)[3:]),
+                           jax.ShapeDtypeStruct((n_p,), np.float64))
+    n_c, unravel_c = _unraveller(carry)
 
     def one(c, k, p):
         carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
         return (ravel_pytree(carry)[0],)
 
-    native = _cgen.NativeBatch(one, np.asarray(c0), np.asarray(p0), stem="batch", lanes=lanes,
+    native = _cgen.NativeBatch(one, np.zeros(n_c), np.zeros(n_p), stem="batch", lanes=lanes,
                                schedule=True)
-    initial = jax.jit(jax.vmap(lambda p: ravel_pytree(_initial(spec, *arguments(p)[3:]))[0]))
-    return native, initial, jax.jit(jax.vmap(unravel_c))
+
+    # the carry: ((x0, controller state), metric sums); x0 the last columns of a row when
+    # the initial state is batched (the last of BATCHED)
+    def flat(tree) -> np.ndarray:
+        vals = [np.asarray(x, np.float64).reshape(-1) for x in jax.tree_util.tree_leaves(tree)]
+        return np.concatenate(vals) if vals else np.zeros(0)
+
+    x0 = consts[3]
+    tail = np.concatenate([flat(consts[4].value),
+                           flat(_acc_init(np) if spec.metrics else None)])
+    n_x0 = n_c - tail.size
+
+    def pack(params: np.ndarray) -> np.ndarray:
+        rows = params.shape[0]
+        head = params[:, n_p - n_x0:] if x0 is None else np.tile(flat(x0.value), (rows, 1))
+        return np.ascontiguousarray(np.concatenate([head, np.tile(tail, (rows, 1))], axis=1))
+
+    structure = jax.tree_util.tree_structure(carry)
+    parts = [(int(np.prod(x.shape, dtype=int)), x.shape, x.dtype)
+             for x in jax.tree_util.tree_leaves(carry)]
+
+    def unpack(carries: np.ndarray):
+        out, at = [], 0
+        for size, shape, dtype in parts:
+            out.append(carries[:, at:at + size].reshape(-1, *shape).astype(dtype))
+            at += size
+        return jax.tree_util.tree_unflatten(structure, out)
+
+    return native, pack, unpack
 
 
 def stack(trees) -> Any:
-    """Stack same-structure pytrees along a new leading batch axis.
+    """Stack same-structure pytrees along a new leading batch axis (NumPy arrays: no JAX
+    operation to compile; :func:`prepare` moves them to the device).
 
     Leaves of different but broadcast-compatible shapes (a gain given as a
     scalar in one tree and per axis in another) are broadcast first.
@@ -591,9 +699,9 @@ def stack(trees) -> Any:
     trees = list(trees)
 
     def leaf(*xs):
-        xs = [jnp.asarray(x) for x in xs]
-        shape = jnp.broadcast_shapes(*(x.shape for x in xs))
-        return jnp.stack([jnp.broadcast_to(x, shape) for x in xs])
+        xs = [np.asarray(x) for x in xs]
+        shape = np.broadcast_shapes(*(x.shape for x in xs))
+        return np.stack([np.broadcast_to(x, shape) for x in xs])
 
     return jax.tree_util.tree_map(leaf, *trees)
 

@@ -27,10 +27,10 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from psta._jax import jax, jnp
+from psta.core.types import Measurement, Wrench
 from psta.geometry import so3
 from psta.vehicles.plant import Plant, PlantCapabilities
 from psta.vehicles.quadrotor import quad_step
-from psta.vehicles.types import Measurement, Wrench
 
 
 class FaultyState(NamedTuple):

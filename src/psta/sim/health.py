@@ -34,11 +34,10 @@ import math
 
 import numpy as np
 
+from psta.core.constants import DIVERGED_ERROR_M  # :func:`diverged`'s default bound, m
+
 SAT_TOLERANCE = 0.005  #: share of a limit within which a command counts as saturated
 STATUSES = ("ok", "lost-track", "tilt-exceeded", "flipped", "diverged")
-#: a run whose ``|p - p_d|`` exceeds this anywhere in the metrics window (or is not finite)
-#: has diverged (:func:`diverged`): the sweeps' and the tables' default, m
-DIVERGED_ERROR_M = 5.0
 
 
 def saturation(f_cmd, M_cmd, vehicle, xp=np):

@@ -257,15 +257,20 @@ class NativeLoop:
     of at most 24 floats): ``params=`` then flies other gains of the same
     controller and structure (tuning trials) in the same program, each period
     recomputing what the gains determine (one rounding apart from constants).
+    With ``program_key`` (what the flight, controller and plant are made of:
+    :func:`psta.experiments.assembly.program_key`) the lowered program is kept on
+    disk and read back by a later loop with the same key instead of traced
+    (:mod:`psta.sim.programs`; :attr:`program` says which it was).
     """
 
     def __init__(self, flight: Flight, controller: ControllerFns, plant,
-                 params_input: bool = False):
+                 params_input: bool = False, program_key: str | None = None):
         self.n_steps, self._plant, self._params_input = flight.n_steps, plant, params_input
-        c0, c_unravel = ravel_pytree(controller.state)
-        self._c0 = tuple(jnp.asarray(p) for p in split_small(np.asarray(c0)))
-        p0, p_unravel = ravel_pytree(controller.params)
-        self._p0 = split_small(np.asarray(p0)) if params_input else ()
+        self._key, self.program = program_key, ""
+        c0, c_unravel = _raveled(controller.state)
+        self._c0 = split_small(c0)
+        p0, p_unravel = _raveled(controller.params)
+        self._p0 = split_small(p0) if params_input else ()
         self._layouts, self._programs = {}, {}
 
         def step(data, handle, pv, carry, _):
@@ -294,18 +299,55 @@ class NativeLoop:
     def __call__(self, x0, forcing_data=None, params=None) -> RunLog:
         if params is not None and not self._params_input:
             raise ValueError("NativeLoop: params= needs params_input=True")
-        pv = self._p0 if params is None else split_small(np.asarray(ravel_pytree(params)[0]))
-        args = (jax.tree_util.tree_map(jnp.asarray, x0), forcing_data)
+        pv = self._p0 if params is None else split_small(_raveled(params)[0])
+        args = (jax.tree_util.tree_map(_array, x0), forcing_data)
         leaves, tree = jax.tree_util.tree_flatten((args, pv))
-        sig = (tree, tuple((jnp.shape(a), str(jnp.asarray(a).dtype)) for a in leaves))
+        sig = (tree, tuple((np.shape(a), str(jnp.result_type(a))) for a in leaves))
         if sig not in self._programs:
-            probe = self._plant.compiled_handle()[0]
-            self._programs[sig] = self._run.lower(*args, probe, self._c0, pv).compile()
-        log_layout, n_log = self._layouts["log"]
+            self._programs[sig] = self._build(args, pv)
+        run, log_layout, n_log = self._programs[sig]
         rows = np.zeros((self.n_steps, n_log))
         handle = self._plant.compiled_handle(rows)[0]
-        self._programs[sig](*args, handle, self._c0, pv).block_until_ready()
+        jax.block_until_ready(run(*args, handle, self._c0, pv))
         return _truncate(_unflatten(rows, log_layout, batch=self.n_steps))
+
+    def _build(self, args, pv) -> tuple:
+        """``(program, log layout, log row size)`` for arguments like ``args`` and ``pv``."""
+        from psta.sim import programs
+        from psta.vehicles.mujoco_ffi import TARGET
+
+        example = (*args, self._plant.compiled_handle()[0], self._c0, pv)
+        if self._key is None:
+            self.program = "traced"
+            run = self._run.lower(*example).compile()
+            return (run, *self._layouts["log"])
+        built = programs.build(lambda *a: (self._run(*a),), example, self._key,
+                               meta_of=lambda: {"log": _layout_record(self._layouts["log"])},
+                               name="native-loop", custom_calls=(TARGET,))
+        self.program = built.source
+        return (built.call, *_layout_from_record(built.meta["log"]))
+
+
+def _raveled(tree) -> tuple[np.ndarray, Callable]:
+    """``ravel_pytree(tree)`` with the vector made on the host: ``tree``'s leaves in
+    order, raveled, in their promoted dtype (an eager JAX concatenation would compile a
+    program per shape); the unravel function is JAX's, from an abstract trace."""
+    box = {}
+
+    def flat(t):
+        vec, box["unravel"] = ravel_pytree(t)
+        return vec
+
+    dtype = jax.eval_shape(flat, tree).dtype
+    leaves = [np.ravel(np.asarray(x)).astype(dtype) for x in jax.tree_util.tree_leaves(tree)]
+    return (np.concatenate(leaves) if leaves else np.zeros(0, dtype)), box["unravel"]
+
+
+def _array(x):
+    """``jnp.asarray(x)`` as an argument of a compiled program, without its eager copy
+    (which compiles a program per shape): JAX arrays and Python scalars as they are (a
+    scalar stays weakly typed), anything else a NumPy array."""
+    return x if isinstance(x, jax.Array | int | float | complex | bool) else np.asarray(x)
 
 
 class ProtocolOnly:
@@ -339,6 +381,23 @@ def _layout(tree) -> tuple:
     return (treedef, slots), o
 
 
+_LOG_TREE = jax.tree_util.tree_structure(RunLog(*range(len(RunLog._fields))))
+
+
+def _layout_record(layout) -> dict:
+    """A log :func:`_layout` as JSON (:mod:`psta.sim.programs` stores it with the program)."""
+    (treedef, slots), size = layout
+    if treedef != _LOG_TREE:
+        raise TypeError(f"a log row of another structure: {treedef}")
+    return {"slots": [[a, b, list(sh)] for a, b, sh in slots], "size": size}
+
+
+def _layout_from_record(record: dict) -> tuple:
+    """``(layout, size)`` of a :func:`_layout_record`."""
+    slots = [(a, b, tuple(sh)) for a, b, sh in record["slots"]]
+    return (_LOG_TREE, slots), record["size"]
+
+
 def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
     """The pytree of NumPy views of ``vec`` (rows of ``vec`` with ``batch``) by ``layout``."""
     treedef, slots = layout
@@ -347,32 +406,85 @@ def _unflatten(vec: np.ndarray, layout, batch: int | None = None):
         treedef, [vec[..., a:b].reshape(lead + sh) for a, b, sh in slots])
 
 
-def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant) -> RunLog:
-    """:func:`rollout`'s compiled loop (controller, reference, rigid-body plant) in float32.
+def _floats_as(tree, dtype):
+    """``tree`` with its floating-point leaves cast to ``dtype`` (JAX or NumPy arrays)."""
+    def cast(a):
+        a = a if hasattr(a, "astype") else np.asarray(a)
+        return a.astype(dtype) if jnp.issubdtype(a.dtype, jnp.floating) else a
 
-    Single precision as a flight controller's FPU computes: parameters and
-    states rounded to float32, the loop traced, lowered and run with JAX's
-    64-bit mode off; the log is returned in float64 (``benchmarks/float32.py``
-    measures what float32 changes).  **Run it in a process that traces no
-    float64 rollout**: JAX's tracing caches do not tell a 32-bit trace of a
-    function from a 64-bit one, and a process that traced the loop both ways
-    failed intermittently (mismatched element types at lowering).
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def single_precision(controller: ControllerFns, meas, ref) -> ControllerFns:
+    """``controller`` computing in float32, as a flight controller's FPU, inside float64 loops.
+
+    Its step is traced once with JAX's 64-bit mode off (parameters, state, measurement and
+    reference float32, so every constant and intermediate is float32) and evaluated from
+    that trace (``jax.extend.core.jaxpr_as_fun``) inside psta's float64 programs: the
+    measurement and the reference are rounded to float32 on the way in, as a firmware
+    receives its state estimate and set point, and the command leaves in float64.  Its
+    state stays float32.  ``meas`` and ``ref`` are one measurement and one reference (their
+    shapes and dtypes are what the trace needs).
     """
     import warnings
 
-    if loop_path(plant, controller) != "fused":
-        raise ValueError("rollout_float32 needs a compiled plant and controller (the rigid "
-                         "body)")
+    from jax.extend.core import jaxpr_as_fun
 
-    def single(tree):
-        return jax.tree_util.tree_map(
-            lambda a: np.asarray(a, np.float32)
-            if np.issubdtype(np.asarray(a).dtype, np.floating) else a, tree)
+    def spec(tree):
+        return jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(
+            np.shape(a), np.float32 if np.issubdtype(np.asarray(a).dtype, np.floating)
+            else np.asarray(a).dtype), tree)
 
-    ctrl = controller._replace(params=single(controller.params), state=single(controller.state))
+    params, state = (_floats_as(x, np.float32) for x in (controller.params, controller.state))
     with jax.enable_x64(False), warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
-        log = _fused_log(flight._replace(initial=single(flight.initial),
+        closed, out = jax.make_jaxpr(controller.step, return_shape=True)(
+            params, state, spec(meas), spec(ref))
+    fn, out_tree = jaxpr_as_fun(closed), jax.tree_util.tree_structure(out)
+
+    def step(p, s, m, r):
+        leaves = jax.tree_util.tree_leaves(_floats_as((p, s, m, r), jnp.float32))
+        s1, cmd = jax.tree_util.tree_unflatten(out_tree, fn(*leaves))
+        return s1, _floats_as(cmd, jnp.float64)
+
+    return controller._replace(params=params, state=state, step=step)
+
+
+@in_x64
+def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant,
+                    whole_loop: bool = False) -> RunLog:
+    """:func:`rollout` with the controller in float32: what a flight controller computes.
+
+    By default the controller alone (:func:`single_precision`) on the plant and the
+    reference as they are (float64), on every loop path (the MuJoCo plant too).
+    ``whole_loop``: the fused loop -- controller, reference and rigid-body plant -- traced
+    and run with JAX's 64-bit mode off, parameters and states rounded to float32; the
+    plant's own float32 integration and the reference at a float32 time then add rounding
+    of their own, which a flight controller does not see (docs/results/float32.md).  The
+    log is returned in float64 (``benchmarks/float32.py`` measures what float32 changes).
+
+    **Run it in a process that traces neither the controller (nor, with ``whole_loop``,
+    the plant) in float64**: JAX's tracing caches do not tell a 32-bit trace of a function
+    from a 64-bit one, and a process that traced the loop both ways failed intermittently
+    (mismatched element types at lowering).
+    """
+    import warnings
+
+    if not controller.jittable:
+        raise ValueError(f"rollout_float32 needs a JAX controller, not '{controller.name}' "
+                         "(a host controller computes in its own precision)")
+    if not whole_loop:
+        single = single_precision(controller, plant.measure(flight.initial),
+                                  flight.trajectory(0.0))
+        return rollout(flight, single, plant)
+    if loop_path(plant, controller) != "fused":
+        raise ValueError("rollout_float32(whole_loop=True) needs a compiled plant and "
+                         "controller (the rigid body)")
+    ctrl = controller._replace(params=_floats_as(controller.params, np.float32),
+                               state=_floats_as(controller.state, np.float32))
+    with jax.enable_x64(False), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+        log = _fused_log(flight._replace(initial=_floats_as(flight.initial, np.float32),
                                          abort_m=np.float32(flight.abort_m)), plant, ctrl)
         if log.p.dtype != jnp.float32:  # pragma: no cover - a JAX change would show here
             raise RuntimeError(f"float32 rollout computed in {log.p.dtype}")
@@ -380,11 +492,30 @@ def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant) -> 
     return _truncate(log)
 
 
-def _fused_log(flight: Flight, plant: Plant, controller: ControllerFns):
-    """The raw log of the loop compiled end to end (``jax.jit`` + ``lax.scan``)."""
+def _fused_log(flight: Flight, plant: Plant, controller: ControllerFns,
+               program_key: str | None = None, info: dict | None = None):
+    """The raw log of the loop compiled end to end (``jax.jit`` + ``lax.scan``); with
+    ``program_key``, its program kept on disk (:mod:`psta.sim.programs`), how it was got
+    in ``info["program"]``."""
     step = _with_stop(_body(plant, controller, flight.trajectory, flight.dt), flight.abort_m)
-    run = jax.jit(lambda carry: jax.lax.scan(step, carry, jnp.arange(flight.n_steps))[1])
-    return run(((flight.initial, controller.state), jnp.asarray(False)))
+
+    def run(carry):
+        return jax.lax.scan(step, carry, jnp.arange(flight.n_steps))[1]
+
+    carry = ((flight.initial, controller.state), jnp.asarray(False))
+    if program_key is None:
+        _note(info, "traced")
+        return jax.jit(run)(carry)
+    from psta.sim import programs
+
+    built = programs.build(lambda c: tuple(run(c)), (carry,), program_key, name="fused-loop")
+    _note(info, built.source)
+    return RunLog(*built.call(carry))
+
+
+def _note(info: dict | None, program: str) -> None:
+    if info is not None:
+        info["program"] = program
 
 
 def run_status(log: RunLog) -> dict:
@@ -427,23 +558,32 @@ def loop_path(plant: Plant, controller: ControllerFns) -> str:
 
 
 @in_x64
-def rollout(flight: Flight, controller: ControllerFns, plant: Plant, progress=None) -> RunLog:
+def rollout(flight: Flight, controller: ControllerFns, plant: Plant, progress=None,
+            program_key: str | None = None, info: dict | None = None) -> RunLog:
     """Fly ``flight`` with ``controller`` on ``plant`` and return the log.
 
     The loop is :func:`loop_path`'s.  ``progress`` (optional) is called with
     the number of steps done since its last call (:func:`rollout_float32`:
-    the fused loop in single precision).
+    the controller in single precision).  ``program_key`` (optional: what
+    ``flight``, ``controller`` and ``plant`` are made of) keeps the compiled loops'
+    programs on disk (:mod:`psta.sim.programs`); ``info`` (a dict, optional) gets the
+    ``path`` and, for the compiled loops, how the ``program`` was got.
     """
     path = loop_path(plant, controller)
+    if info is not None:
+        info["path"] = path
     if path == "native":
-        log = NativeLoop(flight, controller, plant)(flight.initial, plant.forcing_data)
+        loop = NativeLoop(flight, controller, plant, program_key=program_key)
+        log = loop(flight.initial, plant.forcing_data)
+        _note(info, loop.program)
         if progress:
             progress(flight.n_steps)
         return log
     if path == "host-split":
+        _note(info, "traced")
         return _host_split_rollout(flight, controller, plant, progress)
     if path == "fused":
-        log = _fused_log(flight, plant, controller)
+        log = _fused_log(flight, plant, controller, program_key, info)
         if progress:
             progress(flight.n_steps)
         return _truncate(RunLog(*(np.asarray(x) for x in log)))

@@ -44,10 +44,12 @@ require_all(SWEEP_MODULES, "psta sweep")
 
 from psta._jax import DEFAULT_JAX_CACHE  # noqa: E402
 from psta.atomic import atomic_path, write_json  # noqa: E402
+from psta.core.errors import ValidationError  # noqa: E402
 from psta.outdir import owned_folder  # noqa: E402
+from psta.sim.batch import BACKENDS  # noqa: E402
 from psta.sweep.samples import chunk_bounds, n_chunks, value_kind  # noqa: E402
 from psta.sweep.spec import SweepSpec  # noqa: E402
-from psta.sweep.worker import METRICS, run_chunk  # noqa: E402
+from psta.sweep.worker import METRICS, PATHS, run_chunk  # noqa: E402
 
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
@@ -86,7 +88,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
         return
     n = int(os.cpu_count() or 1) if workers is None else int(workers)
     if n < 1 or n > 256:
-        raise ValueError(f"--workers {workers!r}: allowed: an integer from 1 to 256")
+        raise ValidationError("command line", "--workers", workers, "an integer from 1 to 256")
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
     client = Client(cluster)
@@ -199,8 +201,8 @@ def check_scheduler(scheduler) -> None:
     """Raise ``ValueError`` unless ``scheduler`` is None or looks like ``tcp://HOST:PORT``."""
     if scheduler is not None and (not isinstance(scheduler, str)
                                   or not SCHEDULER_URL.fullmatch(scheduler)):
-        raise ValueError(f"--scheduler {scheduler!r}: allowed: a scheduler address "
-                         "such as tcp://127.0.0.1:8786")
+        raise ValidationError("command line", "--scheduler", scheduler,
+                              "a scheduler address such as tcp://127.0.0.1:8786")
 
 
 def _size(spec: SweepSpec, chunk: int) -> int:
@@ -210,7 +212,7 @@ def _size(spec: SweepSpec, chunk: int) -> int:
 
 def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, progress: bool = True, client=None,
-              jax_cache: str | None = None, on_chunk=None) -> dict:
+              jax_cache: str | None = None, on_chunk=None, backend: str | None = None) -> dict:
     """Run (or resume) a sweep into ``out`` (module docstring); the run's report.
 
     Parameters
@@ -229,25 +231,41 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
         Persistent compilation cache of the workers (default :func:`jax_cache_dir`).
     on_chunk : callable, optional
         ``on_chunk(chunk, path)`` after each chunk file is written.
+    backend : {"auto", "native", "xla"}, optional
+        Loop of the batched samples (default: the spec's ``backend``;
+        :func:`psta.sim.batch.batch_rollout`).
 
     Returns
     -------
     dict
         ``chunks``, ``chunks_skipped``, ``chunks_computed``, ``rollouts``,
         ``wall_s``, ``samples_per_s`` (computed samples per second of wall
-        time, cluster start included), ``workers`` (host:pid -> chunks).
+        time, cluster start included), ``workers`` (host:pid -> chunks),
+        ``backend`` (asked for), ``paths`` (rollouts per loop path of every
+        row: ``native``, ``xla``, ``rollout``, ``none``) and ``fallbacks``
+        (why batches of this run ran XLA's program instead of the native loop).
     """
     check_scheduler(scheduler)
+    backend = spec.backend if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend {backend!r}: allowed: {', '.join(BACKENDS)}")
     folder = owned_folder(out, "sweep")
     try:
         return _sweep(spec, folder.path, scheduler, workers, resume, progress, client, jax_cache,
-                      on_chunk)
+                      on_chunk, backend)
     finally:
         folder.close()
 
 
+def path_counts(table) -> dict:
+    """Rollouts per loop path (``path`` column) of a sweep's rows, in a fixed order."""
+    paths = table.column("path").to_pylist() if table.num_rows else []
+    return {p: paths.count(p) for p in (*PATHS, *sorted(set(paths) - set(PATHS)))
+            if paths.count(p)}
+
+
 def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_cache,
-           on_chunk) -> dict:
+           on_chunk, backend) -> dict:
     from distributed import as_completed
     from tqdm import tqdm
 
@@ -268,17 +286,20 @@ def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_ca
     bar = tqdm(total=spec.samples * per_chunk, initial=done_rows, unit="run", desc=spec.name,
                disable=not progress, leave=False)
     workers_seen: dict = {}
+    fallbacks: set = set()
     computed = 0
     try:
         if pending:
             with _client_or(client, scheduler, workers) as cl:
                 run = uuid.uuid4().hex[:8]  # fresh keys: nothing of an interrupted run is reused
-                futures = [cl.submit(run_chunk, spec.plan, c, cache, pure=False, retries=1,
+                futures = [cl.submit(run_chunk, spec.plan, c, cache, backend, pure=False,
+                                     retries=1,
                                      key=f"psta-sweep-{spec.digest[:12]}-{run}-{c:06d}")
                            for c in pending]
                 try:
                     for fut in as_completed(futures):
                         res = fut.result()
+                        fallbacks.update(res.get("fallbacks", ()))
                         path = write_chunk(spec, out, res)
                         computed += 1
                         workers_seen[res["worker"]] = workers_seen.get(res["worker"], 0) + 1
@@ -300,6 +321,7 @@ def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_ca
               "rollouts": table.num_rows, "wall_s": wall,
               "samples_per_s": (sum(_size(spec, c) for c in pending) / wall
                                 if pending else None),
-              "workers": workers_seen}
+              "workers": workers_seen, "backend": backend, "paths": path_counts(table),
+              "fallbacks": sorted(fallbacks)}
     summary.write_summary(spec, table, out, report)
     return report

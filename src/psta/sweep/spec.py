@@ -10,6 +10,7 @@ Sweep spec (``psta sweep SPEC.toml``)::
     seed = 1
     chunk_size = 16                    # samples per Dask task and per Parquet file
     diverged_error_m = 5.0             # window max |p - p_d| beyond which a run "diverged"
+    backend = "auto"                   # batch loop: auto (native, else XLA), native or xla
 
     [[disturbance]]                    # optional terms appended to the scenario's
     kind = "gusts"                     # (same schema as a scenario's [[disturbance]])
@@ -47,6 +48,11 @@ path                                        type   meaning (range)
 ``controllers.NAME.GAIN.PATH``              any    a gain of controller NAME (its schema)
 ==========================================  =====  ===========================================
 
+A worker writes a sample's values into the scenario's own fields and builds it again
+through the loader (:mod:`psta.experiments.variants`), so a sample the loader refuses (a
+vehicle too heavy to hover, a delay beyond the metrics window) is a ``failed`` row whose
+error names the scenario's field.
+
 Tuning spec (``psta tune SPEC.toml``)::
 
     name = "tune-small"                # the Optuna study name
@@ -57,6 +63,7 @@ Tuning spec (``psta tune SPEC.toml``)::
     seed = 0                           # samples and sampler seed
     sampler = "tpe"                    # or "random"
     startup_trials = 4                 # random trials before TPE models the objective
+    backend = "auto"                   # batch loop, as a sweep's
 
     [gains]                            # fixed gains for every trial (exported too)
     scheme = "implicit"
@@ -86,16 +93,17 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from psta.core.constants import DIVERGED_ERROR_M
 from psta.experiments.assembly import controller_context, scenario_controller
+from psta.scenarios import sources
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.scenarios.schema import FAULTS
 from psta.scenarios.sources import apply_overrides, builtin_names, read_source
 from psta.schema import Field, SchemaError, validate
-from psta.sim.health import DIVERGED_ERROR_M
+from psta.sim.batch import BACKENDS
 from psta.sweep.samples import (
     INT_LIMIT,
     check_support,
@@ -195,20 +203,10 @@ def _strings(value, where: str, name: str, low: int = 0, high: int = 1000,
 
 
 def read_toml(path, kind: str) -> tuple[dict, str]:
-    """Parse a spec file: ``(data, where)``; every problem is a :class:`SchemaError`."""
+    """Parse a spec file as a scenario file is read (:func:`psta.scenarios.sources.read_toml`):
+    ``(data, where)``; every problem is a :class:`~psta.core.errors.ValidationError`."""
     where = f"{kind} {path}"
-    p = Path(path)
-    if not p.is_file():
-        raise SchemaError(where, "<file>", str(path), "an existing TOML file")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (UnicodeDecodeError, OSError) as exc:
-        raise SchemaError(where, "<file>", str(path),
-                          f"a readable UTF-8 TOML file ({exc.__class__.__name__})") from exc
-    try:
-        return tomllib.loads(text), where
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(where, "<toml>", str(exc), "valid TOML") from exc
+    return sources.read_toml(path, where), where
 
 
 def flatten(data, where: str, prefix: str, leaf_keys: tuple) -> dict:
@@ -283,10 +281,10 @@ def check_buildable(scenario: Scenario, name: str, ctx, overrides: list, where: 
     try:
         scenario_controller(scenario, ctx, name, *overrides)
     except (ValueError, TypeError, ArithmeticError) as exc:
-        allowed = exc.allowed if isinstance(exc, SchemaError) else str(exc)
-        if isinstance(exc, SchemaError):
-            allowed = f"{allowed} (controller '{name}' gains field '{exc.field}')"
-        raise SchemaError(where, field, value, allowed) from exc
+        if not isinstance(exc, SchemaError):
+            raise SchemaError(where, field, value, str(exc)) from exc
+        raise SchemaError(where, field, value, f"{exc.allowed} (controller '{name}' gains "
+                          f"field '{exc.field}')", exc.suggestion) from exc
 
 
 def check_parameters(params: dict, scenario: Scenario, controllers: list[str], ctx,
@@ -334,6 +332,10 @@ def check_parameters(params: dict, scenario: Scenario, controllers: list[str], c
 
 # --- sweep spec ----------------------------------------------------------------------------
 
+#: the ``backend`` key of both specs (``psta sweep/tune --backend`` overrides it)
+BACKEND_DOC = ("loop of the batched rollouts: auto (the native loop where a C++ compiler "
+               "builds it, else XLA), native or xla")
+
 SWEEP_TOP = {
     "name": Field("str"),
     "description": Field("str", ""),
@@ -347,6 +349,7 @@ SWEEP_TOP = {
                               doc="window max |p - p_d| beyond which a run counts as diverged"),
     "disturbance": Field("any", []),
     "parameters": Field("any", {}),
+    "backend": Field("str", "auto", choices=BACKENDS, doc=BACKEND_DOC),
 }
 
 
@@ -365,6 +368,7 @@ class SweepSpec:
     parameters: dict  #: path -> validated distribution
     plan: dict = field(repr=False)  #: plain data: everything a worker needs
     digest: str = ""  #: SHA-256 of ``plan``
+    backend: str = "auto"  #: loop of the batched samples (not in ``plan``: same rows to rounding)
 
 
 def parse_sweep_spec(data, where: str = "sweep", base_dir=".") -> SweepSpec:
@@ -392,7 +396,7 @@ def parse_sweep_spec(data, where: str = "sweep", base_dir=".") -> SweepSpec:
     return SweepSpec(name=top["name"], description=top["description"], scenario_label=label,
                      controllers=controllers, samples=top["samples"], seed=top["seed"],
                      chunk_size=top["chunk_size"], diverged_error_m=top["diverged_error_m"],
-                     parameters=params, plan=plan, digest=digest(plan))
+                     parameters=params, plan=plan, digest=digest(plan), backend=top["backend"])
 
 
 def load_sweep_spec(path) -> SweepSpec:
@@ -426,6 +430,7 @@ TUNE_TOP = {
     "parameters": Field("any", {}),
     "search": Field("any"),
     "objective": OBJECTIVE,
+    "backend": SWEEP_TOP["backend"],
 }
 
 SCENARIO_ENTRY = {
@@ -460,6 +465,7 @@ class TuneSpec:
     objective: dict
     plan: dict = field(repr=False)
     digest: str = ""  #: SHA-256 of ``plan`` (trials and parallel excluded)
+    backend: str = "auto"  #: loop of the trials' batches (not in ``plan``)
 
 
 def _search_entry(raw, where: str, name: str) -> dict:
@@ -547,7 +553,7 @@ def parse_tune_spec(data, where: str = "tune", base_dir=".") -> TuneSpec:
                     trials=top["trials"], parallel=top["parallel"], samples=top["samples"],
                     seed=top["seed"], sampler=top["sampler"],
                     startup_trials=top["startup_trials"], gains=top["gains"], search=search,
-                    objective=o, plan=plan, digest=digest(plan))
+                    objective=o, plan=plan, digest=digest(plan), backend=top["backend"])
 
 
 def load_tune_spec(path) -> TuneSpec:

@@ -165,6 +165,17 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
     plt.close(fig)
 
 
+def paths_line(report: dict) -> str:
+    """``Loop (backend auto): native 128 rollouts``: the rollouts of a sweep's or tuning's
+    ``report`` per loop path, and why any batch ran XLA's program instead of the native
+    loop."""
+    paths = ", ".join(f"{p} {n}" for p, n in report["paths"].items()) or "no"
+    line = f"Loop (backend {report['backend']}): {paths} rollouts"
+    if report.get("fallbacks"):
+        line += "; XLA instead of the native loop: " + "; ".join(report["fallbacks"])
+    return line
+
+
 def write_summary(spec, table, out, report: dict) -> dict:
     """``results.parquet``, ``summary.md``, ``summary.png``, ``summary.json`` under ``out``."""
     import pyarrow.parquet as pq
@@ -175,6 +186,8 @@ def write_summary(spec, table, out, report: dict) -> dict:
     stats = statistics(table, spec.controllers)
     title = f"{spec.name}: {spec.scenario_label}, {spec.samples} samples, seed {spec.seed}"
     md = markdown(stats, title)
+    if report.get("paths") is not None:
+        md += f"\n{paths_line(report)}\n"
     write_text(out / "summary.md", md)
     figure(table, spec.controllers, out / "summary.png", title)
     write_json(out / "summary.json", {**report, "statistics": stats})

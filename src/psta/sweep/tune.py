@@ -58,9 +58,12 @@ require_all(TUNE_MODULES, "psta tune")
 from psta.analysis.html import summary_report  # noqa: E402
 from psta.analysis.toml_out import toml_document, toml_value  # noqa: E402
 from psta.atomic import write_json, write_text  # noqa: E402
+from psta.core.errors import ValidationError  # noqa: E402
 from psta.schema import merge  # noqa: E402
+from psta.sim.batch import BACKENDS  # noqa: E402
 from psta.sweep.engine import _client_or, check_scheduler, jax_cache_dir  # noqa: E402
 from psta.sweep.spec import TuneSpec, nested  # noqa: E402
+from psta.sweep.summary import paths_line  # noqa: E402
 from psta.sweep.worker import evaluate_trial  # noqa: E402
 
 DIGEST_ATTR = "psta_digest"
@@ -183,7 +186,8 @@ def recover_stale(study) -> int:
 
 def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int | None = None,
              storage: str | None = None, trials: int | None = None, progress: bool = True,
-             client=None, jax_cache: str | None = None, on_trial=None) -> dict:
+             client=None, jax_cache: str | None = None, on_trial=None,
+             backend: str | None = None) -> dict:
     """Tune the spec's controller until the study holds ``trials`` COMPLETE trials.
 
     Parameters
@@ -204,30 +208,38 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
         Persistent compilation cache of the workers.
     on_trial : callable, optional
         ``on_trial(frozen_trial)`` after each trial is told.
+    backend : {"auto", "native", "xla"}, optional
+        Loop of the trials' batches (default: the spec's ``backend``;
+        :func:`psta.sim.batch.batch_rollout`).
 
     Returns
     -------
     dict
         The report also written to ``OUT/tune.json``: trial counts, the best
-        trial, wall time and throughput of this run.
+        trial, wall time and throughput of this run, the ``backend`` asked
+        for, the rollouts of this run per loop path (``paths``) and why
+        batches ran XLA's program instead of the native loop (``fallbacks``).
     """
     import optuna
 
     optuna.logging.set_verbosity(logging.WARNING)
     check_scheduler(scheduler)
+    backend = spec.backend if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"--backend {backend!r}: allowed: {', '.join(BACKENDS)}")
     target = spec.trials if trials is None else int(trials)
     if target < 1:
-        raise ValueError(f"--trials {trials!r}: allowed: an integer >= 1")
+        raise ValidationError("command line", "--trials", trials, "an integer >= 1")
     folder = owned_folder(out, "tune")
     try:
         return _tune(spec, folder.path, scheduler, workers, storage, target, progress, client,
-                     jax_cache, on_trial)
+                     jax_cache, on_trial, backend)
     finally:
         folder.close()
 
 
 def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client, jax_cache,
-          on_trial) -> dict:
+          on_trial, backend) -> dict:
     from distributed import wait
     from optuna.trial import TrialState
     from tqdm import tqdm
@@ -244,6 +256,8 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
 
     told = failed = 0
+    paths: dict = {}
+    fallbacks: set = set()
     t0 = time.perf_counter()
     start = complete()
     bar = tqdm(total=target, initial=min(start, target), unit="trial", desc=spec.name,
@@ -260,7 +274,7 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
                         trial = study.ask(dists)
                         trial.set_user_attr("driver", driver)
                         fut = cl.submit(evaluate_trial, spec.plan, dict(trial.params), cache,
-                                        pure=False, retries=1,
+                                        backend, pure=False, retries=1,
                                         key=f"psta-tune-{run_id}-{trial.number:06d}")
                         in_flight[fut] = trial
                     if not in_flight:
@@ -270,6 +284,9 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
                         trial = in_flight.pop(fut)
                         if fut.status == "finished":
                             res = fut.result()
+                            for p, n in res.get("paths", {}).items():
+                                paths[p] = paths.get(p, 0) + n
+                            fallbacks.update(res.get("fallbacks", ()))
                             for k in ("scenarios", "worker", "wall_s"):
                                 trial.set_user_attr(k, res[k])
                             frozen = study.tell(trial, res["value"])
@@ -297,6 +314,7 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
     wall = time.perf_counter() - t0
     export_best(study, spec, out)
     report = _report(study, spec, storage, wall, told, requeued)
+    report.update(backend=backend, paths=paths, fallbacks=sorted(fallbacks))
     write_json(out / "tune.json", report)
     write_tune_report(study, spec, out, report)
     return report
@@ -381,6 +399,8 @@ def _summary_markdown(report: dict) -> str:
                          f", failed {s['failed']}, diverged {s['diverged']}")
     else:
         lines += ["", "No complete trial yet."]
+    if report.get("paths") is not None:
+        lines += ["", paths_line(report)]
     return "\n".join(lines) + "\n"
 
 

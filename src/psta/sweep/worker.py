@@ -27,8 +27,10 @@ then the run-wide ones, then the sample's).  With a
   controller sees the noisy, delayed measurement and the metrics the true
   state (the runner logs ``plant.truth``).
 
-A row: ``sample`` (index), ``chunk``, ``controller``, ``path`` (``batch``,
-``rollout``, or ``none`` when the run could not be built), ``status``,
+A row: ``sample`` (index), ``chunk``, ``controller``, ``path`` (``native``: the
+batch on the native loop, ``xla``: on XLA's program -- ``backend`` chooses,
+``auto`` the native loop where it builds, :func:`psta.sim.batch.batch_rollout`
+--, ``rollout``, or ``none`` when the run could not be built), ``status``,
 ``error``, ``param.PATH`` (the sample's values), the metrics of
 :data:`METRICS` (as :mod:`psta.sim.batch` defines them, over the scenario's
 metrics window: m, rad, N/s, N m/s, deg, fractions) and ``wall_s`` (s, a
@@ -48,7 +50,6 @@ worker) lets a new worker process load them instead of compiling again.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import json
 import math
@@ -56,24 +57,22 @@ import os
 import socket
 import time
 from collections import OrderedDict
-from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import configure_process, jax, jnp
+from psta._jax import configure_process, jax
 from psta.analysis.metrics import tracking_metrics
 from psta.controllers.base import ControllerContext, ControllerFns
 from psta.experiments.assembly import controller_context, flight_spec, fly, scenario_controller
 from psta.experiments.batches import fly_batch
 from psta.experiments.plants import NO_FAULTS, make_plant
-from psta.scenarios import disturbances
+from psta.experiments.variants import Variant, make_variant
 from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.sim import batch
 from psta.sim.health import classify, tilt_deg
 from psta.sim.runner import NativeLoop
 from psta.sweep.samples import chunk_bounds, draw_sample
-from psta.vehicles.quadrotor import QuadParams, QuadState, hover_start, quad_state
 
 #: metric columns of a row, in order (``pos_rmse_xyz_m`` is split per axis)
 METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_z_m",
@@ -81,6 +80,8 @@ METRICS = ("pos_rmse_m", "pos_max_m", "pos_rmse_x_m", "pos_rmse_y_m", "pos_rmse_
            "thrust_saturated_fraction", "moment_saturated_fraction", "tilt_max_deg",
            "tilt_max_run_deg", "window_samples", "finite", "orthonormality_error_max")
 GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct shapes)
+#: values of a row's ``path``: the native batch loop, XLA's batch program, one rollout, none
+PATHS = ("native", "xla", "rollout", "none")
 
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
@@ -152,91 +153,7 @@ def _base(scenario_key: str, ctrl: ControllerFns) -> ControllerFns:
     return _BASES.setdefault(key, ctrl)
 
 
-# --- sample variants -----------------------------------------------------------------------
-
-class Variant(NamedTuple):
-    """The scenario as one sample changes it."""
-
-    vehicle: QuadParams  #: true plant
-    disturbance: DisturbanceParams
-    initial: QuadState
-    faults: dict  #: the scenario's [faults] with the sample's values
-    seed: int  #: the scenario seed (noise stream)
-
-
-def _axis(name: str) -> int:
-    return {"x": 0, "y": 1, "z": 2, "roll": 0, "pitch": 1, "yaw": 2}[name]
-
-
-def make_variant(sc: Scenario, values: dict) -> Variant:
-    """Apply a sample's values to ``sc`` (the controllers' nominal model is untouched).
-
-    Parameters
-    ----------
-    sc : Scenario
-        The scenario of the sweep.
-    values : dict
-        ``{path: value}`` with the paths of :mod:`psta.sweep.spec`: scales
-        multiply the true mass (kg) and inertia (kg m^2) and a term's
-        amplitude (N or N m); ``frequency_hz`` (Hz) and ``time_s`` (s)
-        replace, ``phase_offset_rad`` (rad) and the ``initial.*_offset_*``
-        (m, m/s, rad, rad/s) add; noise values (m, m/s, rad, rad/s) replace
-        the ``[faults]`` ones.
-
-    Returns
-    -------
-    Variant
-        True vehicle, disturbance arrays, initial state (rotors at the
-        nominal hover speed, as the loader starts them), faults, seed.
-    """
-    cfg = sc.config
-    v = sc.vehicle
-    ms = float(values.get("vehicle.mass_scale", 1.0))
-    js = float(values.get("vehicle.inertia_scale", 1.0))
-    vehicle = v._replace(mass=jnp.asarray(ms) * v.mass, J=jnp.asarray(js) * v.J)
-    terms = copy.deepcopy(cfg["disturbance"])
-    faults = copy.deepcopy(cfg["faults"])
-    seed = int(cfg["seed"])
-    init = {k: list(cfg["initial"][k]) for k in ("position_m", "velocity_m_s", "rpy_rad",
-                                                  "angular_velocity_rad_s")}
-    offsets = {"position_offset_m": "position_m", "velocity_offset_m_s": "velocity_m_s",
-               "rpy_offset_rad": "rpy_rad", "angular_velocity_offset_rad_s":
-               "angular_velocity_rad_s"}
-    for path, val in values.items():
-        parts = path.split(".")
-        if parts[0] == "disturbance":
-            term, what = terms[int(parts[1])], parts[2]
-            if what == "amplitude_scale":
-                for key in _AMPLITUDES.get(term["kind"], ("value",)):
-                    if term.get(key) is not None:
-                        term[key] = ([a * val for a in term[key]] if isinstance(term[key], list)
-                                     else term[key] * val)
-            elif what == "frequency_hz":
-                term["frequency_hz"] = [float(val)] * 3
-            elif what == "phase_offset_rad":
-                term["phase_rad"] = [p + val for p in term["phase_rad"]]
-            elif what == "time_s":
-                term["time_s"] = float(val)
-            elif what == "seed":
-                term["seed"] = int(val)
-        elif parts[0] == "faults":
-            if parts[1] == "noise_seed":
-                seed = int(val)
-            else:
-                faults[parts[1]] = val
-        elif parts[0] == "initial":
-            init[offsets[parts[1]]][_axis(parts[2])] += float(val)
-    dist = disturbances.build(terms, float(cfg["duration_s"]),
-                              drag=np.asarray(sc.disturbance.wind_drag))
-    x0 = hover_start(v, quad_state(p=init["position_m"], v=init["velocity_m_s"],
-                                   rpy=init["rpy_rad"], w=init["angular_velocity_rad_s"]))
-    return Variant(vehicle=vehicle, disturbance=dist, initial=x0, faults=faults, seed=seed)
-
-
-#: what ``disturbance.N.amplitude_scale`` scales in each kind (a wind: its whole velocity)
-_AMPLITUDES = {"sinusoid": ("amplitude",), "gusts": ("amplitude_N", "amplitude_Nm"),
-               "wind": ("mean_m_s", "amplitude_m_s", "sigma_m_s")}
-
+# --- a batch's variants (built by psta.experiments.variants): gust padding ---------------
 
 def gust_capacity(sc: Scenario) -> int:
     """Gust slots every batch of ``sc`` is padded to (unless a sample draws more).
@@ -263,11 +180,11 @@ def _pad_gusts(dists: list[DisturbanceParams], capacity: int = 0) -> list[Distur
         extra = n - d.gust_t0.shape[0]
         if not extra:
             return d
-        return d._replace(gust_t0=jnp.concatenate([d.gust_t0, jnp.zeros(extra)]),
-                          gust_len=jnp.concatenate([d.gust_len, jnp.ones(extra)]),
-                          gust_amp=jnp.concatenate([d.gust_amp, jnp.zeros((extra, 6))]))
+        return d._replace(gust_t0=np.concatenate([d.gust_t0, np.zeros(extra)]),
+                          gust_len=np.concatenate([d.gust_len, np.ones(extra)]),
+                          gust_amp=np.concatenate([d.gust_amp, np.zeros((extra, 6))]))
 
-    return [pad(d) for d in dists]
+    return [pad(d) for d in dists]  # NumPy: no JAX operation to compile per gust count
 
 
 # --- the fallback: one rollout ------------------------------------------------------------
@@ -276,12 +193,6 @@ def _orthonormality(R) -> float:
     R = np.asarray(R)
     RtR = np.einsum("kji,kjl->kil", R, R)
     return float(np.max(np.abs(RtR - np.eye(3)))) if len(R) else math.nan
-
-
-def _variant_scenario(sc: Scenario, var: Variant) -> Scenario:
-    cfg = {**sc.config, "faults": var.faults, "seed": var.seed}
-    return dataclasses.replace(sc, config=cfg, vehicle=var.vehicle, disturbance=var.disturbance,
-                               initial=var.initial)
 
 
 def rollout_metrics(sc: Scenario, ctrl: ControllerFns, var: Variant) -> dict:
@@ -293,8 +204,7 @@ def rollout_metrics(sc: Scenario, ctrl: ControllerFns, var: Variant) -> dict:
     ``finite = 0`` (status ``diverged``), and metrics only when its window
     still holds two samples.
     """
-    vsc = _variant_scenario(sc, var)
-    return log_metrics(sc, var, fly(vsc, ctrl))
+    return log_metrics(sc, var, fly(var.scenario, ctrl))
 
 
 def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
@@ -311,7 +221,7 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
         return None
     key = (scenario_key, static_key(ctrl))
     if key not in _LOOPS:
-        plant, _ = make_plant(_variant_scenario(sc, var))
+        plant, _ = make_plant(var.scenario)
         # no native loop (no compiler, rotor drag): remembered, so that the fallback does not
         # build a second plant for every sample
         _LOOPS[key] = None if plant.compiled_handle()[0] is None else (plant, NativeLoop(
@@ -384,7 +294,8 @@ def _batchable(sc: Scenario, ctrl: ControllerFns, var: Variant) -> bool:
 
 
 def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[dict],
-                pad_to: int, diverged_error_m: float, gains: dict | None = None) -> list[dict]:
+                pad_to: int, diverged_error_m: float, gains: dict | None = None,
+                backend: str = "auto", notes: set | None = None) -> list[dict]:
     """Rows of every (sample, controller) rollout (module docstring).
 
     Parameters
@@ -403,6 +314,10 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
         ``{controller: [gain overrides, ...]}`` applied to every sample, in
         order (after the scenario's own ``[controllers.NAME]`` and before the
         sample's).
+    backend : {"auto", "native", "xla"}
+        The loop of the batched samples (:func:`psta.sim.batch.batch_rollout`).
+    notes : set, optional
+        Receives why a batch ran XLA's program instead of the native loop.
     """
     key, sc, ctx = scenario_of(raw)
     diverged_error_m = (diverged_error_m, sc.config["tracking_bound_m"],
@@ -444,7 +359,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                 rows[(k, name)] = _row(i, name, "rollout", vals, None, diverged_error_m,
                                        _error(exc), wall=time.perf_counter() - t0)
         for members in groups.values():
-            _run_group(key, sc, members, pad_to, ids, values, name, diverged_error_m, rows)
+            _run_group(key, sc, members, pad_to, ids, values, name, diverged_error_m, rows,
+                       backend, notes)
     return [rows[(k, name)] for k in range(len(ids)) for name in controllers]
 
 
@@ -455,7 +371,8 @@ def _nested(path: str, value) -> dict:
     return out
 
 
-def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows) -> None:
+def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend,
+               notes) -> None:
     base = _base(key, members[0][1])
     B = len(members)
     idx = list(range(B)) + [B - 1] * max(pad_to - B, 0)
@@ -467,16 +384,18 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows) -> None
             sc, base, controller_params=batch.stack(c.params for c in ctrls),
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
-            initial=batch.stack(v.initial for v in vars_))
+            initial=batch.stack(v.initial for v in vars_), backend=backend)
         wall = (time.perf_counter() - t0) / B
+        if res.fallback and notes is not None:
+            notes.add(res.fallback)
         for j, (k, _, _) in enumerate(members):
-            rows[(k, name)] = _row(ids[k], name, "batch", values[k], batch.metrics_row(res, j),
-                                   limit, wall=wall)
+            rows[(k, name)] = _row(ids[k], name, res.backend, values[k],
+                                   batch.metrics_row(res, j), limit, wall=wall)
     except Exception as exc:
         wall = (time.perf_counter() - t0) / B
         for k, _, _ in members:
-            rows[(k, name)] = _row(ids[k], name, "batch", values[k], None, limit,
-                                   _error(exc), wall=wall)
+            rows[(k, name)] = _row(ids[k], name, "xla" if backend == "xla" else "native",
+                                   values[k], None, limit, _error(exc), wall=wall)
 
 
 def worker_id() -> str:
@@ -484,7 +403,8 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None) -> dict:
+def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None,
+              backend: str = "auto") -> dict:
     """The Dask task of one sweep chunk.
 
     Parameters
@@ -495,12 +415,15 @@ def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None) -> dict:
         Chunk id: samples ``[chunk * chunk_size, (chunk + 1) * chunk_size)``.
     jax_cache : str, optional
         Persistent compilation cache directory of this worker.
+    backend : {"auto", "native", "xla"}
+        Loop of the batched samples (:func:`run_samples`).
 
     Returns
     -------
     dict
         ``chunk``, ``rows`` (:func:`run_samples`, with ``chunk``), ``worker``
-        (host:pid) and ``wall_s`` (s).  The samples are drawn here from
+        (host:pid), ``wall_s`` (s) and ``fallbacks`` (why a batch ran XLA's
+        program instead of the native loop).  The samples are drawn here from
         ``(seed, i)`` (:func:`psta.sweep.samples.draw_sample`), so the task
         is a pure function of ``(plan, chunk)``: a retried task recomputes
         exactly the same rows.
@@ -510,12 +433,13 @@ def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None) -> dict:
     lo, hi = chunk_bounds(plan["samples"], plan["chunk_size"], chunk)
     ids = list(range(lo, hi))
     values = [draw_sample(plan["parameters"], plan["seed"], i) for i in ids]
+    notes: set = set()
     rows = run_samples(plan["scenario"], plan["controllers"], ids, values, plan["chunk_size"],
-                       plan["diverged_error_m"])
+                       plan["diverged_error_m"], backend=backend, notes=notes)
     for r in rows:
         r["chunk"] = int(chunk)
     return {"chunk": int(chunk), "rows": rows, "worker": worker_id(),
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "fallbacks": sorted(notes)}
 
 
 # --- tuning --------------------------------------------------------------------------------
@@ -545,7 +469,8 @@ def rollout_cost(row: dict, objective: dict) -> float:
     return float(cost) if math.isfinite(cost) else float(objective["penalty"])
 
 
-def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> dict:
+def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None,
+                   backend: str = "auto") -> dict:
     """The Dask task of one tuning trial (objective: :mod:`psta.sweep.tune`).
 
     Parameters
@@ -556,13 +481,17 @@ def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> di
         Gain path -> the trial's value (the spec's ``[search]`` space).
     jax_cache : str, optional
         Persistent compilation cache directory of this worker.
+    backend : {"auto", "native", "xla"}
+        Loop of the batches (:func:`run_samples`).
 
     Returns
     -------
     dict
         ``value`` (the objective), ``scenarios`` (per scenario: cost, mean
         RMSE in m and moment TV in N m/s of the ok runs, failed and diverged
-        counts), ``worker``, ``wall_s`` (s).  Every scenario runs its
+        counts), ``worker``, ``wall_s`` (s), ``paths`` (rollouts per loop
+        path) and ``fallbacks`` (why a batch ran XLA's program instead of the
+        native loop).  Every scenario runs its
         ``samples`` sampled disturbances (drawn from ``(seed, scenario, i)``,
         the same for every trial) as one batch.
     """
@@ -572,11 +501,16 @@ def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> di
     gains = [plan["gains"], *(_nested(path, val) for path, val in params.items())]
     n = plan["samples"]
     total_w, total, per = 0.0, 0.0, []
+    notes: set = set()
+    paths: dict = {}
     for j, entry in enumerate(plan["scenarios"]):
         ids = list(range(n))
         values = [draw_sample(entry["parameters"], plan["seed"], i, stream=j + 1) for i in ids]
         rows = run_samples(entry["scenario"], [name], ids, values, n,
-                           plan["diverged_error_m"], gains={name: gains})
+                           plan["diverged_error_m"], gains={name: gains}, backend=backend,
+                           notes=notes)
+        for r in rows:
+            paths[r["path"]] = paths.get(r["path"], 0) + 1
         costs = [rollout_cost(r, obj) for r in rows]
         cost = float(np.mean(costs))
         ok = [r for r in rows if r["status"] == "ok"]
@@ -592,4 +526,4 @@ def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None) -> di
         total += entry["weight"] * cost
         total_w += entry["weight"]
     return {"value": total / total_w, "scenarios": per, "worker": worker_id(),
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, "paths": paths, "fallbacks": sorted(notes)}

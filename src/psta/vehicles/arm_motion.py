@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from psta._jax import jnp
+from psta.core.errors import ValidationError
 
 
 def smooth_fade(x):
@@ -37,7 +38,7 @@ class ArmMotion:
 
     def __post_init__(self):
         if not 1 <= int(self.joint) <= 6:
-            raise ValueError(f"manipulator 'joint' must be 1..6, got {self.joint}")
+            raise ValidationError("manipulator", "joint", self.joint, "an integer 1..6")
 
     def setpoints(self, home, t):
         """Joint set points at times ``t`` (pure JAX).

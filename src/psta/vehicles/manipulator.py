@@ -4,8 +4,8 @@ The model is ``models/hummingbird_arm.xml`` (its header documents masses,
 inertias, geometry, servos and numerics).  :class:`ManipulatorPlant` has the
 :class:`~psta.vehicles.plant.Plant` interface of the rigid-body plant, so every
 controller runs on both unchanged: the collective thrust and body moment go
-in (:class:`~psta.vehicles.types.Wrench`), the base's pose and velocities come
-out (:class:`~psta.vehicles.types.Measurement`).  The arm's motion reaches the
+in (:class:`~psta.core.types.Wrench`), the base's pose and velocities come
+out (:class:`~psta.core.types.Measurement`).  The arm's motion reaches the
 base only through MuJoCo's multibody dynamics (reaction forces and moments,
 moving centre of mass); controllers know the total mass and the base's
 nominal inertia (:attr:`ManipulatorPlant.params`), not the arm.
@@ -90,13 +90,14 @@ from typing import NamedTuple
 import numpy as np
 
 from psta._jax import in_x64, jax, jnp
+from psta.core.errors import ValidationError
+from psta.core.types import Measurement, Wrench
 from psta.geometry import so3
 from psta.vehicles.arm_motion import HOLD, ArmMotion
 from psta.vehicles.presets import HUMMINGBIRD_ROTORS, RotorSpec, quad_params
 from psta.vehicles.quadrotor import QuadState, hover_rotor_speed
 from psta.vehicles.render import select_gl_backend
 from psta.vehicles.rotors import allocation_matrix, motor_lag, plus_layout, rotor_speed_command
-from psta.vehicles.types import Measurement, Wrench
 
 select_gl_backend()
 
@@ -223,11 +224,11 @@ class ManipulatorPlant:
         self.dt, self.native_loop = float(dt), bool(native_loop)
         h = float(timestep_s)
         if not 0.0 < h <= 0.001:
-            raise ValueError(f"manipulator 'timestep_s' must be in (0, 0.001] s, got {h}")
+            raise ValidationError("manipulator", "timestep_s", h, "in (0, 0.001] s")
         n = int(round(self.dt / h))
         if n < 1 or abs(n * h - self.dt) > 1e-9 * self.dt:
-            raise ValueError(f"manipulator: control period dt = {self.dt} s must be a multiple "
-                             f"of 'timestep_s' = {h} s")
+            raise ValidationError("manipulator", "timestep_s", h,
+                                  f"a divisor of the control period dt = {self.dt} s")
         self.n_substeps, self.timestep = n, h
         self.model = mujoco.MjModel.from_xml_path(str(model_path))
         self.model.opt.timestep = h

@@ -3,8 +3,9 @@
 One validated path from physical parameters to :class:`QuadParams`, shared by
 :class:`psta.Vehicle` (the public API) and a scenario file's ``[vehicle]``
 table.  Frames: body FLU (x forward, y left, z up); units SI.  Errors are
-:class:`PhysicalError` (a ``ValueError``) naming the field, the value and what
-is allowed; callers prefix where the field came from.
+:class:`~psta.core.errors.ValidationError` (a ``ValueError``; ``PhysicalError``, its
+name here, is the same class) naming the field, the value and what is allowed; callers
+restate where the field came from.
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from psta.core.constants import GRAVITY_M_S2
+from psta.core.errors import ValidationError, closest
 from psta.vehicles.presets import RotorSet, params_of, validated_numbers
 from psta.vehicles.rotors import LAYOUTS
-from psta.vehicles.validity import PhysicalError, inertia_matrix, number
+from psta.vehicles.validity import WHERE, PhysicalError, inertia_matrix, number
 
 if TYPE_CHECKING:
     from psta.vehicles.quadrotor import QuadParams
@@ -45,35 +48,41 @@ def rotor_list(rotors, arm_m=None, kf=None, km=None) -> tuple[Rotor, ...]:
     """
     if isinstance(rotors, str):
         if rotors not in LAYOUTS:
-            raise PhysicalError("rotors", rotors, f"one of {sorted(LAYOUTS)} or a list of rotors")
+            raise ValidationError(WHERE, "rotors", rotors,
+                                  f"one of {sorted(LAYOUTS)} or a list of rotors",
+                                  closest(rotors, LAYOUTS))
         arm = number("arm_m", arm_m)
         kf_, km_ = number("kf", kf), number("km", km)
         pos, dirs = LAYOUTS[rotors]
         return tuple(Rotor(tuple(arm * p), d, kf_, km_) for p, d in zip(pos, dirs, strict=True))
     if not isinstance(rotors, list | tuple) or len(rotors) > MAX_ROTORS:
-        raise PhysicalError("rotors", rotors, f"one of {sorted(LAYOUTS)} or a list of at most "
-                            f"{MAX_ROTORS} rotors")
+        raise ValidationError(WHERE, "rotors", rotors, f"one of {sorted(LAYOUTS)} or a list of "
+                              f"at most {MAX_ROTORS} rotors")
     out = []
     for i, r in enumerate(rotors):
         try:
             r = Rotor(**r) if isinstance(r, dict) else r if isinstance(r, Rotor) else Rotor(*r)
         except TypeError:
-            raise PhysicalError(f"rotors[{i}]", r, "position_m, direction, kf, km") from None
+            raise ValidationError(WHERE, f"rotors[{i}]", r,
+                                  "position_m, direction, kf, km") from None
         pos = np.asarray(r.position_m, dtype=float) if np.ndim(r.position_m) == 1 else None
         if pos is None or len(pos) not in (2, 3) or not np.all(np.isfinite(pos)):
-            raise PhysicalError(f"rotors[{i}].position_m", r.position_m, "(x, y) or (x, y, z), m")
+            raise ValidationError(WHERE, f"rotors[{i}].position_m", r.position_m,
+                                  "(x, y) or (x, y, z), m")
         if isinstance(r.direction, bool) or r.direction not in (1, -1, 1.0, -1.0):
-            raise PhysicalError(f"rotors[{i}].direction", r.direction, "+1 (ccw) or -1 (cw)")
+            raise ValidationError(WHERE, f"rotors[{i}].direction", r.direction,
+                                  "+1 (ccw) or -1 (cw)")
         number(f"rotors[{i}].kf", r.kf)
         number(f"rotors[{i}].km", r.km)
         out.append(r)
     if len(out) < 4:
-        raise PhysicalError("rotors", len(out), "at least 4 rotors (thrust and three moments)")
+        raise ValidationError(WHERE, "rotors", len(out),
+                              "at least 4 rotors (thrust and three moments)")
     A = np.stack([np.ones(len(out)), [r.position_m[1] for r in out],
                   [-r.position_m[0] for r in out], [-r.direction * r.km for r in out]])
     if np.linalg.matrix_rank(A) < 4:
-        raise PhysicalError("rotors", [tuple(r.position_m) for r in out],
-                            "a layout that can make thrust and all three moments (rank 4)")
+        raise ValidationError(WHERE, "rotors", [tuple(r.position_m) for r in out],
+                              "a layout that can make thrust and all three moments (rank 4)")
     return tuple(out)
 
 
@@ -86,7 +95,7 @@ def physical_params(*args, **kwargs) -> tuple[QuadParams, tuple[Rotor, ...]]:
 def physical_numbers(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None, km=None,
                      rotor_speed_max_rad_s=None, motor_time_constant_s=0.0, thrust_max_N=None,
                      thrust_min_N=None, moment_max_Nm=None, drag_Ns_per_m=0.0,
-                     gravity_m_s2=9.81) -> tuple[dict[str, np.ndarray], tuple[Rotor, ...]]:
+                     gravity_m_s2=GRAVITY_M_S2) -> tuple[dict[str, np.ndarray], tuple[Rotor, ...]]:
     """``(QuadParams' fields as NumPy arrays, rotors)`` from a physical description
     (:class:`psta.Vehicle`'s fields), validated; NumPy only.
 
@@ -98,8 +107,8 @@ def physical_numbers(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None,
     taus = np.asarray(motor_time_constant_s, float) if np.ndim(motor_time_constant_s) <= 1 \
         else np.full(3, np.nan)
     if taus.size not in (1, 2) or np.any(~np.isfinite(taus)) or np.any(taus < 0):
-        raise PhysicalError("motor_time_constant_s", motor_time_constant_s,
-                            "a number >= 0 (s) or (speeding up, slowing down)")
+        raise ValidationError(WHERE, "motor_time_constant_s", motor_time_constant_s,
+                              "a number >= 0 (s) or (speeding up, slowing down)")
     taus = np.broadcast_to(taus, (2,))
     drag = number("drag_Ns_per_m", drag_Ns_per_m, strict=False)
     # mass, inertia, gravity, thrust range: checked by validated_numbers (psta.vehicles.validity)
@@ -109,16 +118,16 @@ def physical_numbers(mass_kg, inertia_kgm2, *, rotors=None, arm_m=None, kf=None,
     if moment_max_Nm is not None:
         mm = np.asarray(moment_max_Nm, float)
         if mm.size not in (1, 3) or np.any(~(mm > 0)):
-            raise PhysicalError("moment_max_Nm", moment_max_Nm,
-                                "numbers > 0 (N m), one or per axis")
+            raise ValidationError(WHERE, "moment_max_Nm", moment_max_Nm,
+                                  "numbers > 0 (N m), one or per axis")
         kw["moment_max"] = np.broadcast_to(mm.reshape(-1), (3,))
     if thrust_min_N is not None:
         tmin = number("thrust_min_N", thrust_min_N, low=-np.inf, strict=False)
     if rotors is None:
         if thrust_max_N is None or moment_max_Nm is None:
-            raise PhysicalError("rotors", None, "a layout ('quad+', 'quadx', 'hexa') or a list "
-                                "of rotors; or thrust_max_N and moment_max_Nm for a wrench "
-                                "actuator")
+            raise ValidationError(WHERE, "rotors", None, "a layout ('quad+', 'quadx', 'hexa') or "
+                                  "a list of rotors; or thrust_max_N and moment_max_Nm for a "
+                                  "wrench actuator")
         kw["thrust_min"] = -float(kw["thrust_max"]) if thrust_min_N is None else tmin
         return validated_numbers(**kw), ()
     rl = rotor_list(rotors, arm_m, kf, km)

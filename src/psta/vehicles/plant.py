@@ -19,6 +19,7 @@ import functools
 from typing import Any, NamedTuple, Protocol
 
 from psta._jax import jnp
+from psta.core.types import Measurement, Wrench
 from psta.vehicles.quadrotor import (
     ExternalWrench,
     QuadParams,
@@ -27,7 +28,6 @@ from psta.vehicles.quadrotor import (
     no_external,
     quad_step,
 )
-from psta.vehicles.types import Measurement, Wrench
 
 
 class PlantCapabilities(NamedTuple):

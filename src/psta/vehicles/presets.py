@@ -31,6 +31,8 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from psta.core.constants import GRAVITY_M_S2
+from psta.core.errors import ValidationError, closest
 from psta.laws.validation import check, check_choice
 from psta.vehicles import validity
 from psta.vehicles.rotors import allocation_matrix, plus_layout
@@ -87,7 +89,7 @@ def quad_params(**kw) -> QuadParams:
     """Validated :class:`QuadParams` (:func:`validated_params`); errors name its arguments."""
     try:
         return validated_params(**kw)
-    except validity.PhysicalError as exc:
+    except ValidationError as exc:
         raise exc.renamed(PARAM_NAMES) from None
 
 
@@ -105,13 +107,13 @@ def params_of(numbers: dict) -> QuadParams:
         return QuadParams(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in numbers.items()})
 
 
-def validated_numbers(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
+def validated_numbers(*, mass, J, g=GRAVITY_M_S2, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
                       moment_max=np.inf, actuator="wrench",
                       rotors: RotorSpec | RotorSet | None = None) -> dict[str, np.ndarray]:
     """:class:`QuadParams`' fields as float64 NumPy arrays, checked by
     :mod:`psta.vehicles.validity`, the one validator of every vehicle (a physical inertia, a
     thrust range that can hold the weight, positive rotor coefficients); its
-    :class:`~psta.vehicles.validity.PhysicalError` (a ``ValueError``) names the physical
+    :class:`~psta.core.errors.ValidationError` (a ``ValueError``) names the physical
     description's field (``mass_kg``, ``inertia_kgm2`` ...).
 
     ``J`` may be a 3-vector (principal moments) or a 3 x 3 matrix.
@@ -121,7 +123,8 @@ def validated_numbers(*, mass, J, g=9.81, drag=0.0, thrust_min=-np.inf, thrust_m
     J = validity.inertia_matrix(J)
     check_choice(law, "actuator", actuator, ("wrench", "rotors"))
     if actuator == "rotors" and rotors is None:
-        raise ValueError("vehicle parameter 'rotors' is required with actuator = 'rotors'")
+        raise ValidationError(law, "rotors", None, "a RotorSpec or RotorSet with actuator = "
+                              "'rotors'")
     tmin = validity.number("thrust_min_N", thrust_min, low=-np.inf, strict=False,
                            allow_inf=True)
     tmax = validity.number("thrust_max_N", thrust_max, allow_inf=True)
@@ -187,7 +190,8 @@ def preset(name: str, **overrides) -> QuadParams:
                           rotors=crazyflie_rotors(), thrust_min=0.0,
                           drag=cf.DRAG_NS_PER_M)
     if name not in PRESETS:
-        raise ValueError(f"vehicle 'preset' must be one of {sorted(base)}, got {name!r}")
+        raise ValidationError("vehicle", "preset", name, f"one of {list(PRESETS)}",
+                              closest(name, PRESETS))
     return quad_params(**{**base[name], **overrides})
 
 

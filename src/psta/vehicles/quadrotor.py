@@ -35,9 +35,9 @@ from typing import NamedTuple
 import numpy as np
 
 from psta._jax import jax, jnp
+from psta.core.types import Measurement, Wrench
 from psta.geometry import so3
 from psta.vehicles.rotors import motor_lag, rotor_speed_command
-from psta.vehicles.types import Measurement, Wrench
 
 E3 = np.array([0.0, 0.0, 1.0])  #: world z (NumPy: no JAX backend at import)
 

@@ -1,4 +1,4 @@
-"""Typed records exchanged between plants, controllers and the runner.
+"""Typed records exchanged between plants, controllers, trajectories and the engine.
 
 Frames: world z up (ENU-like: x, y horizontal, z up); body FLU (x forward,
 y left, z up); ``R`` maps body to world.
