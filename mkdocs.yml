@@ -77,6 +77,7 @@ nav:
   - API reference:
       - reference/index.md
       - psta.api: reference/api.md
+      - psta.core: reference/core.md
       - psta.laws: reference/laws.md
       - psta.controllers.design: reference/design.md
       - psta.geometry: reference/geometry.md

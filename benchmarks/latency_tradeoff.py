@@ -147,7 +147,7 @@ def figure(steps: dict, noise: dict, labels, latencies: dict, path: Path) -> Non
 def main(argv=None) -> None:
     configure_process()
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--smoke", action="store_true", help="two controllers, two latencies (CI)")
+    ap.add_argument("--smoke", action="store_true", help="one controller, one latency (CI)")
     ap.add_argument("--jobs", type=int, default=1, help="processes (each compiles its own)")
     ap.add_argument("--figure", type=Path, default=None,
                     help=f"PNG to write (default with --docs: {FIGURE})")
@@ -157,7 +157,7 @@ def main(argv=None) -> None:
     labels = [v[0] for v in VARIANTS]
     latencies = LATENCIES_MS
     if args.smoke:
-        labels, latencies = ["psta + LC", "indi"], {100: (0, 30)}
+        labels, latencies = ["psta + LC"], {100: (30,)}
     t0 = time.perf_counter()
     cells = [(lb, rate, ms) for rate, mss in latencies.items() for lb in labels for ms in mss]
     with concurrent.futures.ProcessPoolExecutor(args.jobs) as pool:

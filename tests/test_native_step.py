@@ -249,7 +249,7 @@ def test_native_batch_refuses_logs_and_unknown_backends():
     sc, ctrl, inputs = _small_batch(B=2, n=20)
     with pytest.raises(ValueError, match="native batch keeps no log"):
         fly_batch(sc, ctrl, backend="native", log_every=1, **inputs)
-    with pytest.raises(ValueError, match="allowed: auto, native, xla"):
+    with pytest.raises(ValueError, match=r"allowed: one of \[.auto., .native., .xla.\]"):
         fly_batch(sc, ctrl, backend="gpu", **inputs)
 
 

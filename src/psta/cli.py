@@ -23,6 +23,8 @@ import sys
 import threading
 from pathlib import Path
 
+from psta.core.errors import ValidationError, closest  # no JAX: start-up stays light
+
 DEFAULT_CONTROLLERS = ("psta", "smc")
 
 
@@ -100,7 +102,6 @@ def _install_stop_handlers(command: str) -> None:
 
 def _check_controllers(controllers) -> list[str]:
     from psta.controllers.base import controller_names
-    from psta.core.errors import ValidationError, closest
 
     names = list(controllers or DEFAULT_CONTROLLERS)
     known = controller_names()
@@ -134,8 +135,9 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
             require_all(("mujoco", "imageio", "imageio_ffmpeg"), "psta run --render")
         scenario = load_scenario(source, overrides, force=force)
         if render and scenario.config["plant"] != "manipulator":
-            raise ValueError("--render: only scenarios with plant = 'manipulator' have a 3D "
-                             "model")
+            raise ValidationError("command line", "--render", scenario.config["plant"],
+                                  "a scenario with plant = 'manipulator' (the only one with a "
+                                  "3D model)")
         logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=work)
         write_outputs(scenario, logs, metrics, work)
         if render:

@@ -15,6 +15,7 @@ import numpy as np
 from psta.controllers import motor_lead
 from psta.controllers.base import ControllerContext, ControllerFns
 from psta.controllers.motor_lead import LeadParams
+from psta.core.errors import ValidationError
 from psta.firmware.core import MAX_ROTORS, LawParams, Params
 
 KINDS = {"psta": 0, "psmc": 1, "psta-obs": 2}  #: psta_kind of each Python controller
@@ -43,8 +44,8 @@ def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
         Its context: the nominal model's allocation, clamps and the guard's hover thrust.
     """
     if ctrl.name not in KINDS:
-        raise ValueError(f"c_params controller {ctrl.name!r}: no C core; allowed: "
-                         f"{sorted(KINDS)}")
+        raise ValidationError("c_params", "controller", ctrl.name,
+                              f"a controller with a C core, one of {sorted(KINDS)}")
     obs = ctrl.name == "psta-obs"
     lead = ctrl.params if isinstance(ctrl.params, LeadParams) else None
     own = lead.inner if lead is not None else ctrl.params
@@ -64,8 +65,8 @@ def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
     A, A_inv = np.asarray(m.allocation, float), np.asarray(c.mixer_inv, float)
     n = A_inv.shape[0]
     if n > MAX_ROTORS:
-        raise ValueError(f"c_params vehicle: {n} rotors; allowed: at most {MAX_ROTORS} "
-                         "(PSTA_MAX_ROTORS)")
+        raise ValidationError("c_params", "vehicle rotors", n,
+                              f"at most {MAX_ROTORS} (PSTA_MAX_ROTORS)")
     out.rotors, out.n_rotors = int(f(c.rotors) > 0.5), n
     for k in range(4):
         for r in range(n):

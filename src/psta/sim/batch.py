@@ -84,6 +84,7 @@ from jax.flatten_util import ravel_pytree
 
 from psta._jax import in_x64, jax, jnp, x64
 from psta.controllers.base import ControllerFns
+from psta.core.errors import ValidationError, closest
 from psta.sim.faults import FaultyPlant
 from psta.sim.health import saturation
 from psta.sim.runner import Flight, RunLog, loop_step
@@ -422,7 +423,8 @@ def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controll
         raise ValueError("batch_rollout: disturbance= needs a plant with forcing_data (its "
                          "external reads no data)")
     if log_every is not None and (int(log_every) != log_every or log_every < 1):
-        raise ValueError(f"log_every must be a positive integer or None, got {log_every!r}")
+        raise ValidationError("batch_rollout", "log_every", log_every,
+                              "a positive integer or None")
     given = dict(zip(BATCHED, (controller_params, vehicle, disturbance, initial), strict=True))
     B = _batch_size(given)
     if window is None:
@@ -495,7 +497,8 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         (``backend``) and why the native loop did not (``fallback``).
     """
     if backend not in BACKENDS:
-        raise ValueError(f"batch_rollout backend: {backend!r}; allowed: {', '.join(BACKENDS)}")
+        raise ValidationError("batch_rollout", "backend", backend, f"one of {list(BACKENDS)}",
+                              closest(backend, BACKENDS))
     prog = prepare(flight, plant, controller, controller_params=controller_params,
                    vehicle=vehicle,
                    disturbance=disturbance, initial=initial, log_every=log_every,

@@ -44,7 +44,7 @@ require_all(SWEEP_MODULES, "psta sweep")
 
 from psta._jax import DEFAULT_JAX_CACHE  # noqa: E402
 from psta.atomic import atomic_path, write_json  # noqa: E402
-from psta.core.errors import ValidationError  # noqa: E402
+from psta.core.errors import ValidationError, closest  # noqa: E402
 from psta.outdir import owned_folder  # noqa: E402
 from psta.sim.batch import BACKENDS  # noqa: E402
 from psta.sweep.samples import chunk_bounds, n_chunks, value_kind  # noqa: E402
@@ -248,7 +248,8 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
     check_scheduler(scheduler)
     backend = spec.backend if backend is None else backend
     if backend not in BACKENDS:
-        raise ValueError(f"--backend {backend!r}: allowed: {', '.join(BACKENDS)}")
+        raise ValidationError("command line", "--backend", backend, f"one of {list(BACKENDS)}",
+                              closest(backend, BACKENDS))
     folder = owned_folder(out, "sweep")
     try:
         return _sweep(spec, folder.path, scheduler, workers, resume, progress, client, jax_cache,
