@@ -87,8 +87,8 @@ def _law_log(scheme: str, h: float, single: bool, T: float):
 def _scenarios(smoke: bool):
     from psta.scenarios.loader import load_scenario
 
-    for scen in ("hummingbird-circle", "paper-circle"):
-        for rate in (100, 1000):
+    for scen in ("hummingbird-circle",) if smoke else ("hummingbird-circle", "paper-circle"):
+        for rate in (100,) if smoke else (100, 1000):
             over = [f"control_rate_hz={rate}"]
             if smoke:
                 over += ["duration_s=3", "metrics_window_s=[2, 3]"]
@@ -112,7 +112,7 @@ def _goal_scenarios(smoke: bool, scenarios=SIL_SCENARIOS):
     from psta.scenarios.loader import load_scenario
 
     for scen in scenarios[:1] if smoke else scenarios:
-        for rate in SIL_RATES[::2] if smoke else SIL_RATES:
+        for rate in SIL_RATES[:1] if smoke else SIL_RATES:
             over = [f"control_rate_hz={rate}"]
             if smoke:
                 over += ["duration_s=3", "metrics_window_s=[2, 3]"]
