@@ -46,6 +46,9 @@ RECORD_STEPS = 400
 PROFILE_STEPS = 100
 GOALS = {"psta": 4000, "psta-obs": 6000}  #: instructions per step (issue 21, item 7)
 TICK_CYCLES = 168_000  #: one 1 kHz tick at 168 MHz
+#: the motor lead asked for (the Crazyflie's default, psta.controllers.design.lead_pays): its
+#: rows time the led step on the hummingbird's flight (the paper vehicle has no rotors to lead)
+LEAD = {"motor_lead": True}
 
 
 def record(scenario: str, n_steps: int, overrides=()):
@@ -75,12 +78,13 @@ def record(scenario: str, n_steps: int, overrides=()):
     return Flight.pack(sc.dt, log.t, log.p, log.v, q, log.w, ref), sc
 
 
-def core_params(sc, name: str) -> bytes:
-    """The parameter image of psta's core controller ``name`` for scenario ``sc``."""
+def core_params(sc, name: str, gains: dict | None = None) -> bytes:
+    """The parameter image of psta's core controller ``name`` for scenario ``sc`` (with the
+    gain overrides ``gains``)."""
     from psta.experiments.assembly import build_run
     from psta.firmware.params import c_params
 
-    run = build_run(sc, name)
+    run = build_run(sc, name, gains)
     return bytes(c_params(run.controller, run.context))
 
 
@@ -108,17 +112,19 @@ def measure(smoke: bool, workdir: Path) -> list[dict]:
 
     n = 40 if smoke else RECORD_STEPS
     flights = {s: record(s, n, over) for s, over in FLIGHTS.items()}
-    runs = [(c, "psta-core") for c in pil.CORE_CONTROLLERS] + [
-        ("cf-mellinger", "cf-mellinger"), ("cf-lee", "cf-lee")]
+    # (row label, program, core controller, gain overrides)
+    runs = [(c, "psta-core", c, None) for c in pil.CORE_CONTROLLERS] + [
+        (f"{c}, motor lead", "psta-core", c, LEAD) for c in GOALS] + [
+        ("cf-mellinger", "cf-mellinger", None, None), ("cf-lee", "cf-lee", None, None)]
     rows = []
     for opt in pil.OPT_LEVELS:
-        images = {p: pil.build(p, opt, workdir / f"{p}{opt}") for p in {p for _, p in runs}}
-        for name, prog in runs:
+        images = {p: pil.build(p, opt, workdir / f"{p}{opt}") for p in {r[1] for r in runs}}
+        for label, prog, core, gains in runs:
             image, counts, stack, ulps, glibc = images[prog], [], [], 0, 0.0
             for scen, (flight, sc) in flights.items():
                 if prog == "psta-core":
-                    flight = flight._replace(params=core_params(sc, name))
-                where = workdir / f"run-{name}{opt}-{scen}"
+                    flight = flight._replace(params=core_params(sc, core, gains))
+                where = workdir / f"run-{label.replace(', ', '-').replace(' ', '-')}{opt}-{scen}"
                 target = pil.replay(image, flight, where)
                 same = pil.replay(image, flight, where, on="host-newlib")
                 other = pil.replay(image, flight, where, on="host-glibc")
@@ -127,7 +133,7 @@ def measure(smoke: bool, workdir: Path) -> list[dict]:
                 glibc = max(glibc, float((np.abs(target.u - other.u).max(0) / span).max()))
                 counts.append(target.instructions)
                 stack.append(target.stack_bytes)
-            rows.append(dict(controller=name, opt=opt, image=image, counts=counts,
+            rows.append(dict(controller=label, opt=opt, image=image, counts=counts,
                              stack=int(max(s.max() for s in stack)), ulps=ulps, glibc=glibc))
     return rows
 
@@ -154,10 +160,12 @@ def table(rows: list[dict]) -> str:
 def goals(rows: list[dict]) -> str:
     lines = []
     for name, limit in GOALS.items():
-        worst = max(int(np.concatenate(r["counts"]).max()) for r in rows
-                    if r["controller"] == name)
-        verdict = "met" if worst <= limit else "missed"
-        lines.append(f"- {name}: worst step {worst} instructions (goal <= {limit}): {verdict}")
+        for label in (name, f"{name}, motor lead"):
+            worst = max(int(np.concatenate(r["counts"]).max()) for r in rows
+                        if r["controller"] == label)
+            verdict = "met" if worst <= limit else "missed"
+            lines.append(f"- {label}: worst step {worst} instructions (goal <= {limit}): "
+                         f"{verdict}")
     return "\n".join(lines)
 
 

@@ -138,6 +138,9 @@ def test_qemu_outputs_equal_the_host_build(firmware_tree, flights, tmp_path, opt
     for scen, (flight, sc) in recorded.items():
         cases = [(c, images["psta-core"], flight._replace(params=bench.core_params(sc, c)))
                  for c in pil.CORE_CONTROLLERS]
+        cases += [(f"{c}-lead", images["psta-core"],  # the Crazyflie's motor lead on
+                   flight._replace(params=bench.core_params(sc, c, bench.LEAD)))
+                  for c in bench.GOALS]
         cases += [(p, images[p], flight) for p in ("cf-mellinger", "cf-lee")]
         for name, image, fl in cases:
             # WHEN the same program runs on QEMU and on the host
