@@ -81,6 +81,27 @@ def test_the_design_rule_counts_the_residual_lag_only_behind_a_lead():
         assert g["motor_lead"] is lead
 
 
+@pytest.mark.parametrize(("scenario", "expected"), [
+    ("crazyflie-hover", True),  # 70 ms lag > the 20 ms budget
+    ("hummingbird-circle", False),  # 12.5 ms < 20 ms
+    ("manipulator-ellipse", False),  # the same rotors, a 0 ms budget: the rule reads the lag
+    ("paper-circle", False),  # a wrench actuator: nothing to lead
+])
+def test_the_default_leads_only_a_lag_longer_than_the_latency_budget(scenario, expected):
+    """GIVEN a scenario's vehicle WHEN psta, psmc and psta-obs are built at their defaults,
+    with latency compensation, and with the lead asked for THEN the default follows
+    design.lead_pays (tau_up > LATENCY_BUDGET_S), latency compensation turns it off, and
+    ``motor_lead = true`` is kept as asked."""
+    sc = load_scenario(scenario)
+    ctx = controller_context(sc)
+    assert design.lead_pays(ctx.model) is expected
+    for name in ("psta", "psmc", "psta-obs"):
+        assert build_controller(name, ctx).gains["motor_lead"] is expected
+        lc = build_controller(name, ctx, {"latency_compensation": True}).gains
+        assert lc["motor_lead"] is False
+        assert build_controller(name, ctx, {"motor_lead": True}).gains["motor_lead"] is True
+
+
 STEPS = {  # N on the 31.8 g Crazyflie (weight 0.312 N): directions and sizes crazyflie-step lacks
     "x 30 %": [0.0936, 0.0, 0.0],
     "up and -y 30 %": [0.0, -0.0662, 0.0662],
