@@ -17,6 +17,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("paper_manipulator.py", "| manipulator-ellipse | 100 Hz | psta |"),
     ("faults.py", "| latency 2 steps (20 ms) | psta |"),
     ("disturbance.py", "| 40 % step down, 100 Hz | indi |"),
+    ("latency_compensation.py", "| psta | 100 Hz | diagonal up |"),
     ("latency_tradeoff.py", "| psta + LC |"),
     ("soak.py", "soak: PASS"),
     ("limits.py", "| force | 40 % weight, diagonal up |"),
