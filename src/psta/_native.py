@@ -150,6 +150,17 @@ class BoundStep:
                 raise ValueError("NativeStep buffers must be contiguous 1-D float64 arrays")
 
 
+def json_plain(x):
+    """NumPy values as JSON (``json.dumps(..., default=json_plain)``), for the cache keys
+    built from gains (``psta.api``'s prebuilt key, ``psta.experiments.assembly.program_key``);
+    anything else is refused with ``TypeError``."""
+    import numpy as np
+
+    if isinstance(x, np.ndarray | np.generic):
+        return x.tolist()
+    raise TypeError(type(x).__name__)
+
+
 def source_key() -> str:
     """What every library psta generates depends on besides its own inputs: psta's files
     (every file of the installed package: the translator, the controllers, their data),

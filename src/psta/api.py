@@ -397,7 +397,7 @@ def _prebuilt_key(name: str, vehicle: Vehicle, dt: float, latency_s: float | Non
     option that changed a jaxpr would need a new cache, ``$PSTA_NATIVE_CACHE``).
     """
     try:
-        overrides = json.dumps(gains, sort_keys=True, allow_nan=True, default=_plain)
+        overrides = json.dumps(gains, sort_keys=True, allow_nan=True, default=_native.json_plain)
     except (TypeError, ValueError):
         return None
     h = hashlib.sha256("\0".join([name, repr(dt), repr(latency_s), overrides,
@@ -408,13 +408,6 @@ def _prebuilt_key(name: str, vehicle: Vehicle, dt: float, latency_s: float | Non
         h.update(f"\0{field}{a.shape}".encode())
         h.update(a.tobytes())
     return h.hexdigest()[:24]
-
-
-def _plain(x):
-    """NumPy values in gain overrides as JSON (:func:`_prebuilt_key`)."""
-    if isinstance(x, np.ndarray | np.generic):
-        return x.tolist()
-    raise TypeError(type(x).__name__)
 
 
 def make_controller(name: str, vehicle: Vehicle, rate_hz: float,

@@ -94,7 +94,7 @@ def program_key(scenario: Scenario, name: str, controller: ControllerFns) -> str
     import json
     import sys
 
-    from psta._native import source_key
+    from psta._native import json_plain, source_key
     from psta.controllers.base import REGISTRY
 
     entry = REGISTRY.get(name)
@@ -103,7 +103,7 @@ def program_key(scenario: Scenario, name: str, controller: ControllerFns) -> str
     h = hashlib.sha256()
     try:
         for part in (scenario.config, name, controller.gains):
-            h.update(json.dumps(part, sort_keys=True, allow_nan=True, default=_plain).encode())
+            h.update(json.dumps(part, sort_keys=True, allow_nan=True, default=json_plain).encode())
             h.update(b"\0")
     except (TypeError, ValueError):
         return None
@@ -117,15 +117,6 @@ def program_key(scenario: Scenario, name: str, controller: ControllerFns) -> str
         h.update(f"\0{lib} {getattr(module, '__version__', None)}".encode())
     h.update(source_key().encode())
     return h.hexdigest()
-
-
-def _plain(x):
-    """NumPy values as JSON (:func:`program_key`)."""
-    import numpy as np
-
-    if isinstance(x, np.ndarray | np.generic):
-        return x.tolist()
-    raise TypeError(type(x).__name__)
 
 
 def fly(scenario: Scenario, controller: ControllerFns, plant: Plant | None = None,

@@ -87,7 +87,7 @@ from psta.controllers.base import ControllerFns
 from psta.core.errors import ValidationError, closest
 from psta.sim.faults import FaultyPlant
 from psta.sim.health import saturation
-from psta.sim.runner import Flight, RunLog, loop_step
+from psta.sim.runner import Flight, RunLog, loop_step, unraveller
 from psta.vehicles.plant import Plant, RigidBodyPlant
 from psta.vehicles.quadrotor import QuadParams, QuadState, measure, quad_step
 
@@ -621,19 +621,6 @@ def run_native(prog: BatchProgram, threads: int = 1):
     return loop, acc, None
 
 
-def _unraveller(tree) -> tuple[int, Any]:
-    """``(size, unravel)`` of :func:`ravel_pytree` on ``tree`` (arrays or
-    ``ShapeDtypeStruct`` leaves), computing nothing (no eager JAX operation to compile)."""
-    box = []
-
-    def flat(t):
-        vec, unravel = ravel_pytree(t)
-        box.append(unravel)
-        return vec
-
-    return jax.eval_shape(flat, tree).shape[0], box[0]
-
-
 @functools.lru_cache(maxsize=16)
 def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int):
     """The native loop of :func:`run_native` for batched arguments of structure ``treedef``
@@ -645,7 +632,8 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
 
     first = jax.tree_util.tree_unflatten(treedef, [jax.ShapeDtypeStruct(shape, dtype)
                                                    for shape, dtype in shapes])
-    n_p, unravel_p = _unraveller(first)
+    vec_p, unravel_p = unraveller(first)
+    n_p = vec_p.shape[0]
 
     def arguments(p):
         it = iter(unravel_p(p))
@@ -653,7 +641,8 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
 
     carry = jax.eval_shape(lambda p: _initial(spec, *arguments(p)[3:]),
                            jax.ShapeDtypeStruct((n_p,), np.float64))
-    n_c, unravel_c = _unraveller(carry)
+    vec_c, unravel_c = unraveller(carry)
+    n_c = vec_c.shape[0]
 
     def one(c, k, p):
         carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])

@@ -328,19 +328,25 @@ class NativeLoop:
         return (built.call, *_layout_from_record(built.meta["log"]))
 
 
-def _raveled(tree) -> tuple[np.ndarray, Callable]:
-    """``ravel_pytree(tree)`` with the vector made on the host: ``tree``'s leaves in
-    order, raveled, in their promoted dtype (an eager JAX concatenation would compile a
-    program per shape); the unravel function is JAX's, from an abstract trace."""
+def unraveller(tree) -> tuple[jax.ShapeDtypeStruct, Callable]:
+    """``(shape and dtype of ravel_pytree(tree)'s vector, its unravel function)`` from an
+    abstract trace: no eager JAX operation (each would compile a program per shape);
+    ``tree``'s leaves may be arrays or ``ShapeDtypeStruct``."""
     box = {}
 
     def flat(t):
         vec, box["unravel"] = ravel_pytree(t)
         return vec
 
-    dtype = jax.eval_shape(flat, tree).dtype
-    leaves = [np.ravel(np.asarray(x)).astype(dtype) for x in jax.tree_util.tree_leaves(tree)]
-    return (np.concatenate(leaves) if leaves else np.zeros(0, dtype)), box["unravel"]
+    return jax.eval_shape(flat, tree), box["unravel"]
+
+
+def _raveled(tree) -> tuple[np.ndarray, Callable]:
+    """``ravel_pytree(tree)`` with the vector made on the host: ``tree``'s leaves in
+    order, raveled, in their promoted dtype (:func:`unraveller`)."""
+    vec, unravel = unraveller(tree)
+    leaves = [np.ravel(np.asarray(x)).astype(vec.dtype) for x in jax.tree_util.tree_leaves(tree)]
+    return (np.concatenate(leaves) if leaves else np.zeros(0, vec.dtype)), unravel
 
 
 def _array(x):
