@@ -205,6 +205,16 @@ def check_scheduler(scheduler) -> None:
                               "a scheduler address such as tcp://127.0.0.1:8786")
 
 
+def chosen_backend(spec_backend: str, backend: str | None) -> str:
+    """The loop a sweep or tuning run asks for: ``--backend`` when given, else the spec's
+    ``backend`` (``ValidationError`` unless one of :data:`psta.sim.batch.BACKENDS`)."""
+    backend = spec_backend if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValidationError("command line", "--backend", backend, f"one of {list(BACKENDS)}",
+                              closest(backend, BACKENDS))
+    return backend
+
+
 def _size(spec: SweepSpec, chunk: int) -> int:
     lo, hi = chunk_bounds(spec.samples, spec.chunk_size, chunk)
     return hi - lo
@@ -246,10 +256,7 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
         (why batches of this run ran XLA's program instead of the native loop).
     """
     check_scheduler(scheduler)
-    backend = spec.backend if backend is None else backend
-    if backend not in BACKENDS:
-        raise ValidationError("command line", "--backend", backend, f"one of {list(BACKENDS)}",
-                              closest(backend, BACKENDS))
+    backend = chosen_backend(spec.backend, backend)
     folder = owned_folder(out, "sweep")
     try:
         return _sweep(spec, folder.path, scheduler, workers, resume, progress, client, jax_cache,

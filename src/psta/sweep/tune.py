@@ -58,10 +58,14 @@ require_all(TUNE_MODULES, "psta tune")
 from psta.analysis.html import summary_report  # noqa: E402
 from psta.analysis.toml_out import toml_document, toml_value  # noqa: E402
 from psta.atomic import write_json, write_text  # noqa: E402
-from psta.core.errors import ValidationError, closest  # noqa: E402
+from psta.core.errors import ValidationError  # noqa: E402
 from psta.schema import merge  # noqa: E402
-from psta.sim.batch import BACKENDS  # noqa: E402
-from psta.sweep.engine import _client_or, check_scheduler, jax_cache_dir  # noqa: E402
+from psta.sweep.engine import (  # noqa: E402
+    _client_or,
+    check_scheduler,
+    chosen_backend,
+    jax_cache_dir,
+)
 from psta.sweep.spec import TuneSpec, nested  # noqa: E402
 from psta.sweep.summary import paths_line  # noqa: E402
 from psta.sweep.worker import evaluate_trial  # noqa: E402
@@ -224,10 +228,7 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
 
     optuna.logging.set_verbosity(logging.WARNING)
     check_scheduler(scheduler)
-    backend = spec.backend if backend is None else backend
-    if backend not in BACKENDS:
-        raise ValidationError("command line", "--backend", backend, f"one of {list(BACKENDS)}",
-                              closest(backend, BACKENDS))
+    backend = chosen_backend(spec.backend, backend)
     target = spec.trials if trials is None else int(trials)
     if target < 1:
         raise ValidationError("command line", "--trials", trials, "an integer >= 1")
