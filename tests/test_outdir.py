@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from cli_procs import started_flying
 from psta import outdir
 from psta.outdir import OutFolder, check_out, owned_folder, recover, results_folder
 
@@ -327,7 +328,8 @@ def test_run_stopped_by_a_signal_keeps_the_previous_results_and_leaves_nothing(t
     assert psta_cli("run", "hummingbird-circle", *SHORT, "--out", str(out)).returncode == 0
     before = digest(out)
     proc = _start(["run", "hummingbird-circle", "--controller", "psta", "--set",
-                   "duration_s=30", "--out", str(out)], out)
+                   "duration_s=600", "--out", str(out)], out)
+    started_flying(proc)  # whatever the caches make of its start-up, it is flying now
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + sig

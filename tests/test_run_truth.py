@@ -13,11 +13,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from cli_procs import started_flying
 from psta.analysis.runs import run_controllers
 from psta.cli import main
 from psta.scenarios.loader import load_scenario
@@ -124,21 +124,26 @@ def test_rerun_with_fewer_controllers_leaves_no_stale_folder(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig):
+    """GIVEN a finished run, WHEN a longer rerun into the same folder is interrupted while it
+    flies (signalled once its progress bar moves, whatever the caches make of its start-up),
+    THEN the folder holds the first run's files byte for byte."""
     out = tmp_path / "out"
     assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
                     "--out", str(out)).returncode == 0
     before = tree_digest(out)
     cmd = [sys.executable, "-m", "psta.cli", "run", "paper-circle", "--controller", "psta",
-           "--controller", "smc", "--set", "duration_s=20", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=ENV)
-    time.sleep(4.0)
+           "--controller", "smc", "--set", "duration_s=600", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
+    seen = started_flying(proc)
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
+    _, rest = proc.communicate(timeout=120)
+    err = (seen + rest).decode(errors="replace")
     if sig == signal.SIGINT:
         assert proc.returncode == 130
         lines = err.strip().splitlines()
         assert lines[-1].startswith("psta: interrupted") and "Traceback" not in err
+    else:
+        assert proc.returncode == -signal.SIGKILL
     assert tree_digest(out) == before
 
 
