@@ -30,7 +30,8 @@ LAYERS = (
 CORE = 0  #: the row of psta.core
 #: usable by every layer (docs/architecture.md, first paragraph)
 NEUTRAL = {"psta", "psta.schema", "psta._jax", "psta._extras", "psta._native", "psta._cgen",
-           "psta._cgen_prelude", "psta.atomic", "psta.outdir", "psta.crazyflie.params"}
+           "psta._cgen_prelude", "psta.atomic", "psta.outdir", "psta.cache_limits",
+           "psta.crazyflie.params"}
 #: modules above their folder's layer: tools that build runs from scenarios (the cli's layer)
 TOOLS = {"psta.firmware.generate", "psta.firmware.replay", "psta.crazyflie.oot"}
 #: sibling packages that share their layer's job and may import each other

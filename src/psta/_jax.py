@@ -54,6 +54,8 @@ import os
 
 import numpy as np
 
+from psta import cache_limits
+
 SMALL_LOOP_KEY = "xla_cpu_small_while_loop_byte_threshold"
 MAX_ISA_KEY = "xla_cpu_max_isa"
 
@@ -177,7 +179,9 @@ def enable_compilation_cache(path: str | None) -> None:
     """JAX's persistent compilation cache in ``path`` (``~`` expanded), once per process.
 
     ``""`` or None: no cache.  Programs that compile in under 0.3 s are not
-    stored.  An unwritable directory only costs compile time.
+    stored; JAX removes the least recently used entries beyond
+    :func:`psta.cache_limits.max_bytes`.  An unwritable directory only costs
+    compile time.
     """
     if _CONFIGURED.get("cache") or not path:
         return
@@ -187,6 +191,7 @@ def enable_compilation_cache(path: str | None) -> None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.3)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        jax.config.update("jax_compilation_cache_max_size", cache_limits.max_bytes())
     except OSError:  # pragma: no cover - an unwritable cache only costs compile time
         return
     _CONFIGURED["cache"] = path

@@ -8,7 +8,8 @@ source, flags, ``key`` and the compiler's ``--version`` and kept in
 ``$PSTA_NATIVE_CACHE`` (default
 ``~/.cache/psta/native``), so it is built once per source and versions; the file
 is written under a temporary name and renamed into place, so concurrent builders
-(test or sweep workers) agree.
+(test or sweep workers) agree.  The folder is held under a size limit, least
+recently used libraries first (:mod:`psta.cache_limits`).
 
 A caller that knows what its library is made of before generating its source
 stores a record beside it (:func:`remember`, :func:`prebuilt`: JSON under a key of
@@ -33,6 +34,8 @@ import sys
 import tempfile
 import warnings
 from pathlib import Path
+
+from psta import cache_limits
 
 
 class BuildError(RuntimeError):
@@ -91,6 +94,7 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
                             .encode()).hexdigest()[:16]
     out = cache_dir() / f"{stem}-{digest}.so"
     if out.exists():
+        cache_limits.used(out)
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
     # one build per library: a second process waits for the first and finds it built
@@ -98,7 +102,16 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not out.exists():
             _compile(cxx, stem, source, flags, lang, out)
+            _prune()
     return out
+
+
+def _prune() -> None:
+    """The cache folder held under :func:`psta.cache_limits.max_bytes` (libraries least
+    recently used first), and the lock files and records of the libraries removed."""
+    for lib in cache_limits.prune(cache_dir(), ("*.so",)):
+        with contextlib.suppress(OSError):
+            lib.with_suffix(".lock").unlink()
 
 
 def _compile(cxx: str, stem: str, source: str, flags: list[str], lang: str, out: Path) -> None:
@@ -194,7 +207,10 @@ def prebuilt(stem: str, key: str | None) -> dict | None:
         return None
     try:
         record = json.loads((cache_dir() / f"{stem}-inputs-{key}.json").read_text())
-        return record if Path(record["library"]).exists() else None
+        if not Path(record["library"]).exists():
+            return None
+        cache_limits.used(Path(record["library"]))
+        return record
     except (OSError, ValueError, KeyError, TypeError):
         return None
 

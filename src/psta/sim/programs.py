@@ -19,6 +19,8 @@ dtypes, JAX's and jaxlib's versions, the 64-bit mode and the backend; the
 file stores the completed key and is read only when it matches.  Without a
 key, a cache folder or ``flatbuffers``, or when the stored file cannot be
 read, the program is traced as usual; :attr:`Program.source` says which and why.
+The folder is held under a size limit, least recently used programs first
+(:mod:`psta.cache_limits`).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import struct
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from psta import cache_limits
 from psta._jax import jax
 
 
@@ -114,9 +117,11 @@ def _read(path: Path, full: str):
         record = json.loads(head)
         if record.get("key") != full:
             return None
-        return jax.export.deserialize(bytearray(blob)), record["meta"]
+        found = jax.export.deserialize(bytearray(blob)), record["meta"]
     except (OSError, ValueError, KeyError, TypeError, IndexError, struct.error):
         return None  # no file, or a damaged one: traced anew
+    cache_limits.used(path)
+    return found
 
 
 def _write(path: Path, full: str, exported, meta: dict) -> str:
@@ -130,6 +135,7 @@ def _write(path: Path, full: str, exported, meta: dict) -> str:
             tmp.write_bytes(head + b"\n" + bytes(blob))
     except (OSError, ValueError, TypeError, KeyError, NotImplementedError) as exc:
         return f"not stored: {exc.__class__.__name__}: {exc}"
+    cache_limits.prune(path.parent, ("*.jaxexport",))
     return ""
 
 

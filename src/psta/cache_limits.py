@@ -1,0 +1,73 @@
+"""psta's caches on disk stay bounded: the least recently used files go first.
+
+psta keeps three caches (``~/.cache/psta`` by default): JAX's persistent
+compilation cache (``$PSTA_JAX_CACHE``), the lowered loop programs in its
+``programs/`` folder (:mod:`psta.sim.programs`) and the native libraries
+(``$PSTA_NATIVE_CACHE``, :mod:`psta._native`).  Each is held under
+``$PSTA_CACHE_MAX_MB`` megabytes (default :data:`DEFAULT_MAX_MB`; ``0`` or a
+negative value: no limit).  JAX bounds its own cache
+(``jax_compilation_cache_max_size``); for the other two, a file is touched
+when it is used (:func:`used`) and, after a new file is written,
+:func:`prune` removes the least recently used ones until the folder fits.  A
+file used in the last :data:`KEEP_RECENT_S` seconds is never removed, so a
+library another process is about to load stays, and a folder of only recent
+files may exceed the limit for that long.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from pathlib import Path
+
+DEFAULT_MAX_MB = 1024  #: [MB] per cache folder
+KEEP_RECENT_S = 3600.0  #: [s] a file used this recently is kept whatever the size
+
+
+def max_bytes() -> int:
+    """``$PSTA_CACHE_MAX_MB`` (default :data:`DEFAULT_MAX_MB`) in bytes; ``-1``: no limit.
+
+    A value that is not a number is the default (a cache limit never stops a run).
+    """
+    try:
+        mb = float(os.environ.get("PSTA_CACHE_MAX_MB", DEFAULT_MAX_MB))
+    except ValueError:
+        mb = DEFAULT_MAX_MB
+    return int(mb * 1e6) if mb > 0 else -1
+
+
+def used(path: Path) -> None:
+    """Mark ``path`` as just used (its modification time: what :func:`prune` orders by)."""
+    with contextlib.suppress(OSError):
+        os.utime(path)
+
+
+def prune(folder: Path, patterns: tuple[str, ...], limit: int | None = None,
+          now: float | None = None) -> list[Path]:
+    """Remove the least recently used files of ``folder`` matching ``patterns`` until the
+    matching files total at most ``limit`` bytes (default :func:`max_bytes`).
+
+    Files modified within :data:`KEEP_RECENT_S` of ``now`` stay.  Returns the removed
+    files; a file that vanishes or cannot be removed meanwhile is skipped.
+    """
+    limit = max_bytes() if limit is None else limit
+    if limit < 0:
+        return []
+    now = time.time() if now is None else now
+    files = []
+    for pattern in patterns:
+        for path in Path(folder).glob(pattern):
+            with contextlib.suppress(OSError):
+                st = path.stat()
+                files.append((st.st_mtime, st.st_size, path))
+    total = sum(size for _, size, _ in files)
+    removed = []
+    for mtime, size, path in sorted(files, key=lambda f: f[0]):
+        if total <= limit or now - mtime < KEEP_RECENT_S:
+            break
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path)
+            total -= size
+    return removed

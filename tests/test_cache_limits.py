@@ -1,0 +1,70 @@
+"""psta's caches stay bounded, least recently used first (psta.cache_limits)."""
+
+import ctypes
+import os
+import time
+
+from psta import _native, cache_limits
+
+
+def _file(folder, name, size, age_s, now):
+    path = folder / name
+    path.write_bytes(b"x" * size)
+    os.utime(path, (now - age_s, now - age_s))
+    return path
+
+
+def test_prune_removes_the_least_recently_used_until_the_folder_fits(tmp_path):
+    """GIVEN four 100-byte libraries used 4, 3, 2 and 1 days ago and a 250-byte limit
+    WHEN the folder is pruned THEN the two oldest go and the two newest stay."""
+    now = time.time()
+    day = 86400.0
+    files = [_file(tmp_path, f"lib{i}.so", 100, (4 - i) * day, now) for i in range(4)]
+    other = _file(tmp_path, "notes.txt", 1000, 9 * day, now)  # not a pattern: never counted
+    removed = cache_limits.prune(tmp_path, ("*.so",), limit=250, now=now)
+    assert sorted(removed) == files[:2]
+    assert [f.exists() for f in files] == [False, False, True, True] and other.exists()
+
+
+def test_recently_used_files_stay_whatever_the_size(tmp_path):
+    """GIVEN files used within the last hour, over the limit WHEN pruned THEN none goes."""
+    now = time.time()
+    files = [_file(tmp_path, f"p{i}.jaxexport", 100, 60.0 * i, now) for i in range(3)]
+    assert cache_limits.prune(tmp_path, ("*.jaxexport",), limit=0, now=now) == []
+    assert all(f.exists() for f in files)
+
+
+def test_using_a_file_makes_it_the_newest(tmp_path):
+    """GIVEN an old and a newer library WHEN the old one is used THEN the newer one goes."""
+    now = time.time()
+    old = _file(tmp_path, "a.so", 100, 5 * 86400.0, now)
+    newer = _file(tmp_path, "b.so", 100, 2 * 86400.0, now)
+    cache_limits.used(old)
+    assert cache_limits.prune(tmp_path, ("*.so",), limit=150) == [newer]
+
+
+def test_the_limit_comes_from_the_environment(monkeypatch):
+    monkeypatch.delenv("PSTA_CACHE_MAX_MB", raising=False)
+    assert cache_limits.max_bytes() == cache_limits.DEFAULT_MAX_MB * 10**6
+    monkeypatch.setenv("PSTA_CACHE_MAX_MB", "2.5")
+    assert cache_limits.max_bytes() == 2_500_000
+    for off in ("0", "-1"):
+        monkeypatch.setenv("PSTA_CACHE_MAX_MB", off)
+        assert cache_limits.max_bytes() == -1
+        assert cache_limits.prune(".", ("*.so",)) == []
+    monkeypatch.setenv("PSTA_CACHE_MAX_MB", "lots")
+    assert cache_limits.max_bytes() == cache_limits.DEFAULT_MAX_MB * 10**6
+
+
+def test_a_new_native_library_evicts_an_old_one_and_its_lock(tmp_path, monkeypatch):
+    """GIVEN a native cache holding an old library at the limit WHEN another library is
+    built THEN the old one and its lock file are removed and the new one loads."""
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path))
+    monkeypatch.setenv("PSTA_CACHE_MAX_MB", "0.000001")  # 1 byte: anything old goes
+    now = time.time()
+    old = _file(tmp_path, "old-0123.so", 10, 2 * 86400.0, now)
+    lock = _file(tmp_path, "old-0123.lock", 0, 2 * 86400.0, now)
+    lib = _native.build_shared("tiny", "int psta_answer(void) { return 42; }\n",
+                               ["-shared", "-fPIC", "-O1"], lang="c")
+    assert lib.exists() and not old.exists() and not lock.exists()
+    assert ctypes.CDLL(str(lib)).psta_answer() == 42
