@@ -9,8 +9,8 @@ vehicle: :mod:`psta.crazyflie.params`):
 * ``psta-c``, ``psta-obs-c``: psta's float32 C core (``firmware/core``) at 1 kHz,
   software in the loop (:mod:`psta.firmware.sil`);
 * ``cf-oot-psta``, ``cf-oot-psta-obs``: the same core inside psta's out-of-tree app
-  (``firmware/crazyflie``), built for the host and called as the stabilizer calls it: at
-  500 Hz, with the firmware's structs and power distribution.
+  (``firmware/crazyflie``), built for the host and called as the stabilizer calls it: every
+  1 kHz tick, with the firmware's structs and power distribution.
 
 Cell: position RMSE over the scenario's metrics window [mm] and the flight status.  The
 goal line compares PSTA-obs with half the best firmware controller's RMSE and PSTA with the

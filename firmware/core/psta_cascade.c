@@ -100,7 +100,7 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
     const float *R_ff;
     float w_ff[3], RtR[9], diff[3], raw[3], nrm, shrink, w_d[3], e_R[3], RdtR[9], t[3];
     float w_d_body[3], e_w[3], H[3], Jd[3], sigma_rot[3], wdot_d[3], ff_att[3], Jw[3], gyro[3];
-    float rp_prev[2], head[3], m_max[3], alpha[3];
+    float rp_prev[2], head[3], m_max[3], alpha[3], b1[3];
     psta_law_state_t pos_next[3], att_next[3];
     psta_law_free_t f;
     uint32_t flags;
@@ -116,8 +116,9 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
     if (thrust != thrust_raw)
         flags |= PSTA_FLAG_THRUST_LIMIT;
 
-    /* desired attitude R_d (Lee et al. 2010) */
-    psta_desired_attitude(a_des, r->yaw, R_d);
+    /* desired attitude R_d (Lee et al. 2010), its heading shared with omega_d's attitude */
+    psta_heading(r->yaw, b1);
+    psta_desired_attitude(a_des, b1, R_d);
 
     /* omega_d: its source attitude R_ff -- the command R_d, the reference's own attitude,
      * or the reference plus the cancelled wrench estimate -- and its rate */
@@ -125,7 +126,7 @@ uint32_t psta_cascade_step(const psta_params_t *p, psta_state_t *s,
         a_ff[i] = r->a[i] + (i == 2 ? p->g : 0.0f)
                   - (float)p->omega_d_include_estimate * f_ff[i] / p->mass;
     if (p->omega_d_from_reference || p->omega_d_analytic)
-        psta_desired_attitude_rate(a_ff, r->yaw, r->j, r->yaw_rate, R_an, w_ff);
+        psta_desired_attitude_rate(a_ff, b1, r->j, r->yaw_rate, R_an, w_ff);
     R_ff = p->omega_d_from_reference ? R_an : R_d;
     if (p->omega_d_analytic) {
         /* the feed-forward attitude's exact rate along (jerk, yaw rate) */

@@ -102,17 +102,15 @@ float psta_descent_floor(float lo, float e_z, float v_rel_z, float ff_z, float H
 
 /*
  * Lee et al. 2010: b3 = f/|f|, b1 = (cos psi, sin psi, 0), b2 = b3 x b1 / |.|,
- * R_d = [b2 x b3, b2, b3] (columns; body_d -> world).
+ * R_d = [b2 x b3, b2, b3] (columns; body_d -> world).  The heading b1 is the caller's
+ * (psta_heading(): one sinf and cosf per step for both desired attitudes).
  */
-void psta_desired_attitude(const float force[3], float yaw, float R[9])
+void psta_desired_attitude(const float force[3], const float b1[3], float R[9])
 {
-    float n = psta_norm3(force), b3[3], b1[3], b2[3], c[3], m;
+    float n = psta_norm3(force), b3[3], b2[3], c[3], m;
     int i;
     for (i = 0; i < 3; ++i)
         b3[i] = force[i] / n;
-    b1[0] = cosf(yaw);
-    b1[1] = sinf(yaw);
-    b1[2] = 0.0f * yaw;
     psta_cross3(b3, b1, c);
     m = psta_norm3(c);
     for (i = 0; i < 3; ++i)
@@ -140,20 +138,19 @@ static void normalise_rate(const float x[3], const float dx[3], float out[3], fl
 /*
  * psta_desired_attitude() and its body-frame angular velocity omega = (R^T R_dot)^vee along
  * the rates (force_dot, yaw_rate): control_math.attitude_and_rate(desired_attitude, ...),
- * the forward-mode derivative written out (no finite difference of R_d).
+ * the forward-mode derivative written out (no finite difference of R_d); b1 the heading
+ * (psta_heading()), db1 = (-sin psi, cos psi, 0) yaw_rate.
  */
-void psta_desired_attitude_rate(const float force[3], float yaw, const float force_dot[3],
-                                float yaw_rate, float R[9], float omega[3])
+void psta_desired_attitude_rate(const float force[3], const float b1[3],
+                                const float force_dot[3], float yaw_rate, float R[9],
+                                float omega[3])
 {
-    float b3[3], db3[3], b1[3], db1[3], c[3], dc[3], t[3], b2[3], db2[3], b1d[3], db1d[3];
+    float b3[3], db3[3], db1[3], c[3], dc[3], t[3], b2[3], db2[3], b1d[3], db1d[3];
     float Rdot[9];
     int i;
     normalise_rate(force, force_dot, b3, db3);
-    b1[0] = cosf(yaw);
-    b1[1] = sinf(yaw);
-    b1[2] = 0.0f;
-    db1[0] = -sinf(yaw) * yaw_rate;
-    db1[1] = cosf(yaw) * yaw_rate;
+    db1[0] = -b1[1] * yaw_rate;
+    db1[1] = b1[0] * yaw_rate;
     db1[2] = 0.0f;
     psta_cross3(b3, b1, c);
     psta_cross3(db3, b1, dc);

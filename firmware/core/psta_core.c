@@ -99,34 +99,35 @@ static int inputs_finite(const psta_measurement_t *m, const psta_reference_t *r)
  * controller's wrench Omega_d = sqrt(clip(A^-1 [f; M], 0, Omega_max^2)), the command
  * Omega_c = clip(Omega_hat + a_r / a_m (Omega_d - Omega_hat), 0, Omega_max) (a_m = a_up when
  * speeding up, a_down otherwise), the model Omega_hat += a_m (Omega_c - Omega_hat); the
- * wrench sent is A Omega_c^2.
+ * wrench sent is A Omega_c^2, summed over the rotors in their order as the rotors are led.
  */
 static void motor_lead(const psta_params_t *p, psta_state_t *s, float *thrust, float moment[3])
 {
-    float vec[4], sent_sq[PSTA_MAX_ROTORS], w_max = p->rotor_speed_max, out[4];
-    int r, k;
-    vec[0] = *thrust;
-    vec[1] = moment[0];
-    vec[2] = moment[1];
-    vec[3] = moment[2];
+    const float w_max = p->rotor_speed_max, sq_max = w_max * w_max;
+    const float a_up = p->motor_alpha_up, a_down = p->motor_alpha_down;
+    const float gain_up = p->motor_alpha_lead / a_up, gain_down = p->motor_alpha_lead / a_down;
+    const float f = *thrust, mx = moment[0], my = moment[1], mz = moment[2];
+    float out0 = 0.0f, out1 = 0.0f, out2 = 0.0f, out3 = 0.0f;
+    int r;
     for (r = 0; r < p->n_rotors; ++r) {
-        float sq = 0.0f, target, a_m, sent, speed = s->rotor_speed[r];
-        for (k = 0; k < 4; ++k)
-            sq += p->allocation_inv[4 * r + k] * vec[k];
-        target = sqrtf(psta_clip(sq, 0.0f, w_max * w_max));
-        a_m = target > speed ? p->motor_alpha_up : p->motor_alpha_down;
-        sent = psta_clip(speed + p->motor_alpha_lead / a_m * (target - speed), 0.0f, w_max);
-        s->rotor_speed[r] = speed + a_m * (sent - speed);
-        sent_sq[r] = sent * sent;
+        const float *row = &p->allocation_inv[4 * r];
+        const float speed = s->rotor_speed[r];
+        const float sq = row[0] * f + row[1] * mx + row[2] * my + row[3] * mz;
+        const float target = sqrtf(psta_clip(sq, 0.0f, sq_max));
+        const int up = target > speed;
+        const float sent = psta_clip(speed + (up ? gain_up : gain_down) * (target - speed), 0.0f,
+                                     w_max);
+        const float sent_sq = sent * sent;
+        s->rotor_speed[r] = speed + (up ? a_up : a_down) * (sent - speed);
+        out0 += p->allocation[r] * sent_sq;
+        out1 += p->allocation[PSTA_MAX_ROTORS + r] * sent_sq;
+        out2 += p->allocation[2 * PSTA_MAX_ROTORS + r] * sent_sq;
+        out3 += p->allocation[3 * PSTA_MAX_ROTORS + r] * sent_sq;
     }
-    for (k = 0; k < 4; ++k) {
-        out[k] = 0.0f;
-        for (r = 0; r < p->n_rotors; ++r)
-            out[k] += p->allocation[PSTA_MAX_ROTORS * k + r] * sent_sq[r];
-    }
-    *thrust = out[0];
-    for (k = 0; k < 3; ++k)
-        moment[k] = out[k + 1];
+    *thrust = out0;
+    moment[0] = out1;
+    moment[1] = out2;
+    moment[2] = out3;
 }
 
 static uint32_t hold(psta_state_t *s, psta_output_t *out, uint32_t flag)

@@ -42,8 +42,8 @@ PSTA_INLINE float psta_dot3(const float a[3], const float b[3])
 {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
-static inline float psta_norm3(const float a[3]) { return sqrtf(psta_dot3(a, a)); }
-static inline void psta_cross3(const float a[3], const float b[3], float out[3])
+PSTA_INLINE float psta_norm3(const float a[3]) { return sqrtf(psta_dot3(a, a)); }
+PSTA_INLINE void psta_cross3(const float a[3], const float b[3], float out[3])
 {
     float x = a[1] * b[2] - a[2] * b[1];
     float y = a[2] * b[0] - a[0] * b[2];
@@ -53,7 +53,7 @@ static inline void psta_cross3(const float a[3], const float b[3], float out[3])
     out[2] = z;
 }
 /* out = M v (M row-major) */
-static inline void psta_mat_vec(const float M[9], const float v[3], float out[3])
+PSTA_INLINE void psta_mat_vec(const float M[9], const float v[3], float out[3])
 {
     float x = M[0] * v[0] + M[1] * v[1] + M[2] * v[2];
     float y = M[3] * v[0] + M[4] * v[1] + M[5] * v[2];
@@ -63,7 +63,7 @@ static inline void psta_mat_vec(const float M[9], const float v[3], float out[3]
     out[2] = z;
 }
 /* out = M^T v */
-static inline void psta_mat_t_vec(const float M[9], const float v[3], float out[3])
+PSTA_INLINE void psta_mat_t_vec(const float M[9], const float v[3], float out[3])
 {
     float x = M[0] * v[0] + M[3] * v[1] + M[6] * v[2];
     float y = M[1] * v[0] + M[4] * v[1] + M[7] * v[2];
@@ -78,14 +78,14 @@ PSTA_INLINE float psta_mat_t_mat_ij(const float A[9], const float B[9], int i, i
     return A[i] * B[j] + A[3 + i] * B[3 + j] + A[6 + i] * B[6 + j];
 }
 /* psta_vee(A^T B) from its six off-diagonal entries only */
-static inline void psta_vee_mat_t_mat(const float A[9], const float B[9], float out[3])
+PSTA_INLINE void psta_vee_mat_t_mat(const float A[9], const float B[9], float out[3])
 {
     out[0] = 0.5f * (psta_mat_t_mat_ij(A, B, 2, 1) - psta_mat_t_mat_ij(A, B, 1, 2));
     out[1] = 0.5f * (psta_mat_t_mat_ij(A, B, 0, 2) - psta_mat_t_mat_ij(A, B, 2, 0));
     out[2] = 0.5f * (psta_mat_t_mat_ij(A, B, 1, 0) - psta_mat_t_mat_ij(A, B, 0, 1));
 }
 /* out = A^T B (out must not alias A or B) */
-static inline void psta_mat_t_mat(const float A[9], const float B[9], float out[9])
+PSTA_INLINE void psta_mat_t_mat(const float A[9], const float B[9], float out[9])
 {
     int i, j;
     for (i = 0; i < 3; ++i)
@@ -150,9 +150,18 @@ void psta_shaped_error(const float e[3], const float H[3], const psta_envelope_t
                        const float braking[3], float phi[3], float a_brake[3]);
 float psta_descent_floor(float lo, float e_z, float v_rel_z, float ff_z, float H_z,
                          float a_brake_z, const psta_envelope_t *env, float ratio);
-void psta_desired_attitude(const float force[3], float yaw, float R[9]);
-void psta_desired_attitude_rate(const float force[3], float yaw, const float force_dot[3],
-                                float yaw_rate, float R[9], float omega[3]);
+/* the heading b1 = (cos psi, sin psi, 0 psi) of a desired attitude
+ * (control_math.desired_attitude) */
+PSTA_INLINE void psta_heading(float yaw, float b1[3])
+{
+    b1[0] = cosf(yaw);
+    b1[1] = sinf(yaw);
+    b1[2] = 0.0f * yaw;
+}
+void psta_desired_attitude(const float force[3], const float b1[3], float R[9]);
+void psta_desired_attitude_rate(const float force[3], const float b1[3],
+                                const float force_dot[3], float yaw_rate, float R[9],
+                                float omega[3]);
 void psta_so3_log(const float R[9], float phi[3]);
 void psta_rate_filter(const float w0[3], const float wdot0[3], const float raw[3], float alpha,
                       float dt, float w[3], float wdot[3]);

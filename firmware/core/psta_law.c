@@ -31,7 +31,8 @@ static float solve_sta_inclusion(float r, float beta, float gamma, float *select
     float big = psta_max(x1, x2), small = psta_min(x1, x2);
     float ratio_h = small / (big == 0.0f ? 1.0f : big);
     float hyp = big == 0.0f ? big : big * sqrtf(1.0f + ratio_h * ratio_h);
-    float den = beta + (isinf(x1) || isinf(x2) ? INFINITY : hyp);
+    /* x1 or x2 infinite (jnp.hypot's inf): big is +inf exactly then, as x2 is never NaN */
+    float den = beta + (big == INFINITY ? INFINITY : hyp);
     float q = den > 0.0f ? 2.0f * excess / den : 0.0f;
     float w = psta_sign(r) * q * q;
     int inside = fabsf(r) <= gamma;

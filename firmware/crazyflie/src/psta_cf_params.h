@@ -17,7 +17,7 @@
 #define PSTA_CF_KF 1.3486901e-08f /* N/(rad/s)^2, through drone_models rpm2thrust at THRUST_MAX */
 #define PSTA_CF_MOTOR_TAU_S 0.07f /* s, fitted to the firmware's tools/param_est/data_1901.csv */
 
-#define PSTA_CF_RATE_HZ 500 /* the parameters' control rate */
+#define PSTA_CF_RATE_HZ 1000 /* the parameters' control rate */
 #define PSTA_CF_N_LATENCIES 4
 #define PSTA_CF_N_KINDS 2 /* 0: psta, 1: psta-obs */
 
@@ -26,13 +26,13 @@ extern const uint8_t psta_cf_latencies_ms[PSTA_CF_N_LATENCIES];
 /* psta_cf_designs[kind][latency index] */
 extern const psta_params_t *const psta_cf_designs[PSTA_CF_N_KINDS][PSTA_CF_N_LATENCIES];
 
-extern const psta_params_t psta_cf_psta_2ms; /* psta, 500 Hz, latency budget 2 ms */
-extern const psta_params_t psta_cf_psta_5ms; /* psta, 500 Hz, latency budget 5 ms */
-extern const psta_params_t psta_cf_psta_10ms; /* psta, 500 Hz, latency budget 10 ms */
-extern const psta_params_t psta_cf_psta_20ms; /* psta, 500 Hz, latency budget 20 ms */
-extern const psta_params_t psta_cf_psta_obs_2ms; /* psta-obs, 500 Hz, latency budget 2 ms */
-extern const psta_params_t psta_cf_psta_obs_5ms; /* psta-obs, 500 Hz, latency budget 5 ms */
-extern const psta_params_t psta_cf_psta_obs_10ms; /* psta-obs, 500 Hz, latency budget 10 ms */
-extern const psta_params_t psta_cf_psta_obs_20ms; /* psta-obs, 500 Hz, latency budget 20 ms */
+extern const psta_params_t psta_cf_psta_2ms; /* psta, 1000 Hz, latency budget 2 ms */
+extern const psta_params_t psta_cf_psta_5ms; /* psta, 1000 Hz, latency budget 5 ms */
+extern const psta_params_t psta_cf_psta_10ms; /* psta, 1000 Hz, latency budget 10 ms */
+extern const psta_params_t psta_cf_psta_20ms; /* psta, 1000 Hz, latency budget 20 ms */
+extern const psta_params_t psta_cf_psta_obs_2ms; /* psta-obs, 1000 Hz, latency budget 2 ms */
+extern const psta_params_t psta_cf_psta_obs_5ms; /* psta-obs, 1000 Hz, latency budget 5 ms */
+extern const psta_params_t psta_cf_psta_obs_10ms; /* psta-obs, 1000 Hz, latency budget 10 ms */
+extern const psta_params_t psta_cf_psta_obs_20ms; /* psta-obs, 1000 Hz, latency budget 20 ms */
 
 #endif /* PSTA_CF_PARAMS_H */

@@ -2,12 +2,13 @@
  * psta_oot.c -- psta's PSTA / PSTA-obs cascade as the Crazyflie's out-of-tree controller
  * (controller.h: controllerOutOfTreeInit, controllerOutOfTreeTest, controllerOutOfTree).
  *
- * Rate: the stabilizer calls controllerOutOfTree every tick (RATE_MAIN_LOOP, 1000 Hz); the
- * cascade (position and attitude loops in one psta_step) runs at ATTITUDE_RATE (500 Hz),
- * the rate of the firmware's own Mellinger and Lee controllers, and the control_t it wrote
- * stands in between. Why 500 Hz: psta's float32 checks cover it (issue 21, item 3), the
- * parameters are designed for that period, and it halves the core's share of the CPU that
- * the state estimator also needs (firmware issue #495).
+ * Rate: the stabilizer calls controllerOutOfTree every tick (RATE_MAIN_LOOP, 1000 Hz), and
+ * the cascade (position and attitude loops in one psta_step) runs on every tick, at
+ * RATE_MAIN_LOOP. Why not ATTITUDE_RATE (500 Hz, the rate of the firmware's own Mellinger
+ * and Lee): the state estimate is new every tick, and a cascade that uses every estimate
+ * averages twice as many samples of its noise (docs/firmware/crazyflie.md, "Rate", has the
+ * measurements); the step fits a tick with room for the estimator (docs/firmware/timing.md);
+ * the parameters are designed for that period (psta_cf_params.c).
  *
  * Parameters (group "psta", from cfclient): kind (0 PSTA, 1 PSTA-obs) and latencyMs pick
  * one of the sets psta's design rule made for this vehicle (psta_cf_params.c); the gains of
@@ -32,9 +33,9 @@
 #include "psta_core.h"
 #include "psta_oot_map.h"
 
-#define PSTA_CF_DT (1.0f / (float)ATTITUDE_RATE)
-#if PSTA_CF_RATE_HZ != ATTITUDE_RATE
-#error "psta_cf_params.c was designed for another rate than ATTITUDE_RATE: regenerate it"
+#define PSTA_CF_DT (1.0f / (float)RATE_MAIN_LOOP)
+#if PSTA_CF_RATE_HZ != RATE_MAIN_LOOP
+#error "psta_cf_params.c was designed for another rate than RATE_MAIN_LOOP: regenerate it"
 #endif
 
 static psta_params_t params;   /* the active set, gains editable */
@@ -98,9 +99,7 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
     psta_measurement_t m;
     psta_reference_t r;
 
-    if (!RATE_DO_EXECUTE(ATTITUDE_RATE, tick)) {
-        return;
-    }
+    (void)tick; /* every tick: the cascade runs at RATE_MAIN_LOOP */
     if (kind != loaded_kind || latency_ms != loaded_latency) {
         load_design();
     }

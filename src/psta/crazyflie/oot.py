@@ -8,7 +8,7 @@ fails on any difference):
 * ``psta_params_t`` of psta's own ``psta`` and ``psta-obs`` controllers, designed by
   psta's design rule (:mod:`psta.controllers.design`, through
   :func:`psta.firmware.params.c_params`) for the ``crazyflie`` preset on
-  ``crazyflie-hover`` at the app's rate, ``ATTITUDE_RATE`` = 500 Hz, for each latency
+  ``crazyflie-hover`` at the app's rate, ``RATE_MAIN_LOOP`` = 1000 Hz, for each latency
   budget of :data:`LATENCIES_MS` (the firmware parameter ``psta.latencyMs`` picks one).
 
 :func:`build_cf2` builds the app into ``cf2.bin`` against the writable firmware copy
@@ -35,7 +35,7 @@ from psta.crazyflie import params as cf
 from psta.crazyflie.firmware import REPO_ROOT, require_tools, run_checked, writable_copy
 
 APP_DIR = REPO_ROOT / "firmware" / "crazyflie"
-RATE_HZ = 500  #: the app's control rate: the firmware's ATTITUDE_RATE
+RATE_HZ = 1000  #: the app's control rate: the firmware's RATE_MAIN_LOOP
 LATENCIES_MS = (2, 5, 10, 20)  #: latency budgets with a designed parameter set, ms
 SCENARIO = "crazyflie-hover"  #: the scenario whose vehicle the parameters are designed for
 CONTROLLERS = ("psta", "psta-obs")
