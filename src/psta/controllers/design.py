@@ -63,8 +63,10 @@ error over the horizon while its estimate (time constant ``T_e``) catches up.
 zero-order hold stay in ``tau`` (they delay what the command does, not what
 the controller sees).  ``rho`` comes from the latency mismatch study
 (``benchmarks/latency_compensation.py``, docs/results/latency-compensation.md):
-a share that keeps PSTA's force-step peak at twice the assumed latency close
-to its peak at the assumed one (a smaller share let PSTA-obs's grow far more).
+the share at which PSTA at 100 Hz still settles after a force step at twice
+the assumed latency in every direction tried (at 1 kHz not in every one, and
+PSTA-obs at neither rate: docs/results/disturbance.md); a smaller share let
+PSTA-obs's peak grow far more.
 The hummingbird at
 100 Hz with a 20 ms budget compensated: tau = 21.5 ms, omega_a = 18.1 rad/s,
 omega_p = 6.0 rad/s.
