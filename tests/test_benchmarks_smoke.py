@@ -19,6 +19,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("disturbance.py", "| 40 % step down, 100 Hz | indi |"),
     ("latency_compensation.py", "| psta | 100 Hz | diagonal up |"),
     ("latency_tradeoff.py", "| psta + LC |"),
+    ("step_bound.py", "| hummingbird | 40% sideways | 100 Hz | 20 ms |"),
     ("soak.py", "soak: PASS"),
     ("limits.py", "| force | 40 % weight, diagonal up |"),
     ("sta_study.py", "| exact sliding (hummingbird circle) | PSMC |"),
