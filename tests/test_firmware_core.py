@@ -184,10 +184,11 @@ def test_c_laws_follow_the_jax_laws(lib, jax_laws, g, seed, scheme):
     WHEN the C law (float32) and psta's JAX law (float64) run it
     THEN the outputs agree to 2e-4 of the saturation level F (float32 rounding of states
     that integrate over the run; both saturate at the same bounds) up to the first step where
-    the output lies within rounding of a bound and only one of the two laws saturates: there
-    the saturated one holds its integral a1 and the other does not, a discrete decision that
-    moves the later output by up to L h a (seen: float64 1 ulp inside the bound, float32 on
-    it); after it both stay within the bounds.  The explicit scheme is left out here: it
+    the output comes within rounding of a bound: there rounding may decide whether a law is
+    saturated (seen: float64 1 ulp inside the bound, float32 on it; and both on it, one of
+    them saturated), and the saturated one holds its integral a1 while the other does not, a
+    discrete decision that moves the later output by up to L h a; after it both stay within
+    the bounds.  The explicit scheme is left out here: it
     chatters by design, so a rounding flips its sign decisions
     (test_explicit_law_first_step_by_hand checks it)."""
     rng = np.random.default_rng(seed)
@@ -214,9 +215,7 @@ def test_c_laws_follow_the_jax_laws(lib, jax_laws, g, seed, scheme):
     got, F = np.asarray(got), g["F"]
     lo64, hi64 = np.maximum(-F, lo), np.minimum(F, hi)
     lo32, hi32 = lo64.astype(np.float32), hi64.astype(np.float32)  # the C law's bounds
-    on_bound = ((got == lo32) | (got == hi32)) != ((want == lo64) | (want == hi64))
-    near = np.minimum(abs(want - lo64), abs(want - hi64)) <= 1e-4 * F
-    flips = np.flatnonzero(on_bound & near)
+    flips = np.flatnonzero(np.minimum(abs(want - lo64), abs(want - hi64)) <= 1e-4 * F)
     upto = flips[0] + 1 if flips.size else n
     assert np.abs(got[:upto] - want[:upto]).max() <= 2e-4 * F
     assert np.all((got >= lo32) & (got <= hi32))
