@@ -10,6 +10,7 @@ metrics of an undisturbed run; a resumed sweep recomputes no finished chunk
 import math
 import os
 import signal
+import socket
 import threading
 import time
 
@@ -264,6 +265,29 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
     assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
 
 
+def test_samples_compiled_one_by_one_are_told_apart_from_batched_ones(tmp_path):
+    """A sweep runs in the driver process unless its samples compile a program each
+    (psta.sweep.engine.in_driver): a faults parameter, faults in the scenario or a
+    controller that is not jittable make them; gains, vehicles, disturbances and starts
+    do not."""
+    from psta.sweep import worker
+    from psta.sweep.engine import in_driver
+
+    spec = load_sweep_spec(write_spec(tmp_path))
+    plan = spec.plan
+    assert not worker.compiled_per_sample(plan["scenario"], plan["controllers"],
+                                          plan["parameters"])
+    noisy = load_sweep_spec(write_spec(tmp_path, name="noisy.toml", extra=(
+        '"faults.position_noise_m" = { dist = "uniform", low = 0.0, high = 0.01 }')))
+    assert worker.compiled_per_sample(noisy.plan["scenario"], plan["controllers"],
+                                      noisy.plan["parameters"])
+    assert worker.compiled_per_sample(plan["scenario"], ["psta", "mpc"], plan["parameters"])
+    faulty = {**plan["scenario"], "faults": {"position_noise_m": 0.01}}
+    assert worker.compiled_per_sample(faulty, ["psta"], {})
+    assert in_driver(None, None, None) and not in_driver(None, None, None, True)
+    assert not in_driver(None, 2, None) and not in_driver("tcp://127.0.0.1:1", None, None)
+
+
 def test_native_and_xla_rows_of_a_small_sweep_agree():
     """GIVEN four samples of paper-circle at 100 Hz with 10 plant sub-steps (rolled into a
     C++ loop by the translator) over the true mass and inertia, the disturbance, a gust
@@ -396,12 +420,81 @@ def test_embedded_cluster_sweep_interrupted_and_resumed_without_recomputation(tm
         assert (a / name).stat().st_size > 0
     md = (a / "summary.md").read_text()
     assert "| psta | pos RMSE [mm] |" in md and "| smc | 12 | 12 | 0 | 0 | 0 |" in md
+    # the driver process (no scheduler, workers or client) gives the same rows bit for bit
+    here = run_sweep(spec, tmp_path / "c", progress=False, jax_cache=cache)
+    assert list(here["workers"].values()) == [total]  # one process: this one
+    assert here["workers"].keys() == {f"{socket.gethostname()}:{os.getpid()}"}
+    assert_same(comparable(ra), comparable(rows(tmp_path / "c")))
     # a changed spec does not resume another's directory
     other = load_sweep_spec(write_spec(tmp_path, seed=8, name="other.toml"))
     with pytest.raises(ValueError, match="seed"):
         run_sweep(other, b, resume=True, workers=1, progress=False, jax_cache=cache)
     print(f"embedded sweep: {spec.samples} samples x 2 controllers in {first_wall:.1f} s "
           "(cluster warm-up included)")
+
+
+def test_sweep_in_the_driver_process_is_stopped_and_resumed_without_recomputation(tmp_path,
+                                                                                 cache):
+    """GIVEN a sweep of 3 chunks run in the driver process (no cluster)
+    WHEN a SIGINT arrives after its first chunk file, and the sweep is resumed
+    THEN the stop keeps exactly the written chunk, the resumed run computes only the other
+    two, and the rows are those of an uninterrupted run in the driver, bit for bit."""
+    spec = load_sweep_spec(write_spec(tmp_path, samples=6, chunk=2, seed=5))
+    full = run_sweep(spec, tmp_path / "a", progress=False, jax_cache=cache)
+    assert full["chunks_computed"] == 3
+    written = []
+
+    def interrupt(chunk, path):
+        written.append(path)
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, at the first chunk boundary
+
+    b = tmp_path / "b"
+    saved = signal.getsignal(signal.SIGINT)
+    cli._install_stop_handlers("sweep")
+    try:
+        with pytest.raises(cli.Stopped):
+            run_sweep(spec, b, progress=False, jax_cache=cache, on_chunk=interrupt)
+    finally:
+        signal.signal(signal.SIGINT, saved)
+    assert sorted((b / "chunks").glob("chunk-*.parquet")) == written and len(written) == 1
+    kept = written[0].stat().st_ino, written[0].stat().st_mtime_ns
+    resumed = run_sweep(spec, b, progress=False, jax_cache=cache, resume=True)
+    assert resumed["chunks_skipped"] == 1 and resumed["chunks_computed"] == 2
+    assert (written[0].stat().st_ino, written[0].stat().st_mtime_ns) == kept
+    got = rows(b)
+    assert_complete(got, spec)
+    assert_same(comparable(rows(tmp_path / "a")), comparable(got))
+
+
+def test_a_stop_signal_whose_exception_a_callback_swallowed_still_stops_the_command(capsys):
+    """GIVEN the stop handlers of psta sweep
+    WHEN a SIGTERM's exception is raised inside a weak reference's callback (Python ignores
+    an exception there, as in the garbage collector's callback JAX runs)
+    THEN nothing is reported, and the command still stops at its next boundary: exit 143."""
+    import sys
+    import weakref
+
+    saved = {s: signal.getsignal(s) for s in cli.STOP_SIGNALS}
+    hook = sys.unraisablehook
+    try:
+        cli._install_stop_handlers("sweep")
+        assert cli._engine_run("sweep", lambda: {"ok": 1}, lambda: "kept") == ({"ok": 1}, None)
+
+        class Held:
+            pass
+
+        held = Held()
+        ref = weakref.ref(held, lambda _: cli._raise_stop(signal.SIGTERM, None))
+        del held  # the callback runs now; its Stopped goes to sys.unraisablehook
+        assert ref() is None
+        assert cli._engine_run("sweep", lambda: {"ok": 1}, lambda: "kept") == (None, 143)
+    finally:
+        for sig, h in saved.items():
+            signal.signal(sig, h)
+        sys.unraisablehook = hook
+        cli._raise_stop.pending = None
+    err = capsys.readouterr().err
+    assert err.strip() == "psta: sweep terminated (SIGTERM); kept", err
 
 
 @pytest.fixture(scope="module")

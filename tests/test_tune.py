@@ -10,6 +10,7 @@ exported best gains load as a scenario fragment and as ``--set`` options.
 import os
 import re
 import signal
+import socket
 
 import optuna
 import pytest
@@ -121,6 +122,43 @@ def test_tuning_on_a_real_cluster_is_interrupted_and_resumed(tmp_path, real_clus
     assert all(t.value < 10.0 for t in done)  # none of these gains diverges here
     assert report["best"]["value"] == study.best_value
     _check_best_gains(out / "best_gains.toml", study.best_params)
+
+
+def test_tuning_in_the_driver_process_batches_its_trials_and_resumes(tmp_path, cache):
+    """GIVEN a tuning run in the driver process (no cluster), 2 trials per generation
+    WHEN it is stopped by SIGTERM as its first trial is told, and run again
+    THEN the other trial of that generation is queued again and evaluated by the second
+    run, the study reaches its target, and each trial's objective is that of the trial
+    evaluated alone (the batch of a generation is the trials' rollouts side by side:
+    metrics to 1e-9 relative, as batched programs of other sizes are one rounding apart)."""
+    spec = load_tune_spec(write_spec(tmp_path))
+    out = tmp_path / "out"
+
+    def stop(trial):
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    saved = signal.getsignal(signal.SIGTERM)
+    cli._install_stop_handlers("tune")
+    try:
+        with pytest.raises(cli.Stopped):
+            run_tune(spec, out, trials=3, progress=False, jax_cache=cache, on_trial=stop)
+    finally:
+        signal.signal(signal.SIGTERM, saved)
+    study = _study(out)
+    assert len(study.get_trials(states=(TrialState.COMPLETE,))) == 1
+    assert len(study.get_trials(states=(TrialState.WAITING,))) == 1
+    report = run_tune(spec, out, trials=3, progress=False, jax_cache=cache)
+    assert report["trials"]["complete"] == 3 and report["told_this_run"] == 2
+    assert report["paths"] and sum(report["paths"].values()) == 2 * spec.samples
+    done = _study(out).get_trials(states=(TrialState.COMPLETE,))
+    assert sum("requeued_from" in t.user_attrs for t in done) == 1
+    assert {t.user_attrs["worker"] for t in done} == {f"{socket.gethostname()}:{os.getpid()}"}
+    for t in done:
+        alone = evaluate_trial(spec.plan, t.params, cache)
+        assert t.value == pytest.approx(alone["value"], rel=1e-9)
+    distinct = {tuple(sorted(t.params.items())) for t in done}
+    assert len({t.value for t in done}) == len(distinct) >= 2  # other gains, other values
+    _check_best_gains(out / "best_gains.toml", _study(out).best_params)
 
 
 def _check_best_gains(path, params):

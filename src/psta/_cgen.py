@@ -1155,32 +1155,56 @@ def _version(dist: str) -> str:
 
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
-             flags: tuple = (), lanes: int = 1, hoist: bool = False) -> Path:
+             flags: tuple = (), lanes: int = 1, hoist: bool = False,
+             known: str | None = None) -> Path:
     """The compiled library of ``fn``, found by :func:`cache_key` before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
     two seconds: a step traced to the same jaxpr and constants as before
     (the same controller at the same gains) is loaded from the cache.
+    ``known``: a digest of everything ``fn`` is made of, from a caller that knows
+    it before tracing; with the driver, flags, lanes and compiler it names the
+    library without tracing once the library was built (or found) under it.
     """
-    closed = jax.make_jaxpr(fn)(*example_args)
     flags = list(flags or FLAGS)
+    named = None
+    if known:
+        text = "\n".join([known, driver, str(lanes), translator_version(), compiler_version(),
+                          *flags])
+        named = cache_dir() / f"{stem}-known-{hashlib.sha256(text.encode()).hexdigest()[:20]}.path"
+        found = _indexed(named)
+        if found is not None:
+            return found
+    closed = jax.make_jaxpr(fn)(*example_args)
     index = cache_dir() / f"{stem}-jaxpr-{cache_key(closed, driver, flags, lanes)}.path"
+    path = _indexed(index)
+    if path is None:
+        source = translate(fn, example_args, "psta_step", inline=bool(driver), lanes=lanes,
+                           closed=closed, hoist=hoist) + driver
+        path = build_shared(stem, source, flags)
+        _index(index, path)
+    if named is not None:
+        _index(named, path)
+    return path
+
+
+def _indexed(index: Path) -> Path | None:
+    """The library an index file names, when both exist."""
     try:
         path = Path(index.read_text())
-        if path.exists():
-            return path
     except OSError:
-        pass
-    source = translate(fn, example_args, "psta_step", inline=bool(driver), lanes=lanes,
-                       closed=closed, hoist=hoist) + driver
-    path = build_shared(stem, source, flags)
+        return None
+    return path if path.exists() else None
+
+
+def _index(index: Path, path: Path) -> None:
+    """Name ``path`` in the index file ``index`` (written whole, renamed into place)."""
     try:
         tmp = index.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(str(path))
         os.replace(tmp, index)
     except OSError:  # pragma: no cover - an unwritable cache only costs translation time
         pass
-    return path
 
 
 FLAGS = ["-O1", "-std=c++17", "-shared", "-fPIC", "-ffp-contract=off", "-fno-math-errno"]
@@ -1224,11 +1248,12 @@ class NativeBatch:
     with :data:`SCHEDULE_FLAGS` too.  The step is translated in three parts
     (:func:`_hoisted`): the driver computes what reads only ``k`` once per step for every
     row, in chunks of :data:`CHUNK` steps, and what reads only ``params`` once per row and
-    chunk.
+    chunk.  ``known``: a digest of everything ``fn`` is made of (:func:`_library`).
     """
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
-                 stem: str = "batch", lanes: int | None = None, schedule: bool = False):
+                 stem: str = "batch", lanes: int | None = None, schedule: bool = False,
+                 known: str | None = None):
         n, m = carry0.shape[0], params0.shape[0]
         self.lanes = cpu_lanes() if lanes is None else int(lanes)
         if self.lanes not in (1, *_ISA):
@@ -1239,7 +1264,7 @@ class NativeBatch:
         flags = (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
                  *((*_ISA[self.lanes][1], "-lmvec") if self.lanes > 1 else ()))
         self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
-                             flags, lanes=self.lanes, hoist=True)
+                             flags, lanes=self.lanes, hoist=True, known=known)
         self._run = ctypes.CDLL(str(self.path)).psta_run
         self._run.restype = None
         self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,

@@ -53,14 +53,22 @@ def require(module: str, feature: str = ""):
         raise MissingExtraError(missing_extra_message(exc.name or module, feature)) from None
 
 
-def require_all(modules: tuple[str, ...], feature: str) -> None:
+def require_all(modules: tuple[str, ...], feature: str, find_only: bool = False) -> None:
     """Import every one of ``modules``; one :class:`MissingExtraError` names all the missing.
 
     A command calls it before it touches its output folder, so that a user
-    learns every extra to install at once.
+    learns every extra to install at once.  ``find_only``: look the top-level
+    modules up without importing them (``importlib.util.find_spec``), for a
+    command that imports some of them on some paths only.
     """
+    import importlib.util
+
     missing = []
     for module in modules:
+        if find_only:
+            if importlib.util.find_spec(module) is None:
+                missing.append(module)
+            continue
         try:
             importlib.import_module(module)
         except ModuleNotFoundError as exc:

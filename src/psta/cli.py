@@ -5,7 +5,7 @@
 ``psta demo [--out results]``                    the paper's experiments (the main job)
 ``psta bench speed [--json FILE] [--threads N] [--backend xla|native]``  rollout and batch speed
 ``psta sweep SPEC.toml --out DIR [--scheduler URL] [--resume] [--workers N] [--backend B]``
-    Monte Carlo
+    Monte Carlo (in this process unless ``--scheduler`` or ``--workers`` names a Dask cluster)
 ``psta tune SPEC.toml --out DIR [--scheduler URL] [--storage URL] [--trials N] [--backend B]``
     gain tuning
 
@@ -16,6 +16,7 @@ and what is allowed), 1 any other failure.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -89,12 +90,34 @@ class Stopped(KeyboardInterrupt):
 
 
 def _raise_stop(signum, frame) -> None:
+    _raise_stop.pending = signum  # for _stop_pending
     raise Stopped(signum)
 
 
+def _stop_pending(*_args) -> None:
+    """Raise :class:`Stopped` for a stop signal already received, at a sweep's chunk or a
+    tuning's trial boundary: Python ignores an exception raised in a garbage collector's
+    callback (JAX runs one), so the signal's first :class:`Stopped` may have been lost."""
+    signum = getattr(_raise_stop, "pending", None)
+    if signum is not None:
+        raise Stopped(signum)
+
+
+def _unraisable(hook) -> None:
+    """``sys.unraisablehook``: a :class:`Stopped` raised where Python ignores exceptions (a
+    garbage collector's or weak reference's callback) is silent, :func:`_stop_pending`
+    raising it again; anything else to the hook it replaced."""
+    if not isinstance(hook.exc_value, Stopped):
+        _unraisable.previous(hook)
+
+
 def _install_stop_handlers(command: str) -> None:
+    _raise_stop.pending = None
     if threading.current_thread() is not threading.main_thread():
         return
+    if command in ("sweep", "tune") and sys.unraisablehook is not _unraisable:
+        _unraisable.previous = sys.unraisablehook
+        sys.unraisablehook = _unraisable
     handler = _stop_now if command in ("run", "demo") else _raise_stop
     for sig in STOP_SIGNALS:
         signal.signal(sig, handler)
@@ -226,7 +249,9 @@ def _engine_run(what: str, run, kept):
     kept, checked then) told on stderr.  Bad input (``ValueError``) and a missing extra
     propagate to :func:`main` (exit 2)."""
     try:
-        return run(), None
+        report = run()
+        _stop_pending()  # a stop signal during the last writes, its exception lost
+        return report, None
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
         print(f"psta: {what} {STOP_SIGNALS[signum]}; {kept()}", file=sys.stderr)
@@ -256,7 +281,7 @@ def _sweep(args) -> int:
     report, code = _engine_run(
         "sweep", lambda: run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers,
                                    resume=args.resume, progress=not args.quiet,
-                                   backend=args.backend),
+                                   backend=args.backend, on_chunk=_stop_pending),
         kept)
     if code is not None:
         return code
@@ -281,7 +306,8 @@ def _tune(args) -> int:
     report, code = _engine_run(
         "tune", lambda: run_tune(spec, out, scheduler=args.scheduler, workers=args.workers,
                                  storage=args.storage, trials=args.trials,
-                                 progress=not args.quiet, backend=args.backend),
+                                 progress=not args.quiet, backend=args.backend,
+                                 on_trial=_stop_pending),
         lambda: "the study is kept, run the same command to continue" if args.storage
         or (out / "study.db").is_file() else "no trial was finished")
     if code is not None:
@@ -409,33 +435,39 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the main job: law study and the paper's experiments")
     demo.add_argument("--out", default="results", help="output directory")
     demo.set_defaults(func=_demo)
-    sweep = sub.add_parser("sweep", help="Monte Carlo sweep on a Dask cluster (Parquet per chunk)")
+    sweep = sub.add_parser("sweep", help="Monte Carlo sweep, in this process or on a Dask "
+                           "cluster (Parquet per chunk)")
     sweep.add_argument("spec", help="sweep spec TOML (see examples/sweep-small.toml)")
     sweep.add_argument("--out", required=True, help="output directory")
     sweep.add_argument("--scheduler", metavar="URL",
-                       help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: an "
-                            "embedded LocalCluster)")
+                       help="existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: "
+                            "this process; an embedded LocalCluster with --workers, or when "
+                            "samples compile one by one: faults, mpc)")
     sweep.add_argument("--resume", action="store_true",
                        help="continue the sweep in --out, keeping its finished chunks")
     sweep.add_argument("--workers", type=int, metavar="N",
-                       help="worker processes of the embedded cluster (default: CPU count)")
+                       help="worker processes of an embedded Dask LocalCluster (default: none, "
+                            "the chunks run in this process; one per CPU when samples compile "
+                            "one by one)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     sweep.add_argument("--backend", choices=BACKEND_CHOICES,
                        help="loop of the batched samples: auto (the native loop where a C++ "
                        "compiler builds it, else XLA), native or xla (default: the spec's "
                        "backend, auto)")
     sweep.set_defaults(func=_sweep)
-    tune = sub.add_parser("tune", help="Optuna gain tuning on a Dask cluster")
+    tune = sub.add_parser("tune", help="Optuna gain tuning, in this process or on a Dask "
+                          "cluster")
     tune.add_argument("spec", help="tuning spec TOML (see examples/tune-small.toml)")
     tune.add_argument("--out", required=True, help="output directory")
     tune.add_argument("--scheduler", metavar="URL", help="existing Dask scheduler (default: "
-                      "an embedded LocalCluster)")
+                      "this process, or an embedded LocalCluster with --workers)")
     tune.add_argument("--storage", metavar="URL",
                       help="Optuna storage URL (default: sqlite:///OUT/study.db)")
     tune.add_argument("--trials", type=int, metavar="N",
                       help="COMPLETE trials the study should reach (default: the spec's)")
     tune.add_argument("--workers", type=int, metavar="N",
-                      help="worker processes of the embedded cluster (default: CPU count)")
+                      help="worker processes of an embedded Dask LocalCluster (default: none, "
+                           "each generation of trials runs in this process as one batch)")
     tune.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     tune.add_argument("--backend", choices=BACKEND_CHOICES,
                       help="loop of the trials' batches, as psta sweep --backend")
@@ -445,9 +477,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 
+#: commands that, run as the ``psta`` program, end with ``os._exit`` once their results are
+#: written, closed and their output flushed: the interpreter's teardown of JAX, XLA and the
+#: loaded programs took 0.5-0.7 s of a 3.5 s sweep
+FAST_EXIT_COMMANDS = ("sweep", "tune")
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)  # before JAX: --help, --version and usage errors answer at once
+    code = _main(args)
+    if argv is None and args.command in FAST_EXIT_COMMANDS:  # the program, not a caller
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe or stream
+                stream.flush()
+        os._exit(code)
+    return code
+
+
+def _main(args) -> int:
     _install_stop_handlers(args.command)
     _stop_now.out = getattr(args, "out", None)
     try:

@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from psta._jax import in_x64, jnp
+from psta._jax import in_x64, jax, jnp
 from psta.scenarios import turbulence
 
 
@@ -127,7 +127,9 @@ def build(terms: list[dict], duration_s: float, drag=None) -> DisturbanceParams:
     if any(term["kind"] == "wind" for term in terms) and drag is None:
         raise ValueError("a 'wind' disturbance needs the vehicle's drag (build(..., drag=))")
     step, table = turbulence_table(dryden, duration_s)
-    f = lambda x, shape: jnp.asarray(np.reshape(np.asarray(x, float), shape))  # noqa: E731
+    # device_put, not jnp.asarray: JAX 0.10 compiles a copy program for every new shape it
+    # is given a NumPy array of (25-50 ms; the gust arrays take a new shape per gust count)
+    f = lambda x, shape: jax.device_put(np.reshape(np.asarray(x, float), shape))  # noqa: E731
     return DisturbanceParams(
         f(sa, (-1, 6)), f(sf, (-1, 6)), f(sp, (-1, 6)), f(const, (6,)), f(st_t, (-1,)),
         f(st_a, (-1, 6)), f(g0, (-1,)), f(gl, (-1,)), f(ga, (-1, 6)), f(st_e, (-1,)),

@@ -400,6 +400,11 @@ class _Ignoring:
         return isinstance(other, _Ignoring) and other.external == self.external
 
 
+def _host_or_device(x):
+    """A batched leaf as :func:`prepare` keeps it: a JAX array as it is, else NumPy."""
+    return x if isinstance(x, jax.Array) else np.asarray(x)
+
+
 @in_x64
 def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controller_params=None,
             vehicle: QuadParams | None = None, disturbance=None,
@@ -440,7 +445,10 @@ def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controll
     # then bit-identical to rollout).
     consts = tuple(_Const(d) if g is None else None
                    for g, d in zip((*given.values(), None), defaults, strict=True))
-    args = tuple(jax.tree_util.tree_map(jnp.asarray, g) for g in given.values() if g is not None)
+    # host arrays stay NumPy (the native loop reads them so, a jitted call takes them as they
+    # are): jnp.asarray would compile a copy program for every new leaf shape
+    args = tuple(jax.tree_util.tree_map(_host_or_device, g) for g in given.values()
+                 if g is not None)
     spec = _Spec(trajectory=flight.trajectory, ctrl_step=controller.step, external=external,
                  dt=flight.dt, substeps=plant.substeps, n_steps=flight.n_steps, window=window,
                  log_every=None if log_every is None else int(log_every), metrics=bool(metrics),
@@ -454,7 +462,7 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
                   controller_params=None, vehicle: QuadParams | None = None, disturbance=None,
                   initial: QuadState | None = None, log_every: int | None = None,
                   metrics: bool = True, window=None, threads: int = 1,
-                  backend: str = "auto") -> BatchResult:
+                  backend: str = "auto", native_key: str | None = None) -> BatchResult:
     """Fly ``flight`` with ``controller`` on ``plant`` for a batch of parameters, compiled
     end to end.
 
@@ -488,6 +496,11 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         where it runs (:func:`native_unavailable`: no log asked for, a C++
         compiler, a step the translator and compiler accept), else XLA's
         program with one :class:`RuntimeWarning` saying why.
+    native_key : str, optional
+        A digest of everything the loop is made of but the batched arguments' values
+        (the flight, the plant, the controller as built, with its gains), from a caller
+        that knows it before tracing (:func:`psta.sweep.worker.batch_key`): the native
+        loop's library is then found without tracing the step (:func:`run_native`).
 
     Returns
     -------
@@ -509,7 +522,7 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         fallback = native_unavailable(prog)
         if not fallback:
             try:
-                return prog.result(run_native(prog, threads), backend="native")
+                return prog.result(run_native(prog, threads, native_key), backend="native")
             except NativeUnavailableError as exc:
                 fallback = str(exc)
         if backend == "native":
@@ -575,14 +588,15 @@ def run_sharded(prog: BatchProgram, threads: int):
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:B], *outs)
 
 
-def run_native(prog: BatchProgram, threads: int = 1):
+def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
     """Run ``prog`` as native code (:class:`psta._cgen.NativeBatch`); raw outputs as
     :meth:`BatchProgram.run`.
 
     One vehicle's control period -- the same :func:`_advance` the XLA program
     scans, with the batched arguments as one input vector -- is translated to
-    C++ and looped over the steps and the vehicles (``threads`` shards of
-    vehicles in parallel).  Metrics only: ``log_every`` must be None.  Raises
+    C++ and looped over the steps and the vehicles (up to ``threads`` shards of
+    whole vectors of vehicles in parallel).  ``key``: :func:`batch_rollout`'s
+    ``native_key``.  Metrics only: ``log_every`` must be None.  Raises
     :class:`NativeUnavailableError` when the loop cannot be translated or compiled
     (no compiler, or the compiler's error), remembered for the program.
     """
@@ -600,7 +614,7 @@ def run_native(prog: BatchProgram, threads: int = 1):
         shapes = tuple((x.shape[1:], str(x.dtype)) for x in leaves)  # one vehicle's
         try:
             native, pack, unpack = _native_batch(spec, prog.consts, treedef, shapes,
-                                                 _cgen.cpu_lanes())
+                                                 _cgen.cpu_lanes(), key)
         except (BuildError, _cgen.TranslationError) as exc:
             reason = f"{exc.__class__.__name__}: {str(exc)[-300:]}"
             _NATIVE_FAILED[(spec, prog.consts)] = reason
@@ -610,7 +624,10 @@ def run_native(prog: BatchProgram, threads: int = 1):
         [np.asarray(x, np.float64).reshape(rows, -1) for x in leaves] or [np.zeros((1, 0))],
         axis=1))  # ravel_pytree's order and values, per vehicle
     carries = pack(params)
-    cuts = np.linspace(0, rows, max(1, min(threads, rows)) + 1).astype(int)
+    # shards of whole vectors (NativeBatch pads a shard to a multiple of its lanes)
+    vectors = -(-rows // native.lanes)
+    cuts = np.minimum(np.linspace(0, vectors, max(1, min(threads, vectors)) + 1).astype(int)
+                      * native.lanes, rows)
     shards = [(carries[a:b], params[a:b]) for a, b in itertools.pairwise(cuts)]
     with ThreadPoolExecutor(len(shards)) as pool:
         list(pool.map(lambda cp: native.run(*cp, spec.n_steps), shards))
@@ -622,12 +639,14 @@ def run_native(prog: BatchProgram, threads: int = 1):
 
 
 @functools.lru_cache(maxsize=16)
-def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int):
+def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int,
+                  key: str | None = None):
     """The native loop of :func:`run_native` for batched arguments of structure ``treedef``
     and one vehicle's ``shapes``, with NumPy functions from the vehicles' parameter rows to
     their initial carries (``pack``) and from carries to ``(final loop state, metric
     sums)`` (``unpack``), both in :func:`ravel_pytree`'s layout (cached like
-    :func:`_program`)."""
+    :func:`_program`).  ``key`` (:func:`run_native`) is completed with what this call
+    knows: the loop's plain settings, the batched structure and shapes, the lanes."""
     from psta import _cgen
 
     first = jax.tree_util.tree_unflatten(treedef, [jax.ShapeDtypeStruct(shape, dtype)
@@ -648,8 +667,11 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
         carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
         return (ravel_pytree(carry)[0],)
 
+    known = None if key is None else "\n".join(map(str, (
+        key, spec.dt, spec.substeps, spec.n_steps, spec.window, spec.log_every, spec.metrics,
+        spec.axes, [c is None for c in consts], treedef, shapes, lanes)))
     native = _cgen.NativeBatch(one, np.zeros(n_c), np.zeros(n_p), stem="batch", lanes=lanes,
-                               schedule=True)
+                               schedule=True, known=known)
 
     # the carry: ((x0, controller state), metric sums); x0 the last columns of a row when
     # the initial state is batched (the last of BATCHED)

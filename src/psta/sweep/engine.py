@@ -1,10 +1,16 @@
-"""The Dask engine of sweeps and tunings, and the sweep driver.
+"""The engine of sweeps and tunings (the driver process, or Dask), and the sweep driver.
 
-Cluster (:func:`dask_client`): an embedded ``LocalCluster`` of ``workers``
-processes with one thread each (default: one per CPU), or an existing
-cluster at ``scheduler`` (``tcp://HOST:PORT``, started with ``dask
-scheduler`` and ``dask worker``).  Workers need the same ``psta`` installed;
-they need no shared file system (results come back to the driver).
+Where the work runs: without ``scheduler``, ``workers`` or ``client`` in the
+driver process itself (:func:`in_driver`: one process set-up, each compiled
+program and native library loaded once per command, the native batch's
+vehicles on every CPU), unless samples compile a program each (faults, a
+controller that is not jittable: :func:`psta.sweep.worker.compiled_per_sample`),
+which then compile in parallel on an embedded cluster of one worker per CPU;
+with ``workers`` (:func:`dask_client`) an embedded ``LocalCluster`` of that many
+processes with one thread each, or an existing cluster at ``scheduler``
+(``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worker``).
+Workers need the same ``psta`` installed; they need no shared file system
+(results come back to the driver).
 
 Sweep output directory ``OUT``::
 
@@ -14,8 +20,8 @@ Sweep output directory ``OUT``::
     summary.md, summary.png    per-controller statistics and distributions
     summary.json               the same statistics, counts and timings
 
-Each chunk is one Dask task (:func:`psta.sweep.worker.run_chunk`), a pure
-function of the plan and the chunk id.  The driver writes each chunk's file
+Each chunk is one call of :func:`psta.sweep.worker.run_chunk` (a Dask task on a
+cluster), a pure function of the plan and the chunk id.  The driver writes each chunk's file
 atomically (temporary file, fsync, rename) as its result arrives, keyed by
 chunk id, with the plan's digest in the Parquet metadata.  ``resume``
 keeps every chunk file whose digest and row count match and submits only
@@ -39,17 +45,18 @@ from psta._extras import require_all
 
 #: the optional modules a sweep imports (the Dask client, Parquet, the progress bar, the figure);
 #: checked first, so that one line names every missing extra before any folder is named
+#: (found, not imported: the Dask client only on a cluster)
 SWEEP_MODULES = ("distributed", "pyarrow", "tqdm", "matplotlib")
-require_all(SWEEP_MODULES, "psta sweep")
+require_all(SWEEP_MODULES, "psta sweep", find_only=True)
 
-from psta._jax import DEFAULT_JAX_CACHE  # noqa: E402
+from psta._jax import DEFAULT_JAX_CACHE, enable_compilation_cache  # noqa: E402
 from psta.atomic import atomic_path, write_json  # noqa: E402
 from psta.core.errors import ValidationError, closest  # noqa: E402
 from psta.outdir import owned_folder  # noqa: E402
 from psta.sim.batch import BACKENDS  # noqa: E402
 from psta.sweep.samples import chunk_bounds, n_chunks, value_kind  # noqa: E402
 from psta.sweep.spec import SweepSpec  # noqa: E402
-from psta.sweep.worker import METRICS, PATHS, run_chunk  # noqa: E402
+from psta.sweep.worker import METRICS, PATHS, compiled_per_sample, run_chunk  # noqa: E402
 
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
@@ -232,13 +239,15 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
     out : path
         Output directory.
     scheduler, workers
-        The cluster (:func:`dask_client`); ``client``: an open client instead.
+        The cluster (:func:`dask_client`); ``client``: an open client instead; none of
+        the three: the driver process (:func:`in_driver`, module docstring).
     resume : bool
         Continue a sweep in ``out``, keeping its finished chunks.
     progress : bool
         Show a progress bar (rollouts) on stderr.
     jax_cache : str, optional
-        Persistent compilation cache of the workers (default :func:`jax_cache_dir`).
+        Persistent compilation cache of the workers (default :func:`jax_cache_dir`); in
+        the driver process, its cache unless it has one.
     on_chunk : callable, optional
         ``on_chunk(chunk, path)`` after each chunk file is written.
     backend : {"auto", "native", "xla"}, optional
@@ -272,9 +281,45 @@ def path_counts(table) -> dict:
             if paths.count(p)}
 
 
+def in_driver(scheduler, workers, client, per_sample: bool = False) -> bool:
+    """Whether a sweep or tuning runs in the driver process: no ``scheduler``, ``workers``
+    or ``client`` given, and no sample compiled on its own (``per_sample``:
+    :func:`psta.sweep.worker.compiled_per_sample`; those compile in parallel on an embedded
+    cluster of one worker per CPU instead)."""
+    return scheduler is None and workers is None and client is None and not per_sample
+
+
+@contextlib.contextmanager
+def _chunk_results(spec: SweepSpec, pending: list[int], scheduler, workers, client, cache: str,
+                   backend: str):
+    """An iterator of the ``pending`` chunks' results (:func:`run_chunk`): computed one by
+    one in this process (:func:`in_driver`: one set-up, the compiled programs and native
+    libraries loaded once, the native batch on every CPU), or as Dask tasks in completion
+    order (tasks not done are cancelled on the way out)."""
+    plan = spec.plan
+    if in_driver(scheduler, workers, client, compiled_per_sample(
+            plan["scenario"], plan["controllers"], plan["parameters"])):
+        enable_compilation_cache(cache)  # unless this process has its cache already
+        threads = 1 if backend == "xla" else int(os.cpu_count() or 1)  # XLA: no gain
+        yield (run_chunk(spec.plan, c, None, backend, threads) for c in pending)
+        return
+    from distributed import as_completed
+
+    with _client_or(client, scheduler, workers) as cl:
+        run = uuid.uuid4().hex[:8]  # fresh keys: nothing of an interrupted run is reused
+        futures = [cl.submit(run_chunk, spec.plan, c, cache, backend, pure=False, retries=1,
+                             key=f"psta-sweep-{spec.digest[:12]}-{run}-{c:06d}")
+                   for c in pending]
+        try:
+            yield (fut.result() for fut in as_completed(futures))
+        finally:
+            for f in futures:
+                if not f.done():
+                    f.cancel()
+
+
 def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_cache,
            on_chunk, backend) -> dict:
-    from distributed import as_completed
     from tqdm import tqdm
 
     _check_out(spec, out, resume)
@@ -298,26 +343,16 @@ def _sweep(spec, out: Path, scheduler, workers, resume, progress, client, jax_ca
     computed = 0
     try:
         if pending:
-            with _client_or(client, scheduler, workers) as cl:
-                run = uuid.uuid4().hex[:8]  # fresh keys: nothing of an interrupted run is reused
-                futures = [cl.submit(run_chunk, spec.plan, c, cache, backend, pure=False,
-                                     retries=1,
-                                     key=f"psta-sweep-{spec.digest[:12]}-{run}-{c:06d}")
-                           for c in pending]
-                try:
-                    for fut in as_completed(futures):
-                        res = fut.result()
-                        fallbacks.update(res.get("fallbacks", ()))
-                        path = write_chunk(spec, out, res)
-                        computed += 1
-                        workers_seen[res["worker"]] = workers_seen.get(res["worker"], 0) + 1
-                        bar.update(len(res["rows"]))
-                        if on_chunk is not None:
-                            on_chunk(res["chunk"], path)
-                finally:
-                    for f in futures:
-                        if not f.done():
-                            f.cancel()
+            with _chunk_results(spec, pending, scheduler, workers, client, cache,
+                                backend) as results:
+                for res in results:
+                    fallbacks.update(res.get("fallbacks", ()))
+                    path = write_chunk(spec, out, res)
+                    computed += 1
+                    workers_seen[res["worker"]] = workers_seen.get(res["worker"], 0) + 1
+                    bar.update(len(res["rows"]))
+                    if on_chunk is not None:
+                        on_chunk(res["chunk"], path)
     finally:
         bar.close()
     wall = time.perf_counter() - t0

@@ -105,6 +105,7 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import LogFormatter
 
     from psta.analysis.figures import COLORS
 
@@ -151,6 +152,10 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
         log = _log_scale(ok, bad)
         if log:
             ax.set_yscale("log")
+            # plain tick labels (100, 0.01): the default's 10^k are mathtext, whose parser
+            # takes longer to set up than the rest of the figure to draw
+            ax.yaxis.set_major_formatter(LogFormatter())
+            ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
         ax.set_title(f"{label} [{unit}]" + (" (log scale)" if log else ""), fontsize=10)
         ax.grid(alpha=0.3)
     fig.legend(handles=[Line2D([], [], color="0.3", marker=".", ls="", label="ok rollouts"),
@@ -159,7 +164,9 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
                loc="lower center", ncol=2, fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    # fixed margins: tight_layout would lay every text out once more before the drawing
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.14, top=0.9 if title else 0.95,
+                        wspace=0.28, hspace=0.42)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -22,10 +22,14 @@ max ``|p - p_d|`` above ``diverged_error_m``; lost-track beyond the scenario's
 ``tracking_bound_m``; tilt-exceeded; flipped) costs ``P``, a large finite number, so such trials
 rank last but stay in the study (Optuna's sampler learns from them).
 
-Driver (:func:`run_tune`): ask-and-tell.  It keeps ``parallel`` trials in
-flight, each a Dask task (:func:`psta.sweep.worker.evaluate_trial`) on the
-cluster the sweeps use, and tells each result as it arrives.  ``trials`` is
-the number of COMPLETE trials the study should reach, so a restarted tuning
+Driver (:func:`run_tune`): ask-and-tell, ``parallel`` trials at a time.  In its own
+process (:func:`psta.sweep.engine.in_driver`) it asks a generation of ``parallel``
+trials, evaluates them together, the trials' rollouts one batch per scenario
+(:func:`psta.sweep.worker.evaluate_trials`), and tells them; on a cluster (the one
+the sweeps use; by default an embedded one when rollouts compile a program each) it
+keeps ``parallel`` trials in flight, each a Dask task
+(:func:`psta.sweep.worker.evaluate_trial`), and tells each result as it arrives.
+``trials`` is the number of COMPLETE trials the study should reach, so a restarted tuning
 continues where it stopped: the study lives in ``sqlite:///OUT/study.db``
 (or any Optuna storage URL, e.g. a PostgreSQL server shared by several
 drivers).  Trials in flight when a driver stops are marked FAIL and their
@@ -51,10 +55,12 @@ from psta.outdir import owned_folder
 
 #: the optional modules a tuning imports (the study, the Dask engine of the sweeps with its
 #: Parquet writer, the progress bar, the plot); checked first, so that one line names every
-#: missing extra before any folder is named
+#: missing extra before any folder is named (found, not imported: the Dask client only on a
+#: cluster)
 TUNE_MODULES = ("optuna", "distributed", "pyarrow", "tqdm", "matplotlib")
-require_all(TUNE_MODULES, "psta tune")
+require_all(TUNE_MODULES, "psta tune", find_only=True)
 
+from psta._jax import enable_compilation_cache  # noqa: E402
 from psta.analysis.html import summary_report  # noqa: E402
 from psta.analysis.toml_out import toml_document, toml_value  # noqa: E402
 from psta.atomic import write_json, write_text  # noqa: E402
@@ -64,11 +70,16 @@ from psta.sweep.engine import (  # noqa: E402
     _client_or,
     check_scheduler,
     chosen_backend,
+    in_driver,
     jax_cache_dir,
 )
 from psta.sweep.spec import TuneSpec, nested  # noqa: E402
 from psta.sweep.summary import paths_line  # noqa: E402
-from psta.sweep.worker import evaluate_trial  # noqa: E402
+from psta.sweep.worker import (  # noqa: E402
+    compiled_per_sample,
+    evaluate_trial,
+    evaluate_trials,
+)
 
 DIGEST_ATTR = "psta_digest"
 
@@ -132,7 +143,39 @@ def export_best(study, spec: TuneSpec, out) -> Path | None:
     return path
 
 
-def _open_study(spec: TuneSpec, storage: str):
+def study_db(path: Path):
+    """The Optuna storage of the default study file ``path`` (``OUT/study.db``).
+
+    SQLite in write-ahead-log mode with ``synchronous = NORMAL``: a commit (several per
+    trial) appends to the log without waiting for the disk, where the default rollback
+    journal waits for several ``fsync`` calls.  A finished commit survives the driver's
+    crash or kill; only the operating system's crash may lose the last ones (the trials
+    are then asked again), never the database.  The folder has one driver at a time
+    (:func:`psta.outdir.owned_folder`), and other processes may read the study while
+    it runs.
+    """
+    import sqlite3
+
+    import optuna
+
+    def connect():
+        conn = sqlite3.connect(str(path), check_same_thread=False)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=NORMAL")
+        return conn
+
+    try:
+        return optuna.storages.RDBStorage(f"sqlite:///{path}",
+                                          engine_kwargs={"creator": connect})
+    except Exception as exc:
+        raise ValueError(f"--out: cannot open the study file {path} "
+                         f"({exc.__class__.__name__}: {exc})") from exc
+
+
+def _open_study(spec: TuneSpec, storage):
+    """The study of ``spec`` in ``storage`` (an Optuna storage URL, or a storage such as
+    :func:`study_db`'s), created when missing; ``ValueError`` when it cannot be opened or
+    was made from another spec."""
     import optuna
 
     sampler = (optuna.samplers.RandomSampler(seed=spec.seed) if spec.sampler == "random" else
@@ -142,13 +185,14 @@ def _open_study(spec: TuneSpec, storage: str):
         study = optuna.create_study(study_name=spec.name, storage=storage, sampler=sampler,
                                     direction="minimize", load_if_exists=True)
     except Exception as exc:
-        raise ValueError(f"--storage {storage!r}: cannot open the study "
-                         f"({exc.__class__.__name__}: {exc})") from exc
+        raise ValueError(f"--storage {getattr(storage, 'url', storage)!r}: cannot open the "
+                         f"study ({exc.__class__.__name__}: {exc})") from exc
     known = study.user_attrs.get(DIGEST_ATTR)
     if known is None:
         study.set_user_attr(DIGEST_ATTR, spec.digest)
     elif known != spec.digest:
-        raise ValueError(f"study '{spec.name}' in {storage} was made from another spec "
+        raise ValueError(f"study '{spec.name}' in {getattr(storage, 'url', storage)} was "
+                         "made from another spec "
                          f"(digest {known[:12]} != {spec.digest[:12]}); allowed: the same "
                          "spec, another name or another --storage")
     return study
@@ -201,7 +245,8 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
     out : path
         Output directory (``study.db``, ``best_gains.toml``, ``tune.json``).
     scheduler, workers, client
-        The cluster (:func:`psta.sweep.engine.dask_client`).
+        The cluster (:func:`psta.sweep.engine.dask_client`); none of the three: the
+        driver process (:func:`psta.sweep.engine.in_driver`).
     storage : str, optional
         Optuna storage URL (default ``sqlite:///OUT/study.db``).
     trials : int, optional
@@ -209,7 +254,8 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
     progress : bool
         Progress bar on stderr.
     jax_cache : str, optional
-        Persistent compilation cache of the workers.
+        Persistent compilation cache of the workers; in the driver process, its cache
+        unless it has one.
     on_trial : callable, optional
         ``on_trial(frozen_trial)`` after each trial is told.
     backend : {"auto", "native", "xla"}, optional
@@ -233,29 +279,36 @@ def run_tune(spec: TuneSpec, out, *, scheduler: str | None = None, workers: int 
     if target < 1:
         raise ValidationError("command line", "--trials", trials, "an integer >= 1")
     folder = owned_folder(out, "tune")
+    own = None
     try:
-        return _tune(spec, folder.path, scheduler, workers, storage, target, progress, client,
-                     jax_cache, on_trial, backend)
+        own = None if storage else study_db((folder.path / "study.db").resolve())
+        return _tune(spec, folder.path, scheduler, workers, storage or own, target, progress,
+                     client, jax_cache, on_trial, backend)
     finally:
+        if own is not None:
+            own.engine.dispose()  # closed: SQLite folds its write-ahead log into study.db
         folder.close()
 
 
 def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client, jax_cache,
           on_trial, backend) -> dict:
-    from distributed import wait
     from optuna.trial import TrialState
     from tqdm import tqdm
 
-    storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
     study = _open_study(spec, storage)
+    storage = getattr(storage, "url", storage)  # the report's
     requeued = recover_stale(study)
     dists = distributions(spec)
     cache = jax_cache_dir() if jax_cache is None else jax_cache
     driver = f"{socket.gethostname()}:{os.getpid()}"
-    run_id = uuid.uuid4().hex[:8]
 
     def complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+
+    def ask():
+        trial = study.ask(dists)
+        trial.set_user_attr("driver", driver)
+        return trial
 
     told = failed = 0
     paths: dict = {}
@@ -265,52 +318,32 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
     bar = tqdm(total=target, initial=min(start, target), unit="trial", desc=spec.name,
                disable=not progress, leave=False)
     best_value = None
-    in_flight: dict = {}
     try:
-        with _client_or(client, scheduler, workers) as cl:
-            parallel = spec.parallel or max(2, sum(cl.nthreads().values()))
-            try:
-                while True:
-                    n_done = complete()
-                    while n_done + len(in_flight) < target and len(in_flight) < parallel:
-                        trial = study.ask(dists)
-                        trial.set_user_attr("driver", driver)
-                        fut = cl.submit(evaluate_trial, spec.plan, dict(trial.params), cache,
-                                        backend, pure=False, retries=1,
-                                        key=f"psta-tune-{run_id}-{trial.number:06d}")
-                        in_flight[fut] = trial
-                    if not in_flight:
-                        break
-                    finished = wait(list(in_flight), return_when="FIRST_COMPLETED").done
-                    for fut in finished:
-                        trial = in_flight.pop(fut)
-                        if fut.status == "finished":
-                            res = fut.result()
-                            for p, n in res.get("paths", {}).items():
-                                paths[p] = paths.get(p, 0) + n
-                            fallbacks.update(res.get("fallbacks", ()))
-                            for k in ("scenarios", "worker", "wall_s"):
-                                trial.set_user_attr(k, res[k])
-                            frozen = study.tell(trial, res["value"])
-                            bar.update(1)
-                        else:
-                            trial.set_user_attr("error", repr(fut.exception())[:500])
-                            frozen = study.tell(trial, state=TrialState.FAIL)
-                            failed += 1
-                            if failed > target:
-                                raise RuntimeError(f"tune: {failed} trials failed on the "
-                                                   f"cluster; last: {fut.exception()!r}")
-                        told += 1
-                        if frozen.state == TrialState.COMPLETE and (
-                                best_value is None or frozen.value < best_value):
-                            best_value = frozen.value
-                            export_best(study, spec, out)
-                        if on_trial is not None:
-                            on_trial(frozen)
-            finally:
-                for fut, trial in in_flight.items():
-                    fut.cancel()
-                    _requeue(study, trial.number, trial.params, "driver stopped")
+        with _trial_results(spec, study, ask, complete, target, scheduler, workers, client,
+                            cache, backend) as results:
+            for trial, res, error in results:
+                if error is None:
+                    for p, n in res.get("paths", {}).items():
+                        paths[p] = paths.get(p, 0) + n
+                    fallbacks.update(res.get("fallbacks", ()))
+                    for k in ("scenarios", "worker", "wall_s"):
+                        trial.set_user_attr(k, res[k])
+                    frozen = study.tell(trial, res["value"])
+                    bar.update(1)
+                else:
+                    trial.set_user_attr("error", repr(error)[:500])
+                    frozen = study.tell(trial, state=TrialState.FAIL)
+                    failed += 1
+                    if failed > target:
+                        raise RuntimeError(f"tune: {failed} trials failed; last: "
+                                           f"{error!r}")
+                told += 1
+                if frozen.state == TrialState.COMPLETE and (
+                        best_value is None or frozen.value < best_value):
+                    best_value = frozen.value
+                    export_best(study, spec, out)
+                if on_trial is not None:
+                    on_trial(frozen)
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -320,6 +353,80 @@ def _tune(spec, out: Path, scheduler, workers, storage, target, progress, client
     write_json(out / "tune.json", report)
     write_tune_report(study, spec, out, report)
     return report
+
+
+@contextlib.contextmanager
+def _trial_results(spec: TuneSpec, study, ask, complete, target: int, scheduler, workers,
+                   client, cache: str, backend: str):
+    """An iterator of ``(trial, result, error)`` (:func:`psta.sweep.worker.evaluate_trials`;
+    ``error`` the exception of a trial that failed, else None) until the study holds
+    ``target`` COMPLETE trials, ``parallel`` trials asked (``ask()``) at a time.
+
+    In the driver process (:func:`psta.sweep.engine.in_driver`) each generation of
+    ``parallel`` trials is one evaluation, the trials' rollouts one batch per scenario;
+    on a cluster each trial is a Dask task, a new one asked as each result arrives.  On
+    the way out every trial asked but not yet yielded is marked FAIL and queued again
+    (its Dask task cancelled).
+    """
+    in_flight: dict = {}  # a Dask future, or a trial number in the driver -> the trial
+
+    def room(parallel: int) -> int:
+        return min(parallel - len(in_flight), target - complete() - len(in_flight))
+
+    def in_process():
+        enable_compilation_cache(cache)  # unless this process has its cache already
+        parallel = spec.parallel or max(2, int(os.cpu_count() or 1))
+        threads = 1 if backend == "xla" else int(os.cpu_count() or 1)  # XLA: no gain
+        while (n := room(parallel)) > 0:
+            trials = [ask() for _ in range(n)]
+            in_flight.update((t.number, t) for t in trials)
+            try:
+                results = [(r, None) for r in evaluate_trials(
+                    spec.plan, [dict(t.params) for t in trials], None, backend, threads,
+                    pad_to=parallel)]
+            except Exception as exc:  # as a Dask task that raised: each trial FAIL
+                results = [(None, exc)] * n
+            for t, (res, error) in zip(trials, results, strict=True):
+                del in_flight[t.number]
+                yield t, res, error
+
+    def on_cluster(cl):
+        from distributed import wait
+
+        parallel = spec.parallel or max(2, sum(cl.nthreads().values()))
+        run_id = uuid.uuid4().hex[:8]
+        while True:
+            for _ in range(max(room(parallel), 0)):
+                trial = ask()
+                fut = cl.submit(evaluate_trial, spec.plan, dict(trial.params), cache, backend,
+                                pure=False, retries=1,
+                                key=f"psta-tune-{run_id}-{trial.number:06d}")
+                in_flight[fut] = trial
+            if not in_flight:
+                return
+            for fut in wait(list(in_flight), return_when="FIRST_COMPLETED").done:
+                trial = in_flight.pop(fut)
+                if fut.status == "finished":
+                    yield trial, fut.result(), None
+                else:
+                    yield trial, None, fut.exception()
+
+    plan = spec.plan
+    per_sample = any(compiled_per_sample(e["scenario"], [plan["controller"]], e["parameters"],
+                                         plan["gains"]) for e in plan["scenarios"])
+    try:
+        if in_driver(scheduler, workers, client, per_sample):
+            yield in_process()
+        else:
+            with _client_or(client, scheduler, workers) as cl:
+                try:
+                    yield on_cluster(cl)
+                finally:
+                    for fut in in_flight:
+                        fut.cancel()
+    finally:
+        for trial in in_flight.values():
+            _requeue(study, trial.number, trial.params, "driver stopped")
 
 
 def trial_history(study) -> list[tuple[int, float | None]]:
@@ -346,7 +453,7 @@ def history_figure(history: list[tuple[int, float | None]], path, penalty: float
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import LogFormatter, MaxNLocator
 
     from psta.atomic import atomic_path
 
@@ -362,6 +469,9 @@ def history_figure(history: list[tuple[int, float | None]], path, penalty: float
         positive = v[v > 0]
         if positive.size and positive.max() / positive.min() > 100:
             ax.set_yscale("log")
+            # plain tick labels: the default's 10^k are mathtext, slow to set up
+            ax.yaxis.set_major_formatter(LogFormatter())
+            ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
         if v.max() >= 0.5 * penalty:
             ax.axhline(penalty, color="0.4", ls="--", lw=1.0,
                        label=f"penalty {penalty:g}: a trial whose every rollout failed or diverged")

@@ -63,7 +63,13 @@ import numpy as np
 from psta._jax import configure_process, jax
 from psta.analysis.metrics import tracking_metrics
 from psta.controllers.base import ControllerContext, ControllerFns
-from psta.experiments.assembly import controller_context, flight_spec, fly, scenario_controller
+from psta.experiments.assembly import (
+    controller_context,
+    flight_spec,
+    fly,
+    program_key,
+    scenario_controller,
+)
 from psta.experiments.batches import fly_batch
 from psta.experiments.plants import NO_FAULTS, make_plant
 from psta.experiments.variants import Variant, make_variant
@@ -85,6 +91,8 @@ PATHS = ("native", "xla", "rollout", "none")
 
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
+_CONTROLLERS: OrderedDict = OrderedDict()  #: (scenario, name, gains digest) -> ControllerFns
+_VARIANTS: OrderedDict = OrderedDict()  #: (scenario, sample digest) -> Variant
 _LOOPS: OrderedDict = OrderedDict()  #: (scenario, static_key) -> (plant, NativeLoop) or None
 
 
@@ -116,8 +124,9 @@ def scenario_of(raw: dict) -> tuple[str, Scenario, ControllerContext]:
     _SCENARIOS[key] = (sc, controller_context(sc))
     while len(_SCENARIOS) > 8:
         old, _ = _SCENARIOS.popitem(last=False)
-        for k in [k for k in _BASES if k[0] == old]:
-            del _BASES[k]
+        for cache in (_BASES, _CONTROLLERS, _VARIANTS):
+            for k in [k for k in cache if k[0] == old]:
+                del cache[k]
     return (key, *_SCENARIOS[key])
 
 
@@ -146,6 +155,46 @@ def static_key(ctrl: ControllerFns) -> str:
     return json.dumps([ctrl.name, _numbers_blanked(ctrl.gains), str(tree),
                        [list(np.shape(x)) for x in leaves], state.hexdigest()],
                       sort_keys=True, default=str)
+
+
+def controller_of(scenario_key: str, sc: Scenario, ctx: ControllerContext, name: str,
+                  *layers: dict) -> ControllerFns:
+    """:func:`~psta.experiments.assembly.scenario_controller` of ``sc`` with the gain
+    ``layers``, kept per process (64 at most): the samples of a sweep, or of a tuning
+    trial, that set the same gains share one build."""
+    key = (scenario_key, name, _digest(layers))
+    if key in _CONTROLLERS:
+        _CONTROLLERS.move_to_end(key)
+        return _CONTROLLERS[key]
+    ctrl = _CONTROLLERS[key] = scenario_controller(sc, ctx, name, *layers)
+    while len(_CONTROLLERS) > 64:
+        _CONTROLLERS.popitem(last=False)
+    return ctrl
+
+
+def variant_of(scenario_key: str, sc: Scenario, values: dict) -> Variant:
+    """:func:`~psta.experiments.variants.make_variant` of a sample's ``values`` (its
+    ``controllers.*`` gains play no part), kept per process (64 at most): the samples that
+    every trial of a tuning flies are built once."""
+    values = {k: v for k, v in values.items() if not k.startswith("controllers.")}
+    key = (scenario_key, _digest(values))
+    if key in _VARIANTS:
+        _VARIANTS.move_to_end(key)
+        return _VARIANTS[key]
+    var = _VARIANTS[key] = make_variant(sc, values)
+    while len(_VARIANTS) > 64:
+        _VARIANTS.popitem(last=False)
+    return var
+
+
+def batch_key(sc: Scenario, ctrl: ControllerFns) -> str | None:
+    """What the batch program of ``ctrl`` on ``sc`` is made of, known before tracing
+    (:func:`psta.sim.batch.batch_rollout`'s ``native_key``): the rollout's
+    :func:`~psta.experiments.assembly.program_key` (the scenario, the controller and its
+    gains, psta's source and versions) and :func:`static_key`; None where
+    ``program_key`` has none."""
+    key = program_key(sc, ctrl.name, ctrl)
+    return None if key is None else _digest([key, static_key(ctrl)])
 
 
 def _base(scenario_key: str, ctrl: ControllerFns) -> ControllerFns:
@@ -289,13 +338,25 @@ def _error(exc: BaseException) -> str:
     return f"{exc.__class__.__name__}: {exc}"
 
 
+def compiled_per_sample(raw: dict, controllers: list[str], parameters: dict,
+                        gains: dict | None = None) -> bool:
+    """Whether samples of the raw scenario ``raw`` may run :func:`rollout_metrics`, its
+    program compiled for each sample: ``[faults]`` in the scenario or a ``faults.*``
+    parameter, or a controller that is not jittable (``gains``: its run-wide layer)."""
+    key, sc, ctx = scenario_of(raw)
+    if sc.config["faults"] != NO_FAULTS or any(p.startswith("faults.") for p in parameters):
+        return True
+    return any(not controller_of(key, sc, ctx, name, gains).jittable for name in controllers)
+
+
 def _batchable(sc: Scenario, ctrl: ControllerFns, var: Variant) -> bool:
     return ctrl.jittable and sc.config["plant"] == "rigid" and var.faults == NO_FAULTS
 
 
 def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[dict],
                 pad_to: int, diverged_error_m: float, gains: dict | None = None,
-                backend: str = "auto", notes: set | None = None) -> list[dict]:
+                backend: str = "auto", notes: set | None = None,
+                threads: int = 1) -> list[dict]:
     """Rows of every (sample, controller) rollout (module docstring).
 
     Parameters
@@ -318,6 +379,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
         The loop of the batched samples (:func:`psta.sim.batch.batch_rollout`).
     notes : set, optional
         Receives why a batch ran XLA's program instead of the native loop.
+    threads : int
+        Threads of a batch (:func:`psta.sim.batch.batch_rollout`; the same rows).
     """
     key, sc, ctx = scenario_of(raw)
     diverged_error_m = (diverged_error_m, sc.config["tracking_bound_m"],
@@ -325,7 +388,7 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
     variants: list = []
     for vals in values:
         try:
-            variants.append(make_variant(sc, vals))
+            variants.append(variant_of(key, sc, vals))
         except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:
             variants.append(exc)
     rows: dict = {}
@@ -340,8 +403,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
             sample_gains = [_nested(path[len(prefix):], val) for path, val in vals.items()
                             if path.startswith(prefix)]
             try:
-                ctrl = scenario_controller(sc, ctx, name, *(gains or {}).get(name, ()),
-                                           *sample_gains)
+                ctrl = controller_of(key, sc, ctx, name, *(gains or {}).get(name, ()),
+                                     *sample_gains)
             except (ValueError, TypeError, ArithmeticError) as exc:
                 rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
                                        _error(exc))
@@ -360,7 +423,7 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                                        _error(exc), wall=time.perf_counter() - t0)
         for members in groups.values():
             _run_group(key, sc, members, pad_to, ids, values, name, diverged_error_m, rows,
-                       backend, notes)
+                       backend, notes, threads)
     return [rows[(k, name)] for k in range(len(ids)) for name in controllers]
 
 
@@ -372,7 +435,7 @@ def _nested(path: str, value) -> dict:
 
 
 def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend,
-               notes) -> None:
+               notes, threads) -> None:
     base = _base(key, members[0][1])
     B = len(members)
     idx = list(range(B)) + [B - 1] * max(pad_to - B, 0)
@@ -384,7 +447,8 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend
             sc, base, controller_params=batch.stack(c.params for c in ctrls),
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
-            initial=batch.stack(v.initial for v in vars_), backend=backend)
+            initial=batch.stack(v.initial for v in vars_), backend=backend, threads=threads,
+            native_key=None if backend == "xla" else batch_key(sc, base))
         wall = (time.perf_counter() - t0) / B
         if res.fallback and notes is not None:
             notes.add(res.fallback)
@@ -404,7 +468,7 @@ def worker_id() -> str:
 
 
 def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None,
-              backend: str = "auto") -> dict:
+              backend: str = "auto", threads: int = 1) -> dict:
     """The Dask task of one sweep chunk.
 
     Parameters
@@ -417,6 +481,8 @@ def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None,
         Persistent compilation cache directory of this worker.
     backend : {"auto", "native", "xla"}
         Loop of the batched samples (:func:`run_samples`).
+    threads : int
+        Threads of each batch (:func:`run_samples`).
 
     Returns
     -------
@@ -435,7 +501,8 @@ def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None,
     values = [draw_sample(plan["parameters"], plan["seed"], i) for i in ids]
     notes: set = set()
     rows = run_samples(plan["scenario"], plan["controllers"], ids, values, plan["chunk_size"],
-                       plan["diverged_error_m"], backend=backend, notes=notes)
+                       plan["diverged_error_m"], backend=backend, notes=notes,
+                       threads=threads)
     for r in rows:
         r["chunk"] = int(chunk)
     return {"chunk": int(chunk), "rows": rows, "worker": worker_id(),
@@ -471,59 +538,77 @@ def rollout_cost(row: dict, objective: dict) -> float:
 
 def evaluate_trial(plan: dict, params: dict, jax_cache: str | None = None,
                    backend: str = "auto") -> dict:
-    """The Dask task of one tuning trial (objective: :mod:`psta.sweep.tune`).
+    """The Dask task of one tuning trial: :func:`evaluate_trials` of ``[params]``."""
+    return evaluate_trials(plan, [params], jax_cache, backend)[0]
+
+
+def evaluate_trials(plan: dict, trials: list[dict], jax_cache: str | None = None,
+                    backend: str = "auto", threads: int = 1,
+                    pad_to: int | None = None) -> list[dict]:
+    """Tuning trials (objective: :mod:`psta.sweep.tune`), evaluated together.
 
     Parameters
     ----------
     plan : dict
         :attr:`psta.sweep.spec.TuneSpec.plan`.
-    params : dict
-        Gain path -> the trial's value (the spec's ``[search]`` space).
+    trials : list of dict
+        Per trial: gain path -> the trial's value (the spec's ``[search]`` space).
     jax_cache : str, optional
-        Persistent compilation cache directory of this worker.
+        Persistent compilation cache directory of this process.
     backend : {"auto", "native", "xla"}
         Loop of the batches (:func:`run_samples`).
+    threads : int
+        Threads of a batch (:func:`run_samples`).
+    pad_to : int, optional
+        Trials each scenario's batch is padded to (default: ``len(trials)``), so that
+        a smaller last generation runs the same compiled program.
 
     Returns
     -------
-    dict
-        ``value`` (the objective), ``scenarios`` (per scenario: cost, mean
-        RMSE in m and moment TV in N m/s of the ok runs, failed and diverged
-        counts), ``worker``, ``wall_s`` (s), ``paths`` (rollouts per loop
-        path) and ``fallbacks`` (why a batch ran XLA's program instead of the
-        native loop).  Every scenario runs its
-        ``samples`` sampled disturbances (drawn from ``(seed, scenario, i)``,
-        the same for every trial) as one batch.
+    list of dict
+        Per trial: ``value`` (the objective), ``scenarios`` (per scenario: cost,
+        mean RMSE in m and moment TV in N m/s of the ok runs, failed and diverged
+        counts), ``worker``, ``wall_s`` (s, the evaluation's wall time shared by
+        its trials), ``paths`` (rollouts per loop path) and ``fallbacks`` (why a
+        batch ran XLA's program instead of the native loop).  Per scenario, the
+        ``samples`` sampled disturbances (drawn from ``(seed, scenario, i)``, the
+        same for every trial) of every trial run as one batch, each trial's gains
+        a sample's own (``controllers.NAME.PATH`` values, :func:`run_samples`).
     """
     setup(jax_cache)
     t0 = time.perf_counter()
     name, obj = plan["controller"], plan["objective"]
-    gains = [plan["gains"], *(_nested(path, val) for path, val in params.items())]
-    n = plan["samples"]
-    total_w, total, per = 0.0, 0.0, []
+    own = [{f"controllers.{name}.{path}": val for path, val in params.items()}
+           for params in trials]
+    n, T = plan["samples"], len(trials)
+    totals, per = np.zeros(T), [[] for _ in trials]
     notes: set = set()
-    paths: dict = {}
+    paths: list[dict] = [{} for _ in trials]
     for j, entry in enumerate(plan["scenarios"]):
-        ids = list(range(n))
-        values = [draw_sample(entry["parameters"], plan["seed"], i, stream=j + 1) for i in ids]
-        rows = run_samples(entry["scenario"], [name], ids, values, n,
-                           plan["diverged_error_m"], gains={name: gains}, backend=backend,
-                           notes=notes)
-        for r in rows:
-            paths[r["path"]] = paths.get(r["path"], 0) + 1
-        costs = [rollout_cost(r, obj) for r in rows]
-        cost = float(np.mean(costs))
-        ok = [r for r in rows if r["status"] == "ok"]
-        per.append({
-            "label": entry["label"], "weight": entry["weight"], "cost": cost,
-            "failed": sum(r["status"] == "failed" for r in rows),
-            "diverged": sum(r["status"] == "diverged" for r in rows),
-            "pos_rmse_m": float(np.mean([r["pos_rmse_m"] for r in ok])) if ok else None,
-            "tv_moment_Nm_per_s": (float(np.mean([r["tv_moment_Nm_per_s"] for r in ok]))
-                                   if ok else None),
-            "errors": sorted({r["error"] for r in rows if r["error"]})[:3],
-        })
-        total += entry["weight"] * cost
-        total_w += entry["weight"]
-    return {"value": total / total_w, "scenarios": per, "worker": worker_id(),
-            "wall_s": time.perf_counter() - t0, "paths": paths, "fallbacks": sorted(notes)}
+        drawn = [draw_sample(entry["parameters"], plan["seed"], i, stream=j + 1)
+                 for i in range(n)]
+        values = [{**v, **gains} for gains in own for v in drawn]  # trial-major
+        rows = run_samples(entry["scenario"], [name], list(range(n)) * T, values,
+                           n * max(T, pad_to or T), plan["diverged_error_m"],
+                           gains={name: [plan["gains"]]}, backend=backend, notes=notes,
+                           threads=threads)
+        for t in range(T):
+            mine = rows[t * n:(t + 1) * n]
+            for r in mine:
+                paths[t][r["path"]] = paths[t].get(r["path"], 0) + 1
+            cost = float(np.mean([rollout_cost(r, obj) for r in mine]))
+            ok = [r for r in mine if r["status"] == "ok"]
+            per[t].append({
+                "label": entry["label"], "weight": entry["weight"], "cost": cost,
+                "failed": sum(r["status"] == "failed" for r in mine),
+                "diverged": sum(r["status"] == "diverged" for r in mine),
+                "pos_rmse_m": float(np.mean([r["pos_rmse_m"] for r in ok])) if ok else None,
+                "tv_moment_Nm_per_s": (float(np.mean([r["tv_moment_Nm_per_s"] for r in ok]))
+                                       if ok else None),
+                "errors": sorted({r["error"] for r in mine if r["error"]})[:3],
+            })
+            totals[t] += entry["weight"] * cost
+    weight = sum(entry["weight"] for entry in plan["scenarios"])
+    wall = (time.perf_counter() - t0) / T
+    return [{"value": float(totals[t] / weight), "scenarios": per[t], "worker": worker_id(),
+             "wall_s": wall, "paths": paths[t], "fallbacks": sorted(notes)} for t in range(T)]
