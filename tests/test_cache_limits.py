@@ -68,3 +68,20 @@ def test_a_new_native_library_evicts_an_old_one_and_its_lock(tmp_path, monkeypat
                                ["-shared", "-fPIC", "-O1"], lang="c")
     assert lib.exists() and not old.exists() and not lock.exists()
     assert ctypes.CDLL(str(lib)).psta_answer() == 42
+
+
+def test_entries_of_an_unbounded_jax_cache_get_access_times_so_eviction_works(tmp_path):
+    """GIVEN a JAX cache entry written while the cache was unbounded (no ``-atime`` file)
+    WHEN psta adds the access times THEN JAX's bounded cache stores a new entry and evicts
+    the old one instead of refusing to store (it read every entry's access time)."""
+    from jax._src.lru_cache import LRUCache
+
+    old = tmp_path / "old-cache"
+    old.write_bytes(b"x" * 100)
+    assert cache_limits.jax_access_times(tmp_path) == 1
+    assert int.from_bytes((tmp_path / "old-atime").read_bytes(), "little") == old.stat(
+        ).st_mtime_ns
+    assert cache_limits.jax_access_times(tmp_path) == 0  # once
+    cache = LRUCache(str(tmp_path), max_size=150)
+    cache.put("new", b"y" * 100)
+    assert cache.get("new") == b"y" * 100 and not old.exists()

@@ -50,7 +50,9 @@ no global JAX option.  Two ways in:
 """
 
 import functools
+import importlib.util
 import os
+from pathlib import Path
 
 import numpy as np
 
@@ -191,7 +193,9 @@ def enable_compilation_cache(path: str | None) -> None:
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.3)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-        jax.config.update("jax_compilation_cache_max_size", cache_limits.max_bytes())
+        if importlib.util.find_spec("filelock") is not None:  # JAX's eviction locks with it
+            cache_limits.jax_access_times(Path(path))
+            jax.config.update("jax_compilation_cache_max_size", cache_limits.max_bytes())
     except OSError:  # pragma: no cover - an unwritable cache only costs compile time
         return
     _CONFIGURED["cache"] = path

@@ -6,7 +6,9 @@ compilation cache (``$PSTA_JAX_CACHE``), the lowered loop programs in its
 (``$PSTA_NATIVE_CACHE``, :mod:`psta._native`).  Each is held under
 ``$PSTA_CACHE_MAX_MB`` megabytes (default :data:`DEFAULT_MAX_MB`; ``0`` or a
 negative value: no limit).  JAX bounds its own cache
-(``jax_compilation_cache_max_size``); for the other two, a file is touched
+(``jax_compilation_cache_max_size``: it orders its entries by an ``-atime`` file
+beside each, which :func:`jax_access_times` adds to entries written without
+one, by a JAX that did not bound the cache); for the other two, a file is touched
 when it is used (:func:`used`) and, after a new file is written,
 :func:`prune` removes the least recently used ones until the folder fits.  A
 file used in the last :data:`KEEP_RECENT_S` seconds is never removed, so a
@@ -71,3 +73,19 @@ def prune(folder: Path, patterns: tuple[str, ...], limit: int | None = None,
             removed.append(path)
             total -= size
     return removed
+
+
+def jax_access_times(folder: Path) -> int:
+    """Give each entry of JAX's compilation cache in ``folder`` (``KEY-cache``) that has no
+    access time (``KEY-atime``: nanoseconds, 8 bytes little-endian) its modification time as
+    one; returns how many were added.  JAX's eviction reads every entry's access time and,
+    missing one, stores nothing new."""
+    added = 0
+    for entry in Path(folder).glob("*-cache"):
+        atime = entry.with_name(entry.name[: -len("cache")] + "atime")
+        if atime.exists():
+            continue
+        with contextlib.suppress(OSError):
+            atime.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
+            added += 1
+    return added
