@@ -98,7 +98,7 @@ SCAN_REPEATS = 3
 SMOKE = {
     "scenarios": ("paper-circle", "manipulator-ellipse"),
     "rates": {"100 Hz": []},
-    "controllers": ("psta", "smc", "mpc"),
+    "controllers": ("psta", "smc", "mpc", "indi"),  # indi: a controller reading the accelerometer
     "extra": {
         "paper-circle": ["duration_s=1", "metrics_window_s=[0.5, 1]",
                          "initial.position_m=[1, 0, 0]"],
@@ -147,14 +147,25 @@ def _context(sc, plant) -> ControllerContext:
     return controller_context(sc, plant)
 
 
+def _specific_force(sc, log) -> np.ndarray:
+    """The accelerometer's reading at each logged step (the log has none), m/s^2, body:
+    ``R^T (dv/dt + g e_z)`` with ``dv/dt`` the logged velocity's forward difference."""
+    v, R, t = (np.asarray(x, float) for x in (log.v, log.R, log.t))
+    acc = np.diff(v, axis=0, append=v[-1:]) / np.diff(t, append=2 * t[-1] - t[-2])[:, None]
+    acc[-1] = acc[-2] if len(acc) > 1 else acc[-1]
+    return np.einsum("kji,kj->ki", R, acc + np.array([0.0, 0.0, float(sc.model.g)]))
+
+
 def _inputs(sc, log, n: int, on_device: bool):
-    """The logged measurements and the references of the first ``n`` steps."""
+    """The logged measurements (with :func:`_specific_force`, for the controllers that read
+    the accelerometer) and the references of the first ``n`` steps."""
     t = jnp.asarray(log.t[:n])
     refs = jax.jit(jax.vmap(sc.trajectory))(t)
     refs = jax.tree_util.tree_map(np.asarray, refs)
     put = jax.device_put if on_device else (lambda x: x)
-    meas = [Measurement(*(put(np.asarray(getattr(log, f)[k])) for f in ("p", "v", "R", "w")))
-            for k in range(n)]
+    f_sp = _specific_force(sc, log)
+    meas = [Measurement(*(put(np.asarray(getattr(log, f)[k])) for f in ("p", "v", "R", "w")),
+                        f_sp=put(f_sp[k])) for k in range(n)]
     ref = [Reference(*(put(np.asarray(getattr(refs, f)[k])) for f in Reference._fields))
            for k in range(n)]
     return meas, ref

@@ -19,6 +19,7 @@ def test_compare_smoke(tmp_path):
     for marker in ("| paper-circle | 100 Hz | psta | default |",
                    "| paper-circle | 100 Hz | smc | tuned |",
                    "| paper-circle | 100 Hz | mpc | published |",
+                   "| paper-circle | 100 Hz | indi | default |",
                    "| manipulator-ellipse | 100 Hz | mpc | tuned |"):
         assert marker in res.stdout, marker
     assert out.read_text() == res.stdout
