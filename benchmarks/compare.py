@@ -98,7 +98,7 @@ SCAN_REPEATS = 3
 SMOKE = {
     "scenarios": ("paper-circle", "manipulator-ellipse"),
     "rates": {"100 Hz": []},
-    "controllers": ("psta", "smc", "mpc", "indi"),  # indi: a controller reading the accelerometer
+    "controllers": ("psta", "smc", "mpc", "indi", "psta-c"),  # indi reads the accelerometer
     "extra": {
         "paper-circle": ["duration_s=1", "metrics_window_s=[0.5, 1]",
                          "initial.position_m=[1, 0, 0]"],
@@ -172,7 +172,13 @@ def _inputs(sc, log, n: int, on_device: bool):
 
 
 def _time_jitted(ctrl, meas, ref) -> np.ndarray:
-    step = jax.jit(ctrl.step)
+    return _time_calls(ctrl, meas, ref, jax.jit(ctrl.step))
+
+
+def _time_calls(ctrl, meas, ref, step=None) -> np.ndarray:
+    """Wall time of each of ``ctrl``'s steps over the logged inputs, s (``step``: the
+    function called, default ``ctrl.step``), after 20 warm-up steps."""
+    step = ctrl.step if step is None else step
     state = ctrl.state
     for k in range(min(20, len(meas))):  # warm-up (compilation, caches)
         state, cmd = step(ctrl.params, state, meas[k], ref[k])
@@ -215,6 +221,11 @@ def add_timing(sc, name, log, m) -> None:
         m["step_timed"] = k
         if plant.capabilities.jittable:
             m["scan_us"] = _scan_seconds(sc, plant, x0, ctrl) / sc.n_steps * 1e6
+    elif not hasattr(ctrl.params, "stats"):  # a C core: its calls timed from Python
+        k = min(n, TIMED_STEPS)
+        dts = _time_calls(ctrl, *_inputs(sc, log, k, on_device=False))
+        m["step_us"] = (float(np.median(dts)) * 1e6, float(np.percentile(dts, 99)) * 1e6)
+        m["step_timed"] = k
     else:  # the MPC: replay every step through a fresh controller, read its own timers
         meas, ref = _inputs(sc, log, n, on_device=False)
         state = ctrl.state

@@ -20,6 +20,7 @@ def test_compare_smoke(tmp_path):
                    "| paper-circle | 100 Hz | smc | tuned |",
                    "| paper-circle | 100 Hz | mpc | published |",
                    "| paper-circle | 100 Hz | indi | default |",
+                   "| paper-circle | 100 Hz | psta-c | default |",
                    "| manipulator-ellipse | 100 Hz | mpc | tuned |"):
         assert marker in res.stdout, marker
     assert out.read_text() == res.stdout
