@@ -342,14 +342,20 @@ def test_run_stopped_by_a_signal_keeps_the_previous_results_and_leaves_nothing(t
 
 
 @pytest.mark.slow
-def test_demo_stopped_by_sigterm_leaves_no_new_folder(tmp_path):
+def test_demo_stopped_by_sigterm_keeps_only_its_finished_sections(tmp_path):
+    """GIVEN ``psta demo`` WHEN SIGTERM arrives while it flies its first run (after the law
+    study, which takes about a second with warm caches) THEN the law study's folder is
+    whole, and no run folder and no temporary folder is left."""
     out = tmp_path / "results"
     proc = _start(["demo", "--out", str(out)], out / "laws")
+    started_flying(proc)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err
     assert "terminated" in err.strip().splitlines()[-1]
-    assert not out.exists()  # every folder it made was empty, and went
+    assert sorted(p.name for p in out.iterdir()) == [".psta", "laws"]
+    assert sorted(p.name for p in (out / "laws").iterdir()) == [
+        ".psta", "chattering.md", "schemes.png"]
 
 
 def test_a_stopped_engine_command_says_what_is_kept_and_exits_with_the_signal(capsys):
