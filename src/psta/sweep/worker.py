@@ -162,14 +162,8 @@ def controller_of(scenario_key: str, sc: Scenario, ctx: ControllerContext, name:
     """:func:`~psta.experiments.assembly.scenario_controller` of ``sc`` with the gain
     ``layers``, kept per process (64 at most): the samples of a sweep, or of a tuning
     trial, that set the same gains share one build."""
-    key = (scenario_key, name, _digest(layers))
-    if key in _CONTROLLERS:
-        _CONTROLLERS.move_to_end(key)
-        return _CONTROLLERS[key]
-    ctrl = _CONTROLLERS[key] = scenario_controller(sc, ctx, name, *layers)
-    while len(_CONTROLLERS) > 64:
-        _CONTROLLERS.popitem(last=False)
-    return ctrl
+    return _kept(_CONTROLLERS, (scenario_key, name, _digest(layers)),
+                 lambda: scenario_controller(sc, ctx, name, *layers))
 
 
 def variant_of(scenario_key: str, sc: Scenario, values: dict) -> Variant:
@@ -177,14 +171,19 @@ def variant_of(scenario_key: str, sc: Scenario, values: dict) -> Variant:
     ``controllers.*`` gains play no part), kept per process (64 at most): the samples that
     every trial of a tuning flies are built once."""
     values = {k: v for k, v in values.items() if not k.startswith("controllers.")}
-    key = (scenario_key, _digest(values))
-    if key in _VARIANTS:
-        _VARIANTS.move_to_end(key)
-        return _VARIANTS[key]
-    var = _VARIANTS[key] = make_variant(sc, values)
-    while len(_VARIANTS) > 64:
-        _VARIANTS.popitem(last=False)
-    return var
+    return _kept(_VARIANTS, (scenario_key, _digest(values)), lambda: make_variant(sc, values))
+
+
+def _kept(cache: OrderedDict, key, build, size: int = 64):
+    """``cache[key]``, built by ``build()`` when missing; the least recently used entries
+    beyond ``size`` are dropped."""
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = build()
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return value
 
 
 def batch_key(sc: Scenario, ctrl: ControllerFns) -> str | None:
