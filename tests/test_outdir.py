@@ -352,7 +352,8 @@ def test_demo_stopped_by_sigterm_keeps_only_its_finished_sections(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err
-    assert "terminated" in err.strip().splitlines()[-1]
+    last = err.strip().splitlines()[-1]
+    assert "terminated" in last and "but for laws (finished, replaced)" in last
     assert sorted(p.name for p in out.iterdir()) == [".psta", "laws"]
     assert sorted(p.name for p in (out / "laws").iterdir()) == [
         ".psta", "chattering.md", "schemes.png"]

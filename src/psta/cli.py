@@ -75,8 +75,10 @@ def _stop_now(signum, frame) -> None:  # pragma: no cover - exercised by subproc
     from psta.outdir import close_active
 
     close_active()
-    out = getattr(_stop_now, "out", None)
+    out, done = getattr(_stop_now, "out", None), getattr(_stop_now, "finished", [])
     kept = f"; {out}: earlier results are as they were" if out else ""
+    if out and done:  # a demo's sections already swapped in
+        kept += f" but for {', '.join(done)} (finished, replaced)"
     os.write(2, f"\npsta: {STOP_SIGNALS[signum]}{kept}\n".encode())  # a line of its own
     os._exit(128 + signum)
 
@@ -230,9 +232,11 @@ def _demo(args) -> int:
             law_demo_figure(work / "schemes.png")
             table = chattering_markdown(chattering_table())
             (work / "chattering.md").write_text(table + "\n")
+        _stop_now.finished.append("laws")
         print(table)
         for scenario, names in DEMO_RUNS.items():
             _run_one(scenario, names, [], runs[scenario])
+            _stop_now.finished.append(scenario)
         from psta.analysis.html import index
 
         index(out, list(DEMO_RUNS))
@@ -497,7 +501,7 @@ def main(argv=None) -> int:
 
 def _main(args) -> int:
     _install_stop_handlers(args.command)
-    _stop_now.out = getattr(args, "out", None)
+    _stop_now.out, _stop_now.finished = getattr(args, "out", None), []
     try:
         if args.command in OUT_COMMANDS:  # an output folder psta may not write: refused first
             from psta.outdir import check_out
