@@ -80,12 +80,18 @@ def jax_access_times(folder: Path) -> int:
     access time (``KEY-atime``: nanoseconds, 8 bytes little-endian) its modification time as
     one; returns how many were added.  JAX's eviction reads every entry's access time and,
     missing one, stores nothing new."""
+    folder = Path(folder)
+    try:
+        names = set(os.listdir(folder))  # one listing: this runs at every process's start
+    except OSError:
+        return 0
     added = 0
-    for entry in Path(folder).glob("*-cache"):
-        atime = entry.with_name(entry.name[: -len("cache")] + "atime")
-        if atime.exists():
+    for name in names:
+        key = name[: -len("-cache")]
+        if not name.endswith("-cache") or key + "-atime" in names:
             continue
         with contextlib.suppress(OSError):
-            atime.write_bytes(entry.stat().st_mtime_ns.to_bytes(8, "little"))
+            mtime = (folder / name).stat().st_mtime_ns
+            (folder / (key + "-atime")).write_bytes(mtime.to_bytes(8, "little"))
             added += 1
     return added
