@@ -151,8 +151,8 @@ def _specific_force(sc, log) -> np.ndarray:
     """The accelerometer's reading at each logged step (the log has none), m/s^2, body:
     ``R^T (dv/dt + g e_z)`` with ``dv/dt`` the logged velocity's forward difference."""
     v, R, t = (np.asarray(x, float) for x in (log.v, log.R, log.t))
-    acc = np.diff(v, axis=0, append=v[-1:]) / np.diff(t, append=2 * t[-1] - t[-2])[:, None]
-    acc[-1] = acc[-2] if len(acc) > 1 else acc[-1]
+    acc = np.diff(v, axis=0) / np.diff(t)[:, None]
+    acc = np.vstack([acc, acc[-1:]])  # the last step repeats the one before
     return np.einsum("kji,kj->ki", R, acc + np.array([0.0, 0.0, float(sc.model.g)]))
 
 
