@@ -12,12 +12,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from cli_procs import started_flying
+from cli_procs import stopped_while_flying
 from psta import outdir
 from psta.outdir import OutFolder, check_out, owned_folder, recover, results_folder
 
@@ -311,28 +310,15 @@ def test_every_command_stops_at_sigint_sigterm_and_sighup():
     assert info.value.signum == signal.SIGTERM
 
 
-def _start(args, out_marker: Path):
-    proc = subprocess.Popen([sys.executable, "-m", "psta.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=ENV)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not any(out_marker.glob(outdir.TMP_PREFIX + "*")):
-        time.sleep(0.2)  # the run holds its folder: the work has begun
-    time.sleep(1.0)
-    return proc
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_run_stopped_by_a_signal_keeps_the_previous_results_and_leaves_nothing(tmp_path, sig):
     out = tmp_path / "out"
     assert psta_cli("run", "hummingbird-circle", *SHORT, "--out", str(out)).returncode == 0
     before = digest(out)
-    proc = _start(["run", "hummingbird-circle", "--controller", "psta", "--set",
-                   "duration_s=600", "--out", str(out)], out)
-    started_flying(proc)  # whatever the caches make of its start-up, it is flying now
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + sig
+    code, err = stopped_while_flying(["run", "hummingbird-circle", "--controller", "psta",
+                                      "--set", "duration_s=600", "--out", str(out)], sig, ENV)
+    assert code == 128 + sig
     last = err.strip().splitlines()[-1]
     assert last.startswith("psta: ") and "earlier results are as they were" in last
     assert "Traceback" not in err
@@ -347,11 +333,8 @@ def test_demo_stopped_by_sigterm_keeps_only_its_finished_sections(tmp_path):
     study, which takes about a second with warm caches) THEN the law study's folder is
     whole, and no run folder and no temporary folder is left."""
     out = tmp_path / "results"
-    proc = _start(["demo", "--out", str(out)], out / "laws")
-    started_flying(proc)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err
+    code, err = stopped_while_flying(["demo", "--out", str(out)], signal.SIGTERM, ENV)
+    assert code == 128 + signal.SIGTERM and "Traceback" not in err
     last = err.strip().splitlines()[-1]
     assert "terminated" in last and "but for laws (finished, replaced)" in last
     assert sorted(p.name for p in out.iterdir()) == [".psta", "laws"]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from cli_procs import started_flying
+from cli_procs import stopped_while_flying
 from psta.analysis.runs import run_controllers
 from psta.cli import main
 from psta.scenarios.loader import load_scenario
@@ -131,19 +131,15 @@ def test_interrupted_run_leaves_the_previous_results_byte_for_byte(tmp_path, sig
     assert psta_cli("run", "paper-circle", "--controller", "psta", *SHORT,
                     "--out", str(out)).returncode == 0
     before = tree_digest(out)
-    cmd = [sys.executable, "-m", "psta.cli", "run", "paper-circle", "--controller", "psta",
-           "--controller", "smc", "--set", "duration_s=600", "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
-    seen = started_flying(proc)
-    proc.send_signal(sig)
-    _, rest = proc.communicate(timeout=120)
-    err = (seen + rest).decode(errors="replace")
+    code, err = stopped_while_flying(["run", "paper-circle", "--controller", "psta",
+                                      "--controller", "smc", "--set", "duration_s=600",
+                                      "--out", str(out)], sig, ENV)
     if sig == signal.SIGINT:
-        assert proc.returncode == 130
+        assert code == 130
         lines = err.strip().splitlines()
         assert lines[-1].startswith("psta: interrupted") and "Traceback" not in err
     else:
-        assert proc.returncode == -signal.SIGKILL
+        assert code == -signal.SIGKILL
     assert tree_digest(out) == before
 
 
