@@ -17,6 +17,7 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
     ("paper_manipulator.py", "| manipulator-ellipse | 100 Hz | psta |"),
     ("faults.py", "| latency 2 steps (20 ms) | psta |"),
     ("disturbance.py", "| 40 % step down, 100 Hz | indi |"),
+    ("gusts.py", "| psta | 100 Hz |"),
     ("latency_compensation.py", "| psta | 100 Hz | diagonal up |"),
     ("latency_tradeoff.py", "| psta + LC |"),
     ("step_bound.py", "| hummingbird | 40% sideways | 100 Hz | 20 ms |"),

@@ -265,8 +265,9 @@ def _primitives(jaxpr) -> set:
 
 
 #: result elements per translated function at most: GCC's time grows faster than a
-#: function's length, so several short functions build faster than one long one
-CHUNK_ELEMENTS = 600
+#: function's length (the vector build of integer products and quotients the steepest), so
+#: several short functions build faster than one long one
+CHUNK_ELEMENTS = 150
 
 
 def _chunks(cases):
