@@ -408,10 +408,10 @@ def test_refusals_name_what_they_refuse():
 @pytest.mark.parametrize("lanes", [1, 4])
 @pytest.mark.slow  # two builds
 def test_scan_over_the_bound_is_a_loop_equal_to_xla(lanes):
-    """GIVEN scans too long to unroll (a 100 000-step fori_loop; a reversed 9000-step scan
-    with xs and stacked ys of two shapes, its carry swapped) WHEN translated, scalar and
-    in 4-lane vectors THEN each is one C++ loop and the native results equal XLA's (1e-12:
-    the C library's sin against XLA's)."""
+    """GIVEN scans too long to unroll (a 100 000-step fori_loop; a reversed 1000-step scan
+    of a body of some 30 statements with xs and stacked ys of two shapes, its carry
+    swapped) WHEN translated, scalar and in 4-lane vectors THEN each is one C++ loop and
+    the native results equal XLA's (1e-12: the C library's sin against XLA's)."""
     if lanes > _cgen.cpu_lanes():
         pytest.skip(f"this CPU has no {lanes}-lane float64 vectors")
 
@@ -420,9 +420,12 @@ def test_scan_over_the_bound_is_a_loop_equal_to_xla(lanes):
 
         def body(carry, x):
             a, b = carry
-            return (b * 0.5 + x * p[0], a), (a * x, jnp.stack([b, x]))
+            w = x * p[0]
+            for _ in range(8):  # a long body: the scan is over the statement bound at 1000
+                w = jnp.sin(w) * 0.5 + x
+            return (b * 0.5 + w, a), (a * x, jnp.stack([b, x]))
 
-        xs = jnp.linspace(0.0, 1.0, 9000) * p[1]
+        xs = jnp.linspace(0.0, 1.0, 1000) * p[1]
         (a, b), (ys, zs) = lax.scan(body, (c[0], c[1]), xs, reverse=True)
         return (long + jnp.stack([a, b, ys[3] + zs[7, 0] + zs[11, 1]]),)
 
