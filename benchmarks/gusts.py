@@ -6,9 +6,9 @@ as the controller does.  Every controller named flies ``disturbance-gusts`` (the
 hummingbird's 1 m circle at 0.2 Hz, gusts up to 3 N each, 0.5-2 s long, one every
 2 s on average) with each seed, at 100 Hz and 1 kHz, and ``NAME + LC`` the same with
 ``latency_compensation`` (the predictor assumes the 20 ms budget; this case has no real
-latency); the table gives the peak of
-``|p - p_d|`` over the metrics window per seed, the median and the largest, and the
-header the largest summed gust force in that window (:func:`largest_force`).
+latency); the table gives the peak of ``|p - p_d|`` over the metrics window per seed, the
+median and the largest, and the header the largest summed gust force in that window
+(:func:`largest_force`).
 
 Run:  .venv/bin/python benchmarks/gusts.py [--smoke] [--controllers a,b] [--seeds 1,2,...]
 """
