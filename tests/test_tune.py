@@ -46,7 +46,10 @@ scheme = "implicit"
 
 [[scenarios]]
 source = "paper-circle"
-overrides = ["duration_s=2", "metrics_window_s=[1, 2]", "initial.position_m={start}"]
+# two plant sub-steps, not the scenario's ten: the same tuning with a far shorter step to
+# compile (natively and by XLA)
+overrides = ["duration_s=2", "metrics_window_s=[1, 2]", "initial.position_m={start}",
+             "plant_substeps=2"]
 
 [scenarios.parameters]
 "disturbance.0.amplitude_scale" = {{ dist = "uniform", low = 0.5, high = 1.5 }}
