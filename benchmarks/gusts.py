@@ -57,7 +57,7 @@ def main(argv=None) -> None:
     ap.add_argument("--smoke", action="store_true", help="short runs (CI)")
     ap.add_argument("--controllers", default=None, help=f"default: {DEFAULT}")
     ap.add_argument("--seeds", default="1,2,3,4,5,6,7,8",
-                    help="gust seeds (the scenario file's is 7, benchmarks/faults.py's 1)")
+                    help="gust seeds (the scenario file's and benchmarks/faults.py's is 1)")
     docs_page.add_argument(ap, "results/disturbance.md", "gusts")
     args = ap.parse_args(argv)
     docs_page.check(ap, args)
