@@ -42,8 +42,8 @@ def largest_force(scenario, step_s: float = 1e-3) -> float:
     """The largest ``|f_ext|`` of the scenario's disturbance over its metrics window, N
     (:func:`psta.scenarios.disturbances.evaluate` on a grid of ``step_s``)."""
     lo, hi = scenario.window_s
-    f = jax.vmap(lambda t: disturbances.evaluate(scenario.disturbance, t)[0])(
-        np.arange(lo, hi, step_s))
+    f = jax.jit(jax.vmap(lambda d, t: disturbances.evaluate(d, t)[0], in_axes=(None, 0)))(
+        scenario.disturbance, np.arange(lo, hi, step_s))
     return float(np.linalg.norm(np.asarray(f), axis=1).max())
 
 
