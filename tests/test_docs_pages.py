@@ -10,11 +10,12 @@
 
 from __future__ import annotations
 
-import importlib.util
 import re
 from pathlib import Path
 
 import pytest
+
+import benchmark_scripts
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -24,10 +25,7 @@ HAND_COPIED = {"speed"}  # `psta bench speed` prints it; psta.experiments.speed 
 
 
 def _docs_page():
-    spec = importlib.util.spec_from_file_location("docs_page", ROOT / "benchmarks" / "docs_page.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return benchmark_scripts.load("docs_page")
 
 
 def test_splice_replaces_only_what_stands_between_the_markers():

@@ -9,7 +9,6 @@ benchmark figures (benchmarks/firmware.py).
 
 from __future__ import annotations
 
-import importlib.util
 import re
 import struct
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import benchmark_scripts
 from psta.firmware import pil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -103,11 +103,7 @@ def test_core_cross_build_has_no_double_precision(toolchain, tmp_path, opt):
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("bench_firmware",
-                                                  ROOT / "benchmarks" / "firmware.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_scripts.load("firmware")
 
 
 @pytest.fixture(scope="module")

@@ -1,26 +1,14 @@
 """The gust benchmark's largest summed force (benchmarks/gusts.py), against hand values."""
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 
+import benchmark_scripts
 from psta.scenarios.loader import load_scenario
-
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture(scope="module")
 def gusts():
-    sys.path.insert(0, str(BENCH))  # gusts imports docs_page beside it
-    try:
-        spec = importlib.util.spec_from_file_location("gusts", BENCH / "gusts.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(BENCH))
-    return mod
+    return benchmark_scripts.load("gusts")
 
 
 def test_largest_force_of_a_step_is_its_magnitude(gusts):

@@ -5,27 +5,17 @@ authority, no bound where the thrust cannot hold the step; and in closed loop no
 beats it.
 """
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+import benchmark_scripts
+
 G = 9.81
 
 
 @pytest.fixture(scope="module")
 def sb():
-    sys.path.insert(0, str(BENCH))  # step_bound imports docs_page beside it
-    try:
-        spec = importlib.util.spec_from_file_location("step_bound", BENCH / "step_bound.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(BENCH))
-    return mod
+    return benchmark_scripts.load("step_bound")
 
 
 def test_an_instant_tilt_gives_the_closed_form(sb):
