@@ -71,6 +71,16 @@ def _color(name: str, i: int) -> str:
     return COLORS.get(name, f"C{i}")
 
 
+def plain_log_y(ax) -> None:
+    """A log-scaled y axis with plain tick labels (100, 0.01): the default's 10^k are
+    mathtext, whose parser takes longer to set up than a small figure takes to draw."""
+    from matplotlib.ticker import LogFormatter
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(LogFormatter())
+    ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
+
+
 def _save(fig, path) -> None:
     fig.tight_layout()
     with atomic_path(path) as tmp:

@@ -289,6 +289,12 @@ def in_driver(scheduler, workers, client, per_sample: bool = False) -> bool:
     return scheduler is None and workers is None and client is None and not per_sample
 
 
+def driver_threads(backend: str) -> int:
+    """Threads of a batch in the driver process (:func:`in_driver`): every CPU for the
+    native loop, one for XLA's program (more gain it nothing)."""
+    return 1 if backend == "xla" else int(os.cpu_count() or 1)
+
+
 @contextlib.contextmanager
 def _chunk_results(spec: SweepSpec, pending: list[int], scheduler, workers, client, cache: str,
                    backend: str):
@@ -300,7 +306,7 @@ def _chunk_results(spec: SweepSpec, pending: list[int], scheduler, workers, clie
     if in_driver(scheduler, workers, client, compiled_per_sample(
             plan["scenario"], plan["controllers"], plan["parameters"])):
         enable_compilation_cache(cache)  # unless this process has its cache already
-        threads = 1 if backend == "xla" else int(os.cpu_count() or 1)  # XLA: no gain
+        threads = driver_threads(backend)
         yield (run_chunk(spec.plan, c, None, backend, threads) for c in pending)
         return
     from distributed import as_completed

@@ -105,9 +105,8 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import LogFormatter
 
-    from psta.analysis.figures import COLORS
+    from psta.analysis.figures import COLORS, plain_log_y
 
     def _color(name, i):
         return COLORS.get(name, f"C{i}")
@@ -151,11 +150,7 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
         ax.set_xlim(0.4, len(controllers) + 0.7)
         log = _log_scale(ok, bad)
         if log:
-            ax.set_yscale("log")
-            # plain tick labels (100, 0.01): the default's 10^k are mathtext, whose parser
-            # takes longer to set up than the rest of the figure to draw
-            ax.yaxis.set_major_formatter(LogFormatter())
-            ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
+            plain_log_y(ax)
         ax.set_title(f"{label} [{unit}]" + (" (log scale)" if log else ""), fontsize=10)
         ax.grid(alpha=0.3)
     fig.legend(handles=[Line2D([], [], color="0.3", marker=".", ls="", label="ok rollouts"),

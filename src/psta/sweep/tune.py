@@ -70,6 +70,7 @@ from psta.sweep.engine import (  # noqa: E402
     _client_or,
     check_scheduler,
     chosen_backend,
+    driver_threads,
     in_driver,
     jax_cache_dir,
 )
@@ -376,7 +377,7 @@ def _trial_results(spec: TuneSpec, study, ask, complete, target: int, scheduler,
     def in_process():
         enable_compilation_cache(cache)  # unless this process has its cache already
         parallel = spec.parallel or max(2, int(os.cpu_count() or 1))
-        threads = 1 if backend == "xla" else int(os.cpu_count() or 1)  # XLA: no gain
+        threads = driver_threads(backend)
         while (n := room(parallel)) > 0:
             trials = [ask() for _ in range(n)]
             in_flight.update((t.number, t) for t in trials)
@@ -453,8 +454,9 @@ def history_figure(history: list[tuple[int, float | None]], path, penalty: float
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    from matplotlib.ticker import LogFormatter, MaxNLocator
+    from matplotlib.ticker import MaxNLocator
 
+    from psta.analysis.figures import plain_log_y
     from psta.atomic import atomic_path
 
     done = np.array([(n, v) for n, v in history if v is not None], float).reshape(-1, 2)
@@ -468,10 +470,7 @@ def history_figure(history: list[tuple[int, float | None]], path, penalty: float
                 label="best so far")
         positive = v[v > 0]
         if positive.size and positive.max() / positive.min() > 100:
-            ax.set_yscale("log")
-            # plain tick labels: the default's 10^k are mathtext, slow to set up
-            ax.yaxis.set_major_formatter(LogFormatter())
-            ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
+            plain_log_y(ax)
         if v.max() >= 0.5 * penalty:
             ax.axhline(penalty, color="0.4", ls="--", lw=1.0,
                        label=f"penalty {penalty:g}: a trial whose every rollout failed or diverged")
