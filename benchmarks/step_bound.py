@@ -201,8 +201,8 @@ def decomposition_rows(label: str, r: dict) -> list[str]:
         return f"{(t[i[0]] - STEP_S) * 1e3:.0f}" if len(i) else "-"
 
     i = np.where((t >= STEP_S) & (r["a"] >= mag))[0]
-    at = (f"{r['e'][i[0]] * 1e3:.0f} mm, {r['vel'][i[0]]:.2f} m/s at {reach(r['a'])} ms"
-          if len(i) else "-")
+    at = (f"{r['e'][i[0]] * 1e3:.0f} mm, {r['vel'][i[0]]:.2f} m/s at "
+          f"{(t[i[0]] - STEP_S) * 1e3:.0f} ms" if len(i) else "-")
     return [f"| {label} | {r['e'][k] * 1e3:.0f} at {(t[k] - STEP_S) * 1e3:.0f} ms | "
             + " | ".join(f"{x:+.0f}" for x in share)
             + f" | {reach(r['cff'], 0.9)} | {reach(r['D'], 0.9)} | {at} | "

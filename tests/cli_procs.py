@@ -28,5 +28,3 @@ def stopped_while_flying(args: list[str], sig: int, env: dict) -> tuple[int, str
     proc.send_signal(sig)
     _, rest = proc.communicate(timeout=120)
     return proc.returncode, (seen + rest).decode(errors="replace")
-
-
