@@ -10,6 +10,14 @@ from hypothesis import HealthCheck, settings
 
 from psta._jax import configure_process
 
+#: The suite's XLA programs are compiled with LLVM's optimisation level 0 (XLA's own graph
+#: passes still run): the same values bit for bit, without fused multiply-adds
+#: (``xla_cpu_max_isa``) or fast math, and about a fifth less compile time from empty caches
+#: (tests/test_xla_options.py checks the values).  psta's own programs keep XLA's default.
+SUITE_XLA_OPTION = "--xla_backend_optimization_level=0"
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {SUITE_XLA_OPTION}".strip()
+
 configure_process()  # the suite is a psta program: float64 and psta's XLA options
 
 settings.register_profile(
