@@ -134,7 +134,8 @@ def test_division_by_a_constant_is_xla_s_product():
     n = 4 * ROW
     assert np.array_equal(got[:, :n], want[:, :n])
     assert np.array_equal(got[:, :ROW], rows * (1 / 0.1))
-    assert np.array_equal(got[:, n:], rows / 1e-310)
+    with np.errstate(over="ignore"):  # the quotient overflows to +-inf where |x| > 1.8e-2
+        assert np.array_equal(got[:, n:], rows / 1e-310)
 
 
 #: operands of the rewrites against constants: signed zeros, infinities, NaN, ordinary

@@ -165,15 +165,16 @@ class _Chromium:
         r3, w3 = os.pipe()  # Chromium reads commands on its fd 3
         r4, w4 = os.pipe()  # and writes answers and events on its fd 4
 
-        def fds():  # in the child: the two ends onto 3 and 4 (via fds above both)
-            a, b = fcntl.fcntl(r3, fcntl.F_DUPFD, 10), fcntl.fcntl(w4, fcntl.F_DUPFD, 10)
-            os.dup2(a, 3)
-            os.dup2(b, 4)
-
+        # bash puts the two ends onto 3 and 4 and closes the originals before it
+        # becomes Chromium: no Python code runs in the child (JAX's threads and fork)
+        a, b = fcntl.fcntl(r3, fcntl.F_DUPFD, 10), fcntl.fcntl(w4, fcntl.F_DUPFD, 10)
+        redirect = f'exec "$0" "$@" 3<&{a} 4>&{b} {a}<&- {b}>&-'
         self.proc = subprocess.Popen(
-            [CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--remote-debugging-pipe",
-             "about:blank"], pass_fds=(3, 4), preexec_fn=fds,
+            ["bash", "-c", redirect, CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
+             "--remote-debugging-pipe", "about:blank"], pass_fds=(a, b),
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        os.close(a)
+        os.close(b)
         os.close(r3)
         os.close(w4)
         self.w, self.r = os.fdopen(w3, "wb", buffering=0), os.fdopen(r4, "rb", buffering=0)
