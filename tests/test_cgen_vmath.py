@@ -208,3 +208,28 @@ def test_square_root_power_is_the_square_root():
         assert np.array_equal(out, w, equal_nan=True)
         assert np.array_equal(np.signbit(out[~np.isnan(w)]), np.signbit(w[~np.isnan(w)]))
     assert np.array_equal(got[0][:x.size], xla(fn, x)[:x.size], equal_nan=True)
+
+
+def test_the_intrinsics_of_another_compiler_compute_the_same(monkeypatch):
+    """GIVEN minima, maxima and sin/cos (fused multiply-adds, lanes beyond the inline range)
+    over signed zeros, NaN and infinities WHEN built with the prelude's branch for another
+    compiler (``<immintrin.h>``'s intrinsics) and with GCC's builtins THEN bit for bit the
+    same."""
+    def fn(x):
+        y = jnp.roll(x, 1)
+        return (jnp.concatenate([jnp.minimum(x, y), jnp.maximum(x, y), jnp.sin(x),
+                                 jnp.cos(y)]),)
+
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 2.0 * LIMIT, -3.5, 1e-3]
+    rng = np.random.default_rng(5)
+    rows = np.stack([np.concatenate([np.roll(special, k), rng.normal(0, 4, ROW - len(special))])
+                     for k in range(_cgen.cpu_lanes())])
+    builtins = native_lanes(fn, rows)
+    gate = "#if defined(__GNUC__) && !defined(__clang__)"
+    prelude = _cgen_prelude.vector_prelude
+    assert gate in prelude(_cgen.cpu_lanes())
+    monkeypatch.setattr(_cgen_prelude, "vector_prelude",
+                        lambda lanes: prelude(lanes).replace(gate, "#if 0"))
+    intrinsics = native_lanes(fn, rows)
+    assert np.array_equal(builtins.view(np.int64), intrinsics.view(np.int64))
+    assert np.isnan(builtins).any() and (builtins == 0.0).any()

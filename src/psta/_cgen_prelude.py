@@ -291,8 +291,7 @@ def _vector_sincos(lanes: int) -> str:
     translated code itself has none (``-ffp-contract=off``).
     """
     S, C, (p1, p2, p3) = sincos_constants()
-    big = "_mm256_movemask_pd((__m256d)m) != 0" if lanes == 4 else \
-        "_mm512_test_epi64_mask((__m512i)m, (__m512i)m) != 0"
+    big = "P_ANY(m)"
     libm = "".join(
         f"__attribute__((noinline, cold)) VD p_{f}_lanes(VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::{f}(x[k]);\n"
@@ -322,17 +321,44 @@ def _vector_sincos(lanes: int) -> str:
                              ("cos", "p_quadrant(t, t.q + bci(1LL))"))))
 
 
+def _x86_ops(lanes: int) -> str:
+    """The processor's own minimum, maximum, fused multiply-add and any-lane test of ``VD``
+    and ``VI`` as macros: GCC's builtins, the very ones ``<immintrin.h>`` wraps (parsing that
+    header is most of the build time of a small library), or the header's intrinsics with
+    another compiler.  ``vminpd(a, b)`` is ``a < b ? a : b`` (``b`` on NaN and on equal
+    zeros)."""
+    if lanes == 4:
+        gcc = ("__builtin_ia32_minpd256(a, b)", "__builtin_ia32_maxpd256(a, b)",
+               "__builtin_ia32_vfmaddpd256(a, b, c)", "__builtin_ia32_movmskpd256((VD)(m)) != 0")
+    else:  # all lanes, the current rounding mode (_MM_FROUND_CUR_DIRECTION = 4)
+        gcc = ("__builtin_ia32_minpd512_mask(a, b, a, (unsigned char)-1, 4)",
+               "__builtin_ia32_maxpd512_mask(a, b, a, (unsigned char)-1, 4)",
+               "__builtin_ia32_vfmaddpd512_mask(a, b, c, (unsigned char)-1, 4)",
+               "__builtin_ia32_ptestmq512(m, m, (unsigned char)-1) != 0")
+    mm, d = f"_mm{64 * lanes}", f"(__m{64 * lanes}d)"
+    other = (f"(VD){mm}_min_pd({d}(a), {d}(b))", f"(VD){mm}_max_pd({d}(a), {d}(b))",
+             f"(VD){mm}_fmadd_pd({d}(a), {d}(b), {d}(c))",
+             "_mm256_movemask_pd((__m256d)(m)) != 0" if lanes == 4 else
+             "_mm512_test_epi64_mask((__m512i)(m), (__m512i)(m)) != 0")
+    names = ("P_MIN(a, b)", "P_MAX(a, b)", "P_FMA(a, b, c)", "P_ANY(m)")
+
+    def defines(ops):
+        return "".join(f"#define {n} {o}\n" for n, o in zip(names, ops, strict=True))
+
+    return ("#if defined(__GNUC__) && !defined(__clang__)\n" + defines(gcc)
+            + "#else\n#include <immintrin.h>\n" + defines(other) + "#endif\n")
+
+
 @functools.cache
 def vector_prelude(lanes: int) -> str:
     """The helpers over ``VD`` (``lanes`` float64) and ``VI`` (``lanes`` int64, also the masks
     of comparisons: -1 true, 0 false), for the vehicle-parallel batch loop: libmvec where
     glibc has the function, else lane by lane."""
     isa = ISA[lanes][0]
-    mm, m = f"_mm{64 * lanes}", f"(__m{64 * lanes}d)"
     each = ", ".join(["x"] * lanes)
     take = ", ".join(f"t[i[{k}]]" for k in range(lanes))
     loop = f"VD r; for (int k = 0; k < {lanes}; ++k)"
-    return (_HEADERS + "#include <immintrin.h>\n"
+    return (_HEADERS + _x86_ops(lanes)
             + f"typedef double VD __attribute__((vector_size({8 * lanes})));\n"
             f"typedef long long VI __attribute__((vector_size({8 * lanes})));\n"
             f"typedef unsigned long long VU __attribute__((vector_size({8 * lanes})));\n"
@@ -349,9 +375,9 @@ def vector_prelude(lanes: int) -> str:
             + "".join(f"inline VD m_{f}(VD x, VD y) {{ {loop} r[k] = std::{f}(x[k], y[k]); "
                       "return r; }\n" for f in ("fmod", "nextafter"))
             + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
-            + f"inline VD p_vmin(VD a, VD b) {{ return (VD){mm}_min_pd({m}a, {m}b); }}\n"
-            f"inline VD p_vmax(VD a, VD b) {{ return (VD){mm}_max_pd({m}a, {m}b); }}\n"
-            f"inline VD p_fma(VD a, VD b, VD c) {{ return (VD){mm}_fmadd_pd({m}a, {m}b, {m}c); }}\n"
+            + "inline VD p_vmin(VD a, VD b) { return P_MIN(a, b); }\n"
+            "inline VD p_vmax(VD a, VD b) { return P_MAX(a, b); }\n"
+            "inline VD p_fma(VD a, VD b, VD c) { return P_FMA(a, b, c); }\n"
             + f"inline VI bci(long long x) {{ return VI{{{each}}}; }}\n"
             + f"inline VD m_take(const double* t, VI i) {{ return VD{{{take}}}; }}\n"
             + "".join(f"inline VI m_take(const {c}* t, VI i) {{ return VI{{{take}}}; }}\n"
