@@ -42,8 +42,8 @@ from psta._jax import configure_process
 SCENARIOS = ("crazyflie-hover", "crazyflie-figure8", "crazyflie-step", "crazyflie-wind")
 FIRMWARE = ("cf-pid", "cf-mellinger", "cf-lee", "cf-brescianini")
 PSTA = ("psta-c", "psta-obs-c", "cf-oot-psta", "cf-oot-psta-obs")
-SMOKE = ["duration_s=1.0", "metrics_window_s=[0.5, 1.0]"]
-SMOKE_STEP = ["disturbance.0.time_s=0.5"]  #: the step inside a smoke run
+SMOKE = ["duration_s=0.5", "metrics_window_s=[0.25, 0.5]"]
+SMOKE_STEP = ["disturbance.0.time_s=0.25"]  #: the step inside a smoke run
 
 
 def machine() -> str:
@@ -145,7 +145,7 @@ def sizes_table() -> str:
 def main(argv=None) -> None:
     configure_process()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--smoke", action="store_true", help="1 s flights (CI)")
+    ap.add_argument("--smoke", action="store_true", help="0.5 s flights (CI)")
     ap.add_argument("--fit", action="store_true", help="also the plant's fit to the flight log")
     ap.add_argument("--sizes", action="store_true", help="also build both apps into cf2.bin")
     docs_page.add_argument(ap, "firmware/results.md", "crazyflie-results")
