@@ -38,12 +38,15 @@ def _gusts(seed: int) -> str:
             f"duration_s=[0.5, 2.0], seed={seed}}}]")
 
 
+#: the external force of a disturbance at each of many times, one compiled program
+_forces = jax.jit(jax.vmap(lambda d, t: disturbances.evaluate(d, t)[0], in_axes=(None, 0)))
+
+
 def largest_force(scenario, step_s: float = 1e-3) -> float:
     """The largest ``|f_ext|`` of the scenario's disturbance over its metrics window, N
     (:func:`psta.scenarios.disturbances.evaluate` on a grid of ``step_s``)."""
     lo, hi = scenario.window_s
-    f = jax.jit(jax.vmap(lambda d, t: disturbances.evaluate(d, t)[0], in_axes=(None, 0)))(
-        scenario.disturbance, np.arange(lo, hi, step_s))
+    f = _forces(scenario.disturbance, np.arange(lo, hi, step_s))
     return float(np.linalg.norm(np.asarray(f), axis=1).max())
 
 
@@ -69,14 +72,14 @@ def main(argv=None) -> None:
     forces = []
     for seed in seeds:
         for rate in rates:
-            sc = load_scenario(SCENARIO, [_gusts(seed), *RATES[rate], *short])
+            case = [_gusts(seed), *RATES[rate], *short]
+            sc = load_scenario(SCENARIO, case)
             if rate == rates[0]:
                 forces.append(largest_force(sc))
             for n in names:
                 base = n.removesuffix(LC)
-                run = sc if base == n else load_scenario(SCENARIO, [
-                    _gusts(seed), *RATES[rate], *short,
-                    f"controllers.{base}.latency_compensation=true"])
+                run = sc if base == n else load_scenario(
+                    SCENARIO, [*case, f"controllers.{base}.latency_compensation=true"])
                 m = run_controllers(run, [base], show_progress=False)[1][base]
                 ok = m["status"] == "ok"
                 peaks.setdefault((n, rate), []).append(m["pos_max_m"] * 1e3 if ok else np.inf)

@@ -2,13 +2,12 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.slow  # outside `make test-fast`
+from benchmark_scripts import BENCH
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+pytestmark = pytest.mark.slow  # outside `make test-fast`
 
 
 @pytest.mark.parametrize("script,marker", [

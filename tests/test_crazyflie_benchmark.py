@@ -2,11 +2,12 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "crazyflie.py"
+from benchmark_scripts import BENCH
+
+SCRIPT = BENCH / "crazyflie.py"
 
 
 @pytest.mark.slow
@@ -14,7 +15,7 @@ def test_crazyflie_benchmark_smoke():
     from crazyflie_support import firmware_bindings
 
     firmware_bindings()  # skips, saying why, without the firmware tree or its tools
-    res = subprocess.run([sys.executable, str(BENCH), "--smoke"], capture_output=True,
+    res = subprocess.run([sys.executable, str(SCRIPT), "--smoke"], capture_output=True,
                          text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
     for name in ("cf-pid", "cf-mellinger", "cf-lee", "cf-brescianini", "psta-c",
