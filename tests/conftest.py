@@ -2,13 +2,15 @@
 order in which the workers take the tests (long ones first)."""
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest
 from hypothesis import HealthCheck, settings
 
-from psta._jax import configure_process
+from psta import _native, cache_limits
+from psta._jax import configure_process, jax
 
 #: The suite's XLA programs are compiled with LLVM's optimisation level 0 (XLA's own graph
 #: passes still run): the same values bit for bit, without fused multiply-adds
@@ -18,7 +20,15 @@ SUITE_XLA_OPTION = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {SUITE_XLA_OPTION}".strip()
 
+#: The suite keeps every program it compiles in JAX's persistent cache, however quick (psta
+#: keeps those over 0.3 s), so that a second run compiles none of its many small ones.  JAX's
+#: eviction lists the whole cache folder at every entry it stores, so the suite's processes
+#: (and the programs they start) leave psta's caches unbounded and the suite bounds them once
+#: at its end, at the limit the caller set (pytest_sessionfinish).
+CALLER_CACHE_LIMIT = os.environ.get("PSTA_CACHE_MAX_MB")
+os.environ["PSTA_CACHE_MAX_MB"] = "0"
 configure_process()  # the suite is a psta program: float64 and psta's XLA options
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 settings.register_profile(
     "psta", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
@@ -36,6 +46,21 @@ def pytest_collection_modifyitems(items):
     the end of both workers' runs instead of one worker finishing a long test alone.
     """
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
+def pytest_sessionfinish(session):
+    """psta's caches back under the caller's limit, once (by the controller under xdist)."""
+    if hasattr(session.config, "workerinput"):
+        return
+    if CALLER_CACHE_LIMIT is None:
+        os.environ.pop("PSTA_CACHE_MAX_MB", None)
+    else:
+        os.environ["PSTA_CACHE_MAX_MB"] = CALLER_CACHE_LIMIT
+    folder = jax.config.jax_compilation_cache_dir
+    if folder:
+        cache_limits.prune_jax(Path(folder))
+        cache_limits.prune(Path(folder) / "programs", ("*.jaxexport",))
+    _native.prune()
 
 
 @pytest.fixture

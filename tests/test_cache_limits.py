@@ -85,3 +85,22 @@ def test_entries_of_an_unbounded_jax_cache_get_access_times_so_eviction_works(tm
     cache = LRUCache(str(tmp_path), max_size=150)
     cache.put("new", b"y" * 100)
     assert cache.get("new") == b"y" * 100 and not old.exists()
+
+
+def test_prune_jax_removes_the_least_recently_used_entries_with_their_access_times(tmp_path):
+    """GIVEN three 100-byte JAX cache entries, the oldest written 3 days ago but read an hour
+    and a half ago (its ``-atime`` file), the others written 2 days and 1 day ago (one without
+    an access time) and a 250-byte limit WHEN the folder is pruned THEN the entry of 2 days
+    goes with its access time; the one read recently and the newest stay."""
+    now = time.time()
+    day = 86400.0
+    read = _file(tmp_path, "a-cache", 100, 3 * day, now)
+    read_at = _file(tmp_path, "a-atime", 8, 1.5 * 3600.0, now)
+    old = _file(tmp_path, "b-cache", 100, 2 * day, now)
+    old_at = _file(tmp_path, "b-atime", 8, 2 * day, now)
+    new = _file(tmp_path, "c-cache", 100, day, now)
+    assert cache_limits.prune_jax(tmp_path, limit=250, now=now) == [old]
+    assert not old.exists() and not old_at.exists()
+    assert read.exists() and read_at.exists() and new.exists()
+    assert cache_limits.prune_jax(tmp_path, limit=-1, now=now) == []  # no limit
+    assert cache_limits.prune_jax(tmp_path, limit=0, now=now) == [new, read]  # none recent

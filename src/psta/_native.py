@@ -102,11 +102,11 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not out.exists():
             _compile(cxx, stem, source, flags, lang, out)
-            _prune()
+            prune()
     return out
 
 
-def _prune() -> None:
+def prune() -> None:
     """The cache folder held under :func:`psta.cache_limits.max_bytes` (libraries least
     recently used first), and the lock files and records of the libraries removed."""
     for lib in cache_limits.prune(cache_dir(), ("*.so",)):

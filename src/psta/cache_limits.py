@@ -13,7 +13,9 @@ when it is used (:func:`used`) and, after a new file is written,
 :func:`prune` removes the least recently used ones until the folder fits.  A
 file used in the last :data:`KEEP_RECENT_S` seconds is never removed, so a
 library another process is about to load stays, and a folder of only recent
-files may exceed the limit for that long.
+files may exceed the limit for that long.  A program that stores many entries
+runs unbounded and bounds the caches once afterwards (:func:`prune_jax` for
+JAX's), as the test suite does (``tests/conftest.py``).
 """
 
 from __future__ import annotations
@@ -56,17 +58,52 @@ def prune(folder: Path, patterns: tuple[str, ...], limit: int | None = None,
     limit = max_bytes() if limit is None else limit
     if limit < 0:
         return []
-    now = time.time() if now is None else now
     files = []
     for pattern in patterns:
         for path in Path(folder).glob(pattern):
             with contextlib.suppress(OSError):
                 st = path.stat()
                 files.append((st.st_mtime, st.st_size, path))
+    return _remove_oldest(files, limit, now)
+
+
+def prune_jax(folder: Path, limit: int | None = None, now: float | None = None) -> list[Path]:
+    """Hold JAX's compilation cache in ``folder`` under ``limit`` bytes (default
+    :func:`max_bytes`) in one pass: the entries (``KEY-cache``) least recently used first
+    (the later of its modification time and that of its ``KEY-atime``), each with its
+    access time; recent entries stay as in :func:`prune`.  Returns the entries removed.
+
+    JAX's own eviction lists the whole folder at every entry it stores; a process storing
+    many entries (the test suite) leaves the cache unbounded and calls this once.
+    """
+    limit = max_bytes() if limit is None else limit
+    if limit < 0:
+        return []
+    files = []
+    for path in Path(folder).glob("*-cache"):
+        with contextlib.suppress(OSError):
+            st = path.stat()
+            atime = path.with_name(path.name[: -len("cache")] + "atime")
+            try:
+                used_at = max(st.st_mtime, atime.stat().st_mtime)
+            except OSError:
+                used_at = st.st_mtime
+            files.append((used_at, st.st_size, path))
+    removed = _remove_oldest(files, limit, now)
+    for path in removed:
+        with contextlib.suppress(OSError):
+            path.with_name(path.name[: -len("cache")] + "atime").unlink()
+    return removed
+
+
+def _remove_oldest(files: list, limit: int, now: float | None) -> list[Path]:
+    """Unlink ``(last used, size, path)`` entries, oldest first, until their total is at
+    most ``limit``, keeping those used within :data:`KEEP_RECENT_S` of ``now``."""
+    now = time.time() if now is None else now
     total = sum(size for _, size, _ in files)
     removed = []
-    for mtime, size, path in sorted(files, key=lambda f: f[0]):
-        if total <= limit or now - mtime < KEEP_RECENT_S:
+    for used_at, size, path in sorted(files, key=lambda f: f[0]):
+        if total <= limit or now - used_at < KEEP_RECENT_S:
             break
         with contextlib.suppress(OSError):
             path.unlink()
