@@ -10,7 +10,6 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from psta import _native, cache_limits
-from psta._jax import configure_process, jax
 
 #: The suite's XLA programs are compiled with LLVM's optimisation level 0 (XLA's own graph
 #: passes still run): the same values bit for bit, without fused multiply-adds
@@ -27,8 +26,18 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 #: at its end, at the limit the caller set (pytest_sessionfinish).
 CALLER_CACHE_LIMIT = os.environ.get("PSTA_CACHE_MAX_MB")
 os.environ["PSTA_CACHE_MAX_MB"] = "0"
-configure_process()  # the suite is a psta program: float64 and psta's XLA options
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def pytest_configure(config):
+    """psta's process set-up (float64, psta's XLA options and compilation cache) where tests
+    run: not in xdist's controller, which only hands them out (no JAX there)."""
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        return
+    from psta._jax import configure_process, jax
+
+    configure_process()  # the suite is a psta program
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
 
 settings.register_profile(
     "psta", deadline=None, max_examples=60, suppress_health_check=[HealthCheck.too_slow]
@@ -56,10 +65,11 @@ def pytest_sessionfinish(session):
         os.environ.pop("PSTA_CACHE_MAX_MB", None)
     else:
         os.environ["PSTA_CACHE_MAX_MB"] = CALLER_CACHE_LIMIT
-    folder = jax.config.jax_compilation_cache_dir
+    folder = cache_limits.jax_cache_dir()
     if folder:
-        cache_limits.prune_jax(Path(folder))
-        cache_limits.prune(Path(folder) / "programs", ("*.jaxexport",))
+        folder = Path(folder).expanduser()
+        cache_limits.prune_jax(folder)
+        cache_limits.prune(folder / "programs", ("*.jaxexport",))
     _native.prune()
 
 

@@ -112,11 +112,8 @@ def configure_process() -> bool:
         jax.config.update("jax_cpu_enable_async_dispatch", False)
         _CONFIGURED["xla"] = True
     jax.config.update("jax_enable_x64", True)
-    enable_compilation_cache(os.environ.get("PSTA_JAX_CACHE", DEFAULT_JAX_CACHE))
+    enable_compilation_cache(cache_limits.jax_cache_dir())
     return _CONFIGURED["xla"]
-
-
-DEFAULT_JAX_CACHE = "~/.cache/psta/jax"
 
 #: Vectors that psta's per-step programs take and return are cut into pieces of at most
 #: this many floats when longer than :data:`WHOLE_BUFFER` (``split_small``).  XLA:CPU runs a
@@ -223,7 +220,6 @@ def in_x64(fn):
 
 
 __all__ = [
-    "DEFAULT_JAX_CACHE",
     "MAX_PIECES",
     "SMALL_BUFFER",
     "WHOLE_BUFFER",

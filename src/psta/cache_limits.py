@@ -26,7 +26,13 @@ import time
 from pathlib import Path
 
 DEFAULT_MAX_MB = 1024  #: [MB] per cache folder
+DEFAULT_JAX_CACHE = "~/.cache/psta/jax"  #: JAX's persistent compilation cache of psta's programs
 KEEP_RECENT_S = 3600.0  #: [s] a file used this recently is kept whatever the size
+
+
+def jax_cache_dir() -> str:
+    """``$PSTA_JAX_CACHE`` (empty: no persistent cache) or :data:`DEFAULT_JAX_CACHE`."""
+    return os.environ.get("PSTA_JAX_CACHE", DEFAULT_JAX_CACHE)
 
 
 def max_bytes() -> int:

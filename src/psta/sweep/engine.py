@@ -49,8 +49,9 @@ from psta._extras import require_all
 SWEEP_MODULES = ("distributed", "pyarrow", "tqdm", "matplotlib")
 require_all(SWEEP_MODULES, "psta sweep", find_only=True)
 
-from psta._jax import DEFAULT_JAX_CACHE, enable_compilation_cache  # noqa: E402
+from psta._jax import enable_compilation_cache  # noqa: E402
 from psta.atomic import atomic_path, write_json  # noqa: E402
+from psta.cache_limits import jax_cache_dir  # noqa: E402
 from psta.core.errors import ValidationError, closest  # noqa: E402
 from psta.outdir import owned_folder  # noqa: E402
 from psta.sim.batch import BACKENDS  # noqa: E402
@@ -60,12 +61,6 @@ from psta.sweep.worker import METRICS, PATHS, compiled_per_sample, run_chunk  # 
 
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
-
-
-def jax_cache_dir() -> str:
-    """``$PSTA_JAX_CACHE`` (empty: no persistent cache) or
-    :data:`psta._jax.DEFAULT_JAX_CACHE`."""
-    return os.environ.get("PSTA_JAX_CACHE", DEFAULT_JAX_CACHE)
 
 
 @contextlib.contextmanager
