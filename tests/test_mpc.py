@@ -243,6 +243,7 @@ def hover_runs():
     return out
 
 
+@pytest.mark.xdist_group("mpc-hover")  # one worker flies hover_runs (--dist loadgroup)
 def test_hover_from_offset_converges(hover_runs):
     c, log, sc = hover_runs["default"]
     m = c.params.model
@@ -280,6 +281,7 @@ def test_hover_from_offset_converges(hover_runs):
     assert abs(wrap_angle(yaw[-1] - 0.5, xp=np)) < 2.0 * envelope
 
 
+@pytest.mark.xdist_group("mpc-hover")  # one worker flies hover_runs (--dist loadgroup)
 def test_solve_stats_and_fallback_counter(hover_runs):
     c, log, _ = hover_runs["default"]
     s = mpc_stats.solve_stats(c)
