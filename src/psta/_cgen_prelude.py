@@ -291,12 +291,11 @@ def _vector_sincos(lanes: int) -> str:
     translated code itself has none (``-ffp-contract=off``).
     """
     S, C, (p1, p2, p3) = sincos_constants()
-    big = "P_ANY(m)"
     libm = "".join(
         f"__attribute__((noinline, cold)) VD p_{f}_lanes(VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::{f}(x[k]);\n"
         "  return v;\n}\n" for f in INLINE)
-    return (f"inline bool p_any(VI m) {{ return {big}; }}\n" + libm +
+    return ("inline bool p_any(VI m) { return P_ANY(m); }\n" + libm +
             "struct p_sc { VD s, c; VI q; };\n"
             "inline __attribute__((always_inline)) p_sc p_sincos(VD x) {\n"
             f"  const VD shifted = p_fma(x, bcd({(2 / math.pi).hex()}), bcd(0x1.8p52));\n"

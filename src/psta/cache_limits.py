@@ -89,17 +89,21 @@ def prune_jax(folder: Path, limit: int | None = None, now: float | None = None) 
     for path in Path(folder).glob("*-cache"):
         with contextlib.suppress(OSError):
             st = path.stat()
-            atime = path.with_name(path.name[: -len("cache")] + "atime")
             try:
-                used_at = max(st.st_mtime, atime.stat().st_mtime)
+                used_at = max(st.st_mtime, _access_time(path).stat().st_mtime)
             except OSError:
                 used_at = st.st_mtime
             files.append((used_at, st.st_size, path))
     removed = _remove_oldest(files, limit, now)
     for path in removed:
         with contextlib.suppress(OSError):
-            path.with_name(path.name[: -len("cache")] + "atime").unlink()
+            _access_time(path).unlink()
     return removed
+
+
+def _access_time(entry: Path) -> Path:
+    """The ``KEY-atime`` file beside JAX's cache entry ``KEY-cache``."""
+    return entry.with_name(entry.name[: -len("cache")] + "atime")
 
 
 def _remove_oldest(files: list, limit: int, now: float | None) -> list[Path]:
