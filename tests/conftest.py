@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from psta import _native, cache_limits
+from psta.crazyflie import firmware
 
 #: The suite's XLA programs are compiled with LLVM's optimisation level 0 (XLA's own graph
 #: passes still run): the same values bit for bit, without fused multiply-adds
@@ -71,6 +72,7 @@ def pytest_sessionfinish(session):
         cache_limits.prune_jax(folder)
         cache_limits.prune(folder / "programs", ("*.jaxexport",))
     _native.prune()
+    firmware.prune_copies()
 
 
 @pytest.fixture

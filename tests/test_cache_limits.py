@@ -26,6 +26,27 @@ def test_prune_removes_the_least_recently_used_until_the_folder_fits(tmp_path):
     assert [f.exists() for f in files] == [False, False, True, True] and other.exists()
 
 
+def test_folders_are_pruned_whole_least_recently_used_first(tmp_path):
+    """GIVEN three firmware copies of 300 bytes each (in two files), used 3 and 2 days ago
+    and 10 minutes ago, and a 400-byte limit WHEN pruned THEN the two old copies go with
+    everything in them, the recent one stays; files beside them are not counted."""
+    now = time.time()
+    copies = []
+    for i, age_s in enumerate((3 * 86400.0, 2 * 86400.0, 600.0)):
+        copy = tmp_path / f"crazyflie-firmware-{i}"
+        (copy / "src").mkdir(parents=True)
+        _file(copy, "a.c", 100, age_s, now)
+        _file(copy / "src", "b.c", 200, age_s, now)
+        os.utime(copy, (now - age_s, now - age_s))
+        copies.append(copy)
+    lock = _file(tmp_path, ".crazyflie-firmware.lock", 0, 9 * 86400.0, now)
+    removed = cache_limits.prune_folders(tmp_path, "crazyflie-firmware-*", limit=400, now=now)
+    assert removed == copies[:2]
+    assert [c.exists() for c in copies] == [False, False, True] and lock.exists()
+    assert cache_limits.prune_folders(tmp_path, "crazyflie-firmware-*", limit=0,
+                                      now=now) == []  # the recent one stays
+
+
 def test_recently_used_files_stay_whatever_the_size(tmp_path):
     """GIVEN files used within the last hour, over the limit WHEN pruned THEN none goes."""
     now = time.time()

@@ -1,9 +1,11 @@
 """psta's caches on disk stay bounded: the least recently used files go first.
 
-psta keeps three caches (``~/.cache/psta`` by default): JAX's persistent
+psta keeps four caches (``~/.cache/psta`` by default): JAX's persistent
 compilation cache (``$PSTA_JAX_CACHE``), the lowered loop programs in its
-``programs/`` folder (:mod:`psta.sim.programs`) and the native libraries
-(``$PSTA_NATIVE_CACHE``, :mod:`psta._native`).  Each is held under
+``programs/`` folder (:mod:`psta.sim.programs`), the native libraries
+(``$PSTA_NATIVE_CACHE``, :mod:`psta._native`) and the writable copies of the
+Crazyflie firmware (:mod:`psta.crazyflie.firmware`, one folder each, counted
+whole by :func:`prune_folders`).  Each is held under
 ``$PSTA_CACHE_MAX_MB`` megabytes (default :data:`DEFAULT_MAX_MB`; ``0`` or a
 negative value: no limit).  JAX bounds its own cache
 (``jax_compilation_cache_max_size``: it orders its entries by an ``-atime`` file
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -101,14 +104,42 @@ def prune_jax(folder: Path, limit: int | None = None, now: float | None = None) 
     return removed
 
 
+def prune_folders(folder: Path, pattern: str, limit: int | None = None,
+                  now: float | None = None) -> list[Path]:
+    """Remove the least recently used subfolders of ``folder`` matching ``pattern``, each
+    with all it holds, until they total at most ``limit`` bytes (default
+    :func:`max_bytes`); a subfolder's last use is its own modification time
+    (:func:`used`), and recent ones stay as in :func:`prune`.  Returns those removed."""
+    limit = max_bytes() if limit is None else limit
+    if limit < 0:
+        return []
+    folders = []
+    for path in Path(folder).glob(pattern):
+        with contextlib.suppress(OSError):
+            if path.is_dir() and not path.is_symlink():
+                folders.append((path.stat().st_mtime, _size_of(path), path))
+    return _remove_oldest(folders, limit, now, remove=shutil.rmtree)
+
+
+def _size_of(folder: Path) -> int:
+    """[bytes] the files under ``folder`` (symbolic links not followed)."""
+    total = 0
+    for dirpath, _, filenames in os.walk(folder):
+        for name in filenames:
+            with contextlib.suppress(OSError):
+                total += os.lstat(os.path.join(dirpath, name)).st_size
+    return total
+
+
 def _access_time(entry: Path) -> Path:
     """The ``KEY-atime`` file beside JAX's cache entry ``KEY-cache``."""
     return entry.with_name(entry.name[: -len("cache")] + "atime")
 
 
-def _remove_oldest(files: list, limit: int, now: float | None) -> list[Path]:
-    """Unlink ``(last used, size, path)`` entries, oldest first, until their total is at
-    most ``limit``, keeping those used within :data:`KEEP_RECENT_S` of ``now``."""
+def _remove_oldest(files: list, limit: int, now: float | None,
+                   remove=Path.unlink) -> list[Path]:
+    """``remove`` the ``(last used, size, path)`` entries, oldest first, until their total is
+    at most ``limit``, keeping those used within :data:`KEEP_RECENT_S` of ``now``."""
     now = time.time() if now is None else now
     total = sum(size for _, size, _ in files)
     removed = []
@@ -116,7 +147,7 @@ def _remove_oldest(files: list, limit: int, now: float | None) -> list[Path]:
         if total <= limit or now - used_at < KEEP_RECENT_S:
             break
         with contextlib.suppress(OSError):
-            path.unlink()
+            remove(path)
             removed.append(path)
             total -= size
     return removed

@@ -6,7 +6,9 @@ the repository.  Its build writes into the tree and stamps a version from
 ``git``, so :func:`writable_copy` copies it once into
 ``$PSTA_CRAZYFLIE_CACHE`` (default ``~/.cache/psta``) as
 ``crazyflie-firmware-<hash>``, a git repository with one commit; the hash is
-over the tree's file names, sizes and modification times.  :func:`bindings`
+over the tree's file names and contents (once per process), so the same tree
+checked out or unpacked again finds its copy, and the copies least recently
+used go when they exceed :func:`psta.cache_limits.max_bytes`.  :func:`bindings`
 runs ``make cf2_defconfig`` and ``make bindings_python`` there (SWIG and the
 host's C compiler, with this Python), once per copy and Python ABI, under a
 file lock so that test workers agree, and imports ``cffirmware``.
@@ -26,6 +28,8 @@ import tempfile
 from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
+
+from psta import cache_limits
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 
@@ -53,16 +57,32 @@ def cache_root() -> Path:
     return Path(os.environ.get("PSTA_CRAZYFLIE_CACHE") or Path.home() / ".cache" / "psta")
 
 
+#: the copies' folder names in :func:`cache_root` (``crazyflie-firmware-<hash>``)
+COPY_PATTERN = "crazyflie-firmware-*"
+
+
 def tree_digest(root: Path) -> str:
-    """A short hash of the tree's file names, sizes and modification times."""
+    """A short hash of the tree's file names and contents (a link's target, not followed)."""
     h = hashlib.sha256()
     for dirpath, dirnames, filenames in os.walk(root):
         dirnames.sort()
         for name in sorted(filenames):
             path = Path(dirpath, name)
-            st = path.lstat()
-            h.update(f"{path.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+            body = (os.readlink(path).encode() if path.is_symlink()
+                    else hashlib.sha256(path.read_bytes()).digest())
+            h.update(f"{path.relative_to(root)}\0{path.is_symlink():d}\0".encode() + body)
     return h.hexdigest()[:12]
+
+
+@cache
+def _copy_name(root: Path) -> str:
+    return COPY_PATTERN.replace("*", tree_digest(root))
+
+
+def prune_copies() -> list[Path]:
+    """The firmware copies in :func:`cache_root` held under
+    :func:`psta.cache_limits.max_bytes`, least recently used first; returns those removed."""
+    return cache_limits.prune_folders(cache_root(), COPY_PATTERN)
 
 
 def require_tools(*tools: str) -> None:
@@ -97,13 +117,15 @@ def run_checked(cmd: list[str], cwd: Path, what: str) -> subprocess.CompletedPro
 
 
 def writable_copy() -> Path:
-    """The firmware copied into the cache as a git repository (made once per tree)."""
+    """The firmware copied into the cache as a git repository (made once per tree, marked
+    used at each call)."""
     src = source_tree()
-    dest = cache_root() / f"crazyflie-firmware-{tree_digest(src)}"
+    dest = cache_root() / _copy_name(src)
     if (dest / ".git").is_dir():
+        cache_limits.used(dest)
         return dest
     require_tools("git")
-    with _locked(cache_root() / f".{dest.name}.lock"):
+    with _locked(cache_root() / ".crazyflie-firmware.lock"):
         if (dest / ".git").is_dir():
             return dest
         tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=cache_root()))
@@ -121,6 +143,7 @@ def writable_copy() -> Path:
         run_checked([*git, "commit", "-qm", f"vendored tree {src}"], work, "git commit")
         os.replace(work, dest)
         shutil.rmtree(tmp, ignore_errors=True)
+        prune_copies()
     return dest
 
 

@@ -1,0 +1,66 @@
+"""The firmware's writable copies in psta's cache: found again by content, bounded
+(psta.crazyflie.firmware)."""
+
+import os
+import shutil
+import time
+
+import pytest
+
+from psta.crazyflie import firmware
+
+
+def _tree(root, header="#define RATE_MAIN_LOOP 1000\n"):
+    """A stand-in firmware tree: the header psta looks for, a source file and a link."""
+    (root / "src" / "modules" / "interface").mkdir(parents=True)
+    (root / "src" / "modules" / "interface" / "stabilizer_types.h").write_text(header)
+    (root / "Makefile").write_text("all:\n")
+    (root / "Kbuild").symlink_to("Makefile")
+    return root
+
+
+def _age(path, days):
+    t = time.time() - days * 86400.0
+    for dirpath, _, filenames in os.walk(path):
+        for name in filenames:
+            os.utime(os.path.join(dirpath, name), (t, t), follow_symlinks=False)
+        os.utime(dirpath, (t, t))
+
+
+def test_the_digest_follows_contents_not_times(tmp_path):
+    """GIVEN a tree WHEN unpacked again (every file newer) THEN its digest is the same;
+    WHEN one byte changes (same size) or a link points elsewhere THEN it differs."""
+    a = _tree(tmp_path / "a")
+    b = tmp_path / "b"
+    shutil.copytree(a, b, symlinks=True)
+    _age(a, 3)
+    assert firmware.tree_digest(a) == firmware.tree_digest(b)
+    c = _tree(tmp_path / "c", header="#define RATE_MAIN_LOOP 2000\n")
+    assert firmware.tree_digest(c) != firmware.tree_digest(a)
+    (b / "Kbuild").unlink()
+    (b / "Kbuild").symlink_to("src")
+    assert firmware.tree_digest(b) != firmware.tree_digest(a)
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git is not on PATH")
+def test_a_tree_unpacked_again_finds_its_copy_and_old_copies_go(tmp_path, monkeypatch):
+    """GIVEN a firmware tree copied into the cache WHEN the same tree, unpacked again, is
+    asked for THEN the same copy serves it; WHEN another tree comes, the first copy last
+    used two days ago and the limit 1 byte THEN the new copy replaces it."""
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("PSTA_CRAZYFLIE_CACHE", str(cache))
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE", str(_tree(tmp_path / "one")))
+    first = firmware.writable_copy()
+    assert (first / ".git").is_dir() and (first / "Makefile").read_text() == "all:\n"
+    again = tmp_path / "one-again"
+    shutil.copytree(tmp_path / "one", again, symlinks=True)
+    _age(tmp_path / "one", 1)
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE", str(again))
+    assert firmware.writable_copy() == first
+    _age(first, 2)
+    monkeypatch.setenv("PSTA_CACHE_MAX_MB", "0.000001")
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE",
+                       str(_tree(tmp_path / "two", header="#define RATE_MAIN_LOOP 500\n")))
+    second = firmware.writable_copy()
+    assert second != first and second.is_dir() and not first.exists()
+    assert sorted(p.name for p in cache.glob(firmware.COPY_PATTERN)) == [second.name]
