@@ -69,6 +69,14 @@ def test_descent_never_starves_the_horizontal_demand():
         assert float(lo) * e["tan_tilt"] >= need - 1e-12
 
 
+@jax.jit
+def _limited(a, a_top, tan_t, share):
+    """``limit_acceleration`` of ``a`` with the bounds of ``share`` of the lateral budget."""
+    side = cm.lateral_budget(a_top, G, tan_t)
+    lo, hi = cm.vertical_bounds(jnp.linalg.norm(a[:2]), a_top, 0.2 * G, G, tan_t, share * side)
+    return cm.limit_acceleration(a, lo, hi, a_top, tan_t), lo, hi
+
+
 @settings(max_examples=200, deadline=None)
 @given(ax=st.floats(-50, 50), ay=st.floats(-50, 50), az=st.floats(-50, 50),
        r=st.floats(1.05, 5.0), tilt=st.floats(10.0, 80.0), share=st.floats(0.0, 1.0))
@@ -76,10 +84,7 @@ def test_limited_acceleration_never_leaves_the_envelope(ax, ay, az, r, tilt, sha
     """GIVEN any desired acceleration and any envelope, WHEN it is limited, THEN its norm is
     within the thrust, its tilt within the limit and its vertical part within the bounds."""
     a_top, tan_t = r * G, math.tan(math.radians(tilt))
-    side = float(cm.lateral_budget(a_top, G, tan_t))
-    a = jnp.array([ax, ay, az])
-    lo, hi = cm.vertical_bounds(jnp.linalg.norm(a[:2]), a_top, 0.2 * G, G, tan_t, share * side)
-    out = np.asarray(cm.limit_acceleration(a, lo, hi, a_top, tan_t))
+    out, lo, hi = (np.asarray(x) for x in _limited(jnp.array([ax, ay, az]), a_top, tan_t, share))
     assert np.linalg.norm(out) <= a_top * (1 + 1e-9)
     assert np.linalg.norm(out[:2]) <= out[2] * tan_t * (1 + 1e-9) + 1e-12
     assert float(lo) - 1e-9 <= out[2] <= float(hi) + 1e-9
@@ -218,15 +223,21 @@ def test_attitude_rate_is_the_derivative_of_the_attitude(ax, ay, jx, jy, yaw_rat
     """GIVEN a desired acceleration a(t) = a0 + j t and a yaw psi(t) = 0.4 + r t
     WHEN attitude_and_rate gives the body rate of desired_attitude along (j, r)
     THEN it equals the central difference (log of R(-h)^T R(h)) / 2h to 1e-7."""
-    a0, j = jnp.array([ax, ay, G]), jnp.array([jx, jy, 0.5])
+    R, w, R0, fd = _rate_and_difference(jnp.array([ax, ay, G]), jnp.array([jx, jy, 0.5]),
+                                        yaw_rate)
+    np.testing.assert_allclose(np.asarray(R), np.asarray(R0), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(w), np.asarray(fd), atol=1e-7)
+
+
+@jax.jit
+def _rate_and_difference(a0, j, yaw_rate, h=1e-5):
+    """``attitude_and_rate`` along ``(j, yaw_rate)`` at ``(a0, 0.4)``, the attitude there
+    and the central difference of ``desired_attitude`` over ``+-h`` s."""
     R, w = cm.attitude_and_rate(cm.desired_attitude, (a0, jnp.asarray(0.4)),
                                 (j, jnp.asarray(yaw_rate)))
-    h = 1e-5
-    R_at = [cm.desired_attitude(a0 + j * s, jnp.asarray(0.4 + yaw_rate * s)) for s in (-h, h)]
+    R_at = [cm.desired_attitude(a0 + j * s, 0.4 + yaw_rate * s) for s in (-h, h)]
     fd = so3.log(R_at[0].T @ R_at[1]) / (2 * h)
-    np.testing.assert_allclose(np.asarray(R), np.asarray(cm.desired_attitude(a0, 0.4)),
-                               atol=1e-15)
-    np.testing.assert_allclose(np.asarray(w), np.asarray(fd), atol=1e-7)
+    return R, w, cm.desired_attitude(a0, jnp.asarray(0.4)), fd
 
 
 def test_pure_yaw_rate_is_a_body_z_rate():

@@ -6,6 +6,7 @@ dependency too).
 """
 
 import ast
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -113,12 +114,18 @@ def _violations(graph: dict[str, set[str]]) -> list[str]:
 
 
 def _graph() -> dict[str, set[str]]:
+    """The import graph of src/psta, a fresh copy per call (parsed once per process)."""
+    return {name: set(targets) for name, targets in _parsed_graph().items()}
+
+
+@cache
+def _parsed_graph() -> dict[str, frozenset[str]]:
     files = {_module_name(p): p for p in SRC.rglob("*.py")}
     modules = set(files)
     graph = {}
     for name, path in files.items():
-        graph[name] = {m for m in (_known(i, modules) for i in _imports(path, modules))
-                       if m is not None and m != name}
+        graph[name] = frozenset(m for m in (_known(i, modules) for i in _imports(path, modules))
+                                if m is not None and m != name)
     return graph
 
 

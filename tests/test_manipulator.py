@@ -445,6 +445,7 @@ def test_compiled_loops_equal_the_generic_loop(rate):
     assert np.abs(native.p - native.ref_p).max() > 1e-3  # the run did something
 
 
+@pytest.mark.slow  # two MuJoCo flights; the edit loop keeps the one below
 def test_native_loop_with_latency_and_noise_equals_the_python_loop():
     """GIVEN the MuJoCo hummingbird with 20 ms of measurement latency and position noise
     (a FaultyPlant around the manipulator)

@@ -104,8 +104,9 @@ def _same(a: RunLog, b: RunLog) -> None:
 
 @pytest.mark.parametrize(("source", "over", "name", "path"), [
     ("hummingbird-circle", SHORT, "psta", "fused"),
-    ("hummingbird-circle", [*SHORT, "faults.rotor_loss.time_s=0.5",
-                            "faults.rotor_loss.rotor=0"], "smc", "fused"),
+    pytest.param("hummingbird-circle", [*SHORT, "faults.rotor_loss.time_s=0.5",
+                                         "faults.rotor_loss.rotor=0"], "smc", "fused",
+                 marks=pytest.mark.slow),  # the edit loop keeps the first case
     pytest.param("manipulator-ellipse", MANIPULATOR, "psta", "native", marks=pytest.mark.slow),
     pytest.param("manipulator-ellipse", [*MANIPULATOR, "faults.position_noise_m=0.001"], "smc",
                  "native", marks=pytest.mark.slow),

@@ -71,11 +71,11 @@ def test_derivatives_are_those_of_the_position(kind):
     THEN v, a, j are the derivatives of p, v, a and yaw_rate that of yaw, to 1e-6 relative."""
     tr, (t0, t1) = KINDS[kind]
     ts = np.sort(RNG.uniform(t0, t1, 200))
+    ref = jax.jit(jax.vmap(tr))(ts)
     for x, dx in (("p", "v"), ("v", "a"), ("a", "j"), ("yaw", "yaw_rate")):
-        d = jax.vmap(jax.jacfwd(lambda t, x=x: getattr(tr(t), x)))(ts)
-        ref = jax.vmap(tr)(ts)
+        d = jax.jit(jax.vmap(jax.jacfwd(lambda t, x=x: getattr(tr(t), x))))(ts)
         assert rel_close(d, getattr(ref, dx)), (kind, x)
-    assert jax.jit(jax.vmap(tr))(ts).p.dtype == np.float64
+    assert ref.p.dtype == np.float64
 
 
 def test_helix_closed_form():
