@@ -3,6 +3,7 @@
 
 import os
 import shutil
+import subprocess
 import time
 
 import pytest
@@ -64,3 +65,28 @@ def test_a_tree_unpacked_again_finds_its_copy_and_old_copies_go(tmp_path, monkey
     second = firmware.writable_copy()
     assert second != first and second.is_dir() and not first.exists()
     assert sorted(p.name for p in cache.glob(firmware.COPY_PATTERN)) == [second.name]
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git is not on PATH")
+def test_a_checkouts_git_data_is_neither_hashed_nor_copied(tmp_path, monkeypatch):
+    """GIVEN a firmware checkout: its ``.git`` folder and a submodule's ``.git`` pointer to
+    it WHEN hashed THEN as the same files without them; WHEN copied THEN the copy is a
+    repository of its own whose one commit holds the submodule's files."""
+    plain = _tree(tmp_path / "plain")
+    (plain / "vendor" / "FreeRTOS").mkdir(parents=True)
+    (plain / "vendor" / "FreeRTOS" / "tasks.c").write_text("void vTaskDelay(void);\n")
+    checkout = tmp_path / "checkout"
+    shutil.copytree(plain, checkout, symlinks=True)
+    (checkout / ".git" / "modules" / "FreeRTOS").mkdir(parents=True)
+    (checkout / ".git" / "HEAD").write_text("ref: refs/heads/master\n")
+    (checkout / "vendor" / "FreeRTOS" / ".git").write_text(
+        "gitdir: ../../.git/modules/FreeRTOS\n")
+    assert firmware.tree_digest(checkout) == firmware.tree_digest(plain)
+    monkeypatch.setenv("PSTA_CRAZYFLIE_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE", str(checkout))
+    copy = firmware.writable_copy()
+    assert not (copy / "vendor" / "FreeRTOS" / ".git").exists()
+    assert not (copy / ".git" / "modules").exists()
+    files = subprocess.run(["git", "ls-files"], cwd=copy, capture_output=True, text=True,
+                           check=True).stdout.split()
+    assert "vendor/FreeRTOS/tasks.c" in files and "Kbuild" in files

@@ -5,8 +5,9 @@ The firmware (Bitcraze, GPL-3.0) is read, never copied into psta: its tree is
 the repository.  Its build writes into the tree and stamps a version from
 ``git``, so :func:`writable_copy` copies it once into
 ``$PSTA_CRAZYFLIE_CACHE`` (default ``~/.cache/psta``) as
-``crazyflie-firmware-<hash>``, a git repository with one commit; the hash is
-over the tree's file names and contents (once per process), so the same tree
+``crazyflie-firmware-<hash>``, a git repository with one commit (a checkout's
+own ``.git`` is neither copied nor hashed); the hash is over the tree's file
+names and contents (once per process), so the same tree
 checked out or unpacked again finds its copy, and the copies least recently
 used go when they exceed :func:`psta.cache_limits.max_bytes`.  :func:`bindings`
 runs ``make cf2_defconfig`` and ``make bindings_python`` there (SWIG and the
@@ -62,11 +63,12 @@ COPY_PATTERN = "crazyflie-firmware-*"
 
 
 def tree_digest(root: Path) -> str:
-    """A short hash of the tree's file names and contents (a link's target, not followed)."""
+    """A short hash of the tree's file names and contents (a link's target, not followed),
+    without git's own data (``.git``: a checkout's history, a submodule's pointer)."""
     h = hashlib.sha256()
     for dirpath, dirnames, filenames in os.walk(root):
-        dirnames.sort()
-        for name in sorted(filenames):
+        dirnames[:] = sorted(d for d in dirnames if d != ".git")
+        for name in sorted(f for f in filenames if f != ".git"):
             path = Path(dirpath, name)
             body = (os.readlink(path).encode() if path.is_symlink()
                     else hashlib.sha256(path.read_bytes()).digest())
@@ -130,7 +132,7 @@ def writable_copy() -> Path:
             return dest
         tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=cache_root()))
         work = tmp / "cf"
-        shutil.copytree(src, work, symlinks=True)
+        shutil.copytree(src, work, symlinks=True, ignore=shutil.ignore_patterns(".git"))
         for dirpath, _, filenames in os.walk(work):  # the vendored tree is read-only
             os.chmod(dirpath, 0o755)
             for name in filenames:
