@@ -98,6 +98,49 @@ def test_bad_input_is_one_line_naming_the_field(tmp_path, capsys, args, field, h
     assert not (tmp_path / "out").exists() and not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("tree", ["missing", "no-firmware"])
+def test_a_firmware_controller_without_the_firmware_is_an_error_not_a_crash(
+        tmp_path, monkeypatch, capsys, tree):
+    """GIVEN no Crazyflie firmware tree where PSTA_CRAZYFLIE_FIRMWARE points (nothing there,
+    or a folder that is not the firmware) WHEN a firmware controller is asked to fly THEN
+    ``psta run`` says so on one line naming the variable, exits 2, writes nothing."""
+    from psta.crazyflie import firmware
+
+    where = tmp_path / tree
+    if tree == "no-firmware":
+        (where / "src").mkdir(parents=True)
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE", str(where))
+    firmware.bindings.cache_clear()  # this process may have loaded them from the real tree
+    try:
+        rc = main(["run", "crazyflie-hover", "--controller", "cf-pid", "--set",
+                   "duration_s=0.5", "--set", "metrics_window_s=[0, 0.5]",
+                   "--out", str(tmp_path / "out")])
+    finally:
+        firmware.bindings.cache_clear()
+    error = [line for line in capsys.readouterr().err.splitlines() if line.startswith("psta:")]
+    assert rc == 2 and len(error) == 1, error
+    assert error[0].startswith("psta: error: no Crazyflie firmware tree")
+    assert "PSTA_CRAZYFLIE_FIRMWARE" in error[0] and str(where) in error[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_failing_firmware_build_is_reported_with_its_output(tmp_path, monkeypatch, capsys):
+    """GIVEN the firmware's bindings failing to build WHEN a firmware controller is asked to
+    fly THEN ``psta run`` prints the build's message (no traceback) and exits 1."""
+    from psta.crazyflie import firmware
+
+    def failing():
+        raise firmware.FirmwareBuildError("make bindings_python failed in /cf (exit 2):\nswig: "
+                                          "error")
+
+    monkeypatch.setattr(firmware, "bindings", failing)
+    rc = main(["run", "crazyflie-hover", "--controller", "cf-pid", "--set", "duration_s=0.5",
+               "--set", "metrics_window_s=[0, 0.5]", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "psta: error: make bindings_python failed" in err and "swig" in err
+    assert "Traceback" not in err and not (tmp_path / "out").exists()
+
+
 def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path, capsys):
     empty = tmp_path / "empty.toml"
     empty.write_text("")
