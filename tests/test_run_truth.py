@@ -124,6 +124,21 @@ def test_a_firmware_controller_without_the_firmware_is_an_error_not_a_crash(
     assert not (tmp_path / "out").exists()
 
 
+def test_a_c_controller_without_a_c_compiler_is_an_error_not_a_crash(tmp_path, monkeypatch,
+                                                                      capsys):
+    """GIVEN no C compiler on PATH (``$CC`` names none) and an empty native cache WHEN the C
+    core's controller is asked to fly THEN ``psta run`` names the compiler and the variable
+    on one line, exits 2, writes nothing."""
+    monkeypatch.setenv("CC", str(tmp_path / "no-cc"))
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path / "native"))
+    rc = main(["run", "hummingbird-circle", "--controller", "psta-c", "--set", "duration_s=0.5",
+               "--set", "metrics_window_s=[0, 0.5]", "--out", str(tmp_path / "out")])
+    error = [line for line in capsys.readouterr().err.splitlines() if line.startswith("psta:")]
+    assert rc == 2 and len(error) == 1, error
+    assert "no C compiler" in error[0] and "no-cc" in error[0] and "set CC" in error[0]
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_failing_firmware_build_is_reported_with_its_output(tmp_path, monkeypatch, capsys):
     """GIVEN the firmware's bindings failing to build WHEN a firmware controller is asked to
     fly THEN ``psta run`` prints the build's message (no traceback) and exits 1."""

@@ -42,17 +42,22 @@ class BuildError(RuntimeError):
     """No compiler, or the compiler refused the source (the message says which)."""
 
 
+class NoCompilerError(BuildError):
+    """The compiler a build needs is not on ``PATH`` (the message names it)."""
+
+
 def cache_dir() -> Path:
     root = os.environ.get("PSTA_NATIVE_CACHE") or Path.home() / ".cache" / "psta" / "native"
     return Path(root)
 
 
 def compiler(lang: str = "c++") -> str:
-    """The C++ (``lang="c"``: C) compiler's command; :class:`BuildError` when not on ``PATH``."""
+    """The C++ (``lang="c"``: C) compiler's command; :class:`NoCompilerError` when not on
+    ``PATH``."""
     var, default = ("CC", "cc") if lang == "c" else ("CXX", "g++")
     cxx = os.environ.get(var, default)
     if shutil.which(cxx) is None:
-        raise BuildError(f"no {lang.upper()} compiler {cxx!r} on PATH (set {var} or install "
+        raise NoCompilerError(f"no {lang.upper()} compiler {cxx!r} on PATH (set {var} or install "
                          f"{'gcc' if lang == 'c' else 'g++'})")
     return cxx
 

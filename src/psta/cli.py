@@ -525,13 +525,15 @@ def _main(args) -> int:
             top, f"psta {args.command}")
         print(f"psta: error: {msg}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:  # the Crazyflie firmware missing or failing to build
+    except RuntimeError as exc:  # a controller's C build or the Crazyflie firmware
+        from psta._native import BuildError, NoCompilerError
         from psta.crazyflie.firmware import FirmwareBuildError, FirmwareUnavailableError
 
-        if not isinstance(exc, FirmwareUnavailableError | FirmwareBuildError):
+        if not isinstance(exc, BuildError | FirmwareUnavailableError | FirmwareBuildError):
             raise  # a defect, shown as one
         print(f"psta: error: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, FirmwareUnavailableError) else 1
+        # missing tools or tree: like a missing extra (2); a build that failed: 1
+        return 2 if isinstance(exc, NoCompilerError | FirmwareUnavailableError) else 1
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
         print(f"psta: {STOP_SIGNALS[signum]}", file=sys.stderr)
