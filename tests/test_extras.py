@@ -134,3 +134,19 @@ def test_import_without_the_extra_says_which(module, missing, needles):
     assert f"'{missing}'" in msg, msg
     for needle in needles:
         assert needle in msg, msg
+
+
+def test_an_installed_module_failing_on_import_is_one_clear_error(tmp_path, monkeypatch):
+    """GIVEN an installed module that refuses to import (as MuJoCo refuses a ``MUJOCO_GL`` it
+    does not know) WHEN psta requires it THEN a BrokenDependencyError (a ValueError: the
+    command line's one line) names the feature, the module and the module's own reason."""
+    from psta._extras import BrokenDependencyError, require
+
+    (tmp_path / "psta_test_refusing.py").write_text(
+        "raise RuntimeError('invalid value for environment variable MUJOCO_GL: bogus')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(BrokenDependencyError) as err:
+        require("psta_test_refusing", "the MuJoCo manipulator")
+    assert isinstance(err.value, ValueError)
+    assert str(err.value) == ("the MuJoCo manipulator: 'import psta_test_refusing' failed: "
+                              "invalid value for environment variable MUJOCO_GL: bogus")

@@ -156,6 +156,40 @@ def test_a_failing_firmware_build_is_reported_with_its_output(tmp_path, monkeypa
     assert "Traceback" not in err and not (tmp_path / "out").exists()
 
 
+RENDER_RUN = ["run", "manipulator-ellipse", "--controller", "psta", "--set", "duration_s=0.3",
+              "--set", "metrics_window_s=[0, 0.3]", "--set", "metrics_periods_s={}", "--render"]
+
+
+@pytest.mark.slow  # a MuJoCo flight and its video, in a fresh interpreter
+def test_render_without_mujoco_gl_chooses_a_back_end_and_writes_the_video(tmp_path):
+    """GIVEN no ``MUJOCO_GL`` (as a user's shell has none; the suite sets one) WHEN ``psta run
+    --render`` flies the manipulator THEN psta chooses the OpenGL back end before MuJoCo is
+    first imported and writes the video and the still."""
+    env = {k: v for k, v in ENV.items() if k != "MUJOCO_GL"}
+    res = subprocess.run([sys.executable, "-m", "psta.cli", *RENDER_RUN,
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         timeout=600, env=env)
+    assert res.returncode == 0, res.stderr[-2000:]
+    for name in ("flight.mp4", "still.png"):
+        assert (tmp_path / "out" / "psta" / name).stat().st_size > 1000
+
+
+@pytest.mark.slow  # a fresh interpreter: MuJoCo reads MUJOCO_GL once, on its first import
+def test_render_with_a_back_end_that_cannot_work_is_refused_before_flying(tmp_path):
+    """GIVEN ``MUJOCO_GL=glfw`` and no display WHEN ``psta run --render`` is asked THEN it
+    says on one line that MuJoCo cannot render with that back end and what to set, before
+    any flight (no progress), exits 2 and writes nothing."""
+    env = {**{k: v for k, v in ENV.items() if k != "DISPLAY"}, "MUJOCO_GL": "glfw"}
+    res = subprocess.run([sys.executable, "-m", "psta.cli", *RENDER_RUN,
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                         timeout=600, env=env)
+    error = [line for line in res.stderr.splitlines() if line.startswith("psta:")]
+    assert res.returncode == 2 and len(error) == 1, res.stderr[-2000:]
+    assert "MUJOCO_GL='glfw'" in error[0] and "MUJOCO_GL=egl" in error[0]
+    assert "Traceback" not in res.stderr and "step/s" not in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
 def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path, capsys):
     empty = tmp_path / "empty.toml"
     empty.write_text("")

@@ -25,6 +25,11 @@ class MissingExtraError(ModuleNotFoundError):
     """An optional dependency is not installed; the message names the extra."""
 
 
+class BrokenDependencyError(ValueError):
+    """An installed dependency fails on import (its own message: a setting it refuses, a
+    library it cannot load)."""
+
+
 def missing_extra_message(modules: str | list[str], feature: str = "") -> str:
     """One line: what ``feature`` needs and the ``pip install`` that brings it.
 
@@ -46,11 +51,16 @@ def _optional(exc: ModuleNotFoundError) -> bool:
 
 
 def require(module: str, feature: str = ""):
-    """Import ``module`` or raise :class:`MissingExtraError` with one line naming the extra."""
+    """Import ``module`` or raise :class:`MissingExtraError` with one line naming the extra
+    (:class:`BrokenDependencyError` with the module's own message when it is installed but
+    fails on import, e.g. MuJoCo refusing its ``MUJOCO_GL``)."""
     try:
         return importlib.import_module(module)
     except ModuleNotFoundError as exc:
         raise MissingExtraError(missing_extra_message(exc.name or module, feature)) from None
+    except (ImportError, OSError, RuntimeError) as exc:
+        raise BrokenDependencyError(f"{feature or module}: 'import {module}' failed: "
+                                    f"{exc}") from exc
 
 
 def require_all(modules: tuple[str, ...], feature: str, find_only: bool = False) -> None:

@@ -157,12 +157,19 @@ def _run_one(source: str, controllers, overrides, out, quiet: bool = False,
         if render:
             from psta._extras import require_all
 
-            require_all(("mujoco", "imageio", "imageio_ffmpeg"), "psta run --render")
+            # found, not imported: psta.vehicles.render chooses MuJoCo's OpenGL back end
+            # before mujoco is first imported
+            require_all(("mujoco", "imageio", "imageio_ffmpeg"), "psta run --render",
+                        find_only=True)
         scenario = load_scenario(source, overrides, force=force)
         if render and scenario.config["plant"] != "manipulator":
             raise ValidationError("command line", "--render", scenario.config["plant"],
                                   "a scenario with plant = 'manipulator' (the only one with a "
                                   "3D model)")
+        if render:  # before any flight: a video that cannot be made is known at once
+            from psta.vehicles.render import check_offscreen
+
+            check_offscreen()
         logs, metrics = run_controllers(scenario, names, show_progress=not quiet, out=work)
         write_outputs(scenario, logs, metrics, work)
         if render:

@@ -27,6 +27,7 @@ import ctypes.util
 import itertools
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -110,6 +111,30 @@ from psta._extras import require  # noqa: E402
 from psta.atomic import atomic_path  # noqa: E402
 
 mujoco = require("mujoco", "psta's MuJoCo rendering")  # after the back-end choice on purpose
+
+
+class RenderUnavailableError(ValueError):
+    """MuJoCo cannot render offscreen with the OpenGL back end in effect (the message says
+    which, and what to set)."""
+
+
+def check_offscreen() -> None:
+    """Render one 8 x 8 frame of an empty model, as a run's video would be rendered;
+    :class:`RenderUnavailableError` naming ``MUJOCO_GL`` and its alternatives when MuJoCo
+    cannot (no display for ``glfw``, no EGL device, no ``libOSMesa``)."""
+    try:
+        with warnings.catch_warnings():  # the back end's own warnings: the error says it
+            warnings.simplefilter("ignore")
+            model = mujoco.MjModel.from_xml_string("<mujoco/>")
+            with mujoco.Renderer(model, height=8, width=8) as renderer:
+                renderer.update_scene(mujoco.MjData(model))
+                renderer.render()
+    except Exception as exc:  # MuJoCo's FatalError, or the back end's own error
+        raise RenderUnavailableError(
+            f"MuJoCo cannot render offscreen with MUJOCO_GL={GL_BACKEND or '(its own)'!r}: "
+            f"{exc}; set MUJOCO_GL=egl (an EGL device) or MUJOCO_GL=osmesa (libOSMesa, "
+            "scripts/setup-system.sh installs both), or leave it unset for psta to choose"
+            ) from exc
 
 
 #: view direction of the ``"path"`` camera: azimuth and elevation, deg (MuJoCo's free camera)
