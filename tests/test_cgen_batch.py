@@ -89,3 +89,22 @@ def test_chunked_loop_equals_the_step_iterated_by_xla(lanes):
             want = step(want, jnp.array([float(k0 + j)]), jnp.asarray(params))
     np.testing.assert_allclose(whole, np.asarray(want), rtol=1e-13, atol=1e-15)
     assert np.array_equal(whole, split)
+
+
+@pytest.mark.parametrize(("asked", "ok"), [("1", True), ("4", True), (" 4 ", True),
+                                           ("8", False), ("3", False), ("banana", False),
+                                           ("-4", False)])
+def test_a_forced_width_is_one_this_cpu_runs(monkeypatch, asked, ok):
+    """GIVEN a CPU with 4 float64 lanes (AVX2) WHEN PSTA_NATIVE_LANES asks for a width
+    THEN 1 or 4 is taken, and anything else (8 would stop on an illegal instruction) is a
+    ValueError naming the variable, the value and the widths allowed here."""
+    monkeypatch.setattr(_cgen, "_detected_lanes", lambda: 4)
+    monkeypatch.setenv("PSTA_NATIVE_LANES", asked)
+    if ok:
+        assert _cgen.cpu_lanes() == int(asked)
+        return
+    with pytest.raises(ValueError, match=r"PSTA_NATIVE_LANES='[^']*'; allowed: 1, 4 \(this "
+                                         r"CPU's float64 vectors have 4 lanes\)"):
+        _cgen.cpu_lanes()
+    monkeypatch.delenv("PSTA_NATIVE_LANES")
+    assert _cgen.cpu_lanes() == 4

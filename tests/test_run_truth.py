@@ -190,6 +190,17 @@ def test_render_with_a_back_end_that_cannot_work_is_refused_before_flying(tmp_pa
     assert not (tmp_path / "out").exists()
 
 
+def test_a_vector_width_this_cpu_cannot_run_is_refused_at_once(tmp_path, monkeypatch, capsys):
+    """GIVEN PSTA_NATIVE_LANES naming no width this CPU runs WHEN any command starts THEN one
+    line names the variable and the widths allowed, exit 2, before any flight or file."""
+    monkeypatch.setenv("PSTA_NATIVE_LANES", "16")
+    assert main(["run", "paper-circle", *SHORT, "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith("psta: error: PSTA_NATIVE_LANES='16'; "
+                                                   "allowed: 1")
+    assert not (tmp_path / "out").exists()
+
+
 def test_empty_scenario_file_says_what_a_scenario_needs(tmp_path, capsys):
     empty = tmp_path / "empty.toml"
     empty.write_text("")

@@ -1352,11 +1352,25 @@ extern "C" void psta_run(double* carries, const double* params, long long rows,
 
 def cpu_lanes() -> int:
     """float64 lanes of this CPU's widest vectors that glibc's vector math serves: 8 with
-    AVX-512, 4 with AVX2 and FMA, else 1 (Linux ``/proc/cpuinfo``; ``PSTA_NATIVE_LANES``
-    overrides)."""
-    forced = os.environ.get("PSTA_NATIVE_LANES")
-    if forced:
-        return int(forced)
+    AVX-512, 4 with AVX2 and FMA, else 1 (Linux ``/proc/cpuinfo``).
+
+    ``PSTA_NATIVE_LANES`` asks for a narrower width (1, 4 or 8, at most the CPU's: wider
+    code would stop the process on an illegal instruction); another value is a
+    ``ValueError`` naming those allowed here.
+    """
+    detected = _detected_lanes()
+    forced = os.environ.get("PSTA_NATIVE_LANES", "").strip()
+    if not forced:
+        return detected
+    allowed = [n for n in (1, *sorted(prelude.ISA)) if n <= detected]
+    if forced not in {str(n) for n in allowed}:
+        raise ValueError(f"PSTA_NATIVE_LANES={forced!r}; allowed: "
+                         f"{', '.join(map(str, allowed))} (this CPU's float64 vectors have "
+                         f"{detected} lanes)")
+    return int(forced)
+
+
+def _detected_lanes() -> int:
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
             flags = f.read(1 << 16)

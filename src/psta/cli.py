@@ -518,6 +518,10 @@ def _main(args) -> int:
             from psta._jax import configure_process
 
             configure_process()  # psta's own program: float64 and its XLA options (psta._jax)
+            if os.environ.get("PSTA_NATIVE_LANES"):  # a width this CPU cannot run: at once,
+                from psta._cgen import cpu_lanes  # not as every sample's error
+
+                cpu_lanes()
         return args.func(args)
     except ValueError as exc:
         print(f"psta: error: {exc}", file=sys.stderr)
