@@ -90,3 +90,18 @@ def test_a_checkouts_git_data_is_neither_hashed_nor_copied(tmp_path, monkeypatch
     files = subprocess.run(["git", "ls-files"], cwd=copy, capture_output=True, text=True,
                            check=True).stdout.split()
     assert "vendor/FreeRTOS/tasks.c" in files and "Kbuild" in files
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git is not on PATH")
+def test_a_cache_folder_that_cannot_be_written_is_named(tmp_path, monkeypatch):
+    """GIVEN PSTA_CRAZYFLIE_CACHE under a file (no folder can be made there) WHEN a copy is
+    asked for THEN FirmwareUnavailableError names the folder and the variable."""
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setenv("PSTA_CRAZYFLIE_CACHE", str(blocker / "cache"))
+    monkeypatch.setenv("PSTA_CRAZYFLIE_FIRMWARE", str(_tree(tmp_path / "tree")))
+    with pytest.raises(firmware.FirmwareUnavailableError,
+                       match=r"cannot copy the firmware into .*a-file/cache: .*set "
+                             r"PSTA_CRAZYFLIE_CACHE to a writable folder"):
+        firmware.writable_copy()
+    assert blocker.read_text() == "x"

@@ -120,17 +120,33 @@ def run_checked(cmd: list[str], cwd: Path, what: str) -> subprocess.CompletedPro
 
 def writable_copy() -> Path:
     """The firmware copied into the cache as a git repository (made once per tree, marked
-    used at each call)."""
+    used at each call); :class:`FirmwareUnavailableError` when the tree cannot be read or
+    the cache folder not written (the message says which)."""
     src = source_tree()
-    dest = cache_root() / _copy_name(src)
+    try:
+        dest = cache_root() / _copy_name(src)
+    except OSError as exc:
+        raise FirmwareUnavailableError(f"cannot read the firmware tree at {src}: {exc}") from exc
     if (dest / ".git").is_dir():
         cache_limits.used(dest)
         return dest
     require_tools("git")
-    with _locked(cache_root() / ".crazyflie-firmware.lock"):
-        if (dest / ".git").is_dir():
-            return dest
-        tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=cache_root()))
+    try:
+        with _locked(cache_root() / ".crazyflie-firmware.lock"):
+            if not (dest / ".git").is_dir():
+                _make_copy(src, dest)
+                prune_copies()
+    except OSError as exc:
+        raise FirmwareUnavailableError(
+            f"cannot copy the firmware into {cache_root()}: {exc} (set PSTA_CRAZYFLIE_CACHE "
+            "to a writable folder)") from exc
+    return dest
+
+
+def _make_copy(src: Path, dest: Path) -> None:
+    """``src`` copied to ``dest`` (writable, one git commit) through a temporary sibling."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}-", dir=dest.parent))
+    try:
         work = tmp / "cf"
         shutil.copytree(src, work, symlinks=True, ignore=shutil.ignore_patterns(".git"))
         for dirpath, _, filenames in os.walk(work):  # the vendored tree is read-only
@@ -144,9 +160,8 @@ def writable_copy() -> Path:
         run_checked([*git, "add", "-A"], work, "git add")
         run_checked([*git, "commit", "-qm", f"vendored tree {src}"], work, "git commit")
         os.replace(work, dest)
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        prune_copies()
-    return dest
 
 
 def bindings_dir() -> Path:
