@@ -26,7 +26,9 @@ Run:  .venv/bin/python benchmarks/mujoco_loop.py [--out FILE] [--smoke]
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -98,8 +100,10 @@ def table(data, build_s: float) -> str:
 
 
 def main(argv=None) -> None:
-    os.environ["PSTA_JAX_CACHE"] = tempfile.mkdtemp(prefix="psta-jax-cache-")  # cold start
-    os.environ["PSTA_NATIVE_CACHE"] = tempfile.mkdtemp(prefix="psta-native-")
+    for var, prefix in (("PSTA_JAX_CACHE", "psta-jax-cache-"),  # a cold start, removed at exit
+                        ("PSTA_NATIVE_CACHE", "psta-native-")):
+        os.environ[var] = tempfile.mkdtemp(prefix=prefix)
+        atexit.register(shutil.rmtree, os.environ[var], True)
     configure_process()
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, help="also write the table to this file")

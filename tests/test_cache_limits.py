@@ -125,3 +125,24 @@ def test_prune_jax_removes_the_least_recently_used_entries_with_their_access_tim
     assert read.exists() and read_at.exists() and new.exists()
     assert cache_limits.prune_jax(tmp_path, limit=-1, now=now) == []  # no limit
     assert cache_limits.prune_jax(tmp_path, limit=0, now=now) == [new, read]  # none recent
+
+
+def test_a_cache_folder_that_cannot_be_written_costs_the_build_not_the_run(tmp_path,
+                                                                           monkeypatch):
+    """GIVEN PSTA_NATIVE_CACHE under a file (no folder can be made there) WHEN a library is
+    built THEN it is built in a temporary folder of the process and loads, with one warning
+    naming the folder and the variable."""
+    import warnings
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    monkeypatch.setenv("PSTA_NATIVE_CACHE", str(blocker / "native"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        lib = _native.build_shared("tiny-unwritable", "int psta_answer(void) { return 7; }\n",
+                                   ["-shared", "-fPIC", "-O1"], lang="c")
+    said = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert len(said) == 1 and str(blocker / "native") in said[0]
+    assert "PSTA_NATIVE_CACHE" in said[0]
+    assert ctypes.CDLL(str(lib)).psta_answer() == 7
+    assert blocker not in lib.parents and blocker.read_text() == "x"

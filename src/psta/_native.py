@@ -6,7 +6,8 @@ host build (:mod:`psta.firmware.core`).  The compiler is ``$CXX`` (default
 ``g++``; C: ``$CC``, default ``cc``); a library is named by a hash of its
 source, flags, ``key`` and the compiler's ``--version`` and kept in
 ``$PSTA_NATIVE_CACHE`` (default
-``~/.cache/psta/native``), so it is built once per source and versions; the file
+``~/.cache/psta/native``; a folder that cannot be written: a temporary one of the
+process, with one warning), so it is built once per source and versions; the file
 is written under a temporary name and renamed into place, so concurrent builders
 (test or sweep workers) agree.  The folder is held under a size limit, least
 recently used libraries first (:mod:`psta.cache_limits`).
@@ -20,6 +21,7 @@ then needs no JAX.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import fcntl
@@ -101,7 +103,7 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
     if out.exists():
         cache_limits.used(out)
         return out
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = _build_dir() / out.name
     # one build per library: a second process waits for the first and finds it built
     with open(out.with_suffix(".lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -109,6 +111,30 @@ def build_shared(stem: str, source: str, flags: list[str], key: str = "",
             _compile(cxx, stem, source, flags, lang, out)
             prune()
     return out
+
+
+def _build_dir() -> Path:
+    """:func:`cache_dir`, made if missing; when it cannot be written, a temporary folder of
+    this process (removed at its exit) with one warning: an unwritable cache costs the
+    builds, not the run."""
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(f"no write permission on {folder}")
+        return folder
+    except OSError as exc:
+        warn_once(f"the native cache {folder} cannot be written ({exc}): psta builds its "
+                  "libraries in a temporary folder of this process instead (set "
+                  "PSTA_NATIVE_CACHE to a writable folder to keep them)")
+        return _private_dir()
+
+
+@functools.cache
+def _private_dir() -> Path:
+    folder = Path(tempfile.mkdtemp(prefix="psta-native-"))
+    atexit.register(shutil.rmtree, folder, True)
+    return folder
 
 
 def prune() -> None:
