@@ -43,6 +43,7 @@ def test_folders_are_pruned_whole_least_recently_used_first(tmp_path):
     removed = cache_limits.prune_folders(tmp_path, "crazyflie-firmware-*", limit=400, now=now)
     assert removed == copies[:2]
     assert [c.exists() for c in copies] == [False, False, True] and lock.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [lock.name, copies[2].name]
     assert cache_limits.prune_folders(tmp_path, "crazyflie-firmware-*", limit=0,
                                       now=now) == []  # the recent one stays
 

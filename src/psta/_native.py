@@ -59,8 +59,8 @@ def compiler(lang: str = "c++") -> str:
     var, default = ("CC", "cc") if lang == "c" else ("CXX", "g++")
     cxx = os.environ.get(var, default)
     if shutil.which(cxx) is None:
-        raise NoCompilerError(f"no {lang.upper()} compiler {cxx!r} on PATH (set {var} or install "
-                         f"{'gcc' if lang == 'c' else 'g++'})")
+        raise NoCompilerError(f"no {lang.upper()} compiler {cxx!r} on PATH (set {var} or "
+                              f"install {'gcc' if lang == 'c' else 'g++'})")
     return cxx
 
 

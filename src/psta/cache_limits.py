@@ -118,7 +118,14 @@ def prune_folders(folder: Path, pattern: str, limit: int | None = None,
         with contextlib.suppress(OSError):
             if path.is_dir() and not path.is_symlink():
                 folders.append((path.stat().st_mtime, _size_of(path), path))
-    return _remove_oldest(folders, limit, now, remove=shutil.rmtree)
+    return _remove_oldest(folders, limit, now, remove=_remove_folder)
+
+
+def _remove_folder(path: Path) -> None:
+    """``path`` renamed aside first (a reader finds it whole or not at all), then removed."""
+    aside = path.with_name(f".{path.name}.removing-{os.getpid()}")
+    os.replace(path, aside)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 def _size_of(folder: Path) -> int:
