@@ -549,3 +549,34 @@ def test_sweep_on_a_real_scheduler_and_a_worker_killed_mid_sweep(tmp_path, real_
     got = rows(b)
     assert_complete(got, spec)
     assert_same(comparable(ref), comparable(got))
+
+
+def test_the_summary_says_why_runs_failed():
+    """GIVEN a sweep's rows: two ok, three failed with one error and one with another, for
+    two controllers WHEN summarised THEN the counts hold and each error is listed once per
+    controller with how many runs ended with it; a sweep without failures lists none."""
+    import pyarrow as pa
+
+    from psta.sweep.summary import SUMMARY_METRICS, markdown, statistics
+
+    rows = [("psta", "ok", None), ("psta", "failed", "ValueError: a"),
+            ("psta", "failed", "ValueError: a"), ("smc", "ok", None),
+            ("smc", "failed", "ValueError: a"), ("smc", "failed", "OSError: b")]
+    cols = {"controller": [r[0] for r in rows], "status": [r[1] for r in rows],
+            "error": [r[2] or "" for r in rows]}
+    cols.update({m: [0.1 if r[1] == "ok" else None for r in rows] for m, *_ in SUMMARY_METRICS})
+    stats = statistics(pa.table(cols), ["psta", "smc"])
+    assert stats["psta"]["failed"] == 2 and stats["psta"]["errors"] == {"ValueError: a": 2}
+    assert stats["smc"]["errors"] == {"OSError: b": 1, "ValueError: a": 1}
+    md = markdown(stats)
+    assert ("Why runs failed:\n\n- psta, 2 failed: ValueError: a\n- smc, 1 failed: OSError: b\n"
+            "- smc, 1 failed: ValueError: a\n") in md
+    ok_only = pa.table({k: v[:1] for k, v in cols.items()})
+    assert "Why runs failed" not in markdown(statistics(ok_only, ["psta"]))
+    many = {"controller": ["psta"] * 8, "status": ["failed"] * 8,
+            "error": [f"E{i}" for i in range(7)] + ["E0"], **{m: [None] * 8 for m, *_ in
+                                                           SUMMARY_METRICS}}
+    lines = [x for x in markdown(statistics(pa.table(many), ["psta"])).splitlines()
+             if x.startswith("- psta")]
+    assert lines[0] == "- psta, 2 failed: E0" and len(lines) == 6
+    assert lines[-1].startswith("- psta, 2 failed with 2 other errors")

@@ -20,6 +20,9 @@ from psta.atomic import atomic_path, write_json, write_text
 #: row statuses (psta.sim.health.STATUSES and a run that raised)
 STATUSES = ("ok", "lost-track", "tilt-exceeded", "flipped", "diverged", "failed")
 
+#: distinct errors of failed runs the summary lists per controller
+MAX_ERRORS = 5
+
 #: (column, label, unit, scale) of the summary
 SUMMARY_METRICS = (
     ("pos_rmse_m", "pos RMSE", "mm", 1e3),
@@ -36,7 +39,8 @@ def _columns(table) -> dict:
 
 
 def statistics(table, controllers: list[str]) -> dict:
-    """``{controller: {"runs", "ok", "diverged", "failed", "failures", metric: {...}}}``."""
+    """``{controller: {"runs", "ok", "diverged", "failed", "failures", "errors", metric:
+    {...}}}``; ``errors``: each error of the ``failed`` runs and how many ended with it."""
     cols = _columns(table)
     out = {}
     for name in controllers:
@@ -44,6 +48,8 @@ def statistics(table, controllers: list[str]) -> dict:
         status = [cols["status"][i] for i in idx]
         entry = {"runs": len(idx), **{s: status.count(s) for s in STATUSES}}
         entry["failures"] = entry["runs"] - entry["ok"]
+        errors = [cols["error"][i] or "" for i in idx if cols["status"][i] == "failed"]
+        entry["errors"] = {e: errors.count(e) for e in sorted(set(errors))}
         for metric, *_ in SUMMARY_METRICS:
             vals = np.asarray([cols[metric][i] for i in idx if cols["status"][i] != "failed"],
                               float)
@@ -71,6 +77,17 @@ def markdown(stats: dict, title: str = "") -> str:
     for name, e in stats.items():
         lines.append(f"| {name} | {e['runs']} | " + " | ".join(str(e[s]) for s in STATUSES)
                      + f" | {e['failures']} |")
+    failed = []
+    for name, e in stats.items():  # the most frequent first, at most MAX_ERRORS of each
+        ranked = sorted(e["errors"].items(), key=lambda item: -item[1])
+        failed += [f"- {name}, {n} failed: {error or '(no message)'}"
+                   for error, n in ranked[:MAX_ERRORS]]
+        if len(ranked) > MAX_ERRORS:
+            rest = sum(n for _, n in ranked[MAX_ERRORS:])
+            failed.append(f"- {name}, {rest} failed with {len(ranked) - MAX_ERRORS} other "
+                          "errors (results.parquet's error column)")
+    if failed:
+        lines += ["", "Why runs failed:", "", *failed]
     lines += ["", "| controller | metric | median | p90 | max |", "|---|---|---:|---:|---:|"]
     for name, e in stats.items():
         for metric, label, unit, scale in SUMMARY_METRICS:
