@@ -4,29 +4,34 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from psta._jax import jnp
+from psta._jax import jax, jnp
 from psta.geometry import so3
 
 vec = st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3)
+#: the JAX paths compiled once for the property tests' many examples
+exp, log, to_quaternion, from_quaternion, from_euler_zyx = (jax.jit(f) for f in (
+    so3.exp, so3.log, so3.to_quaternion, so3.from_quaternion, so3.from_euler_zyx))
+orthonormality_error, to_euler_zyx, attitude_error = (jax.jit(f) for f in (
+    so3.orthonormality_error, so3.to_euler_zyx, so3.attitude_error))
 
 
 @given(phi=vec)
 def test_exp_log_round_trip(phi):
     phi = np.asarray(phi)
     if np.linalg.norm(phi) < np.pi - 1e-3:
-        assert np.allclose(so3.log(so3.exp(phi)), phi, atol=1e-9)
-    assert float(so3.orthonormality_error(so3.exp(phi))) < 1e-14
+        assert np.allclose(log(exp(phi)), phi, atol=1e-9)
+    assert float(orthonormality_error(exp(phi))) < 1e-14
 
 
 @given(rpy=st.lists(st.floats(-1.5, 1.5), min_size=3, max_size=3))
 def test_euler_round_trip(rpy):
-    assert np.allclose(so3.to_euler_zyx(so3.from_euler_zyx(jnp.asarray(rpy))), rpy, atol=1e-9)
+    assert np.allclose(to_euler_zyx(from_euler_zyx(jnp.asarray(rpy))), rpy, atol=1e-9)
 
 
 @given(phi=vec)
 def test_quaternion_matches_rotation(phi):
-    R = np.asarray(so3.exp(jnp.asarray(phi)))
-    w, x, y, z = np.asarray(so3.to_quaternion(R))
+    R = np.asarray(exp(jnp.asarray(phi)))
+    w, x, y, z = np.asarray(to_quaternion(R))
     Rq = np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -41,9 +46,9 @@ def test_attitude_error_is_sin_theta_axis(axis, angle):
     if np.linalg.norm(a) < 1e-3:
         return
     a = a / np.linalg.norm(a)
-    Rd = so3.exp(jnp.array([0.3, -0.2, 1.0]))
-    R = Rd @ so3.exp(jnp.asarray(angle * a))
-    assert np.allclose(so3.attitude_error(R, Rd), np.sin(angle) * a, atol=1e-12)
+    Rd = exp(jnp.array([0.3, -0.2, 1.0]))
+    R = Rd @ exp(jnp.asarray(angle * a))
+    assert np.allclose(attitude_error(R, Rd), np.sin(angle) * a, atol=1e-12)
 
 
 def test_hat_vee():
@@ -78,10 +83,10 @@ def test_quaternion_and_rotation_numpy_paths_match_the_jax_paths(rpy):
     # GIVEN an attitude from Euler angles (either array module)
     R = so3.from_euler_zyx(np.asarray(rpy), xp=np)
     assert isinstance(R, np.ndarray)
-    assert np.allclose(R, so3.from_euler_zyx(jnp.asarray(rpy)), atol=1e-14)
+    assert np.allclose(R, from_euler_zyx(jnp.asarray(rpy)), atol=1e-14)
     # WHEN its quaternion is taken on the host (the TUM export) and in JAX
     q = so3.to_quaternion(R, xp=np)
     # THEN both agree, the scalar part is not negative and the rotation comes back
     assert isinstance(q, np.ndarray) and q[0] >= 0.0
-    assert np.allclose(q, so3.to_quaternion(jnp.asarray(R)), atol=1e-14)
-    assert np.allclose(so3.from_quaternion(jnp.asarray(q)), R, atol=1e-12)
+    assert np.allclose(q, to_quaternion(jnp.asarray(R)), atol=1e-14)
+    assert np.allclose(from_quaternion(jnp.asarray(q)), R, atol=1e-12)
