@@ -10,6 +10,7 @@ linear interpolation.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,8 @@ def _columns(table) -> dict:
 
 def statistics(table, controllers: list[str]) -> dict:
     """``{controller: {"runs", "ok", "diverged", "failed", "failures", "errors", metric:
-    {...}}}``; ``errors``: each error of the ``failed`` runs and how many ended with it."""
+    {...}}}``; ``errors``: each error of the ``failed`` runs and how many ended with it, the
+    most frequent first (then by message)."""
     cols = _columns(table)
     out = {}
     for name in controllers:
@@ -49,7 +51,7 @@ def statistics(table, controllers: list[str]) -> dict:
         entry = {"runs": len(idx), **{s: status.count(s) for s in STATUSES}}
         entry["failures"] = entry["runs"] - entry["ok"]
         errors = [cols["error"][i] or "" for i in idx if cols["status"][i] == "failed"]
-        entry["errors"] = {e: errors.count(e) for e in sorted(set(errors))}
+        entry["errors"] = dict(sorted(Counter(errors).items(), key=lambda kv: (-kv[1], kv[0])))
         for metric, *_ in SUMMARY_METRICS:
             vals = np.asarray([cols[metric][i] for i in idx if cols["status"][i] != "failed"],
                               float)
@@ -78,8 +80,8 @@ def markdown(stats: dict, title: str = "") -> str:
         lines.append(f"| {name} | {e['runs']} | " + " | ".join(str(e[s]) for s in STATUSES)
                      + f" | {e['failures']} |")
     failed = []
-    for name, e in stats.items():  # the most frequent first, at most MAX_ERRORS of each
-        ranked = sorted(e["errors"].items(), key=lambda item: -item[1])
+    for name, e in stats.items():  # at most MAX_ERRORS of each, the most frequent
+        ranked = list(e["errors"].items())
         failed += [f"- {name}, {n} failed: {error or '(no message)'}"
                    for error, n in ranked[:MAX_ERRORS]]
         if len(ranked) > MAX_ERRORS:
