@@ -31,6 +31,11 @@ def psta_cli(*args, timeout=300):
                           text=True, timeout=timeout, env=ENV)
 
 
+def psta_lines(stderr: str) -> list[str]:
+    """The lines psta itself wrote to ``stderr`` (not a progress bar's)."""
+    return [line for line in stderr.splitlines() if line.startswith("psta:")]
+
+
 def modules_after(*args) -> tuple[int, set]:
     """``psta.main(args)`` in a fresh interpreter: its exit code and the modules it imported."""
     code = ("import json, sys\nfrom psta.cli import main\nrc = main(json.loads(sys.argv[1]))\n"
@@ -117,7 +122,7 @@ def test_a_firmware_controller_without_the_firmware_is_an_error_not_a_crash(
                    "--out", str(tmp_path / "out")])
     finally:
         firmware.bindings.cache_clear()
-    error = [line for line in capsys.readouterr().err.splitlines() if line.startswith("psta:")]
+    error = psta_lines(capsys.readouterr().err)
     assert rc == 2 and len(error) == 1, error
     assert error[0].startswith("psta: error: no Crazyflie firmware tree")
     assert "PSTA_CRAZYFLIE_FIRMWARE" in error[0] and str(where) in error[0]
@@ -133,7 +138,7 @@ def test_a_c_controller_without_a_c_compiler_is_an_error_not_a_crash(tmp_path, m
     monkeypatch.setenv("PSTA_NATIVE_CACHE", str(tmp_path / "native"))
     rc = main(["run", "hummingbird-circle", "--controller", "psta-c", "--set", "duration_s=0.5",
                "--set", "metrics_window_s=[0, 0.5]", "--out", str(tmp_path / "out")])
-    error = [line for line in capsys.readouterr().err.splitlines() if line.startswith("psta:")]
+    error = psta_lines(capsys.readouterr().err)
     assert rc == 2 and len(error) == 1, error
     assert "no C compiler" in error[0] and "no-cc" in error[0] and "set CC" in error[0]
     assert not (tmp_path / "out").exists()
@@ -183,7 +188,7 @@ def test_render_with_a_back_end_that_cannot_work_is_refused_before_flying(tmp_pa
     res = subprocess.run([sys.executable, "-m", "psta.cli", *RENDER_RUN,
                           "--out", str(tmp_path / "out")], capture_output=True, text=True,
                          timeout=600, env=env)
-    error = [line for line in res.stderr.splitlines() if line.startswith("psta:")]
+    error = psta_lines(res.stderr)
     assert res.returncode == 2 and len(error) == 1, res.stderr[-2000:]
     assert "MUJOCO_GL='glfw'" in error[0] and "MUJOCO_GL=egl" in error[0]
     assert "Traceback" not in res.stderr and "step/s" not in res.stderr
