@@ -90,3 +90,46 @@ def test_quaternion_and_rotation_numpy_paths_match_the_jax_paths(rpy):
     assert isinstance(q, np.ndarray) and q[0] >= 0.0
     assert np.allclose(q, to_quaternion(jnp.asarray(R)), atol=1e-14)
     assert np.allclose(from_quaternion(jnp.asarray(q)), R, atol=1e-12)
+
+
+def _right_jacobian(phi):
+    """The right Jacobian of SO(3), written independently of psta (its inverse is under test)."""
+    t = np.linalg.norm(phi)
+    K = np.asarray(so3.hat(phi))
+    return np.eye(3) - (1 - np.cos(t)) / t**2 * K + (t - np.sin(t)) / t**3 * (K @ K)
+
+
+jr_inv, hat_squared = jax.jit(so3.right_jacobian_inv), jax.jit(so3.hat_squared)
+
+
+@given(phi=vec)
+def test_inverse_right_jacobian_undoes_the_right_jacobian(phi):
+    phi = np.asarray(phi)
+    if not 1e-3 < np.linalg.norm(phi) < 3.0:  # away from the series and from 2 pi
+        return
+    assert np.allclose(_right_jacobian(phi) @ np.asarray(jr_inv(phi)), np.eye(3), atol=1e-10)
+
+
+def test_inverse_right_jacobian_by_hand():
+    # GIVEN phi = theta e3: phi^ e1 = theta e2 and (phi^)^2 e1 = -theta^2 e1
+    theta = 0.3
+    c = 1 / theta**2 - (1 + np.cos(theta)) / (2 * theta * np.sin(theta))
+    # WHEN applied to e1; THEN e1 + theta/2 e2 - c theta^2 e1
+    got = np.asarray(jr_inv(np.array([0.0, 0.0, theta]))) @ np.array([1.0, 0.0, 0.0])
+    assert np.allclose(got, [1 - c * theta**2, theta / 2, 0.0], atol=1e-15)
+    # and at zero it is the identity (the series branch)
+    assert np.array_equal(np.asarray(jr_inv(np.zeros(3))), np.eye(3))
+
+
+#: components whose products stay normal (XLA flushes subnormals, NumPy keeps them)
+normal = st.floats(-3.0, 3.0).filter(lambda v: v == 0.0 or abs(v) > 1e-150)
+
+
+@given(w=st.lists(normal, min_size=3, max_size=3))
+def test_hat_squared_is_the_product_of_hats_bit_for_bit(w):
+    K = np.asarray(so3.hat(np.asarray(w)))
+    KK = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):  # the product's sums in their order, zeros included
+            KK[i, j] = (K[i, 0] * K[0, j] + K[i, 1] * K[1, j]) + K[i, 2] * K[2, j]
+    assert np.array_equal(np.asarray(hat_squared(np.asarray(w))), KK)

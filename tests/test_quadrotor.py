@@ -10,6 +10,7 @@ from psta.core.types import Wrench
 from psta.geometry import so3
 from psta.vehicles.presets import preset, quad_params
 from psta.vehicles.quadrotor import (
+    _exp_e3,
     actuate,
     hover_rotor_speed,
     quad_state,
@@ -85,6 +86,16 @@ def test_rotation_stays_orthonormal_over_1e5_steps():
     s = run(p, s0, Wrench(p.mass * p.g, jnp.array([0.01, -0.02, 0.005])), 1e-3, 100_000)
     assert float(so3.orthonormality_error(s.R)) < 1e-9
     assert abs(float(jnp.linalg.det(s.R)) - 1.0) < 1e-9
+
+
+@given(theta=st.lists(st.floats(-3.0, 3.0).filter(lambda v: v == 0.0 or abs(v) > 1e-150),
+                      min_size=3, max_size=3))  # products stay normal (XLA flushes)
+def test_body_z_of_a_stage_is_the_third_column_of_exp_bit_for_bit(theta):
+    theta = jnp.asarray(theta)
+    assert np.array_equal(np.asarray(_exp_e3_jit(theta)), np.asarray(_exp_jit(theta))[:, 2])
+
+
+_exp_e3_jit, _exp_jit = jax.jit(_exp_e3), jax.jit(so3.exp)
 
 
 def test_torque_free_rotation_conserves_energy_and_momentum():

@@ -40,6 +40,21 @@ def _sinc_terms(theta2):
     return a, b
 
 
+def hat_squared(w):
+    """``(w^)^2 = w w^T - |w|^2 I``, entry by entry.
+
+    Each entry is the product ``hat(w) @ hat(w)`` sums, in its order, with the
+    products of the matrices' zeros left out (so the same values for finite
+    ``w``, at a third of the operations).
+    """
+    w = jnp.asarray(w)
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    xy, xz, yz = x * y, x * z, y * z  # products commute exactly: (w^)^2 is symmetric
+    return jnp.stack([jnp.stack([-(z * z + y * y), xy, xz], -1),
+                      jnp.stack([xy, -(z * z + x * x), yz], -1),
+                      jnp.stack([xz, yz, -(y * y + x * x)], -1)], -2)
+
+
 def exp(phi):
     """Rodrigues' formula: ``exp(phi^) = I + a phi^ + b phi^2``."""
     phi = jnp.asarray(phi)
@@ -47,7 +62,7 @@ def exp(phi):
     a, b = _sinc_terms(th2)
     K = hat(phi)
     eye = jnp.broadcast_to(jnp.eye(3), K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    return eye + a[..., None, None] * K + b[..., None, None] * hat_squared(phi)
 
 
 def log(R):
@@ -94,7 +109,7 @@ def right_jacobian_inv(phi):
                   1.0 / t2 - (1.0 + jnp.cos(t)) / (2.0 * t * jnp.sin(t)))
     K = hat(phi)
     eye = jnp.broadcast_to(jnp.eye(3), K.shape)
-    return eye + 0.5 * K + c[..., None, None] * (K @ K)
+    return eye + 0.5 * K + c[..., None, None] * hat_squared(phi)
 
 
 def attitude_error(R, R_d):

@@ -187,8 +187,9 @@ def _orthonormality_error(R):
     loop and with it the rounding of the controller's own products; the
     element-wise form leaves the loop bit-identical to the runner's.
     """
-    RtR = jnp.sum(R[:, :, None] * R[:, None, :], axis=0)
-    return jnp.max(jnp.abs(RtR - jnp.eye(3)))
+    i, j = np.triu_indices(3)  # R^T R is symmetric: its upper triangle holds every entry
+    RtR = jnp.sum(R[:, i] * R[:, j], axis=0)
+    return jnp.max(jnp.abs(RtR - np.eye(3)[i, j]))
 
 
 def _finish(acc, window) -> dict:

@@ -122,24 +122,38 @@ def inertia_inverse(J):
 
 
 def _exp_e3(theta):
-    """``exp(theta^) e3``, the third column of :func:`psta.geometry.so3.exp`, rounded alike."""
+    """``exp(theta^) e3``, the third column of :func:`psta.geometry.so3.exp`.
+
+    .. math:: e^{\\hat\\theta} e_3 = e_3 + a\\, \\theta \\times e_3
+        + b\\, \\theta \\times (\\theta \\times e_3)
+        = \\begin{pmatrix} a \\theta_y + b \\theta_x \\theta_z \\\\
+          -a \\theta_x + b \\theta_y \\theta_z \\\\
+          1 - b (\\theta_y^2 + \\theta_x^2) \\end{pmatrix}
+
+    (``a, b`` :func:`psta.geometry.so3._sinc_terms`): the products of
+    ``exp``'s matrix with its zeros left out, summed in the same order.
+    """
     a, b = so3._sinc_terms(jnp.sum(theta * theta, -1))
-    K = so3.hat(theta)
-    return E3 + a * K[:, 2] + b * (K @ K[:, 2])
+    x, y, z = theta[..., 0], theta[..., 1], theta[..., 2]
+    return jnp.stack([a * y + b * (z * x), b * (z * y) - a * x,
+                      1.0 - b * (y * y + x * x)], -1)
 
 
-def _derivs(params: QuadParams, R0, x, wrench: Wrench, f_ext, M_ext, J_inv):
+def _derivs(params: QuadParams, R0, x, wrench: Wrench, f_ext, M_ext, J_inv, at_R0=False):
     """Time derivative of ``(p, v, theta, omega)`` at ``R = R0 exp(theta^)``.
 
     Only the body z axis ``R e3 = R0 (exp(theta^) e3)`` is needed; computing that
     column alone gives the same sums, in the same order, as ``(R0 exp(theta^)) e3``.
+    ``at_R0``: ``theta`` is zero (RKMK4's first stage), where ``exp(0^) = I`` and
+    ``Jr^{-1}(0) = I``, so ``R e3 = R0 e3`` and ``theta' = omega`` are taken as they are.
     """
     _p, v, theta, w = x
-    force = wrench.thrust * (R0 @ _exp_e3(theta)) + f_ext - params.drag * v
+    body_z = R0[..., :, 2] if at_R0 else R0 @ _exp_e3(theta)
+    force = wrench.thrust * body_z + f_ext - params.drag * v
     dv = force / params.mass - params.g * E3
     Jw = params.J @ w
     dw = J_inv @ (wrench.moment + M_ext - jnp.cross(w, Jw))
-    return (v, dv, so3.right_jacobian_inv(theta) @ w, dw)
+    return (v, dv, w if at_R0 else so3.right_jacobian_inv(theta) @ w, dw)
 
 
 def rkmk4_substep(params: QuadParams, state: QuadState, wrench: Wrench, t, dt,
@@ -153,17 +167,17 @@ def rkmk4_substep(params: QuadParams, state: QuadState, wrench: Wrench, t, dt,
     x0 = (state.p, state.v, jnp.zeros(3), state.w)
     J_inv = inertia_inverse(params.J) if J_inv is None else J_inv
 
-    def f(tt, x):
-        fe, me = external(tt)
-        return _derivs(params, R0, x, wrench, fe, me, J_inv)
+    def f(ext, x, at_R0=False):
+        return _derivs(params, R0, x, wrench, *ext, J_inv, at_R0)
 
     def add(x, k, c):
         return tuple(a + c * b for a, b in zip(x, k, strict=True))
 
-    k1 = f(t, x0)
-    k2 = f(t + 0.5 * dt, add(x0, k1, 0.5 * dt))
-    k3 = f(t + 0.5 * dt, add(x0, k2, 0.5 * dt))
-    k4 = f(t + dt, add(x0, k3, dt))
+    mid = external(t + 0.5 * dt)  # stages 2 and 3 sample the same instant
+    k1 = f(external(t), x0, at_R0=True)
+    k2 = f(mid, add(x0, k1, 0.5 * dt))
+    k3 = f(mid, add(x0, k2, 0.5 * dt))
+    k4 = f(external(t + dt), add(x0, k3, dt))
     x1 = tuple(
         a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         for a, b1, b2, b3, b4 in zip(x0, k1, k2, k3, k4, strict=True)
