@@ -580,3 +580,21 @@ def test_the_summary_says_why_runs_failed():
              if x.startswith("- psta")]
     assert lines[0] == "- psta, 2 failed: E0" and len(lines) == 6
     assert lines[-1].startswith("- psta, 2 failed with 2 other errors")
+
+
+def test_the_loop_line_counts_failed_runs_apart():
+    """GIVEN rows flown natively, by XLA and failed WHEN their paths are counted THEN the
+    failed ones count as failed, not under the loop they were meant for."""
+    import pyarrow as pa
+
+    from psta.sweep.engine import path_counts
+    from psta.sweep.summary import paths_line
+
+    table = pa.table({"path": ["native", "native", "xla", "native"],
+                      "status": ["ok", "failed", "diverged", "failed"]})
+    paths = path_counts(table)
+    assert paths == {"native": 1, "xla": 1, "failed": 2}
+    assert paths_line({"backend": "auto", "paths": paths}) == (
+        "Loop (backend auto): native 1, xla 1, failed 2 rollouts")
+    assert path_counts(pa.table({"path": ["native"] * 3, "status": ["failed"] * 3})) == {
+        "failed": 3}

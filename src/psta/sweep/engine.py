@@ -57,7 +57,13 @@ from psta.outdir import owned_folder  # noqa: E402
 from psta.sim.batch import BACKENDS  # noqa: E402
 from psta.sweep.samples import chunk_bounds, n_chunks, value_kind  # noqa: E402
 from psta.sweep.spec import SweepSpec  # noqa: E402
-from psta.sweep.worker import METRICS, PATHS, compiled_per_sample, run_chunk  # noqa: E402
+from psta.sweep.worker import (  # noqa: E402
+    METRICS,
+    PATHS,
+    compiled_per_sample,
+    counted_path,
+    run_chunk,
+)
 
 META_KEY = b"psta.sweep"
 SCHEDULER_URL = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://[^\s]+")
@@ -270,9 +276,13 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
 
 
 def path_counts(table) -> dict:
-    """Rollouts per loop path (``path`` column) of a sweep's rows, in a fixed order."""
-    paths = table.column("path").to_pylist() if table.num_rows else []
-    return {p: paths.count(p) for p in (*PATHS, *sorted(set(paths) - set(PATHS)))
+    """Rollouts per loop path (``path`` column) of a sweep's rows, in a fixed order; the
+    rows that did not fly under ``failed`` (:func:`~psta.sweep.worker.counted_path`)."""
+    paths = ([counted_path(p, s) for p, s in zip(table.column("path").to_pylist(),
+                                                  table.column("status").to_pylist(),
+                                                  strict=True)] if table.num_rows else [])
+    order = (*PATHS, "failed")
+    return {p: paths.count(p) for p in (*order, *sorted(set(paths) - set(order)))
             if paths.count(p)}
 
 

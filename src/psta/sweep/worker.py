@@ -89,6 +89,12 @@ GUST_PAD = 8  #: gust arrays are padded to a multiple of this (fewer distinct sh
 #: values of a row's ``path``: the native batch loop, XLA's batch program, one rollout, none
 PATHS = ("native", "xla", "rollout", "none")
 
+
+def counted_path(path: str, status: str) -> str:
+    """What a row counts under in a run's ``paths``: its loop ``path``, or ``failed`` when it
+    did not fly (its error says why)."""
+    return "failed" if status == "failed" else path
+
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
 _CONTROLLERS: OrderedDict = OrderedDict()  #: (scenario, name, gains digest) -> ControllerFns
@@ -594,7 +600,8 @@ def evaluate_trials(plan: dict, trials: list[dict], jax_cache: str | None = None
         for t in range(T):
             mine = rows[t * n:(t + 1) * n]
             for r in mine:
-                paths[t][r["path"]] = paths[t].get(r["path"], 0) + 1
+                key = counted_path(r["path"], r["status"])
+                paths[t][key] = paths[t].get(key, 0) + 1
             cost = float(np.mean([rollout_cost(r, obj) for r in mine]))
             ok = [r for r in mine if r["status"] == "ok"]
             per[t].append({
