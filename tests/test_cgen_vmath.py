@@ -1,17 +1,20 @@
-"""The vector code's own math (psta._cgen_prelude): inline sin and cos, rewrites by constants.
+"""The vector code's own math (psta._cgen_prelude): inline sin, cos, acos and atan2, rewrites
+by constants.
 
 GIVEN arguments over ranges (near zero, one period, near multiples of pi/2,
 up to the reduction's limit) and special values, WHEN ``sin`` and ``cos`` run
 as translated vector code (this CPU's lanes, one argument row per lane) THEN
 they are within 3 ulp of the C library's (Python's ``math``), with the lanes
 beyond the limit, infinities and NaN the C library's own values, bit for bit,
-and no lane changed by what its neighbours hold.  A division by a constant is
+and no lane changed by what its neighbours hold; ``acos`` and ``atan2`` within 3 ulp too,
+their special values the C library's.  A division by a constant is
 the product by its reciprocal, as XLA computes it; ``max``/``min`` against a constant
 and the power 1/2 keep XLA's values.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from decimal import Decimal, localcontext
 
@@ -119,6 +122,72 @@ def test_coefficients_fit_the_series():
     for part in P[:2]:
         mantissa = math.frexp(part)[0] * 2.0 ** 33
         assert mantissa == int(mantissa)
+
+
+def _run_fn(fn, *columns: np.ndarray) -> np.ndarray:
+    """``fn`` of ``columns`` (each a multiple of :data:`ROW` long) in vector lanes, padded to
+    whole vectors by repeating the last row."""
+    rows = np.concatenate([c.reshape(-1, ROW) for c in columns], 1)
+    n, lanes = rows.shape[0], _cgen.cpu_lanes()
+    rows = np.concatenate([rows, np.repeat(rows[-1:], -n % lanes, 0)])
+    parts = len(columns)
+    return native_lanes(lambda x: (fn(*(x[i * ROW:(i + 1) * ROW] for i in range(parts))),),
+                        rows)[:n].reshape(-1)
+
+
+def test_acos_within_3_ulp_and_its_special_values():
+    """GIVEN arguments over [-1, 1] (near 0, near +-1/2 where the two formulas meet, near
+    +-1) and zeros, +-1, beyond +-1, infinities and NaN WHEN ``acos`` runs in vector lanes
+    THEN within 3 ulp of the C library's (measured: 1), exact at +-1, NaN outside [-1, 1]."""
+    rng = np.random.default_rng(13)
+    x = np.concatenate([rng.uniform(-1, 1, ROW * 16), rng.uniform(-1e-3, 1e-3, ROW),
+                        0.5 + rng.uniform(-1e-9, 1e-9, ROW), -0.5 + rng.uniform(-1e-9, 1e-9, ROW),
+                        1 - rng.uniform(0, 1e-6, ROW), -1 + rng.uniform(0, 1e-6, ROW),
+                        np.resize([0.0, -0.0, 1.0, -1.0, 0.5, -0.5, np.nextafter(1.0, 2.0), -1.5,
+                                   np.inf, -np.inf, np.nan], ROW)])
+    got = _run_fn(jnp.arccos, x)
+    want = np.array([math.acos(v) if abs(v) <= 1 else math.nan for v in x])
+    inside = ~np.isnan(want)
+    assert _ulps(got[inside], want[inside]).max() <= ULPS
+    assert np.array_equal(np.isnan(got), ~inside)
+    assert got[np.flatnonzero(x == 1.0)[0]] == 0.0 and got[np.flatnonzero(x == -1.0)[0]] == math.pi
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e6, 1e6, allow_nan=False, allow_subnormal=False),
+                          st.floats(-1e6, 1e6, allow_nan=False, allow_subnormal=False)),
+                min_size=ROW, max_size=ROW))
+def test_atan2_within_3_ulp_property(pairs):
+    y, x = (np.array(c) for c in zip(*pairs, strict=True))
+    got, want = _run_fn(jnp.arctan2, y, x), np.array([math.atan2(*p) for p in pairs])
+    assert _ulps(got, want).max() <= ULPS
+    assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_atan2_over_octants_and_its_special_values():
+    """GIVEN pairs in every octant over magnitudes 1e-5 to 1e5, on the octants' borders
+    (``|y| = |x|``, ``|y| = tan(pi/8) |x|``), and signed zeros, infinities and NaN WHEN
+    ``atan2(y, x)`` runs in vector lanes THEN within 3 ulp of the C library's (measured: 2)
+    with its sign, and the special pairs the C library's own values, bit for bit."""
+    rng = np.random.default_rng(17)
+    n = ROW * 16
+    y = rng.normal(size=n) * 10.0 ** rng.uniform(-5, 5, n)
+    x = rng.normal(size=n) * 10.0 ** rng.uniform(-5, 5, n)
+    edge = rng.uniform(0.1, 10.0, ROW)
+    y = np.concatenate([y, edge, -edge, edge * _cgen_prelude.arc_constants()["tan_pi_8"]])
+    x = np.concatenate([x, -edge, edge, edge])
+    got = _run_fn(jnp.arctan2, y, x)
+    want = np.array([math.atan2(a, b) for a, b in zip(y, x, strict=True)])
+    assert _ulps(got, want).max() <= ULPS
+    assert np.array_equal(np.signbit(got), np.signbit(want))
+    zeros_infs = [0.0, -0.0, np.inf, -np.inf, 1.0, -1.0, np.nan]
+    pairs = zip(*itertools.product(zeros_infs, repeat=2), strict=True)
+    sy, sx = (np.resize(np.array(v), ROW) for v in pairs)
+    got = _run_fn(jnp.arctan2, sy, sx)
+    want = np.array([math.atan2(a, b) for a, b in zip(sy, sx, strict=True)])
+    assert np.array_equal(got.view(np.int64)[~np.isnan(want)],
+                          want.view(np.int64)[~np.isnan(want)])
+    assert np.array_equal(np.isnan(got), np.isnan(want))
 
 
 def test_division_by_a_constant_is_xla_s_product():

@@ -47,11 +47,11 @@ MATH1 = ("fabs", "sqrt", "cbrt", "exp", "exp2", "log", "log1p", "expm1", "sin", 
 MATH2 = ("pow", "atan2", "fmod", "nextafter")
 
 #: glibc's vector math (libmvec) names, by lanes: AVX2 ("d", 4 float64) and AVX-512 ("e", 8).
-VMATH = ("tan", "asin", "acos", "atan", "exp", "exp2", "log", "log1p", "expm1",
+VMATH = ("tan", "asin", "atan", "exp", "exp2", "log", "log1p", "expm1",
          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc")
 ISA = {4: ("d", ("-mavx2", "-mfma")), 8: ("e", ("-mavx512f",))}
-#: Inline vector code (no call) in vector mode: :func:`_vector_sincos`.
-INLINE = ("sin", "cos")
+#: Inline vector code (no call) in vector mode: :func:`_vector_sincos`, :func:`_vector_arcs`.
+INLINE = ("sin", "cos", "acos", "atan2")
 #: Largest ``|x|`` of the inline ``sin``/``cos`` (its reduction's domain); beyond, NaN and
 #: infinity: the C library's ``sin``/``cos``, lane by lane.
 SINCOS_LIMIT = 1.0e5
@@ -294,7 +294,7 @@ def _vector_sincos(lanes: int) -> str:
     libm = "".join(
         f"__attribute__((noinline, cold)) VD p_{f}_lanes(VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::{f}(x[k]);\n"
-        "  return v;\n}\n" for f in INLINE)
+        "  return v;\n}\n" for f in ("sin", "cos"))
     return ("inline bool p_any(VI m) { return P_ANY(m); }\n" + libm +
             "struct p_sc { VD s, c; VI q; };\n"
             "inline __attribute__((always_inline)) p_sc p_sincos(VD x) {\n"
@@ -318,6 +318,114 @@ def _vector_sincos(lanes: int) -> str:
                 f"  return __builtin_expect(p_any(out), 0) ? p_{f}_lanes(x, v, out) : v; }}\n"
                 for f, v in (("sin", "x == bcd(0.0) ? x : p_quadrant(t, t.q)"),  # sin(-0) = -0
                              ("cos", "p_quadrant(t, t.q + bci(1LL))"))))
+
+
+def _asin_tail(z: Decimal) -> Decimal:
+    """``(asin s - s) / s^3`` at ``z = s^2`` by its series to 1e-50 (``0 <= z <= 1/4``):
+    ``sum_{n >= 1} binom(2n, n) / (4^n (2n + 1)) z^(n-1)``."""
+    total, c, n, power = Decimal(0), Decimal(1) / 2, 1, Decimal(1)
+    while True:
+        term = c / (2 * n + 1) * power
+        total += term
+        if abs(term) < Decimal("1e-50"):
+            return total
+        c, n, power = c * (2 * n + 1) / (2 * n + 2), n + 1, power * z
+
+
+def _atan_tail(z: Decimal) -> Decimal:
+    """``(atan u - u) / u^3`` at ``z = u^2`` by its series to 1e-50 (``0 <= z < 1``):
+    ``sum_{n >= 1} (-1)^n z^(n-1) / (2n + 1)``."""
+    total, n, power = Decimal(0), 1, Decimal(1)
+    while True:
+        term = (-1) ** n * power / (2 * n + 1)
+        total += term
+        if abs(term) < Decimal("1e-50"):
+            return total
+        n, power = n + 1, power * z
+
+
+@functools.cache
+def arc_constants() -> dict:
+    """The inline vector ``acos`` and ``atan2``'s constants (:func:`_vector_arcs`).
+
+    With ``z = s^2``: ``asin s ~ s + s z A(z)`` for ``0 <= z <= 1/4`` and
+    ``atan u ~ u + u z T(z)`` for ``z <= tan(pi/8)^2``; ``A`` of degree 13 and ``T`` of
+    degree 11 interpolate the series' tails at Chebyshev nodes (relative error of the
+    polynomials within 2^-53 on their intervals, the rounding of their coefficients);
+    ``pi``, ``pi/2`` and ``pi/4`` in two parts (53 bits and the rest).
+    """
+    with localcontext() as ctx:
+        ctx.prec = 60
+        t8 = Decimal(2).sqrt() - 1
+        return {"A": _interpolant(_asin_tail, 14, Decimal(1) / 4),
+                "T": _interpolant(_atan_tail, 12, t8 * t8), "tan_pi_8": float(t8),
+                "pi": _split(_PI, 53, 2), "pi_2": _split(_PI / 2, 53, 2),
+                "pi_4": _split(_PI / 4, 53, 2)}
+
+
+def _estrin(coefs: list[float], z: str) -> tuple[str, str]:
+    """``(statements, expression)``: ``c_0 + c_1 z + ...`` over ``VD`` by Estrin's scheme
+    (fused multiply-adds of pairs, then of pairs of pairs by ``z^2``, ``z^4``, ...): a
+    chain of about ``log2`` of the degree, not the degree (Horner)."""
+    terms, power, stmts = [f"bcd({c.hex()})" for c in coefs], z, []
+    while len(terms) > 1:
+        terms = [f"p_fma({power}, {terms[i + 1]}, {terms[i]})"
+                 for i in range(0, len(terms) - 1, 2)] + terms[len(terms) - len(terms) % 2:]
+        if len(terms) > 1:
+            name = f"{z}{2 ** (len(stmts) + 1)}"  # z2, z4, z8, ...
+            stmts.append(f"const VD {name} = {power} * {power};")
+            power = name
+    return "  " + "\n  ".join(stmts) + "\n", terms[0]
+
+
+def _vector_arcs(lanes: int) -> str:
+    """Inline vector ``m_acos`` and ``m_atan2`` (no call, so no spill of every live vector
+    register around one).
+
+    ``acos``: with ``a = |x|``, ``asin`` of ``s = a`` (``a <= 1/2``, ``acos x = pi/2 -
+    asin x``) or of ``s = sqrt((1 - a)/2)`` (``acos a = 2 asin s``, ``acos(-a) = pi - 2 asin
+    s``; ``1 - a`` exact); NaN for NaN and ``|x| > 1`` by the arithmetic itself.
+    ``atan2(y, x)``: ``t = min(|x|, |y|) / max(|x|, |y|)``, reduced to ``u = (t - 1)/(t + 1)``
+    above ``tan(pi/8)`` (``atan t = pi/4 + atan u``), then the octant: ``pi/2 - r`` when
+    ``|y| > |x|``, ``pi - r`` when ``x < 0``, the sign of ``y``; lanes where both are zero or
+    either is not finite are the C library's.  Within 3 ulp of the C library's
+    (tests/test_cgen_vmath.py), the same operations in every lane and at every width.
+    """
+    k = arc_constants()
+    (pi_h, pi_l), (p2_h, p2_l), (p4_h, p4_l) = k["pi"], k["pi_2"], k["pi_4"]
+    a_stmts, a_poly = _estrin(k["A"], "z")
+    t_stmts, t_poly = _estrin(k["T"], "z")
+
+    def c(v: float) -> str:
+        return f"bcd({v.hex()})"
+
+    sign = "bci(0x8000000000000000LL)"
+    return (
+        "inline VD m_acos(VD x) {\n"
+        "  const VD a = m_fabs(x); const VI big = a > bcd(0.5);\n"
+        "  const VD z = big ? bcd(0.5) * (bcd(1.0) - a) : x * x;\n"
+        "  const VD s = big ? m_sqrt(z) : a;\n" + a_stmts +
+        f"  const VD r = p_fma(s * z, {a_poly}, s);\n"
+        f"  const VD rs = (VD)((VI)r | ((VI)x & {sign}));\n"
+        f"  const VD wide = x < bcd(0.0) ? ({c(pi_h)} - (r + r)) + {c(pi_l)} : r + r;\n"
+        f"  return big ? wide : ({c(p2_h)} - rs) + {c(p2_l)}; }}\n"
+        f"__attribute__((noinline, cold)) VD p_atan2_lanes(VD y, VD x, VD v, VI out) {{\n"
+        f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::atan2(y[k], x[k]);\n"
+        "  return v;\n}\n"
+        "inline __attribute__((always_inline)) VD m_atan2(VD y, VD x) {\n"
+        "  const VD ay = m_fabs(y), ax = m_fabs(x); const VI swap = ay > ax;\n"
+        "  const VD t = (swap ? ax : ay) / (swap ? ay : ax);\n"
+        f"  const VI red = t > {c(k['tan_pi_8'])};\n"
+        "  const VD u = red ? (t - bcd(1.0)) / (t + bcd(1.0)) : t;\n"
+        "  const VD z = u * u;\n" + t_stmts +
+        f"  const VD at = p_fma(u * z, {t_poly}, u);\n"
+        f"  VD r = red ? ({c(p4_h)} + at) + {c(p4_l)} : at;\n"
+        f"  r = swap ? ({c(p2_h)} - r) + {c(p2_l)} : r;\n"
+        f"  r = x < bcd(0.0) ? ({c(pi_h)} - r) + {c(pi_l)} : r;\n"
+        f"  const VD v = (VD)((VI)r | ((VI)y & {sign}));\n"
+        "  const VI out = ~(m_isfinite(x) & m_isfinite(y))\n"
+        "                 | ((ax == bcd(0.0)) & (ay == bcd(0.0)));\n"
+        "  return __builtin_expect(p_any(out), 0) ? p_atan2_lanes(y, x, v, out) : v; }\n")
 
 
 def _x86_ops(lanes: int) -> str:
@@ -363,14 +471,12 @@ def vector_prelude(lanes: int) -> str:
             f"typedef unsigned long long VU __attribute__((vector_size({8 * lanes})));\n"
             + "".join(f'extern "C" VD _ZGV{isa}N{lanes}v_{f}(VD);\n' for f in VMATH)
             + f'extern "C" VD _ZGV{isa}N{lanes}vv_pow(VD, VD);\n'
-            + f'extern "C" VD _ZGV{isa}N{lanes}vv_atan2(VD, VD);\n'
             + "namespace {\n"
             + "".join(f"inline VD m_{f}(VD x) {{ return _ZGV{isa}N{lanes}v_{f}(x); }}\n"
                       for f in VMATH)
             + "".join(f"inline VD m_{f}(VD x) {{ {loop} r[k] = std::{f}(x[k]); return r; }}\n"
                       for f in MATH1 if f not in (*VMATH, *INLINE, "fabs"))
             + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_pow(x, y); }}\n"
-            + f"inline VD m_atan2(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_atan2(x, y); }}\n"
             + "".join(f"inline VD m_{f}(VD x, VD y) {{ {loop} r[k] = std::{f}(x[k], y[k]); "
                       "return r; }\n" for f in ("fmod", "nextafter"))
             + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
@@ -399,5 +505,5 @@ inline VD p_min(VD a, VD b) { return (VD)((VI)p_vmin(a, b) | (VI)p_vmin(b, a)); 
 inline VD p_max(VD a, VD b) { return -p_min(-a, -b); }
 inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
 """ + _SLOTS
-            + _vector_sincos(lanes)
+            + _vector_sincos(lanes) + _vector_arcs(lanes)
             + _vector_ints() + _vector_conversions() + "}  // namespace\n")
