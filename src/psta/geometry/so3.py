@@ -43,9 +43,9 @@ def _sinc_terms(theta2):
 def hat_squared(w):
     """``(w^)^2 = w w^T - |w|^2 I``, entry by entry.
 
-    Each entry is the product ``hat(w) @ hat(w)`` sums, in its order, with the
-    products of the matrices' zeros left out (so the same values for finite
-    ``w``, at a third of the operations).
+    Each entry sums the products of ``hat(w) @ hat(w)`` in their order, those of
+    the matrices' zeros left out: the same values for finite ``w``, at a third of
+    the operations.
     """
     w = jnp.asarray(w)
     x, y, z = w[..., 0], w[..., 1], w[..., 2]

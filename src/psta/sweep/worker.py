@@ -95,6 +95,7 @@ def counted_path(path: str, status: str) -> str:
     did not fly (its error says why)."""
     return "failed" if status == "failed" else path
 
+
 _SCENARIOS: OrderedDict = OrderedDict()
 _BASES: dict = {}
 _CONTROLLERS: OrderedDict = OrderedDict()  #: (scenario, name, gains digest) -> ControllerFns
