@@ -82,9 +82,10 @@ class TranslationError(Exception):
     """The jaxpr uses a primitive, dtype or parameter this translator has no rule for."""
 
 
-#: Most statements one unrolled ``scan`` may emit; a longer scan becomes a C++ loop
-#: (:meth:`_Translator.scan_loop`) instead of handing the compiler a function of that size.
-MAX_SCAN_STATEMENTS = 20_000
+#: Most statements one unrolled ``scan`` of two or more iterations may emit; a longer scan
+#: becomes a C++ loop (:meth:`_Translator.scan_loop`): the compiler's time grows faster than
+#: the function's size (a rigid body's plant sub-steps: docs/results/speed.md).
+MAX_SCAN_STATEMENTS = 4_000
 #: Most evaluations of one operation on selects among a batch's parameters
 #: (:meth:`_Translator.pushed`).
 MAX_PUSHED = 4
@@ -469,8 +470,8 @@ class _Translator:
 
     def scan(self, eqn, ins) -> list[np.ndarray]:
         """``lax.scan`` unrolled: the body once per iteration, the outputs stacked; a C++
-        loop instead (:meth:`scan_loop`) when unrolling would emit more than
-        :data:`MAX_SCAN_STATEMENTS` statements."""
+        loop instead (:meth:`scan_loop`) when unrolling two or more iterations would emit
+        more than :data:`MAX_SCAN_STATEMENTS` statements."""
         (body,) = _sub_jaxprs(eqn.params)
         length, reverse = int(eqn.params["length"]), bool(eqn.params["reverse"])
         num_consts, num_carry = _scan_layout(eqn, _parts(body)[0])
@@ -482,7 +483,7 @@ class _Translator:
             j = length - 1 - i if reverse else i
             outs = self.run_closed(body, [*consts, *carry, *(x[j, ...] for x in xs)])
             carry, ys[j] = outs[:num_carry], outs[num_carry:]
-            if (len(self.lines) - first) * length > MAX_SCAN_STATEMENTS * (i + 1):
+            if length > 1 and (len(self.lines) - first) * length > MAX_SCAN_STATEMENTS * (i + 1):
                 del self.lines[first:]
                 return self.scan_loop(eqn, body, reverse, consts, carry0, xs)
         stacked = [np.stack([y[k] for y in ys]) if length else
