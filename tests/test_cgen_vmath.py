@@ -34,18 +34,22 @@ ULPS = 3.0  #: the stated bound (measured: 1 for |x| <= pi/4, 2 beyond)
 pytestmark = pytest.mark.skipif(_cgen.cpu_lanes() == 1, reason="no vector lanes here")
 
 
-def _sincos(x):
-    return (jnp.concatenate([jnp.sin(x), jnp.cos(x)]),)
+def _run_fn(fn, *columns: np.ndarray) -> np.ndarray:
+    """``fn`` of ``columns`` (each a multiple of :data:`ROW` long) in vector lanes, padded to
+    whole vectors by repeating the last row."""
+    rows = np.concatenate([c.reshape(-1, ROW) for c in columns], 1)
+    n, lanes = rows.shape[0], _cgen.cpu_lanes()
+    rows = np.concatenate([rows, np.repeat(rows[-1:], -n % lanes, 0)])
+    parts = len(columns)
+    return native_lanes(lambda x: (fn(*(x[i * ROW:(i + 1) * ROW] for i in range(parts))),),
+                        rows)[:n].reshape(-1)
 
 
 def _run(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(sin, cos)`` of ``values`` (a multiple of :data:`ROW` long) in vector lanes, padded
-    to whole vectors by repeating the last row."""
-    rows = values.reshape(-1, ROW)
-    lanes = _cgen.cpu_lanes()
-    pad = -rows.shape[0] % lanes
-    rows = np.concatenate([rows, np.repeat(rows[-1:], pad, 0)])
-    out = native_lanes(_sincos, rows)[:values.size // ROW]
+    """``(sin, cos)`` of ``values`` (a multiple of :data:`ROW` long) in vector lanes
+    (:func:`_run_fn`)."""
+    out = _run_fn(lambda x: jnp.concatenate([jnp.sin(x), jnp.cos(x)]), values)
+    out = out.reshape(-1, 2 * ROW)
     return out[:, :ROW].reshape(-1), out[:, ROW:].reshape(-1)
 
 
@@ -122,17 +126,6 @@ def test_coefficients_fit_the_series():
     for part in P[:2]:
         mantissa = math.frexp(part)[0] * 2.0 ** 33
         assert mantissa == int(mantissa)
-
-
-def _run_fn(fn, *columns: np.ndarray) -> np.ndarray:
-    """``fn`` of ``columns`` (each a multiple of :data:`ROW` long) in vector lanes, padded to
-    whole vectors by repeating the last row."""
-    rows = np.concatenate([c.reshape(-1, ROW) for c in columns], 1)
-    n, lanes = rows.shape[0], _cgen.cpu_lanes()
-    rows = np.concatenate([rows, np.repeat(rows[-1:], -n % lanes, 0)])
-    parts = len(columns)
-    return native_lanes(lambda x: (fn(*(x[i * ROW:(i + 1) * ROW] for i in range(parts))),),
-                        rows)[:n].reshape(-1)
 
 
 def test_acos_within_3_ulp_and_its_special_values():

@@ -39,6 +39,7 @@ import os
 import re
 import time
 import uuid
+from collections import Counter
 from pathlib import Path
 
 from psta._extras import require_all
@@ -278,12 +279,12 @@ def run_sweep(spec: SweepSpec, out, *, scheduler: str | None = None, workers: in
 def path_counts(table) -> dict:
     """Rollouts per loop path (``path`` column) of a sweep's rows, in a fixed order; the
     rows that did not fly under ``failed`` (:func:`~psta.sweep.worker.counted_path`)."""
-    paths = ([counted_path(p, s) for p, s in zip(table.column("path").to_pylist(),
-                                                  table.column("status").to_pylist(),
-                                                  strict=True)] if table.num_rows else [])
+    if not table.num_rows:
+        return {}
+    counts = Counter(counted_path(p, s) for p, s in zip(
+        table.column("path").to_pylist(), table.column("status").to_pylist(), strict=True))
     order = (*PATHS, "failed")
-    return {p: paths.count(p) for p in (*order, *sorted(set(paths) - set(order)))
-            if paths.count(p)}
+    return {p: counts[p] for p in (*order, *sorted(set(counts) - set(order))) if counts[p]}
 
 
 def in_driver(scheduler, workers, client, per_sample: bool = False) -> bool:
