@@ -291,7 +291,7 @@ def test_the_intrinsics_of_another_compiler_compute_the_same(monkeypatch):
     prelude = _cgen_prelude.vector_prelude
     assert gate in prelude(_cgen.cpu_lanes())
     monkeypatch.setattr(_cgen_prelude, "vector_prelude",
-                        lambda lanes: prelude(lanes).replace(gate, "#if 0"))
+                        lambda *args: prelude(*args).replace(gate, "#if 0"))
     intrinsics = native_lanes(fn, rows)
     assert np.array_equal(builtins.view(np.int64), intrinsics.view(np.int64))
     assert np.isnan(builtins).any() and (builtins == 0.0).any()

@@ -64,6 +64,7 @@ import itertools
 import math
 import os
 import re
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -96,6 +97,8 @@ _LOOP_DEP = 1 << 62
 _ISA = prelude.ISA
 _INT = "i"  #: the kind of every integer dtype in the rule tables (``d``, ``b``: its own)
 
+#: The order comparisons' C++ operators.
+_ORDER = {"lt": "<", "le": "<=", "gt": ">", "ge": ">="}
 #: Elementwise rules, by primitive and operand kind (``d`` float64, ``i`` integers, ``b``
 #: bool); ``{s}`` is the integer helpers' dtype tag (:mod:`psta._cgen_prelude`).  A kind
 #: without a rule is refused.
@@ -128,7 +131,7 @@ _ELEMENTWISE = {
                                                                            ("ne", "!="))},
     # booleans ordered false < true: a lane mask's true is -1, so they have helpers
     **{name: {**dict.fromkeys("di", f"({{0}} {op} {{1}})"), "b": f"b_{name}({{0}}, {{1}})"}
-       for name, op in (("lt", "<"), ("le", "<="), ("gt", ">"), ("ge", ">="))},
+       for name, op in _ORDER.items()},
     # bitwise on integers, and on booleans too: no short-circuit branch, and a lane mask's
     # -1 / 0 combine the same way in vector mode
     **{name: dict.fromkeys("ib", f"({{0}} {op} {{1}})")
@@ -241,21 +244,6 @@ def _check_params(name: str, params, known) -> None:
         raise TranslationError(f"{name}: parameter {key}={val!r} unknown to the translator")
 
 
-def _tag(dtype) -> str:
-    try:
-        return prelude.TAGS[np.dtype(dtype)]
-    except KeyError:
-        raise TranslationError(f"dtype {dtype}") from None
-
-
-def _kind(dtype) -> str:
-    """``d``, ``i`` or ``b``: a dtype's kind in the rule tables."""
-    tag = _tag(dtype)
-    return tag if tag in "db" else _INT
-
-
-def _ctype(dtype) -> str:
-    return prelude.CTYPES[_tag(dtype)]
 
 
 class _Known:
@@ -268,7 +256,11 @@ class _Known:
 
 
 class _Translator:
-    def __init__(self, vector: bool = False, hoist: bool = False):
+    def __init__(self, vector: bool = False, hoist: bool = False, precision: str = "float64"):
+        #: the value type (:data:`psta._cgen_prelude.PRECISIONS`): its dtypes and C++ types
+        self.precision = prelude.PRECISIONS[precision]
+        #: the integer dtype of computed indices (the widest integer of the precision)
+        self.index = np.dtype(np.int64 if precision == "float64" else np.int32)
         self.lines: list[str] = []
         self.count = 0
         self.vector = vector  #: one vehicle per lane of ``VD``/``VI`` values, else scalars
@@ -280,11 +272,26 @@ class _Translator:
         self.hoist = hoist
         self.selects: dict[str, tuple] = {}  #: a boolean select's local: (mask, [false, true])
 
+    def tag(self, dtype) -> str:
+        """A dtype's tag in the helpers' names (``d`` the precision's float)."""
+        try:
+            return self.precision.tags[np.dtype(dtype)]
+        except KeyError:
+            raise TranslationError(f"dtype {dtype} in {self.precision.name} mode") from None
+
+    def kind(self, dtype) -> str:
+        """``d``, ``i`` or ``b``: a dtype's kind in the rule tables."""
+        tag = self.tag(dtype)
+        return tag if tag in "db" else _INT
+
+    def scalar(self, dtype) -> str:
+        """A dtype's scalar C++ type (tables; every value in scalar mode)."""
+        return self.precision.ctypes[self.tag(dtype)]
+
     def ctype(self, dtype) -> str:
-        scalar = _ctype(dtype)
         if not self.vector:
-            return scalar
-        return "VD" if scalar == "double" else "VI"
+            return self.scalar(dtype)
+        return "VD" if self.tag(dtype) == "d" else "VI"
 
     def lit(self, value, dtype) -> str:
         """A literal (broadcast to every lane in vector mode)."""
@@ -313,10 +320,12 @@ class _Translator:
 
     def fmt(self, name: str, dtype) -> str:
         """The elementwise rule of ``name`` for operands of ``dtype``, or refused."""
-        fmt = _ELEMENTWISE[name].get(_kind(dtype))
+        fmt = _ELEMENTWISE[name].get(self.kind(dtype))
         if fmt is None:
             raise TranslationError(f"{name} on {np.dtype(dtype)}")
-        return fmt.replace("{s}", _tag(dtype))
+        if name in _ORDER and self.precision is prelude.SINGLE and self.tag(dtype) == "u32":
+            return f"((VU){{0}} {_ORDER[name]} (VU){{1}})"  # 32-bit lanes read as unsigned
+        return fmt.replace("{s}", self.tag(dtype))
 
     def elementwise(self, fmt: str, arrays: list[np.ndarray], dtypes, out_dtype) -> np.ndarray:
         arrays = np.broadcast_arrays(*arrays)
@@ -419,8 +428,9 @@ class _Translator:
             _check_params(name, params, {"platforms", "has_default"})
             return [_known_array(np.asarray(_cpu_index(params["platforms"]), np.int32))]
         for v in (*eqn.invars, *eqn.outvars):
-            if np.dtype(v.aval.dtype) not in prelude.TAGS:
-                raise TranslationError(f"{name}: dtype {v.aval.dtype}")
+            if np.dtype(v.aval.dtype) not in self.precision.tags:
+                raise TranslationError(f"{name}: dtype {v.aval.dtype} in "
+                                       f"{self.precision.name} mode")
         if all(_all_known(a) for a in ins):  # iota too: no inputs
             return self.evaluate(eqn, ins)
         rule = getattr(self, "p_" + name, None)
@@ -603,13 +613,16 @@ class _Translator:
         constant -- a multiplication instead of a division about five times slower; a
         reciprocal that is not a normal number keeps the division."""
         fmt = self.fmt("div", dtypes[0])
-        if not self.vector or _kind(out_dtype) != "d":
+        if not self.vector or self.kind(out_dtype) != "d":
             return self.elementwise(fmt, ins, dtypes, out_dtype)
+        real = np.dtype(self.precision.name).type  # the values' own float
+
         def build(es):
             x, y = es
-            inv = 1.0 / y.value if isinstance(y, _Known) and y.value != 0 else 0.0
-            if math.isfinite(inv) and abs(inv) >= np.finfo(np.float64).tiny:
-                return f"({self.text(x, dtypes[0])} * {self.lit(inv, np.float64)})"
+            inv = float(real(1) / real(y.value)) if isinstance(y, _Known) and y.value != 0 \
+                else 0.0
+            if math.isfinite(inv) and abs(inv) >= np.finfo(real).tiny:
+                return f"({self.text(x, dtypes[0])} * {self.lit(inv, out_dtype)})"
             return fmt.format(self.text(x, dtypes[0]), self.text(y, dtypes[1]))
 
         a, b = np.broadcast_arrays(*ins)
@@ -634,13 +647,13 @@ class _Translator:
         return out
 
     def p_convert_element_type(self, ins, dtypes, out_dtype, new_dtype):
-        fmt = f"cvt_{_tag(dtypes[0])}_{_tag(new_dtype)}({{0}})"
+        fmt = f"cvt_{self.tag(dtypes[0])}_{self.tag(new_dtype)}({{0}})"
         return self.elementwise(fmt, ins, dtypes, new_dtype)
 
     def p_integer_pow(self, ins, dtypes, out_dtype, y):
         (x,) = ins
         ctype = self.ctype(out_dtype)
-        if _kind(out_dtype) == "b" or (_kind(out_dtype) == _INT and y < 0):
+        if self.kind(out_dtype) == "b" or (self.kind(out_dtype) == _INT and y < 0):
             raise TranslationError(f"integer_pow of {np.dtype(out_dtype)} to the power {y}")
         mul = self.fmt("mul", out_dtype)
         out = np.empty(x.shape, dtype=object)
@@ -706,7 +719,7 @@ class _Translator:
         """
         general = self.fmt(name, dtype).format(self.text(a, dtype), self.text(b, dtype))
         known = [e for e in (a, b) if isinstance(e, _Known)]
-        if not self.vector or _kind(dtype) != "d" or len(known) != 1:
+        if not self.vector or self.kind(dtype) != "d" or len(known) != 1:
             return general
         c, x = known[0].value, b if known[0] is a else a
         if math.isnan(c) or (name == "min" and c == 0 and math.copysign(1, c) < 0):
@@ -717,7 +730,7 @@ class _Translator:
         return expr
 
     def p_round(self, ins, dtypes, out_dtype, rounding_method):
-        if _kind(out_dtype) != "d":
+        if self.kind(out_dtype) != "d":
             raise TranslationError(f"round on {np.dtype(out_dtype)}")
         away = jax.lax.RoundingMethod(int(rounding_method)) == jax.lax.RoundingMethod.AWAY_FROM_ZERO
         fmt = "m_round({0})" if away else "m_nearbyint({0})"
@@ -759,9 +772,17 @@ class _Translator:
         return list(np.split(ins[0], np.cumsum(sizes)[:-1], axis=axis))
 
     def p_reduce_precision(self, ins, dtypes, out_dtype, exponent_bits, mantissa_bits):
-        if (exponent_bits, mantissa_bits) != (11, 52):
-            raise TranslationError("reduce_precision below float64")
+        info = np.finfo(self.precision.name)
+        if (exponent_bits, mantissa_bits) != (info.nexp, info.nmant):
+            raise TranslationError(f"reduce_precision below {self.precision.name}")
         return ins[0]
+
+    def clamp_index(self, e: str, dtype, hi: int) -> str:
+        """A local: the run-time index ``e`` (of ``dtype``) clamped into ``[0, hi]``."""
+        t = self.tag(self.index)
+        return self.local(self.ctype(self.index),
+                          f"i_min_{t}(i_max_{t}(cvt_{self.tag(dtype)}_{t}({e}), "
+                          f"{self.lit(0, self.index)}), {self.lit(hi, self.index)})")
 
     def p_dynamic_slice(self, ins, dtypes, out_dtype, slice_sizes):
         """A slice at starts clamped into range, as XLA does; a run-time start indexes a
@@ -774,9 +795,7 @@ class _Translator:
             lo = [int(np.clip(e.value, 0, m)) for e, m in zip(starts, lims, strict=True)]
             return x[tuple(slice(a, a + k) for a, k in zip(lo, slice_sizes, strict=True))]
         clamped = [int(np.clip(e.value, 0, m)) if isinstance(e, _Known) else
-                   self.local(self.ctype(np.int64),
-                              f"i_min_s64(i_max_s64(cvt_{_tag(d)}_s64({e}), "
-                              f"{self.lit(0, np.int64)}), {self.lit(m, np.int64)})")
+                   self.clamp_index(e, d, m)
                    for e, m, d in zip(starts, lims, dtypes[1:], strict=True)]
         out = np.empty(tuple(slice_sizes), dtype=object)
         ctype = self.ctype(out_dtype)
@@ -784,7 +803,7 @@ class _Translator:
             table = f"c{self.count}"
             self.count += 1
             vals = ", ".join(_literal(e.value, dtypes[0]) for e in x.reshape(-1))
-            self.lines.append(f"  static const {_ctype(dtypes[0])} {table}[] = {{{vals}}};")
+            self.lines.append(f"  static const {self.scalar(dtypes[0])} {table}[] = {{{vals}}};")
             strides = np.cumprod((1, *x.shape[:0:-1]))[::-1]
             for o in np.ndindex(*slice_sizes):
                 terms = [f"({c} + {oi}LL) * {st}LL" for c, oi, st in
@@ -911,9 +930,7 @@ def _gather(tr, operand, indices, dtypes, out_dtype, dn, slice_sizes, mode, fill
             if isinstance(e, _Known):
                 starts[d] = int(e.value)
             elif clip:  # clamped into range first, as XLA does: then one valid start matches
-                starts[d] = tr.local(tr.ctype(np.int64), (
-                    f"i_min_s64(i_max_s64(cvt_{_tag(dtypes[1])}_s64({e}), "
-                    f"{tr.lit(0, np.int64)}), {tr.lit(lim, np.int64)})"))
+                starts[d] = tr.clamp_index(e, dtypes[1], lim)
             else:
                 starts[d] = tr.text(e, dtypes[1])
         for od, idd in zip(op_batch, idx_batch, strict=True):
@@ -1009,7 +1026,8 @@ def _values(a: np.ndarray) -> np.ndarray:
 
 
 def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
-              lanes: int = 1, closed=None, hoist: bool = False) -> str:
+              lanes: int = 1, closed=None, hoist: bool = False,
+              precision: str = "float64") -> str:
     """C++ source of ``extern "C" void symbol(const double* const* in, double* const* out)``.
 
     ``fn`` takes 1-D float64 arrays shaped like ``example_args`` and returns a
@@ -1022,31 +1040,35 @@ def translate(fn: Callable, example_args, symbol: str, inline: bool = False,
     ``closed``: ``fn``'s jaxpr when the caller has traced it already.
     ``hoist`` (with ``inline``, for :class:`NativeBatch`'s ``fn(carry, k, params)``): the
     statements that read only ``params`` and those that read only ``k`` move out of the
-    step (:func:`_hoisted`).
+    step (:func:`_hoisted`).  ``precision`` ``"float32"`` (vector mode only): a jaxpr
+    traced without x64, its float32 values in ``VD``'s float32 lanes
+    (:data:`psta._cgen_prelude.SINGLE`; ``in`` and ``out`` float32 arrays too).
     Raises :class:`TranslationError`.
     """
+    if precision != "float64" and lanes == 1:
+        raise TranslationError(f"{precision} is translated in vector mode only")
     closed = jax.make_jaxpr(fn)(*example_args) if closed is None else closed
     jaxpr, consts = _parts(closed)
     for v in (*jaxpr.invars, *jaxpr.outvars):
-        if np.dtype(v.aval.dtype) != np.float64 or len(v.aval.shape) != 1:
-            raise TranslationError("inputs and outputs must be 1-D float64 arrays")
+        if np.dtype(v.aval.dtype) != np.dtype(precision) or len(v.aval.shape) != 1:
+            raise TranslationError(f"inputs and outputs must be 1-D {precision} arrays")
     vector = lanes > 1
-    tr = _Translator(vector, hoist)
+    tr = _Translator(vector, hoist, precision)
     args = []
     for j, v in enumerate(jaxpr.invars):
         a = np.empty(v.aval.shape, dtype=object)
         for i in range(v.aval.shape[0]):
-            a[i] = tr.local(tr.ctype(np.float64), f"in[{j}][{i}]")
+            a[i] = tr.local(tr.ctype(precision), f"in[{j}][{i}]")
         args.append(a)
     outs = tr.run(jaxpr, [_known_array(np.asarray(c)) for c in consts], args)
-    writes = [f"  out[{j}][{i}] = {tr.text(o[i], np.float64)};"
+    writes = [f"  out[{j}][{i}] = {tr.text(o[i], precision)};"
               for j, o in enumerate(outs) for i in range(o.shape[0])]
     value = "VD" if vector else "double"
     if hoist:
-        return f"{_prelude(lanes)}\n{_hoisted(tr, writes, symbol, lanes)}"
+        return f"{_prelude(lanes, precision)}\n{_hoisted(tr, writes, symbol, lanes)}"
     body = "\n".join(tr.lines + writes)
     linkage = "static inline" if inline else 'extern "C"'
-    return (f"{_prelude(lanes)}\n{linkage} void {symbol}(const {value}* const* in, "
+    return (f"{_prelude(lanes, precision)}\n{linkage} void {symbol}(const {value}* const* in, "
             f"{value}* const* out) {{\n{body}\n}}\n")
 
 
@@ -1087,8 +1109,9 @@ def _hoisted(tr: _Translator, writes: list[str], symbol: str, lanes: int) -> str
                 and m.group(1) in used]
 
     pre, time = exported(pre_bit), exported(time_bit)
-    width = lanes if vector else 1  # 8-byte slots per value in pre
-    lane0 = {"VD": "double", "VI": "long long"}
+    P = tr.precision
+    width = lanes * P.bytes // 8 if vector else 1  # 8-byte slots per value in pre
+    lane0 = {"VD": P.float_t, "VI": P.int_t}
     reads = [f"  const {tr.types[n]} {n} = p_get<{tr.types[n]}>(pre + {i * width});"
              for i, n in enumerate(pre)]
     if vector:
@@ -1111,8 +1134,8 @@ def _hoisted(tr: _Translator, writes: list[str], symbol: str, lanes: int) -> str
             + "\n".join([*reads, *parts[0], *writes]) + "\n}\n")
 
 
-def _prelude(lanes: int) -> str:
-    return prelude.vector_prelude(lanes) if lanes > 1 else prelude.scalar_prelude()
+def _prelude(lanes: int, precision: str = "float64") -> str:
+    return prelude.vector_prelude(lanes, precision) if lanes > 1 else prelude.scalar_prelude()
 
 
 def _source_digest() -> str:
@@ -1134,12 +1157,13 @@ def translator_version() -> str:
     return _SOURCE_DIGEST
 
 
-def cache_key(closed, driver: str, flags, lanes: int) -> str:
+def cache_key(closed, driver: str, flags, lanes: int, precision: str = "float64") -> str:
     """What a translated library depends on: the jaxpr and its constants, the driver, the
     translator (:func:`translator_version`) and its prelude, JAX's and jaxlib's versions,
     and the compiler (its ``--version``) with its flags."""
     versions = [f"{d}=={_version(d)}" for d in ("jax", "jaxlib")]
-    h = hashlib.sha256("\n".join([str(closed), driver, translator_version(), _prelude(lanes),
+    h = hashlib.sha256("\n".join([str(closed), driver, translator_version(),
+                                  _prelude(lanes, precision),
                                   *versions, compiler_version(), *flags]).encode())
     for c in _parts(closed)[1]:
         c = np.asarray(c)
@@ -1157,7 +1181,7 @@ def _version(dist: str) -> str:
 
 def _library(fn: Callable, example_args, stem: str, driver: str = "",
              flags: tuple = (), lanes: int = 1, hoist: bool = False,
-             known: str | None = None) -> Path:
+             known: str | None = None, precision: str = "float64") -> Path:
     """The compiled library of ``fn``, found by :func:`cache_key` before translating it.
 
     Tracing takes a fraction of a second; translating a cascade step about
@@ -1166,22 +1190,26 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
     ``known``: a digest of everything ``fn`` is made of, from a caller that knows
     it before tracing; with the driver, flags, lanes and compiler it names the
     library without tracing once the library was built (or found) under it.
+    ``precision`` ``"float32"``: ``fn`` is traced without x64 (:func:`translate`).
     """
     flags = list(flags or FLAGS)
     named = None
     if known:
-        text = "\n".join([known, driver, str(lanes), translator_version(), compiler_version(),
-                          *flags])
+        text = "\n".join([known, driver, str(lanes), precision, translator_version(),
+                          compiler_version(), *flags])
         named = cache_dir() / f"{stem}-known-{hashlib.sha256(text.encode()).hexdigest()[:20]}.path"
         found = _indexed(named)
         if found is not None:
             return found
-    closed = jax.make_jaxpr(fn)(*example_args)
-    index = cache_dir() / f"{stem}-jaxpr-{cache_key(closed, driver, flags, lanes)}.path"
+    with jax.enable_x64(precision == "float64"), warnings.catch_warnings():
+        # without x64, JAX warns at every float64 the step asks for (it gets float32)
+        warnings.filterwarnings("ignore", "Explicitly requested dtype float64", UserWarning)
+        closed = jax.make_jaxpr(fn)(*example_args)
+    index = cache_dir() / f"{stem}-jaxpr-{cache_key(closed, driver, flags, lanes, precision)}.path"
     path = _indexed(index)
     if path is None:
         source = translate(fn, example_args, "psta_step", inline=bool(driver), lanes=lanes,
-                           closed=closed, hoist=hoist) + driver
+                           closed=closed, hoist=hoist, precision=precision) + driver
         path = build_shared(stem, source, flags)
         _index(index, path)
     if named is not None:
@@ -1246,7 +1274,10 @@ class NativeBatch:
     run in parallel threads (``ctypes`` releases the GIL).  ``lanes`` vehicles
     run in the lanes of one vector (:func:`translate`; default: 8 with AVX-512,
     4 with AVX2, else 1); rows are padded to a multiple of ``lanes``.  ``schedule``: compiled
-    with :data:`SCHEDULE_FLAGS` too.  The step is translated in three parts
+    with :data:`SCHEDULE_FLAGS` too.  ``precision`` ``"float32"``: ``fn`` traced without x64
+    on float32 vectors (:func:`translate`), twice the lanes in the same registers (8
+    with AVX2, 16 with AVX-512; ``carries`` and ``params`` stay float64 here, rounded to
+    float32 on the way in).  The step is translated in three parts
     (:func:`_hoisted`): the driver computes what reads only ``k`` once per step for every
     row, in chunks of :data:`CHUNK` steps, and what reads only ``params`` once per row and
     chunk.  ``known``: a digest of everything ``fn`` is made of (:func:`_library`).
@@ -1254,18 +1285,25 @@ class NativeBatch:
 
     def __init__(self, fn: Callable, carry0: np.ndarray, params0: np.ndarray,
                  stem: str = "batch", lanes: int | None = None, schedule: bool = False,
-                 known: str | None = None):
+                 known: str | None = None, precision: str = "float64"):
         n, m = carry0.shape[0], params0.shape[0]
-        self.lanes = cpu_lanes() if lanes is None else int(lanes)
-        if self.lanes not in (1, *_ISA):
-            raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed: 1, 4, 8")
+        per = 8 // prelude.PRECISIONS[precision].bytes  # lanes per float64 lane
+        allowed = (1, *_ISA) if per == 1 else tuple(per * n for n in _ISA)
+        self.lanes = per * cpu_lanes() if lanes is None else int(lanes)
+        if lanes is None and self.lanes not in allowed:
+            raise TranslationError(f"{precision} runs in vector lanes only: this CPU has "
+                                   "neither AVX2 and FMA nor AVX-512")
+        if self.lanes not in allowed:
+            raise ValueError(f"NativeBatch lanes: {lanes!r}; allowed for {precision}: "
+                             f"{', '.join(map(str, allowed))}")
         driver = _VECTOR_DRIVER if self.lanes > 1 else _SCALAR_DRIVER
         driver = (driver.replace("NN", str(n)).replace("MM", str(m))
                   .replace("LANES", str(self.lanes)).replace("CHUNK", str(CHUNK)))
         flags = (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
-                 *((*_ISA[self.lanes][1], "-lmvec") if self.lanes > 1 else ()))
-        self.path = _library(fn, [np.zeros(n), np.zeros(1), np.zeros(m)], stem, driver,
-                             flags, lanes=self.lanes, hoist=True, known=known)
+                 *((*prelude.isa(self.lanes, precision)[1], "-lmvec") if self.lanes > 1 else ()))
+        zeros = [np.zeros(k, precision) for k in (n, 1, m)]
+        self.path = _library(fn, zeros, stem, driver, flags, lanes=self.lanes, hoist=True,
+                             known=known, precision=precision)
         self._run = ctypes.CDLL(str(self.path)).psta_run
         self._run.restype = None
         self._run.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_longlong,

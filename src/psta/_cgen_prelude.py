@@ -17,6 +17,12 @@ Scalar code holds ``int32_t``, ``uint32_t`` and ``long long``; vector code
 holds every integer dtype in 64-bit lanes (``VI``: int32 sign-extended,
 uint32 zero-extended), wrapped back after each operation, and booleans as
 lane masks (-1 true, 0 false).
+
+A second value type, float32 (:data:`SINGLE`, vector mode only: a batch at
+crazyflow's precision), puts twice the lanes in the same registers: ``VD``
+holds float32 (a float64 value, as a constant made with x64 on, is computed in
+float32 too), ``VI`` int32 and uint32 in 32-bit lanes (no int64, as JAX
+without x64), and the inline functions have their own float32 polynomials.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from __future__ import annotations
 import functools
 import math
 from decimal import Decimal, localcontext
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +38,30 @@ import numpy as np
 TAGS = {np.dtype("float64"): "d", np.dtype("bool"): "b", np.dtype("int32"): "s32",
         np.dtype("uint32"): "u32", np.dtype("int64"): "s64"}
 CTYPES = {"d": "double", "b": "bool", "s32": "int32_t", "u32": "uint32_t", "s64": "long long"}
+
+
+
+class Precision(NamedTuple):
+    """One value type of the translation: its float dtype and, in vector mode, the C++
+    element types of ``VD`` (floats) and ``VI`` (integers and lane masks) of its width."""
+
+    name: str  #: the float dtype's name
+    float_t: str  #: C++ element of ``VD``
+    int_t: str  #: C++ element of ``VI`` (signed; ``VU``: unsigned)
+    bytes: int  #: bytes per lane
+    tags: dict  #: the dtypes it handles: their tag
+    ctypes: dict  #: per tag, the scalar C++ type (tables, lane 0 of the hoisted values)
+    suffix: str  #: of libmvec's names: ``_ZGVdN8v_expf``
+    max_t: str  #: the largest finite float (C++)
+
+
+DOUBLE = Precision("float64", "double", "long long", 8, TAGS, CTYPES, "", "DBL_MAX")
+SINGLE = Precision("float32", "float", "int", 4,  # float64 (a constant made with x64) too
+                   {np.dtype("float32"): "d", np.dtype("float64"): "d", np.dtype("bool"): "b",
+                    np.dtype("int32"): "s32", np.dtype("uint32"): "u32"},
+                   {"d": "float", "b": "bool", "s32": "int32_t", "u32": "uint32_t"}, "f",
+                   "FLT_MAX")
+PRECISIONS = {p.name: p for p in (DOUBLE, SINGLE)}
 
 #: Per integer tag: unsigned counterpart, signed counterpart, bits, smallest and largest value.
 _INTS = {"s32": ("uint32_t", "int32_t", 32, "INT32_MIN", "INT32_MAX"),
@@ -50,6 +81,12 @@ MATH2 = ("pow", "atan2", "fmod", "nextafter")
 VMATH = ("tan", "asin", "atan", "exp", "exp2", "log", "log1p", "expm1",
          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc")
 ISA = {4: ("d", ("-mavx2", "-mfma")), 8: ("e", ("-mavx512f",))}
+
+
+def isa(lanes: int, precision: str = "float64") -> tuple:
+    """``(libmvec letter, compiler flags)`` of ``lanes`` values of ``precision``: AVX2 for
+    256-bit vectors, AVX-512 for 512-bit ones (:data:`ISA`, by float64 lanes)."""
+    return ISA[lanes * PRECISIONS[precision].bytes // 8]
 #: Inline vector code (no call) in vector mode: :func:`_vector_sincos`, :func:`_vector_arcs`.
 INLINE = ("sin", "cos", "acos", "atan2")
 #: Largest ``|x|`` of the inline ``sin``/``cos`` (its reduction's domain); beyond, NaN and
@@ -242,8 +279,20 @@ def _split(v: Decimal, bits: int, parts: int) -> list[float]:
     return [*out, float(v)]
 
 
+#: Per precision: the degree + 1 of the polynomials ``S`` and ``C`` (:func:`sincos_constants`),
+#: ``A`` and ``T`` (:func:`arc_constants`), and the bits of the parts of pi/2 that reduce a
+#: ``sin``/``cos`` argument (the last part rounded to the float).
+_FITS = {"float64": {"S": 7, "C": 7, "A": 14, "T": 12, "reduction": (33, 3)},
+         "float32": {"S": 4, "C": 4, "A": 7, "T": 6, "reduction": (24, 3)}}
+
+
+def _rounded(values: list[float], precision: str) -> list[float]:
+    """``values`` rounded to ``precision``'s float (exact in a C++ hexadecimal literal)."""
+    return [float(np.dtype(precision).type(v)) for v in values]
+
+
 @functools.cache
-def sincos_constants() -> tuple[list[float], list[float], list[float]]:
+def sincos_constants(precision: str = "float64") -> tuple[list[float], list[float], list[float]]:
     """``(S, C, P)`` of the inline vector ``sin``/``cos`` (:func:`_vector_sincos`).
 
     With ``z = r^2`` on the reduced interval ``|r| <= pi/4``,
@@ -251,18 +300,23 @@ def sincos_constants() -> tuple[list[float], list[float], list[float]]:
     .. math:: \\sin r \\approx r + r z \\, S(z), \\quad
               \\cos r \\approx 1 - z / 2 + z^2 C(z),
 
-    ``S`` and ``C`` of degree 6, interpolating ``(\\sin r - r) / r^3`` and
-    ``(\\cos r - 1 + z/2) / z^2`` at Chebyshev nodes (relative error of the
-    polynomials below 2^-60 on the interval); ``P``: pi/2 in three parts of 33,
-    33 and 53 bits (Cody and Waite's reduction: ``k P_1`` and ``k P_2`` exact for
-    ``|k| < 2^20``).
+    ``S`` and ``C`` interpolating ``(\\sin r - r) / r^3`` and
+    ``(\\cos r - 1 + z/2) / z^2`` at Chebyshev nodes.  float64: of degree 6
+    (relative error of the polynomials below 2^-60 on the interval); ``P``: pi/2
+    in three parts of 33, 33 and 53 bits (Cody and Waite's reduction: ``k P_1``
+    and ``k P_2`` exact for ``|k| < 2^20``).  float32: of degree 3 (below 2^-28,
+    with the coefficients rounded to float32); ``P`` in three float32 parts
+    (``x - k P_1`` exact in one fused multiply-add for ``|k| < 2^16``).
     """
+    fit = _FITS[precision]
     with localcontext() as ctx:
         ctx.prec = 60
         hi = (_PI / 4) ** 2
-        S = _interpolant(lambda z: (_series(z.sqrt())[0] - z.sqrt()) / (z * z.sqrt()), 7, hi)
-        C = _interpolant(lambda z: (_series(z.sqrt())[1] - 1 + z / 2) / (z * z), 7, hi)
-        return S, C, _split(_PI / 2, 33, 3)
+        S = _interpolant(lambda z: (_series(z.sqrt())[0] - z.sqrt()) / (z * z.sqrt()),
+                         fit["S"], hi)
+        C = _interpolant(lambda z: (_series(z.sqrt())[1] - 1 + z / 2) / (z * z), fit["C"], hi)
+        return (_rounded(S, precision), _rounded(C, precision),
+                _rounded(_split(_PI / 2, *fit["reduction"]), precision))
 
 
 def _horner(coefs: list[float], z: str) -> str:
@@ -273,13 +327,13 @@ def _horner(coefs: list[float], z: str) -> str:
     return expr
 
 
-def _vector_sincos(lanes: int) -> str:
+def _vector_sincos(lanes: int, precision: str = "float64") -> str:
     """Inline vector ``m_sin``/``m_cos``: no call, so no spill of every live vector
     register around it, and a ``sin`` and ``cos`` of the same argument share one
     reduction and both polynomials (the compiler's common subexpressions).
 
     ``x = k pi/2 + r``, ``k`` the nearest integer to ``x 2/pi`` (rounded by adding
-    and subtracting 1.5 2^52, whose low bits then hold ``k mod 4``),
+    and subtracting 1.5 2^52, 1.5 2^23 in float32, whose low bits then hold ``k mod 4``),
     ``r = ((x - k P_1) - k P_2) - k P_3`` (each step one fused multiply-add, the
     first exact); then the quadrant picks ``\\pm \\sin r`` or
     ``\\pm \\cos r``, ``cos r`` with the rounding error of ``1 - z/2`` added back.
@@ -290,7 +344,9 @@ def _vector_sincos(lanes: int) -> str:
     Explicit fused multiply-adds (the reduction, the polynomials): the
     translated code itself has none (``-ffp-contract=off``).
     """
-    S, C, (p1, p2, p3) = sincos_constants()
+    S, C, (p1, p2, p3) = sincos_constants(precision)
+    shifter = f"0x1.8p{np.finfo(precision).nmant}"
+    sign_bit = 8 * PRECISIONS[precision].bytes - 1
     libm = "".join(
         f"__attribute__((noinline, cold)) VD p_{f}_lanes(VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::{f}(x[k]);\n"
@@ -298,8 +354,9 @@ def _vector_sincos(lanes: int) -> str:
     return ("inline bool p_any(VI m) { return P_ANY(m); }\n" + libm +
             "struct p_sc { VD s, c; VI q; };\n"
             "inline __attribute__((always_inline)) p_sc p_sincos(VD x) {\n"
-            f"  const VD shifted = p_fma(x, bcd({(2 / math.pi).hex()}), bcd(0x1.8p52));\n"
-            "  const VD k = shifted - bcd(0x1.8p52);\n"
+            f"  const VD shifted = p_fma(x, bcd({_rounded([2 / math.pi], precision)[0].hex()}), "
+            f"bcd({shifter}));\n"
+            f"  const VD k = shifted - bcd({shifter});\n"
             f"  const VD r = p_fma(-k, bcd({p3.hex()}), p_fma(-k, bcd({p2.hex()}), "
             f"p_fma(-k, bcd({p1.hex()}), x)));\n"
             "  const VD z = r * r, hz = bcd(0.5) * z, w = bcd(1.0) - hz;\n"
@@ -310,7 +367,7 @@ def _vector_sincos(lanes: int) -> str:
             f"  return ~(m_fabs(x) <= bcd({SINCOS_LIMIT.hex()})); }}\n"
             "inline VD p_quadrant(p_sc t, VI q) {\n"
             "  const VD v = (q & bci(1LL)) != bci(0LL) ? t.c : t.s;\n"
-            "  return (VD)((VI)v ^ ((q & bci(2LL)) << 62)); }\n"
+            f"  return (VD)((VI)v ^ ((q & bci(2LL)) << {sign_bit - 1})); }}\n"
             + "".join(
                 f"inline __attribute__((always_inline)) VD m_{f}(VD x) {{\n"
                 f"  const p_sc t = p_sincos(x); const VD v = {v};\n"
@@ -345,22 +402,25 @@ def _atan_tail(z: Decimal) -> Decimal:
 
 
 @functools.cache
-def arc_constants() -> dict:
+def arc_constants(precision: str = "float64") -> dict:
     """The inline vector ``acos`` and ``atan2``'s constants (:func:`_vector_arcs`).
 
     With ``z = s^2``: ``asin s ~ s + s z A(z)`` for ``0 <= z <= 1/4`` and
-    ``atan u ~ u + u z T(z)`` for ``z <= tan(pi/8)^2``; ``A`` of degree 13 and ``T`` of
-    degree 11 interpolate the series' tails at Chebyshev nodes (relative error of the
-    polynomials within 2^-53 on their intervals, the rounding of their coefficients);
-    ``pi``, ``pi/2`` and ``pi/4`` in two parts (53 bits and the rest).
+    ``atan u ~ u + u z T(z)`` for ``z <= tan(pi/8)^2``; ``A`` and ``T`` interpolate the
+    series' tails at Chebyshev nodes, float64: of degree 13 and 11 (relative error of the
+    polynomials within 2^-53 on their intervals, the rounding of their coefficients),
+    float32: of degree 6 and 5 (below 2^-28); ``pi``, ``pi/2`` and ``pi/4`` in two parts
+    (the float's bits and the rest).
     """
+    fit, bits = _FITS[precision], np.finfo(precision).nmant + 1
     with localcontext() as ctx:
         ctx.prec = 60
         t8 = Decimal(2).sqrt() - 1
-        return {"A": _interpolant(_asin_tail, 14, Decimal(1) / 4),
-                "T": _interpolant(_atan_tail, 12, t8 * t8), "tan_pi_8": float(t8),
-                "pi": _split(_PI, 53, 2), "pi_2": _split(_PI / 2, 53, 2),
-                "pi_4": _split(_PI / 4, 53, 2)}
+        return {"A": _rounded(_interpolant(_asin_tail, fit["A"], Decimal(1) / 4), precision),
+                "T": _rounded(_interpolant(_atan_tail, fit["T"], t8 * t8), precision),
+                "tan_pi_8": _rounded([float(t8)], precision)[0],
+                **{name: _rounded(_split(v, bits, 2), precision)
+                   for name, v in (("pi", _PI), ("pi_2", _PI / 2), ("pi_4", _PI / 4))}}
 
 
 def _estrin(coefs: list[float], z: str) -> tuple[str, str]:
@@ -378,7 +438,7 @@ def _estrin(coefs: list[float], z: str) -> tuple[str, str]:
     return "  " + "\n  ".join(stmts) + "\n", terms[0]
 
 
-def _vector_arcs(lanes: int) -> str:
+def _vector_arcs(lanes: int, precision: str = "float64") -> str:
     """Inline vector ``m_acos`` and ``m_atan2`` (no call, so no spill of every live vector
     register around one).
 
@@ -391,7 +451,7 @@ def _vector_arcs(lanes: int) -> str:
     either is not finite are the C library's.  Within 3 ulp of the C library's
     (tests/test_cgen_vmath.py), the same operations in every lane and at every width.
     """
-    k = arc_constants()
+    k = arc_constants(precision)
     (pi_h, pi_l), (p2_h, p2_l), (p4_h, p4_l) = k["pi"], k["pi_2"], k["pi_4"]
     a_stmts, a_poly = _estrin(k["A"], "z")
     t_stmts, t_poly = _estrin(k["T"], "z")
@@ -399,7 +459,7 @@ def _vector_arcs(lanes: int) -> str:
     def c(v: float) -> str:
         return f"bcd({v.hex()})"
 
-    sign = "bci(0x8000000000000000LL)"
+    sign = f"bci(0x{1 << (8 * PRECISIONS[precision].bytes - 1):X}LL)"
     return (
         "inline VD m_acos(VD x) {\n"
         "  const VD a = m_fabs(x); const VI big = a > bcd(0.5);\n"
@@ -428,25 +488,29 @@ def _vector_arcs(lanes: int) -> str:
         "  return __builtin_expect(p_any(out), 0) ? p_atan2_lanes(y, x, v, out) : v; }\n")
 
 
-def _x86_ops(lanes: int) -> str:
+def _x86_ops(lanes: int, precision: str = "float64") -> str:
     """The processor's own minimum, maximum, fused multiply-add and any-lane test of ``VD``
     and ``VI`` as macros: GCC's builtins, the very ones ``<immintrin.h>`` wraps (parsing that
     header is most of the build time of a small library), or the header's intrinsics with
     another compiler.  ``vminpd(a, b)`` is ``a < b ? a : b`` (``b`` on NaN and on equal
-    zeros)."""
-    if lanes == 4:
-        gcc = ("__builtin_ia32_minpd256(a, b)", "__builtin_ia32_maxpd256(a, b)",
-               "__builtin_ia32_vfmaddpd256(a, b, c)", "__builtin_ia32_movmskpd256((VD)(m)) != 0")
+    zeros); ``vminps`` the same in float32."""
+    bits = 8 * lanes * PRECISIONS[precision].bytes
+    x = "pd" if precision == "float64" else "ps"
+    if bits == 256:
+        gcc = (f"__builtin_ia32_min{x}256(a, b)", f"__builtin_ia32_max{x}256(a, b)",
+               f"__builtin_ia32_vfmadd{x}256(a, b, c)",
+               f"__builtin_ia32_movmsk{x}256((VD)(m)) != 0")
     else:  # all lanes, the current rounding mode (_MM_FROUND_CUR_DIRECTION = 4)
-        gcc = ("__builtin_ia32_minpd512_mask(a, b, a, (unsigned char)-1, 4)",
-               "__builtin_ia32_maxpd512_mask(a, b, a, (unsigned char)-1, 4)",
-               "__builtin_ia32_vfmaddpd512_mask(a, b, c, (unsigned char)-1, 4)",
-               "__builtin_ia32_ptestmq512(m, m, (unsigned char)-1) != 0")
-    mm, d = f"_mm{64 * lanes}", f"(__m{64 * lanes}d)"
-    other = (f"(VD){mm}_min_pd({d}(a), {d}(b))", f"(VD){mm}_max_pd({d}(a), {d}(b))",
-             f"(VD){mm}_fmadd_pd({d}(a), {d}(b), {d}(c))",
-             "_mm256_movemask_pd((__m256d)(m)) != 0" if lanes == 4 else
-             "_mm512_test_epi64_mask((__m512i)(m), (__m512i)(m)) != 0")
+        every = "(unsigned char)-1" if lanes == 8 else "(unsigned short)-1"
+        gcc = (f"__builtin_ia32_min{x}512_mask(a, b, a, {every}, 4)",
+               f"__builtin_ia32_max{x}512_mask(a, b, a, {every}, 4)",
+               f"__builtin_ia32_vfmadd{x}512_mask(a, b, c, {every}, 4)",
+               f"__builtin_ia32_ptestm{'q' if lanes == 8 else 'd'}512(m, m, {every}) != 0")
+    mm, d = f"_mm{bits}", f"(__m{bits}{'d' if x == 'pd' else ''})"
+    other = (f"(VD){mm}_min_{x}({d}(a), {d}(b))", f"(VD){mm}_max_{x}({d}(a), {d}(b))",
+             f"(VD){mm}_fmadd_{x}({d}(a), {d}(b), {d}(c))",
+             f"_mm256_movemask_{x}({d}(m)) != 0" if bits == 256 else
+             f"_mm512_test_epi{64 if lanes == 8 else 32}_mask((__m512i)(m), (__m512i)(m)) != 0")
     names = ("P_MIN(a, b)", "P_MAX(a, b)", "P_FMA(a, b, c)", "P_ANY(m)")
 
     def defines(ops):
@@ -456,39 +520,109 @@ def _x86_ops(lanes: int) -> str:
             + "#else\n#include <immintrin.h>\n" + defines(other) + "#endif\n")
 
 
+def _single_ints() -> str:
+    """int32 and uint32 in the 32-bit lanes of the float32 mode's ``VI``: wrap-around is the
+    lanes' own; uint32's order, division and remainder read the lanes as unsigned (``VU``)."""
+    out = []
+    for tag in ("s32", "u32"):
+        signed = tag == "s32"
+        u = "" if signed else "(VU)"
+        oob = "VI oob = (VI)((VU)b >= (VU)bci(32)); VU s = (VU)(oob ? bci(0) : b);"
+        zero = "VI zero = b == bci(0); "
+        if signed:
+            div = (zero + "VI bad = zero | ((a == bci(INT32_MIN)) & (b == bci(-1))); "
+                   "VI q = a / (bad ? bci(1) : b); return zero ? bci(-1) : (bad ? a : q);")
+            rem = (zero + "VI bad = zero | ((a == bci(INT32_MIN)) & (b == bci(-1))); "
+                   "VI r = a % (bad ? bci(1) : b); return zero ? a : (bad ? bci(0) : r);")
+        else:
+            div = zero + "VI q = (VI)((VU)a / (VU)(zero ? bci(1) : b)); return zero ? bci(-1) : q;"
+            rem = zero + "VI r = (VI)((VU)a % (VU)(zero ? bci(1) : b)); return zero ? a : r;"
+        out.append(
+            "".join(f"inline VI i_{op}_{tag}(VI a, VI b) {{ return (VI)((VU)a {c} (VU)b); }}\n"
+                    for op, c in (("add", "+"), ("sub", "-"), ("mul", "*")))
+            + f"inline VI i_neg_{tag}(VI a) {{ return (VI)(-(VU)a); }}\n"
+            f"inline VI i_abs_{tag}(VI a) {{ return "
+            + (f"a < bci(0) ? i_neg_{tag}(a) : a; }}\n" if signed else "a; }\n")
+            + f"inline VI i_sign_{tag}(VI a) {{ return "
+            + ("(a > bci(0) ? bci(1) : bci(0)) - (a < bci(0) ? bci(1) : bci(0)); }\n" if signed
+               else "a != bci(0) ? bci(1) : bci(0); }\n")
+            + f"inline VI i_max_{tag}(VI a, VI b) {{ return {u}a > {u}b ? a : b; }}\n"
+            f"inline VI i_min_{tag}(VI a, VI b) {{ return {u}a < {u}b ? a : b; }}\n"
+            f"inline VI i_not_{tag}(VI a) {{ return ~a; }}\n"
+            f"inline VI i_div_{tag}(VI a, VI b) {{ {div} }}\n"
+            f"inline VI i_rem_{tag}(VI a, VI b) {{ {rem} }}\n"
+            + "".join(f"inline VI i_{op}_{tag}(VI a, VI b) {{ {oob} "
+                      f"return oob ? bci(0) : (VI)((VU)a {c} s); }}\n"
+                      for op, c in (("shl", "<<"), ("srl", ">>")))
+            + f"inline VI i_sra_{tag}(VI a, VI b) {{ {oob} "
+            "return oob ? (a < bci(0) ? bci(-1) : bci(0)) : (a >> (VI)s); }\n")
+    return "".join(out)
+
+
+def _single_conversions() -> str:
+    """The float32 mode's conversions: saturating float-to-integer (NaN 0; 2^31 and 2^32,
+    the bounds' nearest floats, are out of range), uint32 read as unsigned."""
+    body = {("d", "s32"): "VI big = x >= bcd(0x1p31); VD c = ((x != x) | big) ? bcd(0.0) : "
+                          "(x <= bcd(-0x1p31) ? bcd(-0x1p31) : x); "
+                          "return big ? bci(INT32_MAX) : __builtin_convertvector(c, VI);",
+            ("d", "u32"): "VI big = x >= bcd(0x1p32); VD c = ((x != x) | big | (x <= bcd(0.0))) "
+                          "? bcd(0.0) : x; "
+                          "return big ? bci(-1) : (VI)__builtin_convertvector(c, VU);",
+            ("s32", "d"): "return __builtin_convertvector(x, VD);",
+            ("u32", "d"): "return __builtin_convertvector((VU)x, VD);"}
+    out = []
+    for src in SINGLE.ctypes:
+        for dst in SINGLE.ctypes:
+            a, r = ("VD" if src == "d" else "VI"), ("VD" if dst == "d" else "VI")
+            if (src, dst) in body:
+                text = body[src, dst]
+            elif src == dst or ("d" not in (src, dst) and "b" not in (src, dst)):
+                text = "return x;"  # the same bits: int32 <-> uint32
+            elif dst == "b":
+                text = f"return x != {'bcd(0.0)' if src == 'd' else 'bci(0)'};"
+            else:  # from bool
+                one, nil = ("bcd(1.0)", "bcd(0.0)") if dst == "d" else ("bci(1)", "bci(0)")
+                text = f"return x ? {one} : {nil};"
+            out.append(f"inline {r} cvt_{src}_{dst}({a} x) {{ {text} }}\n")
+    return "".join(out)
+
+
 @functools.cache
-def vector_prelude(lanes: int) -> str:
-    """The helpers over ``VD`` (``lanes`` float64) and ``VI`` (``lanes`` int64, also the masks
-    of comparisons: -1 true, 0 false), for the vehicle-parallel batch loop: libmvec where
-    glibc has the function, else lane by lane."""
-    isa = ISA[lanes][0]
+def vector_prelude(lanes: int, precision: str = "float64") -> str:
+    """The helpers over ``VD`` (``lanes`` floats of ``precision``) and ``VI`` (``lanes``
+    integers of the same width, also the masks of comparisons: -1 true, 0 false), for the
+    vehicle-parallel batch loop: libmvec where glibc has the function, else lane by lane."""
+    P = PRECISIONS[precision]
+    single = P is SINGLE
+    letter, f = isa(lanes, precision)[0], P.suffix
     each = ", ".join(["x"] * lanes)
     take = ", ".join(f"t[i[{k}]]" for k in range(lanes))
+    itake = ", ".join(f"({P.int_t})t[i[{k}]]" for k in range(lanes)) if single else take
     loop = f"VD r; for (int k = 0; k < {lanes}; ++k)"
-    return (_HEADERS + _x86_ops(lanes)
-            + f"typedef double VD __attribute__((vector_size({8 * lanes})));\n"
-            f"typedef long long VI __attribute__((vector_size({8 * lanes})));\n"
-            f"typedef unsigned long long VU __attribute__((vector_size({8 * lanes})));\n"
-            + "".join(f'extern "C" VD _ZGV{isa}N{lanes}v_{f}(VD);\n' for f in VMATH)
-            + f'extern "C" VD _ZGV{isa}N{lanes}vv_pow(VD, VD);\n'
+    return (_HEADERS + _x86_ops(lanes, precision)
+            + f"typedef {P.float_t} VD __attribute__((vector_size({P.bytes * lanes})));\n"
+            f"typedef {P.int_t} VI __attribute__((vector_size({P.bytes * lanes})));\n"
+            f"typedef unsigned {P.int_t} VU __attribute__((vector_size({P.bytes * lanes})));\n"
+            + "".join(f'extern "C" VD _ZGV{letter}N{lanes}v_{m}{f}(VD);\n' for m in VMATH)
+            + f'extern "C" VD _ZGV{letter}N{lanes}vv_pow{f}(VD, VD);\n'
             + "namespace {\n"
-            + "".join(f"inline VD m_{f}(VD x) {{ return _ZGV{isa}N{lanes}v_{f}(x); }}\n"
-                      for f in VMATH)
-            + "".join(f"inline VD m_{f}(VD x) {{ {loop} r[k] = std::{f}(x[k]); return r; }}\n"
-                      for f in MATH1 if f not in (*VMATH, *INLINE, "fabs"))
-            + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{isa}N{lanes}vv_pow(x, y); }}\n"
-            + "".join(f"inline VD m_{f}(VD x, VD y) {{ {loop} r[k] = std::{f}(x[k], y[k]); "
-                      "return r; }\n" for f in ("fmod", "nextafter"))
-            + f"inline VD bcd(double x) {{ return VD{{{each}}}; }}\n"
+            + "".join(f"inline VD m_{m}(VD x) {{ return _ZGV{letter}N{lanes}v_{m}{f}(x); }}\n"
+                      for m in VMATH)
+            + "".join(f"inline VD m_{m}(VD x) {{ {loop} r[k] = std::{m}(x[k]); return r; }}\n"
+                      for m in MATH1 if m not in (*VMATH, *INLINE, "fabs"))
+            + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{letter}N{lanes}vv_pow{f}(x, y); }}\n"
+            + "".join(f"inline VD m_{m}(VD x, VD y) {{ {loop} r[k] = std::{m}(x[k], y[k]); "
+                      "return r; }\n" for m in ("fmod", "nextafter"))
+            + f"inline VD bcd({P.float_t} x) {{ return VD{{{each}}}; }}\n"
             + "inline VD p_vmin(VD a, VD b) { return P_MIN(a, b); }\n"
             "inline VD p_vmax(VD a, VD b) { return P_MAX(a, b); }\n"
             "inline VD p_fma(VD a, VD b, VD c) { return P_FMA(a, b, c); }\n"
-            + f"inline VI bci(long long x) {{ return VI{{{each}}}; }}\n"
-            + f"inline VD m_take(const double* t, VI i) {{ return VD{{{take}}}; }}\n"
-            + "".join(f"inline VI m_take(const {c}* t, VI i) {{ return VI{{{take}}}; }}\n"
+            + f"inline VI bci({P.int_t} x) {{ return VI{{{each}}}; }}\n"
+            + f"inline VD m_take(const {P.float_t}* t, VI i) {{ return VD{{{take}}}; }}\n"
+            + "".join(f"inline VI m_take(const {c}* t, VI i) {{ return VI{{{itake}}}; }}\n"
                       for c in ("int32_t", "uint32_t", "long long"))
             + "inline VI m_take(const bool* t, VI i) {{ return VI{{{}}}; }}\n".format(
-                ", ".join(f"-(long long)t[i[{k}]]" for k in range(lanes)))
+                ", ".join(f"-({P.int_t})t[i[{k}]]" for k in range(lanes)))
             + r"""inline VD bcd(VD x) { return x; }
 inline VI bci(VI x) { return x; }
 inline VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
@@ -498,12 +632,15 @@ inline VI b_lt(VI a, VI b) { return ~a & b; }
 inline VI b_le(VI a, VI b) { return ~a | b; }
 inline VI b_gt(VI a, VI b) { return a & ~b; }
 inline VI b_ge(VI a, VI b) { return a | ~b; }
-inline VD m_fabs(VD x) { return (VD)((VI)x & bci(0x7fffffffffffffffLL)); }
-inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(DBL_MAX); }
+inline VD m_fabs(VD x) { return (VD)((VI)x & bci(MAGNITUDE)); }
+inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(LARGEST); }
 inline VD m_sqrtpow(VD x) { return x == bcd(-INFINITY) ? bcd(INFINITY) : m_sqrt(x) + bcd(0.0); }
 inline VD p_min(VD a, VD b) { return (VD)((VI)p_vmin(a, b) | (VI)p_vmin(b, a)); }
 inline VD p_max(VD a, VD b) { return -p_min(-a, -b); }
 inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
-""" + _SLOTS
-            + _vector_sincos(lanes) + _vector_arcs(lanes)
-            + _vector_ints() + _vector_conversions() + "}  // namespace\n")
+""".replace("MAGNITUDE", f"0x{(1 << 8 * P.bytes - 1) - 1:x}LL").replace("LARGEST", P.max_t)
+            + _SLOTS
+            + _vector_sincos(lanes, precision) + _vector_arcs(lanes, precision)
+            + (_single_ints() + _single_conversions() if single
+               else _vector_ints() + _vector_conversions())
+            + "}  // namespace\n")

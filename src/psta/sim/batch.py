@@ -589,7 +589,8 @@ def run_sharded(prog: BatchProgram, threads: int):
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs)[:B], *outs)
 
 
-def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
+def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None,
+               precision: str = "float64"):
     """Run ``prog`` as native code (:class:`psta._cgen.NativeBatch`); raw outputs as
     :meth:`BatchProgram.run`.
 
@@ -600,6 +601,8 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
     ``native_key``.  Metrics only: ``log_every`` must be None.  Raises
     :class:`NativeUnavailableError` when the loop cannot be translated or compiled
     (no compiler, or the compiler's error), remembered for the program.
+    ``precision`` ``"float32"``: the same step computed in float32 (:func:`_vehicle_step`),
+    twice the vehicles per vector; its outputs float64 arrays of float32 values.
     """
     from psta import _cgen
     from psta._native import BuildError
@@ -607,7 +610,7 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
     spec, B = prog.spec, prog.batch_size
     if spec.log_every is not None:
         raise ValueError("the native batch keeps no log: log_every must be None")
-    failed = _NATIVE_FAILED.get((spec, prog.consts))
+    failed = _NATIVE_FAILED.get((spec, prog.consts, precision))
     if failed:
         raise NativeUnavailableError(failed)
     with x64():
@@ -615,10 +618,10 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
         shapes = tuple((x.shape[1:], str(x.dtype)) for x in leaves)  # one vehicle's
         try:
             native, pack, unpack = _native_batch(spec, prog.consts, treedef, shapes,
-                                                 _cgen.cpu_lanes(), key)
+                                                 _cgen.cpu_lanes(), key, precision)
         except (BuildError, _cgen.TranslationError) as exc:
             reason = f"{exc.__class__.__name__}: {str(exc)[-300:]}"
-            _NATIVE_FAILED[(spec, prog.consts)] = reason
+            _NATIVE_FAILED[(spec, prog.consts, precision)] = reason
             raise NativeUnavailableError(reason) from exc
     rows = 1 if B is None else B
     params = np.ascontiguousarray(np.concatenate(
@@ -639,15 +642,51 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None):
     return loop, acc, None
 
 
+def _single(tree):
+    """``tree`` (arrays or ``ShapeDtypeStruct``) with float64 leaves float32 and int64 leaves
+    int32, as JAX holds them without x64 (call it so)."""
+    narrow = {np.dtype(np.float64): np.float32, np.dtype(np.int64): np.int32}
+
+    def leaf(x):
+        if isinstance(x, jax.ShapeDtypeStruct):
+            return jax.ShapeDtypeStruct(x.shape, narrow.get(np.dtype(x.dtype), x.dtype))
+        x = np.asarray(x)
+        return jnp.asarray(x.astype(narrow.get(x.dtype, x.dtype)))
+
+    return jax.tree_util.tree_map(leaf, tree)
+
+
+def _vehicle_step(spec: _Spec, consts: tuple, first, carry, precision: str = "float64"):
+    """One vehicle's control period (:func:`_advance`) on raveled vectors, ``(carry, k,
+    params) -> (carry,)``, for batched arguments shaped like ``first`` and a carry like
+    ``carry``.  float32: to be traced without x64, with the shared arguments (``consts``)
+    and both vectors' leaves in float32 (:func:`_single`), the same equations."""
+    cast = _single if precision == "float32" else (lambda tree: tree)
+    with jax.enable_x64(precision != "float32"):
+        unravel_p = unraveller(cast(first))[1]
+        unravel_c = unraveller(cast(carry))[1]
+        values = [None if c is None else cast(c.value) for c in consts]
+
+    def one(c, k, p):
+        it = iter(unravel_p(p))
+        cparams, vehicle, dist, *_ = [next(it) if v is None else v for v in values]
+        new, _ = _advance(spec, cparams, vehicle, dist)(unravel_c(c), k[0])
+        return (ravel_pytree(new)[0],)
+
+    return one
+
+
 @functools.lru_cache(maxsize=16)
 def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int,
-                  key: str | None = None):
+                  key: str | None = None, precision: str = "float64"):
     """The native loop of :func:`run_native` for batched arguments of structure ``treedef``
     and one vehicle's ``shapes``, with NumPy functions from the vehicles' parameter rows to
     their initial carries (``pack``) and from carries to ``(final loop state, metric
     sums)`` (``unpack``), both in :func:`ravel_pytree`'s layout (cached like
     :func:`_program`).  ``key`` (:func:`run_native`) is completed with what this call
-    knows: the loop's plain settings, the batched structure and shapes, the lanes."""
+    knows: the loop's plain settings, the batched structure and shapes, the lanes
+    (float64 lanes: :func:`psta._cgen.cpu_lanes`).  ``precision``: of the step
+    (:func:`_vehicle_step`)."""
     from psta import _cgen
 
     first = jax.tree_util.tree_unflatten(treedef, [jax.ShapeDtypeStruct(shape, dtype)
@@ -661,18 +700,15 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
 
     carry = jax.eval_shape(lambda p: _initial(spec, *arguments(p)[3:]),
                            jax.ShapeDtypeStruct((n_p,), np.float64))
-    vec_c, unravel_c = unraveller(carry)
-    n_c = vec_c.shape[0]
-
-    def one(c, k, p):
-        carry, _ = _advance(spec, *arguments(p)[:3])(unravel_c(c), k[0])
-        return (ravel_pytree(carry)[0],)
+    n_c = unraveller(carry)[0].shape[0]
 
     known = None if key is None else "\n".join(map(str, (
         key, spec.dt, spec.substeps, spec.n_steps, spec.window, spec.log_every, spec.metrics,
-        spec.axes, [c is None for c in consts], treedef, shapes, lanes)))
-    native = _cgen.NativeBatch(one, np.zeros(n_c), np.zeros(n_p), stem="batch", lanes=lanes,
-                               schedule=True, known=known)
+        spec.axes, [c is None for c in consts], treedef, shapes, lanes, precision)))
+    native = _cgen.NativeBatch(_vehicle_step(spec, consts, first, carry, precision),
+                               np.zeros(n_c), np.zeros(n_p), stem="batch",
+                               lanes=lanes if precision == "float64" else None, schedule=True,
+                               known=known, precision=precision)
 
     # the carry: ((x0, controller state), metric sums); x0 the last columns of a row when
     # the initial state is batched (the last of BATCHED)
