@@ -454,8 +454,11 @@ class _Translator:
         raise TranslationError(f"primitive {name!r}")
 
     def evaluate(self, eqn, ins) -> list[np.ndarray]:
-        """An equation whose inputs are all known, evaluated by JAX at translation time."""
-        vals = [jnp.asarray(_values(a), dtype=v.aval.dtype)
+        """An equation whose inputs are all known, evaluated by JAX at translation time (in
+        float32 mode, a float64 input -- a constant made with x64 on -- as float32)."""
+        real = self.precision.name
+        vals = [jnp.asarray(_values(a), dtype=real if jnp.issubdtype(v.aval.dtype, jnp.floating)
+                            else v.aval.dtype)
                 for a, v in zip(ins, eqn.invars, strict=True)]
         out = eqn.primitive.bind(*vals, **eqn.params)
         outs = out if eqn.primitive.multiple_results else [out]
@@ -824,7 +827,7 @@ class _Translator:
     def p_dot_general(self, ins, dtypes, out_dtype, dimension_numbers,
                       preferred_element_type=None):
         lhs, rhs = ins
-        if not np.dtype(dtypes[0]) == np.dtype(dtypes[1]) == np.dtype(out_dtype):
+        if len({self.tag(d) for d in (*dtypes, out_dtype)}) != 1:  # float32 mode: f64 too
             raise TranslationError(f"dot_general of {dtypes[0]} and {dtypes[1]} to {out_dtype}")
         mul, add = self.fmt("mul", out_dtype), self.fmt("add", out_dtype)
         (lc, rc), (lb, rb) = dimension_numbers

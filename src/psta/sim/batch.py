@@ -98,6 +98,7 @@ COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 
 BATCHED = ("controller_params", "vehicle", "disturbance", "initial")
 BACKENDS = ("auto", "native", "xla")  #: loops of :func:`batch_rollout`
+PRECISIONS = ("float64", "float32")  #: of :func:`batch_rollout`'s native loop
 
 
 class BatchResult(NamedTuple):
@@ -463,7 +464,8 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
                   controller_params=None, vehicle: QuadParams | None = None, disturbance=None,
                   initial: QuadState | None = None, log_every: int | None = None,
                   metrics: bool = True, window=None, threads: int = 1,
-                  backend: str = "auto", native_key: str | None = None) -> BatchResult:
+                  backend: str = "auto", native_key: str | None = None,
+                  precision: str = "float64") -> BatchResult:
     """Fly ``flight`` with ``controller`` on ``plant`` for a batch of parameters, compiled
     end to end.
 
@@ -502,6 +504,12 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         (the flight, the plant, the controller as built, with its gains), from a caller
         that knows it before tracing (:func:`psta.sweep.worker.batch_key`): the native
         loop's library is then found without tracing the step (:func:`run_native`).
+    precision : {"float64", "float32"}
+        ``"float32"``: the native loop computes the same equations in float32 (crazyflow's
+        precision), twice the vehicles per vector (:func:`run_native`); metrics then agree
+        with float64's to about 1e-4 relative, and a saturation or tilt that sits at a
+        threshold may count one sample apart.  Native only: with ``backend="xla"`` or
+        where the native loop cannot run, a ``ValueError``.
 
     Returns
     -------
@@ -513,6 +521,12 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
     if backend not in BACKENDS:
         raise ValidationError("batch_rollout", "backend", backend, f"one of {list(BACKENDS)}",
                               closest(backend, BACKENDS))
+    if precision not in PRECISIONS:
+        raise ValidationError("batch_rollout", "precision", precision,
+                              f"one of {list(PRECISIONS)}", closest(precision, PRECISIONS))
+    if precision != "float64" and backend == "xla":
+        raise ValueError(f"batch_rollout precision {precision!r} runs on the native loop "
+                         "only: backend 'auto' or 'native'")
     prog = prepare(flight, plant, controller, controller_params=controller_params,
                    vehicle=vehicle,
                    disturbance=disturbance, initial=initial, log_every=log_every,
@@ -523,9 +537,13 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         fallback = native_unavailable(prog)
         if not fallback:
             try:
-                return prog.result(run_native(prog, threads, native_key), backend="native")
+                return prog.result(run_native(prog, threads, native_key, precision),
+                                   backend="native")
             except NativeUnavailableError as exc:
                 fallback = str(exc)
+        if precision != "float64":
+            raise ValueError(f"batch_rollout precision {precision!r}: the native loop is "
+                             f"unavailable ({fallback})")
         if backend == "native":
             raise ValueError(f"batch_rollout backend 'native': unavailable ({fallback})")
         from psta._native import warn_once
