@@ -33,7 +33,7 @@ time of a pinned process that waits for its core.
 Prints the ratios psta / peer of real-time factors (single vehicle vs
 rotorpy) and of vehicle-steps per second (batched, vs crazyflow; psta's batch both as its
 XLA program, one thread, and as its native loop, :func:`psta.sim.batch.run_native`, with one
-and two threads).
+and two threads, in float64 and in float32: crazyflow's precision).
 Benchmarks never assert timings.
 """
 
@@ -74,13 +74,17 @@ def _worker_psta(quick: bool, batch_only: bool) -> dict:
     n_b = 200 if quick else 1000
     sc_b, ctrl_b = speed._scenario(n_b)
     prog_b = prepare_batch(sc_b, ctrl_b, **speed.batch_inputs(sc_b, BATCH))
-    batch.run_native(prog_b, 1)  # trace, translate and build (or load) the native loop
-    native = {th: _timed(lambda th=th: batch.run_native(prog_b, th), 2)
-              for th in ((1,) if batch_only else (1, 2))}
-    out = {"dt_s": sc_b.dt, "batch": BATCH,
-           "native_vehicle_steps_per_s": {str(k): BATCH * n_b / w for k, (w, _) in native.items()},
-           "native_cpu_vehicle_steps_per_s": {str(k): BATCH * n_b / c
-                                              for k, (_, c) in native.items()}}
+    out = {"dt_s": sc_b.dt, "batch": BATCH}
+    for precision, tag in (("float64", ""), ("float32", "_float32")):
+        # trace, translate and build (or load) the native loop
+        batch.run_native(prog_b, 1, precision=precision)
+        native = {th: _timed(lambda th=th, p=precision: batch.run_native(prog_b, th,
+                                                                        precision=p), 2)
+                  for th in ((1,) if batch_only else (1, 2))}
+        out[f"native{tag}_vehicle_steps_per_s"] = {str(k): BATCH * n_b / w
+                                                   for k, (w, _) in native.items()}
+        out[f"native{tag}_cpu_vehicle_steps_per_s"] = {str(k): BATCH * n_b / c
+                                                       for k, (_, c) in native.items()}
     if batch_only:
         return out
     sc, ctrl = speed._scenario(2000 if quick else None)
@@ -191,9 +195,9 @@ def _run(name: str, quick: bool, batch_only: bool = False, python: str | None = 
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _report(res: dict) -> tuple[float, float] | None:
+def _report(res: dict) -> tuple[float, ...] | None:
     """Print one round; ``(wall, CPU)`` ratios of real-time factors, psta's native loop on one
-    thread / crazyflow's batch (``None`` without both)."""
+    thread / crazyflow's batch, in float64 then float32 (``None`` without both)."""
     p, r, c = res["psta"], res.get("rotorpy", {"skipped": "not run"}), res["crazyflow"]
     for name, val in res.items():
         print(f"{name}: SKIPPED -- {val['skipped']}" if "skipped" in val else
@@ -219,15 +223,19 @@ def _report(res: dict) -> tuple[float, float] | None:
               f"vehicle-steps/s (real-time factor {p['rtf_batch']:.3g}) -> psta / crazyflow = "
               f"{p['batch_vehicle_steps_per_s'] / cv['vehicle_steps_per_s']:.2f}x in steps, "
               f"{p['rtf_batch'] / cv['rtf']:.2f}x in real-time factor")
-    for th, v in p["native_vehicle_steps_per_s"].items():
-        cpu = p["native_cpu_vehicle_steps_per_s"][th]
-        print(f"psta batched, native loop, {th} thread(s): {v:.3g} vehicle-steps/s "
-              f"(per CPU second {cpu:.3g}) -> psta / crazyflow = "
-              f"{v / cv['vehicle_steps_per_s']:.2f}x in steps, "
-              f"{v * p['dt_s'] / cv['rtf']:.2f}x in real-time factor "
-              f"({cpu * p['dt_s'] / cv['cpu_rtf']:.2f}x per CPU second)")
-    v, cpu = p["native_vehicle_steps_per_s"]["1"], p["native_cpu_vehicle_steps_per_s"]["1"]
-    return v * p["dt_s"] / cv["rtf"], cpu * p["dt_s"] / cv["cpu_rtf"]
+    ratios = []
+    for tag, label in (("", "float64"), ("_float32", "float32, crazyflow's precision")):
+        for th, v in p[f"native{tag}_vehicle_steps_per_s"].items():
+            cpu = p[f"native{tag}_cpu_vehicle_steps_per_s"][th]
+            print(f"psta batched, native loop ({label}), {th} thread(s): {v:.3g} vehicle-steps/s "
+                  f"(per CPU second {cpu:.3g}) -> psta / crazyflow = "
+                  f"{v / cv['vehicle_steps_per_s']:.2f}x in steps, "
+                  f"{v * p['dt_s'] / cv['rtf']:.2f}x in real-time factor "
+                  f"({cpu * p['dt_s'] / cv['cpu_rtf']:.2f}x per CPU second)")
+        v = p[f"native{tag}_vehicle_steps_per_s"]["1"]
+        cpu = p[f"native{tag}_cpu_vehicle_steps_per_s"]["1"]
+        ratios += [v * p["dt_s"] / cv["rtf"], cpu * p["dt_s"] / cv["cpu_rtf"]]
+    return tuple(ratios)
 
 
 def main(argv=None) -> int:
@@ -257,9 +265,10 @@ def main(argv=None) -> int:
         if "skipped" in res["psta"]:
             return 1
     if args.rounds > 1 and None not in ratios:
-        print("\npsta native (1 thread) / crazyflow in real-time factor, by round: wall "
-              + ", ".join(f"{w:.2f}x" for w, _ in ratios) + "; per CPU second "
-              + ", ".join(f"{c:.2f}x" for _, c in ratios))
+        for i, label in ((0, "float64"), (2, "float32")):
+            print(f"\npsta native ({label}, 1 thread) / crazyflow in real-time factor, by "
+                  "round: wall " + ", ".join(f"{r[i]:.2f}x" for r in ratios)
+                  + "; per CPU second " + ", ".join(f"{r[i + 1]:.2f}x" for r in ratios))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(rounds if args.rounds > 1 else rounds[0], fh, indent=2)

@@ -279,6 +279,15 @@ class _Translator:
         except KeyError:
             raise TranslationError(f"dtype {dtype} in {self.precision.name} mode") from None
 
+    def held(self, dtype) -> np.dtype:
+        """The dtype a value of ``dtype`` is computed in: itself, but in float32 mode float64
+        and int64 as float32 and int32."""
+        dtype = np.dtype(dtype)
+        if self.precision is prelude.SINGLE:
+            return {np.dtype(np.float64): np.dtype(np.float32),
+                    np.dtype(np.int64): np.dtype(np.int32)}.get(dtype, dtype)
+        return dtype
+
     def kind(self, dtype) -> str:
         """``d``, ``i`` or ``b``: a dtype's kind in the rule tables."""
         tag = self.tag(dtype)
@@ -455,10 +464,8 @@ class _Translator:
 
     def evaluate(self, eqn, ins) -> list[np.ndarray]:
         """An equation whose inputs are all known, evaluated by JAX at translation time (in
-        float32 mode, a float64 input -- a constant made with x64 on -- as float32)."""
-        real = self.precision.name
-        vals = [jnp.asarray(_values(a), dtype=real if jnp.issubdtype(v.aval.dtype, jnp.floating)
-                            else v.aval.dtype)
+        float32 mode, a float64 or int64 input -- traced with x64 on -- as float32 or int32)."""
+        vals = [jnp.asarray(_values(a), dtype=self.held(v.aval.dtype))
                 for a, v in zip(ins, eqn.invars, strict=True)]
         out = eqn.primitive.bind(*vals, **eqn.params)
         outs = out if eqn.primitive.multiple_results else [out]
@@ -618,7 +625,7 @@ class _Translator:
         fmt = self.fmt("div", dtypes[0])
         if not self.vector or self.kind(out_dtype) != "d":
             return self.elementwise(fmt, ins, dtypes, out_dtype)
-        real = np.dtype(self.precision.name).type  # the values' own float
+        real = self.held(out_dtype).type
 
         def build(es):
             x, y = es

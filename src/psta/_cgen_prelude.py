@@ -20,9 +20,9 @@ lane masks (-1 true, 0 false).
 
 A second value type, float32 (:data:`SINGLE`, vector mode only: a batch at
 crazyflow's precision), puts twice the lanes in the same registers: ``VD``
-holds float32 (a float64 value, as a constant made with x64 on, is computed in
-float32 too), ``VI`` int32 and uint32 in 32-bit lanes (no int64, as JAX
-without x64), and the inline functions have their own float32 polynomials.
+holds float32, ``VI`` int32 and uint32 in 32-bit lanes (a float64 or int64
+value, traced with x64 on, as float32 or int32: as JAX without x64 holds it),
+and the inline functions have their own float32 polynomials.
 """
 
 from __future__ import annotations
@@ -56,9 +56,12 @@ class Precision(NamedTuple):
 
 
 DOUBLE = Precision("float64", "double", "long long", 8, TAGS, CTYPES, "", "DBL_MAX")
-SINGLE = Precision("float32", "float", "int", 4,  # float64 (a constant made with x64) too
+#: float32 mode: float64 and int64 (values traced with x64 on: JAX's tracing caches do not
+#: separate the modes) are held as JAX without x64 holds them, float32 and int32
+SINGLE = Precision("float32", "float", "int", 4,
                    {np.dtype("float32"): "d", np.dtype("float64"): "d", np.dtype("bool"): "b",
-                    np.dtype("int32"): "s32", np.dtype("uint32"): "u32"},
+                    np.dtype("int32"): "s32", np.dtype("int64"): "s32",
+                    np.dtype("uint32"): "u32"},
                    {"d": "float", "b": "bool", "s32": "int32_t", "u32": "uint32_t"}, "f",
                    "FLT_MAX")
 PRECISIONS = {p.name: p for p in (DOUBLE, SINGLE)}

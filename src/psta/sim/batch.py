@@ -506,10 +506,11 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         loop's library is then found without tracing the step (:func:`run_native`).
     precision : {"float64", "float32"}
         ``"float32"``: the native loop computes the same equations in float32 (crazyflow's
-        precision), twice the vehicles per vector (:func:`run_native`); metrics then agree
-        with float64's to about 1e-4 relative, and a saturation or tilt that sits at a
-        threshold may count one sample apart.  Native only: with ``backend="xla"`` or
-        where the native loop cannot run, a ``ValueError``.
+        precision), twice the vehicles per vector (:func:`run_native`); the tracking metrics
+        then agree with float64's to about 1e-4 relative, a saturated fraction by a sample,
+        a total variation to about 1e-2 (a saturated sample more or less), and ``max |R^T R
+        - I|`` is float32's, about 1e-5.  Native only: with ``backend="xla"`` or where the
+        native loop cannot run, a ``ValueError``.
 
     Returns
     -------
@@ -620,7 +621,8 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None,
     :class:`NativeUnavailableError` when the loop cannot be translated or compiled
     (no compiler, or the compiler's error), remembered for the program.
     ``precision`` ``"float32"``: the same step computed in float32 (:func:`_vehicle_step`),
-    twice the vehicles per vector; its outputs float64 arrays of float32 values.
+    twice the vehicles per vector; its outputs float64 arrays of float32 values (the step
+    index too is a float32, exact up to 2^24 steps).
     """
     from psta import _cgen
     from psta._native import BuildError
