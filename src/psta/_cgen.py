@@ -41,6 +41,8 @@ give lane masks, selects blend, ``sin`` and ``cos`` are inline vector code
 (within 3 ulp of the C library's: :func:`psta._cgen_prelude.sincos_constants`), the
 other transcendental functions glibc's vector math (libmvec), and a division by a
 constant a multiplication by its reciprocal, as XLA's simplifier rewrites it.
+Float32 mode (``NativeBatch(precision="float32")``): a step traced without x64,
+every value a vector of 8 or 16 float32 lanes (:data:`psta._cgen_prelude.SINGLE`).
 
 Semantics follow XLA's: IEEE float64 without contraction into fused
 multiply-adds (``-ffp-contract=off``, as psta's own XLA programs run), NaN
@@ -96,6 +98,7 @@ _LOOP_DEP = 1 << 62
 
 _ISA = prelude.ISA
 _INT = "i"  #: the kind of every integer dtype in the rule tables (``d``, ``b``: its own)
+_TAG_DTYPES = {tag: dtype for dtype, tag in prelude.TAGS.items()}  #: a tag's own dtype
 
 #: The order comparisons' C++ operators.
 _ORDER = {"lt": "<", "le": "<=", "gt": ">", "ge": ">="}
@@ -244,8 +247,6 @@ def _check_params(name: str, params, known) -> None:
         raise TranslationError(f"{name}: parameter {key}={val!r} unknown to the translator")
 
 
-
-
 class _Known:
     """An element whose value is known at translation time."""
 
@@ -260,7 +261,7 @@ class _Translator:
         #: the value type (:data:`psta._cgen_prelude.PRECISIONS`): its dtypes and C++ types
         self.precision = prelude.PRECISIONS[precision]
         #: the integer dtype of computed indices (the widest integer of the precision)
-        self.index = np.dtype(np.int64 if precision == "float64" else np.int32)
+        self.index = self.held(np.int64)
         self.lines: list[str] = []
         self.count = 0
         self.vector = vector  #: one vehicle per lane of ``VD``/``VI`` values, else scalars
@@ -280,13 +281,10 @@ class _Translator:
             raise TranslationError(f"dtype {dtype} in {self.precision.name} mode") from None
 
     def held(self, dtype) -> np.dtype:
-        """The dtype a value of ``dtype`` is computed in: itself, but in float32 mode float64
-        and int64 as float32 and int32."""
-        dtype = np.dtype(dtype)
-        if self.precision is prelude.SINGLE:
-            return {np.dtype(np.float64): np.dtype(np.float32),
-                    np.dtype(np.int64): np.dtype(np.int32)}.get(dtype, dtype)
-        return dtype
+        """The dtype a value of ``dtype`` is computed in, the one of its tag: itself, but in
+        float32 mode float64 and int64 as float32 and int32."""
+        tag = self.tag(dtype)
+        return np.dtype(self.precision.name if tag == "d" else _TAG_DTYPES[tag])
 
     def kind(self, dtype) -> str:
         """``d``, ``i`` or ``b``: a dtype's kind in the rule tables."""
@@ -629,8 +627,9 @@ class _Translator:
 
         def build(es):
             x, y = es
-            inv = float(real(1) / real(y.value)) if isinstance(y, _Known) and y.value != 0 \
-                else 0.0
+            with np.errstate(over="ignore", divide="ignore"):  # inf: keeps the division
+                inv = float(real(1) / real(y.value)) if isinstance(y, _Known) and y.value != 0 \
+                    else 0.0
             if math.isfinite(inv) and abs(inv) >= np.finfo(real).tiny:
                 return f"({self.text(x, dtypes[0])} * {self.lit(inv, out_dtype)})"
             return fmt.format(self.text(x, dtypes[0]), self.text(y, dtypes[1]))
@@ -1298,7 +1297,7 @@ class NativeBatch:
                  known: str | None = None, precision: str = "float64"):
         n, m = carry0.shape[0], params0.shape[0]
         per = 8 // prelude.PRECISIONS[precision].bytes  # lanes per float64 lane
-        allowed = (1, *_ISA) if per == 1 else tuple(per * n for n in _ISA)
+        allowed = (1, *_ISA) if per == 1 else tuple(per * w for w in _ISA)
         self.lanes = per * cpu_lanes() if lanes is None else int(lanes)
         if lanes is None and self.lanes not in allowed:
             raise TranslationError(f"{precision} runs in vector lanes only: this CPU has "

@@ -40,7 +40,6 @@ TAGS = {np.dtype("float64"): "d", np.dtype("bool"): "b", np.dtype("int32"): "s32
 CTYPES = {"d": "double", "b": "bool", "s32": "int32_t", "u32": "uint32_t", "s64": "long long"}
 
 
-
 class Precision(NamedTuple):
     """One value type of the translation: its float dtype and, in vector mode, the C++
     element types of ``VD`` (floats) and ``VI`` (integers and lane masks) of its width."""
@@ -85,11 +84,6 @@ VMATH = ("tan", "asin", "atan", "exp", "exp2", "log", "log1p", "expm1",
          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "cbrt", "erf", "erfc")
 ISA = {4: ("d", ("-mavx2", "-mfma")), 8: ("e", ("-mavx512f",))}
 
-
-def isa(lanes: int, precision: str = "float64") -> tuple:
-    """``(libmvec letter, compiler flags)`` of ``lanes`` values of ``precision``: AVX2 for
-    256-bit vectors, AVX-512 for 512-bit ones (:data:`ISA`, by float64 lanes)."""
-    return ISA[lanes * PRECISIONS[precision].bytes // 8]
 #: Inline vector code (no call) in vector mode: :func:`_vector_sincos`, :func:`_vector_arcs`.
 INLINE = ("sin", "cos", "acos", "atan2")
 #: Largest ``|x|`` of the inline ``sin``/``cos`` (its reduction's domain); beyond, NaN and
@@ -97,6 +91,13 @@ INLINE = ("sin", "cos", "acos", "atan2")
 SINCOS_LIMIT = 1.0e5
 #: pi to 60 digits (the reduction's three parts and the polynomial fits are cut from it).
 _PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494459")
+
+
+def isa(lanes: int, precision: str = "float64") -> tuple:
+    """``(libmvec letter, compiler flags)`` of ``lanes`` values of ``precision``: AVX2 for
+    256-bit vectors, AVX-512 for 512-bit ones (:data:`ISA`, by float64 lanes)."""
+    return ISA[lanes * PRECISIONS[precision].bytes // 8]
+
 
 _HEADERS = "#include <cfloat>\n#include <climits>\n#include <cmath>\n#include <cstdint>\n"
 #: A value of any type into (and out of) 8-byte slots: the hoisted values of a batch's step.

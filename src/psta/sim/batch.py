@@ -506,11 +506,11 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
         loop's library is then found without tracing the step (:func:`run_native`).
     precision : {"float64", "float32"}
         ``"float32"``: the native loop computes the same equations in float32 (crazyflow's
-        precision), twice the vehicles per vector (:func:`run_native`); the tracking metrics
-        then agree with float64's to about 1e-4 relative, a saturated fraction by a sample,
-        a total variation to about 1e-2 (a saturated sample more or less), and ``max |R^T R
-        - I|`` is float32's, about 1e-5.  Native only: with ``backend="xla"`` or where the
-        native loop cannot run, a ``ValueError``.
+        precision), twice the vehicles per vector (:func:`run_native`); the metrics then
+        differ from float64's by float32's rounding as the closed loop carries it (a
+        saturated sample more or less; ``max |R^T R - I|`` float32's; docs/results/speed.md),
+        the equations and the integrator the same.  Native only: with ``backend="xla"`` or
+        where the native loop cannot run, a ``ValueError``.
 
     Returns
     -------
