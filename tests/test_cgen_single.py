@@ -325,3 +325,60 @@ def test_other_scenarios_and_controllers_fly_alike_in_float32(scenario, controll
                           .metrics["pos_rmse_m"]) for p in ("float64", "float32")}
     np.testing.assert_allclose(rmse["float32"], rmse["float64"], rtol=1e-2)
     assert (rmse["float64"] > 1e-3).all()
+
+
+_XLA_FLOAT32 = """
+import json, sys
+import numpy as np
+from psta._jax import configure_process, x64
+configure_process()
+from psta.analysis.metrics import tracking_metrics
+from psta.experiments.assembly import build_run
+from psta.experiments.batches import _engine_inputs
+from psta.scenarios.loader import load_scenario
+from psta.sim import runner
+out = []
+for mass in json.loads(sys.argv[1]):
+    with x64():
+        sc = load_scenario("paper-circle", [f"vehicle.mass_kg={mass}",
+                                            "vehicle.model_mass_kg=3.81"])
+        flight, plant = _engine_inputs(sc)
+        ctrl = build_run(sc, "psta").controller
+    log = runner.rollout_float32(flight, ctrl, plant, whole_loop=True)
+    out.append(float(np.asarray(tracking_metrics(log, sc.vehicle, flight.window_s)["pos_rmse_m"])))
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.slow  # a process of its own for XLA's float32 loop, and a native build
+def test_native_float32_is_xla_s_float32_loop_where_float64_differs():
+    """GIVEN paper-circle at its 100 Hz (the plant's sub-steps a C++ loop), nominal and 1.0 and
+    1.3 % heavier than the controller assumes (thrust at its limit) WHEN flown by XLA's whole
+    loop in float32 (``runner.rollout_float32``, in a process that traces nothing in float64)
+    and by the native float32 batch THEN their position RMSE agree to 1e-2 (measured: 2e-6,
+    1.2e-3, 2.8e-3), where float64's differs from XLA's float32 by 2.8 % and 18 % on the heavy
+    vehicles: the loop's own sensitivity to rounding, not the translation."""
+    import json
+    import subprocess
+    import sys
+
+    from psta.experiments.assembly import build_run
+    from psta.experiments.batches import fly_batch
+    from psta.scenarios.loader import load_scenario
+    from psta.sim import batch
+
+    masses = [3.81, 3.85, 3.859]
+    proc = subprocess.run([sys.executable, "-c", _XLA_FLOAT32, json.dumps(masses)],
+                          capture_output=True, text=True, timeout=600, check=True)
+    xla32 = np.array(json.loads(proc.stdout.strip().splitlines()[-1]))
+    with x64():
+        scenarios = [load_scenario("paper-circle", [f"vehicle.mass_kg={m}",
+                                                    "vehicle.model_mass_kg=3.81"])
+                     for m in masses]
+        ctrl = build_run(scenarios[0], "psta").controller
+        vehicle = batch.stack([sc.vehicle for sc in scenarios])
+    rmse = {p: np.asarray(fly_batch(scenarios[0], ctrl, vehicle=vehicle, precision=p,
+                                    backend="native").metrics["pos_rmse_m"])
+            for p in ("float32", "float64")}
+    np.testing.assert_allclose(rmse["float32"], xla32, rtol=1e-2)
+    assert (abs(rmse["float64"][1:] - xla32[1:]) > 2e-2 * xla32[1:]).all()  # float32's own
