@@ -59,6 +59,7 @@ zero.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import importlib.metadata
 import inspect
@@ -1418,6 +1419,7 @@ def cpu_lanes() -> int:
     return int(forced)
 
 
+@functools.cache  # the CPU does not change under a process
 def _detected_lanes() -> int:
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
