@@ -23,7 +23,7 @@ from psta import _cgen, _cgen_prelude
 from psta._jax import jax, jnp, x64
 
 lax = jax.lax
-F32, S32, U32 = (np.dtype(d) for d in ("float32", "int32", "uint32"))
+S32, U32 = np.dtype("int32"), np.dtype("uint32")
 LANES = 2 * _cgen.cpu_lanes()  #: float32 lanes of this CPU's vectors
 ULPS = 2.0  #: the stated bound of the inline sin, cos and acos in float32 (measured: 1.3)
 ATAN2_ULPS = 3.0  #: and of atan2 (measured: 2.4)
