@@ -69,9 +69,13 @@ PRECISIONS = {p.name: p for p in (DOUBLE, SINGLE)}
 _INTS = {"s32": ("uint32_t", "int32_t", 32, "INT32_MIN", "INT32_MAX"),
          "u32": ("uint32_t", "int32_t", 32, "0u", "UINT32_MAX"),
          "s64": ("unsigned long long", "long long", 64, "LLONG_MIN", "LLONG_MAX")}
-#: Saturation bounds of float-to-integer conversion (exact doubles; int64's top: 2^63).
-_BOUNDS = {"s32": ("-2147483648.0", "2147483647.0"), "u32": ("0.0", "4294967295.0"),
-           "s64": ("-0x1p63", "0x1p63")}
+#: Saturation bounds of float64-to-integer conversion (exact doubles).
+_BOUNDS = {"s32": ("-2147483648.0", "2147483647.0"), "u32": ("0.0", "4294967295.0")}
+#: The conversions whose top bound has no float below it (int64's 2^63 in float64; in
+#: float32 2^31 and 2^32): ``(lowest, top, the integer at the top and above)``.
+_TOPPED = {("float64", "s64"): ("-0x1p63", "0x1p63", "LLONG_MAX"),
+           ("float32", "s32"): ("-0x1p31", "0x1p31", "INT32_MAX"),
+           ("float32", "u32"): ("0.0", "0x1p32", "-1LL")}
 
 #: One-argument math functions the generated code calls as ``m_NAME``.
 MATH1 = ("fabs", "sqrt", "cbrt", "exp", "exp2", "log", "log1p", "expm1", "sin", "cos", "tan",
@@ -216,10 +220,14 @@ def _vector_ints() -> str:
     return "".join(out)
 
 
-def _vector_conversions() -> str:
+def _vector_conversions(precision: str = "float64") -> str:
+    """Every conversion between the precision's tags: float to integer saturating (NaN 0),
+    integer to integer modulo (float32 mode: int32 and uint32 are the same bits), uint32
+    read as unsigned in float32 mode's 32-bit lanes."""
+    single = precision == "float32"
     out = []
-    for src in CTYPES:
-        for dst in CTYPES:
+    for src in PRECISIONS[precision].ctypes:
+        for dst in PRECISIONS[precision].ctypes:
             a, r = ("VD" if src == "d" else "VI"), ("VD" if dst == "d" else "VI")
             if src == dst:
                 body = "return x;"
@@ -229,19 +237,22 @@ def _vector_conversions() -> str:
                 body = f"return x ? {'bcd(1.0)' if dst == 'd' else 'bci(1LL)'} : " \
                        f"{'bcd(0.0)' if dst == 'd' else 'bci(0LL)'};"
             elif dst == "d":
-                body = "return __builtin_convertvector(x, VD);"
-            elif src == "d":  # saturating, NaN 0; int64's top (2^63) has no double below it
+                unsigned = src == "u32" and single
+                body = f"return __builtin_convertvector({'(VU)x' if unsigned else 'x'}, VD);"
+            elif src == "d" and (precision, dst) in _TOPPED:  # no float below the top
+                lo, hi, top = _TOPPED[precision, dst]
+                cvt = "(VI)__builtin_convertvector(c, VU)" if dst == "u32" else \
+                    "__builtin_convertvector(c, VI)"
+                body = (f"VI big = x >= bcd({hi}); VD c = ((x != x) | big) ? bcd(0.0) : "
+                        f"(x <= bcd({lo}) ? bcd({lo}) : x); "
+                        f"return big ? bci({top}) : {cvt};")
+            elif src == "d":
                 lo, hi = _BOUNDS[dst]
-                if dst == "s64":
-                    body = (f"VI big = x >= bcd({hi}); VD c = ((x != x) | big) ? bcd(0.0) : "
-                            f"(x <= bcd({lo}) ? bcd({lo}) : x); "
-                            "return big ? bci(LLONG_MAX) : __builtin_convertvector(c, VI);")
-                else:
-                    body = (f"VD c = x != x ? bcd(0.0) : (x <= bcd({lo}) ? bcd({lo}) : "
-                            f"(x >= bcd({hi}) ? bcd({hi}) : x)); "
-                            "return __builtin_convertvector(c, VI);")
+                body = (f"VD c = x != x ? bcd(0.0) : (x <= bcd({lo}) ? bcd({lo}) : "
+                        f"(x >= bcd({hi}) ? bcd({hi}) : x)); "
+                        "return __builtin_convertvector(c, VI);")
             else:
-                body = f"return w_{dst}(x);"
+                body = "return x;" if single else f"return w_{dst}(x);"
             out.append(f"inline {r} cvt_{src}_{dst}({a} x) {{ {body} }}\n")
     return "".join(out)
 
@@ -563,34 +574,6 @@ def _single_ints() -> str:
     return "".join(out)
 
 
-def _single_conversions() -> str:
-    """The float32 mode's conversions: saturating float-to-integer (NaN 0; 2^31 and 2^32,
-    the bounds' nearest floats, are out of range), uint32 read as unsigned."""
-    body = {("d", "s32"): "VI big = x >= bcd(0x1p31); VD c = ((x != x) | big) ? bcd(0.0) : "
-                          "(x <= bcd(-0x1p31) ? bcd(-0x1p31) : x); "
-                          "return big ? bci(INT32_MAX) : __builtin_convertvector(c, VI);",
-            ("d", "u32"): "VI big = x >= bcd(0x1p32); VD c = ((x != x) | big | (x <= bcd(0.0))) "
-                          "? bcd(0.0) : x; "
-                          "return big ? bci(-1) : (VI)__builtin_convertvector(c, VU);",
-            ("s32", "d"): "return __builtin_convertvector(x, VD);",
-            ("u32", "d"): "return __builtin_convertvector((VU)x, VD);"}
-    out = []
-    for src in SINGLE.ctypes:
-        for dst in SINGLE.ctypes:
-            a, r = ("VD" if src == "d" else "VI"), ("VD" if dst == "d" else "VI")
-            if (src, dst) in body:
-                text = body[src, dst]
-            elif src == dst or ("d" not in (src, dst) and "b" not in (src, dst)):
-                text = "return x;"  # the same bits: int32 <-> uint32
-            elif dst == "b":
-                text = f"return x != {'bcd(0.0)' if src == 'd' else 'bci(0)'};"
-            else:  # from bool
-                one, nil = ("bcd(1.0)", "bcd(0.0)") if dst == "d" else ("bci(1)", "bci(0)")
-                text = f"return x ? {one} : {nil};"
-            out.append(f"inline {r} cvt_{src}_{dst}({a} x) {{ {text} }}\n")
-    return "".join(out)
-
-
 @functools.cache
 def vector_prelude(lanes: int, precision: str = "float64") -> str:
     """The helpers over ``VD`` (``lanes`` floats of ``precision``) and ``VI`` (``lanes``
@@ -645,6 +628,5 @@ inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); 
 """.replace("MAGNITUDE", f"0x{(1 << 8 * P.bytes - 1) - 1:x}LL").replace("LARGEST", P.max_t)
             + _SLOTS
             + _vector_sincos(lanes, precision) + _vector_arcs(lanes, precision)
-            + (_single_ints() + _single_conversions() if single
-               else _vector_ints() + _vector_conversions())
+            + (_single_ints() if single else _vector_ints()) + _vector_conversions(precision)
             + "}  // namespace\n")
