@@ -67,7 +67,6 @@ import itertools
 import math
 import os
 import re
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -76,7 +75,7 @@ from jax.extend import source_info_util
 from jax.extend.core import ClosedJaxpr, Jaxpr, Literal
 
 from psta import _cgen_prelude as prelude
-from psta._jax import jax, jnp
+from psta._jax import jax, jnp, x32, x64
 from psta._native import BoundStep, BuildError, build_shared, cache_dir, compiler_version
 
 __all__ = ["BuildError", "NativeStep", "TranslationError", "translate"]
@@ -1211,9 +1210,7 @@ def _library(fn: Callable, example_args, stem: str, driver: str = "",
         found = _indexed(named)
         if found is not None:
             return found
-    with jax.enable_x64(precision == "float64"), warnings.catch_warnings():
-        # without x64, JAX warns at every float64 the step asks for (it gets float32)
-        warnings.filterwarnings("ignore", "Explicitly requested dtype float64", UserWarning)
+    with x64() if precision == "float64" else x32():
         closed = jax.make_jaxpr(fn)(*example_args)
     index = cache_dir() / f"{stem}-jaxpr-{cache_key(closed, driver, flags, lanes, precision)}.path"
     path = _indexed(index)

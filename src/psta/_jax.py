@@ -49,9 +49,11 @@ no global JAX option.  Two ways in:
   False)`` itself before its first JAX computation).
 """
 
+import contextlib
 import functools
 import importlib.util
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -208,6 +210,16 @@ def x64():
     return jax.enable_x64(True)
 
 
+@contextlib.contextmanager
+def x32():
+    """Context in which JAX computes without 64-bit mode (``jax.enable_x64(False)``), this
+    thread only: psta's float32 traces.  JAX's warning at each float64 a function asks for
+    (it gets float32) is silenced within."""
+    with jax.enable_x64(False), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+        yield
+
+
 def in_x64(fn):
     """Decorator: run ``fn`` inside :func:`x64` (psta's entry points for host programs)."""
 
@@ -231,6 +243,7 @@ __all__ = [
     "join_small",
     "split_small",
     "unless",
+    "x32",
     "x64",
     "xla_configured",
 ]

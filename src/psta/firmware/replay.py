@@ -18,7 +18,6 @@ from __future__ import annotations
 import ctypes
 import json
 import sys
-import warnings
 
 import numpy as np
 
@@ -54,7 +53,7 @@ def replay_jax(ctrl: ControllerFns, rec: dict, single: bool = False) -> np.ndarr
     ``single``: parameters, state and inputs rounded to float32 and the program traced
     with 64-bit mode off (call it only in a process that runs nothing in float64).
     """
-    from psta._jax import jax, jnp
+    from psta._jax import jax, jnp, x32, x64
 
     real = np.float32 if single else np.float64
 
@@ -72,8 +71,7 @@ def replay_jax(ctrl: ControllerFns, rec: dict, single: bool = False) -> np.ndarr
         state, cmd = ctrl.step(params, state, meas, ref)
         return state, jnp.concatenate([jnp.atleast_1d(cmd.thrust), cmd.moment])
 
-    with jax.enable_x64(not single), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+    with x32() if single else x64():
         params, state = cast(ctrl.params), cast(ctrl.state)
         run = jax.jit(lambda p, s, x: jax.lax.scan(lambda c, xk: body(p, c, xk), s, x)[1])
         out = np.asarray(run(params, state, xs))

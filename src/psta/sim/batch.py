@@ -82,7 +82,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from psta._jax import in_x64, jax, jnp, x64
+from psta._jax import in_x64, jax, jnp, x32, x64
 from psta.controllers.base import ControllerFns
 from psta.core.errors import ValidationError, closest
 from psta.sim.faults import FaultyPlant
@@ -663,15 +663,12 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None,
 
 
 def _single(tree):
-    """``tree`` (arrays or ``ShapeDtypeStruct``) with float64 leaves float32 and int64 leaves
-    int32, as JAX holds them without x64 (call it so)."""
-    narrow = {np.dtype(np.float64): np.float32, np.dtype(np.int64): np.int32}
-
+    """``tree`` (arrays or ``ShapeDtypeStruct``) as JAX holds it without x64 (call it so):
+    its dtypes canonicalized, float64 to float32 and int64 to int32."""
     def leaf(x):
         if isinstance(x, jax.ShapeDtypeStruct):
-            return jax.ShapeDtypeStruct(x.shape, narrow.get(np.dtype(x.dtype), x.dtype))
-        x = np.asarray(x)
-        return jnp.asarray(x.astype(narrow.get(x.dtype, x.dtype)))
+            return jax.ShapeDtypeStruct(x.shape, jax.dtypes.canonicalize_dtype(x.dtype))
+        return jnp.asarray(np.asarray(x))  # from the host: a float64 JAX array would stay
 
     return jax.tree_util.tree_map(leaf, tree)
 
@@ -682,7 +679,7 @@ def _vehicle_step(spec: _Spec, consts: tuple, first, carry, precision: str = "fl
     ``carry``.  float32: to be traced without x64, with the shared arguments (``consts``)
     and both vectors' leaves in float32 (:func:`_single`), the same equations."""
     cast = _single if precision == "float32" else (lambda tree: tree)
-    with jax.enable_x64(precision != "float32"):
+    with x32() if precision == "float32" else x64():
         unravel_p = unraveller(cast(first))[1]
         unravel_c = unraveller(cast(carry))[1]
         values = [None if c is None else cast(c.value) for c in consts]

@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from psta._jax import in_x64, jax, jnp, join_small, split_small, unless
+from psta._jax import in_x64, jax, jnp, join_small, split_small, unless, x32
 from psta.controllers.base import ControllerFns
 from psta.controllers.safety import GuardState
 from psta.vehicles.plant import Plant, PlantCapabilities
@@ -432,8 +432,6 @@ def single_precision(controller: ControllerFns, meas, ref) -> ControllerFns:
     state stays float32.  ``meas`` and ``ref`` are one measurement and one reference (their
     shapes and dtypes are what the trace needs).
     """
-    import warnings
-
     from jax.extend.core import jaxpr_as_fun
 
     def spec(tree):
@@ -442,8 +440,7 @@ def single_precision(controller: ControllerFns, meas, ref) -> ControllerFns:
             else np.asarray(a).dtype), tree)
 
     params, state = (_floats_as(x, np.float32) for x in (controller.params, controller.state))
-    with jax.enable_x64(False), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+    with x32():
         closed, out = jax.make_jaxpr(controller.step, return_shape=True)(
             params, state, spec(meas), spec(ref))
     fn, out_tree = jaxpr_as_fun(closed), jax.tree_util.tree_structure(out)
@@ -474,8 +471,6 @@ def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant,
     from a 64-bit one, and a process that traced the loop both ways failed intermittently
     (mismatched element types at lowering).
     """
-    import warnings
-
     if not controller.jittable:
         raise ValueError(f"rollout_float32 needs a JAX controller, not '{controller.name}' "
                          "(a host controller computes in its own precision)")
@@ -488,8 +483,7 @@ def rollout_float32(flight: Flight, controller: ControllerFns, plant: Plant,
                          "controller (the rigid body)")
     ctrl = controller._replace(params=_floats_as(controller.params, np.float32),
                                state=_floats_as(controller.state, np.float32))
-    with jax.enable_x64(False), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "Explicitly requested dtype", UserWarning)
+    with x32():
         log = _fused_log(flight._replace(initial=_floats_as(flight.initial, np.float32),
                                          abort_m=np.float32(flight.abort_m)), plant, ctrl)
         if log.p.dtype != jnp.float32:  # pragma: no cover - a JAX change would show here
