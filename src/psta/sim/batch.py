@@ -702,8 +702,8 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
     sums)`` (``unpack``), both in :func:`ravel_pytree`'s layout (cached like
     :func:`_program`).  ``key`` (:func:`run_native`) is completed with what this call
     knows: the loop's plain settings, the batched structure and shapes, the lanes
-    (float64 lanes: :func:`psta._cgen.cpu_lanes`).  ``precision``: of the step
-    (:func:`_vehicle_step`)."""
+    (:func:`psta._cgen.cpu_lanes`, a key of the cache: the loop takes this CPU's, twice as
+    many in float32).  ``precision``: of the step (:func:`_vehicle_step`)."""
     from psta import _cgen
 
     first = jax.tree_util.tree_unflatten(treedef, [jax.ShapeDtypeStruct(shape, dtype)
@@ -723,9 +723,8 @@ def _native_batch(spec: _Spec, consts: tuple, treedef, shapes: tuple, lanes: int
         key, spec.dt, spec.substeps, spec.n_steps, spec.window, spec.log_every, spec.metrics,
         spec.axes, [c is None for c in consts], treedef, shapes, lanes, precision)))
     native = _cgen.NativeBatch(_vehicle_step(spec, consts, first, carry, precision),
-                               np.zeros(n_c), np.zeros(n_p), stem="batch",
-                               lanes=lanes if precision == "float64" else None, schedule=True,
-                               known=known, precision=precision)
+                               np.zeros(n_c), np.zeros(n_p), stem="batch", schedule=True,
+                               known=known, precision=precision)  # this CPU's lanes
 
     # the carry: ((x0, controller state), metric sums); x0 the last columns of a row when
     # the initial state is batched (the last of BATCHED)
