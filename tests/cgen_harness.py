@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from psta import _cgen
-from psta._jax import jax, jnp, x64
+from psta._jax import jax, jnp, x32, x64
 
 
 def pack(cases):
@@ -76,16 +76,27 @@ def native_scalar(whole, x) -> np.ndarray:
     return out
 
 
-def native_lanes(whole, rows: np.ndarray) -> np.ndarray:
+def native_lanes(whole, rows: np.ndarray, precision: str = "float64") -> np.ndarray:
     """``whole`` on each row of ``rows`` as vector native code, one row per lane
-    (:class:`psta._cgen.NativeBatch`, this CPU's lanes)."""
-    with x64():
-        n = jax.eval_shape(whole, rows[0])[0].shape[0]
-        batch = _cgen.NativeBatch(lambda c, k, p: whole(p), np.zeros(n), rows[0],
-                                  stem="test-cgen-lanes")
-        carries = np.zeros((rows.shape[0], n))
-        batch.run(carries, np.ascontiguousarray(rows), 1)
+    (:class:`psta._cgen.NativeBatch`, this CPU's lanes of ``precision``; ``rows`` float64
+    arrays, of float32 values for ``"float32"``)."""
+    with x64() if precision == "float64" else x32():
+        n = jax.eval_shape(whole, jnp.zeros(rows.shape[1], precision))[0].shape[0]
+    batch = _cgen.NativeBatch(lambda c, k, p: whole(p), np.zeros(n), rows[0],
+                              stem="test-cgen-lanes", precision=precision)
+    carries = np.zeros((rows.shape[0], n))
+    batch.run(carries, np.ascontiguousarray(rows, np.float64), 1)
     return carries
+
+
+def by_rows(fn, *columns: np.ndarray, row: int, precision: str = "float64") -> np.ndarray:
+    """``fn`` of ``columns`` (each a multiple of ``row`` long) in vector lanes, ``row``
+    arguments of each per lane (:func:`native_lanes`; ``NativeBatch`` pads the rows to whole
+    vectors)."""
+    rows = np.concatenate([c.reshape(-1, row) for c in columns], 1)
+    k = len(columns)
+    return native_lanes(lambda x: (fn(*(x[i * row:(i + 1) * row] for i in range(k))),), rows,
+                        precision).reshape(-1)
 
 
 def xla(whole, x) -> np.ndarray:

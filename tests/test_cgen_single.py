@@ -19,6 +19,7 @@ import math
 import numpy as np
 import pytest
 
+from cgen_harness import by_rows, native_lanes
 from psta import _cgen, _cgen_prelude
 from psta._jax import jax, jnp, x64
 
@@ -33,14 +34,8 @@ pytestmark = pytest.mark.skipif(_cgen.cpu_lanes() == 1, reason="no vector lanes 
 
 def _single_lanes(fn, rows: np.ndarray) -> np.ndarray:
     """``fn(row) -> vector`` on each row of ``rows`` (float32 values) as float32 vector code,
-    one row per lane (:class:`psta._cgen.NativeBatch`, padded to whole vectors)."""
-    with jax.enable_x64(False):
-        n = jax.eval_shape(fn, jnp.zeros(rows.shape[1], jnp.float32)).shape[0]
-    batch = _cgen.NativeBatch(lambda c, k, p: (fn(p),), np.zeros(n), rows[0],
-                              stem="test-cgen-single", precision="float32")
-    carries = np.zeros((rows.shape[0], n))
-    batch.run(carries, np.ascontiguousarray(rows, np.float64), 1)
-    return carries
+    one row per lane."""
+    return native_lanes(lambda x: (fn(x),), rows, "float32")
 
 
 def _xla(fn, rows: np.ndarray) -> np.ndarray:
@@ -153,12 +148,9 @@ def _ulps32(got: np.ndarray, exact: np.ndarray) -> np.ndarray:
 
 
 def _inline(fn, *columns) -> np.ndarray:
-    """``fn`` over float32 ``columns`` cut into rows of 64, one row per lane."""
-    rows = np.concatenate([c.astype(np.float32).astype(np.float64).reshape(-1, 64)
-                           for c in columns], 1)
-    k = len(columns)
-    return _single_lanes(lambda x: fn(*(x[i * 64:(i + 1) * 64] for i in range(k))),
-                         rows).reshape(-1)
+    """``fn`` over ``columns`` rounded to float32, cut into rows of 64, one row per lane."""
+    return by_rows(fn, *(c.astype(np.float32).astype(np.float64) for c in columns), row=64,
+                   precision="float32")
 
 
 def test_sin_and_cos_within_2_ulp_to_the_reduction_s_limit():

@@ -23,7 +23,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cgen_harness import native_lanes, native_scalar, xla
+from cgen_harness import by_rows, native_lanes, native_scalar, xla
 from psta import _cgen, _cgen_prelude
 from psta._jax import jnp
 
@@ -35,14 +35,8 @@ pytestmark = pytest.mark.skipif(_cgen.cpu_lanes() == 1, reason="no vector lanes 
 
 
 def _run_fn(fn, *columns: np.ndarray) -> np.ndarray:
-    """``fn`` of ``columns`` (each a multiple of :data:`ROW` long) in vector lanes, padded to
-    whole vectors by repeating the last row."""
-    rows = np.concatenate([c.reshape(-1, ROW) for c in columns], 1)
-    n, lanes = rows.shape[0], _cgen.cpu_lanes()
-    rows = np.concatenate([rows, np.repeat(rows[-1:], -n % lanes, 0)])
-    parts = len(columns)
-    return native_lanes(lambda x: (fn(*(x[i * ROW:(i + 1) * ROW] for i in range(parts))),),
-                        rows)[:n].reshape(-1)
+    """``fn`` of ``columns`` (each a multiple of :data:`ROW` long) in vector lanes."""
+    return by_rows(fn, *columns, row=ROW)
 
 
 def _run(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
