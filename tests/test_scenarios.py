@@ -138,3 +138,27 @@ def test_mujoco_step_must_divide_the_control_period():
     with pytest.raises(SchemaError) as info:
         load_scenario("manipulator-ellipse", ["manipulator.timestep_s=0.0003"])
     assert info.value.field == "manipulator.timestep_s"
+
+
+@given(rpy=st.lists(st.floats(-3.2, 3.2), min_size=3, max_size=3),
+       p=st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3))
+def test_the_loader_s_initial_state_is_hover_start_s_bit_for_bit(rpy, p):
+    """GIVEN a start position and attitude, WHEN the loader builds the first state in one
+    program (``_hover_initial``), THEN it is the eager ``hover_start(quad_state(...))``'s,
+    every bit, on a preset with rotors and on a wrench actuator."""
+    import jax
+
+    from psta._jax import x64
+    from psta.scenarios import loader
+    from psta.vehicles.presets import preset
+    from psta.vehicles.quadrotor import hover_start, quad_state
+
+    v, w = np.array([0.5, -1.0, 0.25]), np.array([0.1, 0.0, -0.3])
+    with x64():
+        for vehicle in (preset("hummingbird"), preset("paper")):
+            one = loader._hover_initial(vehicle, np.asarray(p, float), v, np.asarray(rpy, float), w)
+            eager = hover_start(vehicle, quad_state(p=p, v=v, rpy=rpy, w=w))
+            for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(eager),
+                            strict=True):
+                assert np.asarray(a).dtype == np.float64
+                assert np.array_equal(np.asarray(a), np.asarray(b))

@@ -118,6 +118,26 @@ def test_sample_i_is_a_function_of_seed_and_i_only(tmp_path):
     assert [s["disturbance.2.seed"] for s in forward] == list(range(7, 19))
 
 
+@settings(max_examples=300)
+@given(x=st.floats(-37.0, 8.0), p=st.floats(1e-300, 1.0, exclude_max=True))
+def test_normal_cdf_and_quantile_are_scipy_s_to_rounding(x, p):
+    """GIVEN a point x and a probability p, WHEN the sweep's normal CDF and quantile (the
+    standard library's erfc and AS 241) are evaluated, THEN they are SciPy's ndtr and ndtri
+    to the conditioning of the tail (x^2 eps relative) and one inverts the other."""
+    from scipy.special import ndtr, ndtri
+
+    assert math.isclose(samples.normal_cdf(x), ndtr(x), rel_tol=1e-15 * (4.0 + x * x))
+    z = samples.normal_quantile(p)
+    assert math.isclose(z, ndtri(p), rel_tol=1e-14, abs_tol=1e-15)
+    assert math.isclose(samples.normal_cdf(z), p, rel_tol=1e-12 * (4.0 + z * z))
+
+
+def test_normal_quantile_is_infinite_at_and_beyond_0_and_1():
+    assert samples.normal_quantile(0.0) == -math.inf == samples.normal_quantile(-1e-9)
+    assert samples.normal_quantile(1.0) == math.inf == samples.normal_quantile(1.5)
+    assert samples.normal_quantile(0.5) == 0.0 and samples.normal_cdf(0.0) == 0.5
+
+
 def test_distributions_respect_bounds_and_weights():
     n = 4000
     tn = {"dist": "normal", "mean": 0.0, "std": 1.0, "low": 0.5, "high": 3.0}

@@ -16,6 +16,7 @@ and a dict of gain overrides, validated with :mod:`psta.schema`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -187,9 +188,10 @@ def _entry(name: str) -> Entry:
     return REGISTRY[name]
 
 
+@functools.cache
 def _load_all() -> None:
     """Import every module of :mod:`psta.controllers` and :mod:`psta.crazyflie.controllers`
-    (each registers its controllers)."""
+    (each registers its controllers); once per process."""
     import importlib
     import pkgutil
 

@@ -57,7 +57,6 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-import scipy.linalg
 
 from psta._jax import jnp
 from psta.controllers import control_math as cm
@@ -114,7 +113,9 @@ def lowpass(omega: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarra
     """
     A = np.array([[0.0, 1.0], [-omega * omega, -2.0 * zeta * omega]])
     B = np.array([0.0, omega * omega])
-    Ad = scipy.linalg.expm(A * dt)
+    from scipy.linalg import expm  # here: listing the controllers imports no SciPy
+
+    Ad = expm(A * dt)
     return Ad, np.linalg.solve(A, (Ad - np.eye(2)) @ B)
 
 

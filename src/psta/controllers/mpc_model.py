@@ -46,7 +46,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg as sla
 
 NX, NU, ND, NY = 8, 3, 3, 6  #: MPC state, input, disturbance, tracked-output sizes
 
@@ -90,7 +89,9 @@ def discretize(Ac, Bc, Ts):
     n, m = Bc.shape
     big = np.zeros((n + m, n + m))
     big[:n, :n], big[:n, n:] = Ac, Bc
-    E = sla.expm(big * Ts)
+    from scipy.linalg import expm  # here: listing the controllers imports no SciPy
+
+    E = expm(big * Ts)
     return E[:n, :n], E[:n, n:]
 
 
@@ -123,7 +124,9 @@ def build_model(g: dict, gravity: float) -> MPCModel:
     Q = np.diag([*g["q_position"], *g["q_velocity"], *g["q_attitude"]])
     R = np.diag(g["r_command"])
     R_delta = np.diag(g["r_delta_command"])
-    P = sla.solve_discrete_are(A, B, Q, R)
+    from scipy.linalg import solve_discrete_are
+
+    P = solve_discrete_are(A, B, Q, R)
     P = 0.5 * (P + P.T)
     K = np.linalg.solve(B.T @ P @ B + R, B.T @ P @ A)
     C = np.hstack([np.eye(NY), np.zeros((NY, NX - NY))])

@@ -32,7 +32,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg as sla
 
 from psta.geometry.so3 import wrap_angle
 
@@ -61,6 +60,8 @@ class ObserverModel(NamedTuple):
 
 def observer_model(o: dict, dt: float, gravity: float) -> ObserverModel:
     """:class:`ObserverModel` from the resolved ``observer`` gains and the control period."""
+    from scipy.linalg import expm  # here: listing the controllers imports no SciPy
+
     wn = np.array([o["roll_omega_rad_s"], o["pitch_omega_rad_s"], o["yaw_omega_rad_s"]])
     zeta = np.array([o["roll_damping"], o["pitch_damping"], o["yaw_damping"]])
     drag = np.asarray(o["drag_coefficients_1_s"])
@@ -80,7 +81,7 @@ def observer_model(o: dict, dt: float, gravity: float) -> ObserverModel:
     P0 = rep(("P0_position", "P0_velocity", "P0_attitude", "P0_angular_velocity", "P0_force",
               "P0_torque"))
     return ObserverModel(
-        F=sla.expm(Fc * dt), Qd=Qd, Rd=Rd, P0=P0, omega_n=wn, zeta=zeta,
+        F=expm(Fc * dt), Qd=Qd, Rd=Rd, P0=P0, omega_n=wn, zeta=zeta,
         gain=np.array([o["roll_gain"], o["pitch_gain"], o["yaw_gain"]]), drag=drag,
         omega_limit=np.asarray(o["omega_limit_rad_s"]),
         force_limit=np.asarray(o["force_limit_m_s2"]),

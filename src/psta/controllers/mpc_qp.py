@@ -26,7 +26,6 @@ printed), ``P`` solves the discrete algebraic Riccati equation of
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from psta.controllers.mpc_model import NU, NX, MPCModel
 
@@ -42,6 +41,8 @@ class QPSolver:
     """
 
     def __init__(self, model: MPCModel, settings: dict):
+        import scipy.sparse as sp  # here: listing the controllers imports no SciPy
+
         self.model = model
         M = model.n_points - 1
         if M < 1:

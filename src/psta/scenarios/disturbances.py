@@ -128,14 +128,15 @@ def build(terms: list[dict], duration_s: float, drag=None) -> DisturbanceParams:
         raise ValueError("a 'wind' disturbance needs the vehicle's drag (build(..., drag=))")
     step, table = turbulence_table(dryden, duration_s)
     # device_put, not jnp.asarray: JAX 0.10 compiles a copy program for every new shape it
-    # is given a NumPy array of (25-50 ms; the gust arrays take a new shape per gust count)
-    f = lambda x, shape: jax.device_put(np.reshape(np.asarray(x, float), shape))  # noqa: E731
-    return DisturbanceParams(
+    # is given a NumPy array of (25-50 ms; the gust arrays take a new shape per gust count);
+    # one device_put of all the fields
+    f = lambda x, shape: np.reshape(np.asarray(x, float), shape)  # noqa: E731
+    return jax.device_put(DisturbanceParams(
         f(sa, (-1, 6)), f(sf, (-1, 6)), f(sp, (-1, 6)), f(const, (6,)), f(st_t, (-1,)),
         f(st_a, (-1, 6)), f(g0, (-1,)), f(gl, (-1,)), f(ga, (-1, 6)), f(st_e, (-1,)),
         f(np.broadcast_to(0.0 if drag is None else drag, (3,)), (3,)), f(wm, (3,)),
         f(wa, (-1, 3)), f(wf, (-1, 3)), f(wp, (-1, 3)), f(step, ()), f(table, (-1, 3)),
-    )
+    ))
 
 
 def turbulence_table(terms: list[dict], duration_s: float) -> tuple[float, np.ndarray]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from psta._jax import in_x64, jnp
+from psta._jax import in_x64, jax
 from psta.controllers.base import check_gains, scenario_gains
 from psta.core.errors import ValidationError, closest
 from psta.scenarios import disturbances, trajectories, trajectory_file, turbulence, yaw_profiles
@@ -212,9 +212,8 @@ def build_scenario(raw: dict, where: str = "scenario", force: bool = False) -> S
         config=cfg, vehicle=vehicle, model=_model(vehicle, cfg["vehicle"]),
         trajectory=_trajectory(cfg["trajectory"], where),
         disturbance=disturbances.build(cfg["disturbance"], T, drag=wind_drag),
-        initial=hover_start(vehicle, quad_state(  # no spin-up transient
-            p=cfg["initial"]["position_m"], v=cfg["initial"]["velocity_m_s"],
-            rpy=cfg["initial"]["rpy_rad"], w=cfg["initial"]["angular_velocity_rad_s"])),
+        initial=_hover_initial(vehicle, *(np.asarray(cfg["initial"][k], np.float64) for k in (
+            "position_m", "velocity_m_s", "rpy_rad", "angular_velocity_rad_s"))),
         dt=dt, n_steps=n, window_s=(float(window[0]), float(window[1])),
         source=copy.deepcopy(raw),
     )
@@ -394,13 +393,23 @@ def _vehicle(v: dict, where: str) -> QuadParams:
         raise SchemaError(where, "vehicle", given, str(exc)) from exc
 
 
+@jax.jit
+def _hover_initial(vehicle: QuadParams, p, v, rpy, w) -> QuadState:
+    """The run's first state, hovering (:func:`~psta.vehicles.quadrotor.hover_start`: no
+    spin-up transient) at position ``p`` (m), velocity ``v`` (m/s), ZYX Euler angles ``rpy``
+    (rad) and body rates ``w`` (rad/s); one program for every scenario, not an eager operation
+    at a time."""
+    return hover_start(vehicle, quad_state(p=p, v=v, rpy=rpy, w=w))
+
+
 def _model(vehicle: QuadParams, v: dict) -> QuadParams:
     """The nominal model: the plant with ``model_mass_kg`` / ``model_inertia_kgm2`` if given."""
     out = vehicle
     if v["model_mass_kg"] is not None:
-        out = out._replace(mass=jnp.asarray(v["model_mass_kg"]))
+        out = out._replace(mass=jax.device_put(np.float64(v["model_mass_kg"])))
     if v["model_inertia_kgm2"] is not None:
-        out = out._replace(J=jnp.diag(jnp.asarray(v["model_inertia_kgm2"])))
+        out = out._replace(J=jax.device_put(np.diag(np.asarray(v["model_inertia_kgm2"],
+                                                                np.float64))))
     return out
 
 

@@ -23,6 +23,7 @@ draws of the others unchanged.
 from __future__ import annotations
 
 import math
+import statistics
 import zlib
 
 import numpy as np
@@ -163,6 +164,25 @@ def rng_for(seed: int, i: int, name: str, stream: int = 0) -> np.random.Generato
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=key)))
 
 
+def normal_cdf(x: float) -> float:
+    """The standard normal CDF, with its relative precision in the lower tail.
+
+    .. math:: \\Phi(x) = \\tfrac12 \\operatorname{erfc}(-x / \\sqrt 2)
+    """
+    return 0.5 * math.erfc(-x / math.sqrt(2.0))
+
+
+def normal_quantile(p: float) -> float:
+    """:math:`\\Phi^{-1}(p)` (the standard library's, Wichura's AS 241); ``-inf`` / ``+inf``
+    at and beyond 0 and 1."""
+    if not 0.0 < p < 1.0:
+        return -math.inf if p <= 0.0 else math.inf
+    return _STANDARD_NORMAL.inv_cdf(p)
+
+
+_STANDARD_NORMAL = statistics.NormalDist()
+
+
 def draw_one(d: dict, seed: int, i: int, name: str, stream: int = 0):
     """One value of the validated distribution ``d`` for sample ``i`` (a Python scalar)."""
     kind = d["dist"]
@@ -178,16 +198,13 @@ def draw_one(d: dict, seed: int, i: int, name: str, stream: int = 0):
             return float(min(max(math.exp(lo + (hi - lo) * u), d["low"]), d["high"]))
         return float(min(d["low"] + (d["high"] - d["low"]) * u, d["high"]))
     if kind == "normal":
-        from scipy.special import ndtr, ndtri
-
         u = (float(rng.integers(0, 2**53)) + 0.5) / 2.0**53  # in (0, 1): finite quantiles
         a = (d["low"] - d["mean"]) / d["std"]
         b = (d["high"] - d["mean"]) / d["std"]
         flip = a > 0.0  # work in the lower tail, where the CDF keeps its relative precision
         if flip:
             a, b = -b, -a
-        pa, pb = float(ndtr(a)), float(ndtr(b))
-        z = float(ndtri(pa + u * (pb - pa)))
+        z = normal_quantile(normal_cdf(a) + u * (normal_cdf(b) - normal_cdf(a)))
         x = d["mean"] + d["std"] * (-z if flip else z)
         if not math.isfinite(x):
             x = d["mean"]

@@ -100,11 +100,12 @@ def validated_params(**kw) -> QuadParams:
 
 def params_of(numbers: dict) -> QuadParams:
     """:class:`QuadParams` of float64 JAX arrays from :func:`validated_numbers`' dict."""
-    from psta._jax import jnp, x64  # here: validating a vehicle needs no JAX
+    from psta._jax import jax, x64  # here: validating a vehicle needs no JAX
     from psta.vehicles.quadrotor import QuadParams
 
-    with x64():
-        return QuadParams(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in numbers.items()})
+    with x64():  # one transfer of every field: no per-field, per-shape copy program
+        return QuadParams(**jax.device_put({k: np.asarray(v, np.float64)
+                                            for k, v in numbers.items()}))
 
 
 def validated_numbers(*, mass, J, g=GRAVITY_M_S2, drag=0.0, thrust_min=-np.inf, thrust_max=np.inf,
