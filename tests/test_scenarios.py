@@ -142,10 +142,11 @@ def test_mujoco_step_must_divide_the_control_period():
 
 @given(rpy=st.lists(st.floats(-3.2, 3.2), min_size=3, max_size=3),
        p=st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3))
-def test_the_loader_s_initial_state_is_hover_start_s_bit_for_bit(rpy, p):
-    """GIVEN a start position and attitude, WHEN the loader builds the first state in one
-    program (``_hover_initial``), THEN it is the eager ``hover_start(quad_state(...))``'s,
-    every bit, on a preset with rotors and on a wrench actuator."""
+def test_the_loader_s_initial_state_is_jax_s_hover_start_to_rounding(rpy, p):
+    """GIVEN a start position and attitude, WHEN the loader builds the first state in NumPy
+    (``_hover_initial``), THEN it is JAX's ``hover_start(quad_state(...))`` to a few ulp (NumPy's
+    sin/cos against XLA's; XLA flushes subnormals to zero), float64 JAX arrays,
+    on a preset with rotors and on a wrench actuator."""
     import jax
 
     from psta._jax import x64
@@ -160,5 +161,6 @@ def test_the_loader_s_initial_state_is_hover_start_s_bit_for_bit(rpy, p):
             eager = hover_start(vehicle, quad_state(p=p, v=v, rpy=rpy, w=w))
             for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(eager),
                             strict=True):
-                assert np.asarray(a).dtype == np.float64
-                assert np.array_equal(np.asarray(a), np.asarray(b))
+                assert isinstance(a, jax.Array) and a.dtype == np.float64
+                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-15,
+                                           atol=1e-300)

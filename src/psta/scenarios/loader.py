@@ -393,13 +393,14 @@ def _vehicle(v: dict, where: str) -> QuadParams:
         raise SchemaError(where, "vehicle", given, str(exc)) from exc
 
 
-@jax.jit
 def _hover_initial(vehicle: QuadParams, p, v, rpy, w) -> QuadState:
     """The run's first state, hovering (:func:`~psta.vehicles.quadrotor.hover_start`: no
     spin-up transient) at position ``p`` (m), velocity ``v`` (m/s), ZYX Euler angles ``rpy``
-    (rad) and body rates ``w`` (rad/s); one program for every scenario, not an eager operation
-    at a time."""
-    return hover_start(vehicle, quad_state(p=p, v=v, rpy=rpy, w=w))
+    (rad) and body rates ``w`` (rad/s): computed in NumPy and moved to the device at once,
+    where eager JAX compiled and ran some thirty small programs (and a jitted one traced the
+    plant's functions in 64-bit mode, which JAX's tracing caches then hand a float32 trace)."""
+    host = jax.tree_util.tree_map(np.asarray, vehicle)
+    return jax.device_put(hover_start(host, quad_state(p=p, v=v, rpy=rpy, w=w, xp=np), xp=np))
 
 
 def _model(vehicle: QuadParams, v: dict) -> QuadParams:

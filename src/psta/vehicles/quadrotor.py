@@ -81,10 +81,12 @@ def no_external(t):
     return jnp.zeros(3), jnp.zeros(3)
 
 
-def quad_state(p=(0, 0, 0), v=(0, 0, 0), rpy=(0, 0, 0), w=(0, 0, 0), rotor_speed=(0, 0, 0, 0)):
-    """Plant state from position, velocity, ZYX Euler angles ``(roll, pitch, yaw)`` and rates."""
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    return QuadState(p=f(p), v=f(v), R=so3.from_euler_zyx(f(rpy)), w=f(w),
+def quad_state(p=(0, 0, 0), v=(0, 0, 0), rpy=(0, 0, 0), w=(0, 0, 0), rotor_speed=(0, 0, 0, 0),
+               xp=jnp):
+    """Plant state from position, velocity, ZYX Euler angles ``(roll, pitch, yaw)`` and rates
+    (``xp``: the array module, ``numpy`` for host code such as the scenario loader)."""
+    f = lambda x: xp.asarray(x, dtype=xp.float64)  # noqa: E731
+    return QuadState(p=f(p), v=f(v), R=so3.from_euler_zyx(f(rpy), xp=xp), w=f(w),
                      rotor_speed=f(rotor_speed))
 
 
@@ -223,15 +225,16 @@ def specific_force(params: QuadParams, R, v, thrust, f_ext):
     return thrust / params.mass * E3 + R.T @ (f_ext - params.drag * v) / params.mass
 
 
-def hover_start(params: QuadParams, state: QuadState) -> QuadState:
+def hover_start(params: QuadParams, state: QuadState, xp=jnp) -> QuadState:
     """``state`` with the rotors at hover speed and the accelerometer reading hover thrust.
 
     The specific force of :func:`specific_force` with the thrust ``m g`` and no
     external force: the instant before the first step of a flight that starts in
-    hover (no spin-up transient).
+    hover (no spin-up transient).  ``xp``: the array module of ``params`` and ``state``
+    (``numpy`` for host code).
     """
-    f_sp = specific_force(params, state.R, state.v, params.mass * params.g, jnp.zeros(3))
-    return state._replace(rotor_speed=hover_rotor_speed(params), f_sp=f_sp)
+    f_sp = specific_force(params, state.R, state.v, params.mass * params.g, xp.zeros(3))
+    return state._replace(rotor_speed=hover_rotor_speed(params, xp), f_sp=f_sp)
 
 
 def quad_step(params: QuadParams, state: QuadState, cmd: Wrench, t, dt, substeps: int = 1,
@@ -267,10 +270,10 @@ def measure(state: QuadState) -> Measurement:
     return Measurement(p=state.p, v=state.v, R=state.R, w=state.w, f_sp=state.f_sp)
 
 
-def hover_rotor_speed(params: QuadParams):
-    """Rotor speeds that produce ``m g`` with zero moment (rad/s)."""
-    vec = jnp.concatenate([jnp.atleast_1d(params.mass * params.g), jnp.zeros(3)])
-    return rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max)
+def hover_rotor_speed(params: QuadParams, xp=jnp):
+    """Rotor speeds that produce ``m g`` with zero moment (rad/s; ``xp``: the array module)."""
+    vec = xp.concatenate([xp.atleast_1d(params.mass * params.g), xp.zeros(3)])
+    return rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max, xp)
 
 
 def as_numpy(params: QuadParams) -> dict:

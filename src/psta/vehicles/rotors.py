@@ -62,12 +62,14 @@ LAYOUTS = {
 }
 
 
-def rotor_speed_command(A_inv, wrench_vec, speed_max):
-    """Inverse allocation with limits: ``Omega = sqrt(clip(A^{-1} w, 0, Omega_max^2))``."""
-    from psta._jax import jnp  # here: the layouts above are NumPy, importable without JAX
+def rotor_speed_command(A_inv, wrench_vec, speed_max, xp=None):
+    """Inverse allocation with limits: ``Omega = sqrt(clip(A^{-1} w, 0, Omega_max^2))``
+    (``xp``: the array module, default ``jax.numpy``; ``numpy`` for host code)."""
+    if xp is None:
+        from psta._jax import jnp as xp  # here: the layouts above are NumPy, importable without JAX
 
-    sq = jnp.einsum("...ij,...j->...i", A_inv, wrench_vec)
-    return jnp.sqrt(jnp.clip(sq, 0.0, speed_max**2))
+    sq = xp.einsum("...ij,...j->...i", A_inv, wrench_vec)
+    return xp.sqrt(xp.clip(sq, 0.0, speed_max**2))
 
 
 def motor_lag(speed, speed_cmd, dt, tau_up, tau_down):
