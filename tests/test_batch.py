@@ -114,6 +114,51 @@ def test_initial_states_and_gust_seeds_equal_one_by_one():
     assert len(counts) > 1  # the padding of the gust arrays was exercised
 
 
+FAULTS = ["faults.position_noise_m=0.01", "faults.velocity_noise_m_s=0.02",
+          "faults.attitude_noise_rad=0.005", "faults.rate_noise_rad_s=0.01",
+          "faults.accel_noise_m_s2=0.1", "faults.accel_bias_m_s2=[0.05, -0.02, 0.1]",
+          "faults.latency_steps=2"]
+
+
+def test_sensor_faults_alone_are_the_runner_bitwise_and_batched_one_by_one():
+    """GIVEN noise on every sensor, an accelerometer bias and a 2-step delay (the
+    FaultyPlant of a scenario's [faults]) WHEN the batch flies the scenario alone, and
+    three samples of it (other noise levels and seeds: their FaultyPlant starts) batched
+    THEN alone it is the runner's log bit for bit, and each batched sample its own
+    runner's log to rounding (1e-12)."""
+    from psta.experiments.plants import make_plant
+
+    sc, _, ctrl = _setup(SHORT + FAULTS)
+    res = fly_batch(sc, ctrl, log_every=1)
+    log = fly(sc, ctrl)
+    for f, a, b in zip(log._fields, res.log, log, strict=True):
+        assert np.array_equal(a, b), f
+    scs = [load_scenario("paper-circle", [*SHORT, *FAULTS, f"seed={seed}",
+                                          f"faults.position_noise_m={noise}"])
+           for seed, noise in ((1, 0.0), (2, 0.01), (3, 0.03))]
+    res = fly_batch(sc, ctrl, initial=batch.stack(make_plant(s)[1] for s in scs), log_every=1)
+    for i, s in enumerate(scs):
+        diff = _max_diff(_row(res.log, i), fly(s, ctrl))
+        assert max(diff.values()) <= 1e-12, (i, diff)
+    spread = np.ptp(res.log.cmd_moment[:, -1], axis=0)  # the noise differs per sample
+    assert np.all(spread > 1e-6), spread
+
+
+def test_faults_the_batch_cannot_model_are_refused_by_name():
+    from psta.experiments.plants import make_plant
+
+    sc, _, ctrl = _setup([*SHORT, "faults.payload.time_s=0.5",
+                          "faults.payload.mass_fraction=0.1"])
+    with pytest.raises(ValueError, match="payload step changes the plant: use rollout"):
+        fly_batch(sc, ctrl)
+    sc, _, ctrl = _setup(SHORT + FAULTS)
+    with pytest.raises(ValueError, match="FaultyState"):
+        fly_batch(sc, ctrl, initial=batch.broadcast(sc.initial, 2))
+    with pytest.raises(ValueError, match="no rule for JAX's random numbers"):
+        batches.fly_batch(sc, ctrl, backend="native",
+                          initial=batch.stack([make_plant(sc)[1]] * 2))
+
+
 def test_decimated_log_keeps_every_kth_sample_exactly():
     sc, ctx, ctrl = _setup()  # n = 100 steps: 7 does not divide it, 150 > n
     full = fly_batch(sc, ctrl, log_every=1)

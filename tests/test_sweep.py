@@ -240,13 +240,16 @@ def test_fuzz_any_file_text_is_a_spec_or_a_schema_error(tmp_path_factory, text):
     accepted_or_schema_error(lambda: load_sweep_spec(path))
 
 
-def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
-    """One call, one list of rows: batchable samples batched, a noisy one through rollout.
+def test_noisy_and_delayed_samples_are_batched_as_their_rollouts_fly():
+    """One call, one list of rows: samples without faults batched, those with sensor noise,
+    an accelerometer bias and a delay in batches of their own (one per delay: the delay
+    line's length), on the FaultyPlant each rollout flies.
 
-    The per-sample path (rollout) gives a batched sample the same metrics: a
-    batched program is one rounding apart from the runner (psta.sim.batch),
-    amplified by the closed loop, relative 1e-9 over 1 s.  Sensor noise is
-    measured on the true state: a 3 mm noise moves the RMSE by little.
+    The per-sample path (rollout) gives every sample the same metrics: a batched program
+    is one rounding apart from the runner (psta.sim.batch; the native loop's inline sin/cos
+    a few ulp), amplified by the closed loop, relative 1e-8 over 1 s; the noise is drawn
+    from each sample's own seed in both.
+    Sensor noise is measured on the true state: a 3 mm noise moves the RMSE by little.
     """
     from psta.controllers.base import build_controller
     from psta.sweep import worker
@@ -268,28 +271,58 @@ def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
             "faults.position_noise_m": {"dist": "fixed", "value": 0.0}}})
     vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
     noisy = {**vals[1], "faults.position_noise_m": 0.003}
-    got = worker.run_samples(spec.plan["scenario"], ["geometric"], [0, 1, 2, 3],
-                             [*vals, noisy], 3, 5.0, backend="xla")
-    assert [r["path"] for r in got] == ["xla", "xla", "xla", "rollout"]
-    assert [r["sample"] for r in got] == [0, 1, 2, 3]
+    others = [{**vals[0], "faults.position_noise_m": 0.002, "faults.noise_seed": 5,
+               "faults.accel_noise_m_s2": 0.1},
+              {**vals[2], "faults.attitude_noise_rad": 0.004, "faults.latency_steps": 2},
+              {**vals[2], "faults.rate_noise_rad_s": 0.01, "faults.latency_steps": 2,
+               "faults.noise_seed": 9}]
+    with pytest.warns(RuntimeWarning, match="sensor faults"):
+        got = worker.run_samples(spec.plan["scenario"], ["geometric"], list(range(7)),
+                                 [*vals, noisy, *others], 3, 5.0, backend="auto")
+    assert [r["path"] for r in got[3:]] == ["xla"] * 4
+    assert [r["sample"] for r in got] == list(range(7))
     assert {r["status"] for r in got} == {"ok"}
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
-    for v, row in zip(vals, got, strict=False):
+    for v, row in zip([*vals, noisy, *others], got, strict=True):
         ctrl = build_controller("geometric", ctx, sc.gains("geometric"))
         m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
         for k in ("pos_rmse_m", "pos_max_m", "yaw_rmse_rad", "tv_thrust_N_per_s",
                   "tv_moment_Nm_per_s", "tilt_max_deg", "window_samples"):
-            assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
+            assert m[k] == pytest.approx(row[k], rel=1e-8, abs=1e-12), k
     assert np.ptp([r["pos_rmse_m"] for r in got[:3]]) > 1e-3  # the samples really differ
     clean, noise = got[1]["pos_rmse_m"], got[3]["pos_rmse_m"]
     assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
+    assert got[5]["pos_rmse_m"] != got[6]["pos_rmse_m"] != got[2]["pos_rmse_m"]
+
+
+def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():
+    """GIVEN a scenario whose [faults] drop a payload (the plant itself changes mid-flight)
+    WHEN a worker call runs its samples with a jittable controller and the MPC (a host
+    controller) THEN every row says rollout and is the sample's own rollout."""
+    from psta.sweep import worker
+
+    spec = parse_sweep_spec({
+        "name": "fb", "scenario": "paper-circle", "controllers": ["geometric"], "samples": 2,
+        "overrides": ["duration_s=1", "metrics_window_s=[0.2, 1]",
+                      "initial.position_m=[1, 0, 0.3]", "faults.payload.time_s=0.5",
+                      "faults.payload.mass_fraction=0.02"],
+        "parameters": {"vehicle.mass_scale": {"dist": "uniform", "low": 0.9, "high": 1.0}}})
+    vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(2)]
+    assert worker.compiled_per_sample(spec.plan["scenario"], ["geometric"], spec.parameters)
+    got = worker.run_samples(spec.plan["scenario"], ["geometric"], [0, 1], vals, 2, 5.0)
+    assert [r["path"] for r in got] == ["rollout", "rollout"]
+    key, sc, ctx = worker.scenario_of(spec.plan["scenario"])
+    for v, row in zip(vals, got, strict=True):
+        ctrl = worker.controller_of(key, sc, ctx, "geometric")
+        m = worker.rollout_metrics(sc, ctrl, worker.make_variant(sc, v))
+        assert m["pos_rmse_m"] == row["pos_rmse_m"] and row["status"] == "ok"
 
 
 def test_samples_compiled_one_by_one_are_told_apart_from_batched_ones(tmp_path):
     """A sweep runs in the driver process unless its samples compile a program each
-    (psta.sweep.engine.in_driver): a faults parameter, faults in the scenario or a
-    controller that is not jittable make them; gains, vehicles, disturbances and starts
-    do not."""
+    (psta.sweep.engine.in_driver): a rotor loss or payload step in the scenario or a
+    controller that is not jittable make them; gains, vehicles, disturbances, starts and
+    the sensors' faults (batched) do not."""
     from psta.sweep import worker
     from psta.sweep.engine import in_driver
 
@@ -299,10 +332,12 @@ def test_samples_compiled_one_by_one_are_told_apart_from_batched_ones(tmp_path):
                                           plan["parameters"])
     noisy = load_sweep_spec(write_spec(tmp_path, name="noisy.toml", extra=(
         '"faults.position_noise_m" = { dist = "uniform", low = 0.0, high = 0.01 }')))
-    assert worker.compiled_per_sample(noisy.plan["scenario"], plan["controllers"],
-                                      noisy.plan["parameters"])
+    assert not worker.compiled_per_sample(noisy.plan["scenario"], plan["controllers"],
+                                          noisy.plan["parameters"])
     assert worker.compiled_per_sample(plan["scenario"], ["psta", "mpc"], plan["parameters"])
-    faulty = {**plan["scenario"], "faults": {"position_noise_m": 0.01}}
+    noisy_scenario = {**plan["scenario"], "faults": {"position_noise_m": 0.01}}
+    assert not worker.compiled_per_sample(noisy_scenario, ["psta"], {})
+    faulty = {**plan["scenario"], "faults": {"payload": {"time_s": 1.0, "mass_fraction": 0.1}}}
     assert worker.compiled_per_sample(faulty, ["psta"], {})
     assert in_driver(None, None, None) and not in_driver(None, None, None, True)
     assert not in_driver(None, 2, None) and not in_driver("tcp://127.0.0.1:1", None, None)

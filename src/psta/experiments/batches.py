@@ -42,8 +42,10 @@ def fly_batch(scenario: Scenario, controller: ControllerFns, **kwargs) -> BatchR
     """:func:`psta.sim.batch.batch_rollout` on ``scenario`` (same keyword arguments).
 
     ``vehicle``, ``disturbance`` and ``initial`` replace the scenario's
-    ``vehicle``, ``disturbance`` and ``initial`` per run; a scenario with
-    ``[faults]`` or the manipulator raises ``ValueError`` (use
+    ``vehicle``, ``disturbance`` and ``initial`` per run (with sensor faults in
+    ``[faults]``, ``initial`` holds each run's
+    :class:`~psta.sim.faults.FaultyState`: ``make_plant(sample)[1]``); a scenario with a
+    rotor loss or payload step, or the manipulator, raises ``ValueError`` (use
     :func:`~psta.experiments.assembly.fly`).
     """
     flight, plant = _engine_inputs(scenario)

@@ -61,9 +61,13 @@ rewrites ``x / constant`` as ``x * (1 / constant)`` and folds differently),
 so it is one rounding apart, amplified by the closed loop like any 1-ulp
 perturbation (tests: <= 1e-12 over 0.5-1 s).
 
-Only jittable controllers and the rigid-body plant (no
-:class:`~psta.sim.faults.FaultyPlant`) run here (the others need
-:func:`~psta.sim.runner.rollout`).  By default (``backend="auto"``) a batch
+Only jittable controllers and the rigid-body plant run here, bare or with the sensors'
+faults of a :class:`~psta.sim.faults.FaultyPlant` (noise, accelerometer bias, delay: its
+:func:`~psta.sim.faults.observed` and :func:`~psta.sim.faults.delayed`, the noise levels
+and the key in the batched :class:`~psta.sim.faults.FaultyState`, the delay one per
+program; the same log as :func:`~psta.sim.runner.rollout` bit for bit unbatched); a rotor
+loss or a payload step, which change the plant, and the other controllers and plants need
+:func:`~psta.sim.runner.rollout`.  By default (``backend="auto"``) a batch
 without a log runs as the native loop (:func:`run_native`: the same period
 translated to C++, the same metrics to rounding), and as XLA's program where
 that loop does not apply (:func:`native_unavailable`; one warning saying why).
@@ -85,6 +89,7 @@ from jax.flatten_util import ravel_pytree
 from psta._jax import in_x64, jax, jnp, x32, x64
 from psta.controllers.base import ControllerFns
 from psta.core.errors import ValidationError, closest
+from psta.sim import faults
 from psta.sim.faults import FaultyPlant
 from psta.sim.health import saturation
 from psta.sim.runner import Flight, RunLog, loop_step, unraveller
@@ -229,17 +234,28 @@ class _Spec(NamedTuple):
     log_every: int | None
     metrics: bool
     axes: tuple  #: vmap in_axes of (controller_params, vehicle, disturbance, initial)
+    #: the sensors' delay in control steps when the plant is a sensor-faulty rigid body (the
+    #: initial state a :class:`~psta.sim.faults.FaultyState`); None: the bare rigid body
+    latency: int | None = None
 
 
 def _advance(spec: _Spec, cparams, vehicle: QuadParams, dist):
     """One vehicle's control period with its metrics: ``((loop, acc), k) -> (carry, sample)``."""
 
-    def plant_step(xs, cmd, t):  # = RigidBodyPlant.step with the forcing data dist
+    def rigid_step(xs, cmd, t):  # = RigidBodyPlant.step with the forcing data dist
         return quad_step(vehicle, xs, cmd, t, spec.dt, spec.substeps,
                          lambda tt: spec.external(dist, tt))
 
-    step = functools.partial(loop_step, spec.trajectory, measure, spec.ctrl_step, cparams,
-                             plant_step, spec.dt)
+    plant_step, seen, truth = rigid_step, measure, None
+    if spec.latency is not None:  # = FaultyPlant.step / measure / truth, the sensors' faults
+
+        def plant_step(fs, cmd, t):
+            x1, applied = rigid_step(fs.inner, cmd, t)
+            return faults.observed(fs, x1, measure), applied
+
+        seen, truth = faults.delayed, lambda fs: measure(fs.inner)
+    step = functools.partial(loop_step, spec.trajectory, seen, spec.ctrl_step, cparams,
+                             plant_step, spec.dt, truth=truth)
 
     def advance(carry, k):
         loop, acc = carry
@@ -416,12 +432,20 @@ def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controll
     if not controller.jittable:
         raise ValueError(f"batch_rollout needs a jittable controller; '{controller.name}' "
                          "runs from Python (use psta.sim.runner.rollout)")
+    latency = None
     if isinstance(plant, FaultyPlant):
-        raise ValueError("batch_rollout does not model faults (a FaultyPlant: the scenario's "
-                         "[faults]); use rollout")
+        if not (plant.sensor_only and isinstance(plant.inner, RigidBodyPlant)):
+            raise ValueError("batch_rollout models the sensors' faults (noise, bias, latency) "
+                             "of the rigid body only; a rotor loss or a payload step changes "
+                             "the plant: use rollout")
+        plant, latency = plant.inner, plant.latency
     if not isinstance(plant, RigidBodyPlant):
         raise ValueError("batch_rollout runs the rigid-body plant only (RigidBodyPlant), got "
                          f"{type(plant).__name__}")
+    if initial is not None and (latency is None) != isinstance(initial, QuadState):
+        raise ValueError("batch_rollout: initial= must be the plant's state: a QuadState for "
+                         "the rigid body, a FaultyState (FaultyPlant.initial_state) for one "
+                         "with sensor faults")
     if abs(plant.dt - flight.dt) > 1e-12 * flight.dt:
         raise ValueError(f"batch_rollout: the plant's period {plant.dt} s is not the flight's "
                          f"dt = {flight.dt} s")
@@ -454,7 +478,7 @@ def prepare(flight: Flight, plant: Plant, controller: ControllerFns, *, controll
     spec = _Spec(trajectory=flight.trajectory, ctrl_step=controller.step, external=external,
                  dt=flight.dt, substeps=plant.substeps, n_steps=flight.n_steps, window=window,
                  log_every=None if log_every is None else int(log_every), metrics=bool(metrics),
-                 axes=tuple(None if g is None else 0 for g in given.values()))
+                 axes=tuple(None if g is None else 0 for g in given.values()), latency=latency)
     return BatchProgram(fn=_program(spec, consts), args=args, spec=spec, batch_size=B,
                         consts=consts)
 
@@ -473,9 +497,12 @@ def batch_rollout(flight: Flight, plant: Plant, controller: ControllerFns, *,
     ----------
     flight : Flight
         Trajectory, control period, steps, initial state and metrics window.
-    plant : RigidBodyPlant
+    plant : RigidBodyPlant or FaultyPlant
         The nominal plant: vehicle, sub-steps and forcing (``external``,
-        ``forcing_data``).
+        ``forcing_data``); or a :class:`~psta.sim.faults.FaultyPlant` with the sensors'
+        faults only around one (noise, bias, delay), whose runs then start from
+        :class:`~psta.sim.faults.FaultyState` s (``initial``: each run's noise levels,
+        bias and key; XLA's program only).
     controller : ControllerFns
         A jittable controller; its ``step`` and initial ``state`` are used for every run.
     controller_params, vehicle, disturbance, initial : pytree, optional
@@ -577,6 +604,9 @@ def native_unavailable(prog: BatchProgram) -> str:
 
     if prog.spec.log_every is not None:
         return f"the native batch keeps no log (log_every = {prog.spec.log_every})"
+    if prog.spec.latency is not None:
+        return ("sensor faults (noise, bias, latency) run XLA's batch: the native loop has "
+                "no rule for JAX's random numbers")
     try:
         compiler()
     except BuildError as exc:
@@ -630,6 +660,8 @@ def run_native(prog: BatchProgram, threads: int = 1, key: str | None = None,
     spec, B = prog.spec, prog.batch_size
     if spec.log_every is not None:
         raise ValueError("the native batch keeps no log: log_every must be None")
+    if spec.latency is not None:
+        raise NativeUnavailableError(native_unavailable(prog))
     failed = _NATIVE_FAILED.get((spec, prog.consts, precision))
     if failed:
         raise NativeUnavailableError(failed)
@@ -766,6 +798,11 @@ def stack(trees) -> Any:
     trees = list(trees)
 
     def leaf(*xs):
+        if jax.dtypes.issubdtype(getattr(xs[0], "dtype", None), jax.dtypes.prng_key):
+            # typed PRNG keys (a FaultyState's): stacked as their data
+            return jax.random.wrap_key_data(
+                np.stack([np.asarray(jax.random.key_data(x)) for x in xs]),
+                impl=jax.random.key_impl(xs[0]))
         xs = [np.asarray(x) for x in xs]
         shape = np.broadcast_shapes(*(x.shape for x in xs))
         return np.stack([np.broadcast_to(x, shape) for x in xs])

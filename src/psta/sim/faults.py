@@ -33,10 +33,65 @@ from psta.vehicles.plant import Plant, PlantCapabilities
 from psta.vehicles.quadrotor import quad_step
 
 
+class SensorFaults(NamedTuple):
+    """The sensors' faults of one flight (constant through it)."""
+
+    #: (5,) standard deviations of the noise on the position (m), velocity (m/s), attitude
+    #: (rad, rotation vector), body rates (rad/s) and the accelerometer (m/s^2)
+    noise: jnp.ndarray
+    accel_bias: jnp.ndarray  #: (3,) m/s^2, body: added to the accelerometer's reading
+
+
 class FaultyState(NamedTuple):
     inner: Any  #: the wrapped plant's state
     key: jnp.ndarray  #: PRNG key of the measurement noise
     buffer: Measurement  #: the last ``latency + 1`` measurements, oldest first
+    #: the flight's sensor faults: in the state, so that a compiled loop (the batch's, one
+    #: program for every sample) takes them as inputs rather than as constants
+    sensors: SensorFaults
+
+
+def sensor_faults(faults: dict) -> SensorFaults:
+    """The :class:`SensorFaults` of a validated ``[faults]`` table (float64 NumPy)."""
+    return SensorFaults(
+        noise=np.asarray([faults["position_noise_m"], faults["velocity_noise_m_s"],
+                          faults["attitude_noise_rad"], faults["rate_noise_rad_s"],
+                          faults["accel_noise_m_s2"]], np.float64),
+        accel_bias=np.asarray(faults["accel_bias_m_s2"], np.float64))
+
+
+def noisy(m: Measurement, key, sensors: SensorFaults) -> Measurement:
+    """``m`` with the sensors' noise drawn from ``key`` and the accelerometer's bias."""
+    n = jax.random.normal(key, (4, 3)) * sensors.noise[:4, None]
+    # the accelerometer's noise from its own key: the other sensors' draws stay as they were
+    n_acc = jax.random.normal(jax.random.fold_in(key, 1), (3,)) * sensors.noise[4]
+    return Measurement(p=m.p + n[0], v=m.v + n[1], R=m.R @ so3.exp(n[2]), w=m.w + n[3],
+                       f_sp=m.f_sp + sensors.accel_bias + n_acc)
+
+
+def faulty_start(x0, first: Measurement, seed: int, latency: int,
+                 sensors: SensorFaults) -> FaultyState:
+    """The :class:`FaultyState` of a flight from the inner plant's state ``x0`` and its
+    measurement ``first``: the noise's key from ``seed``, the delay line filled with the
+    first noisy measurement."""
+    key = jax.random.key(seed)
+    key, sub = jax.random.split(key)
+    return FaultyState(inner=x0, key=key, buffer=_stack(noisy(first, sub, sensors), latency + 1),
+                       sensors=jax.tree_util.tree_map(jnp.asarray, sensors))
+
+
+def observed(state: FaultyState, x1, measure) -> FaultyState:
+    """The state after the inner plant reached ``x1``: its noisy measurement queued."""
+    key, sub = jax.random.split(state.key)
+    new = noisy(measure(x1), sub, state.sensors)
+    buffer = jax.tree_util.tree_map(lambda b, m: jnp.concatenate([b[1:], m[None]]),
+                                    state.buffer, new)
+    return state._replace(inner=x1, key=key, buffer=buffer)
+
+
+def delayed(state: FaultyState) -> Measurement:
+    """What the controller sees: the measurement of ``latency`` steps ago, with noise."""
+    return jax.tree_util.tree_map(lambda b: b[0], state.buffer)
 
 
 def _stack(meas: Measurement, n: int) -> Measurement:
@@ -50,10 +105,7 @@ class FaultyPlant:
         self.inner, self.faults = inner, faults
         self.dt, self.params = inner.dt, inner.params
         self.latency = int(faults["latency_steps"])
-        self.noise = jnp.asarray([faults["position_noise_m"], faults["velocity_noise_m_s"],
-                                  faults["attitude_noise_rad"], faults["rate_noise_rad_s"],
-                                  faults["accel_noise_m_s2"]])
-        self.accel_bias = jnp.asarray(faults["accel_bias_m_s2"])  #: m/s^2, body
+        self.sensors = sensor_faults(faults)
         self.seed = int(seed)
         rl, pl = faults["rotor_loss"], faults["payload"]
         self._varies = rl["time_s"] is not None or pl["time_s"] is not None
@@ -75,10 +127,14 @@ class FaultyPlant:
             native_handle=cap.native_handle and not self._varies)
 
     def initial_state(self, x0) -> FaultyState:
-        key = jax.random.key(self.seed)
-        key, sub = jax.random.split(key)
-        first = self._noisy(self.inner.measure(x0), sub)
-        return FaultyState(inner=x0, key=key, buffer=_stack(first, self.latency + 1))
+        return faulty_start(x0, self.inner.measure(x0), self.seed, self.latency, self.sensors)
+
+    @property
+    def sensor_only(self) -> bool:
+        """Whether the faults are the sensors' only (noise, bias, latency): the rigid plant
+        inside is the scenario's, the faults' values in the state (:func:`psta.sim.batch`
+        batches such flights)."""
+        return not self._varies
 
     def _params_at(self, t):
         p, f = self.inner.params, self._faulty
@@ -93,15 +149,7 @@ class FaultyPlant:
                                     inner.substeps, inner.forcing)
         else:
             x1, applied = self.inner.step(state.inner, cmd, t)
-        return self._observed(state, x1, self.inner.measure), applied
-
-    def _observed(self, state: FaultyState, x1, measure) -> FaultyState:
-        """The state after the inner plant reached ``x1``: its noisy measurement queued."""
-        key, sub = jax.random.split(state.key)
-        new = self._noisy(measure(x1), sub)
-        buffer = jax.tree_util.tree_map(lambda b, m: jnp.concatenate([b[1:], m[None]]),
-                                        state.buffer, new)
-        return FaultyState(inner=x1, key=key, buffer=buffer)
+        return observed(state, x1, self.inner.measure), applied
 
     # --- the compiled MuJoCo loop (psta.sim.runner.NativeLoop), noise and latency only ---
 
@@ -132,18 +180,11 @@ class FaultyPlant:
     def compiled_advance(self, state: FaultyState, rotor_speed, controls, t, handle, row=None,
                          k=0) -> FaultyState:
         x1 = self.inner.compiled_advance(state.inner, rotor_speed, controls, t, handle, row, k)
-        return self._observed(state, x1, self.inner.measure_traced)
-
-    def _noisy(self, m: Measurement, key) -> Measurement:
-        n = jax.random.normal(key, (4, 3)) * self.noise[:4, None]
-        # the accelerometer's noise from its own key: the other sensors' draws stay as they were
-        n_acc = jax.random.normal(jax.random.fold_in(key, 1), (3,)) * self.noise[4]
-        return Measurement(p=m.p + n[0], v=m.v + n[1], R=m.R @ so3.exp(n[2]), w=m.w + n[3],
-                           f_sp=m.f_sp + self.accel_bias + n_acc)
+        return observed(state, x1, self.inner.measure_traced)
 
     def measure(self, state: FaultyState) -> Measurement:
-        """What the controller sees: the measurement of ``latency`` steps ago, with noise."""
-        return jax.tree_util.tree_map(lambda b: b[0], state.buffer)
+        """What the controller sees (:func:`delayed`)."""
+        return delayed(state)
 
     def truth(self, state: FaultyState) -> Measurement:
         """The true state of the base (for metrics and logs)."""

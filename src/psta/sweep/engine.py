@@ -3,8 +3,8 @@
 Where the work runs: without ``scheduler``, ``workers`` or ``client`` in the
 driver process itself (:func:`in_driver`: one process set-up, each compiled
 program and native library loaded once per command, the native batch's
-vehicles on every CPU), unless samples compile a program each (faults, a
-controller that is not jittable: :func:`psta.sweep.worker.compiled_per_sample`),
+vehicles on every CPU), unless samples compile a program each (a rotor loss or payload
+step, a controller that is not jittable: :func:`psta.sweep.worker.compiled_per_sample`),
 which then compile in parallel on an embedded cluster of one worker per CPU;
 with ``workers`` (:func:`dask_client`) an embedded ``LocalCluster`` of that many
 processes with one thread each, or an existing cluster at ``scheduler``

@@ -5,14 +5,17 @@ A sample is a dict ``{parameter path: value}`` (:mod:`psta.sweep.spec`).
 one row per rollout:
 
 * samples the compiled batch can express (jittable controller, rigid-body
-  plant, no ``[faults]`` after the sample's values) run together as one
-  :func:`psta.experiments.batches.fly_batch` per controller, with the sample's
+  plant, no rotor loss or payload step in ``[faults]`` after the sample's values)
+  run together as one :func:`psta.experiments.batches.fly_batch` per controller
+  (and per sensor delay: the samples with sensor faults on their
+  :class:`~psta.sim.faults.FaultyPlant`, XLA's batch), with the sample's
   vehicle (mass and inertia scaled), disturbance (rebuilt from the modified
-  terms; gust arrays zero-padded to a common length), initial state and
-  controller params batched.  The batch is padded to ``pad_to`` elements by
-  repeating its last one, so every chunk of a sweep runs the same compiled
-  program (one compilation per worker process and controller);
-* the others (sensor noise, latency or other faults, the non-jittable
+  terms; gust arrays zero-padded to a common length), initial state (with its
+  noise levels, bias and seed) and controller params batched.  The batch is
+  padded to ``pad_to`` elements by repeating its last one, so every chunk of a
+  sweep runs the same compiled program (one compilation per worker process and
+  controller);
+* the others (a rotor loss or payload step, the non-jittable
   ``mpc``, the MuJoCo plant) run one by one through
   :func:`psta.experiments.assembly.fly` on the same variant of the scenario, and
   their metrics come from :func:`psta.analysis.metrics.tracking_metrics`
@@ -347,16 +350,30 @@ def _error(exc: BaseException) -> str:
 def compiled_per_sample(raw: dict, controllers: list[str], parameters: dict,
                         gains: dict | None = None) -> bool:
     """Whether samples of the raw scenario ``raw`` may run :func:`rollout_metrics`, its
-    program compiled for each sample: ``[faults]`` in the scenario or a ``faults.*``
-    parameter, or a controller that is not jittable (``gains``: its run-wide layer)."""
+    program compiled for each sample: a rotor loss or payload step in its ``[faults]``
+    (which change the plant; the sensors' faults are batched), or a controller that is not
+    jittable (``gains``: its run-wide layer)."""
     key, sc, ctx = scenario_of(raw)
-    if sc.config["faults"] != NO_FAULTS or any(p.startswith("faults.") for p in parameters):
+    if not sensor_faults_only(sc.config["faults"]):
         return True
     return any(not controller_of(key, sc, ctx, name, gains).jittable for name in controllers)
 
 
+def sensor_faults_only(faults: dict) -> bool:
+    """Whether a validated ``[faults]`` table holds the sensors' faults only (noise, bias,
+    latency; the sweep's ``faults.*`` parameters), which the batch models
+    (:func:`psta.sim.batch.prepare`), and no rotor loss or payload step."""
+    return faults["rotor_loss"]["time_s"] is None and faults["payload"]["time_s"] is None
+
+
 def _batchable(sc: Scenario, ctrl: ControllerFns, var: Variant) -> bool:
-    return ctrl.jittable and sc.config["plant"] == "rigid" and var.faults == NO_FAULTS
+    return ctrl.jittable and sc.config["plant"] == "rigid" and sensor_faults_only(var.faults)
+
+
+def _group(ctrl: ControllerFns, var: Variant) -> tuple:
+    """Samples that share one batch program: the controller's structure (:func:`static_key`)
+    and the sensors' delay (the delay line's length; None: no faults, the bare plant)."""
+    return static_key(ctrl), None if var.faults == NO_FAULTS else var.faults["latency_steps"]
 
 
 def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[dict],
@@ -416,7 +433,7 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                                        _error(exc))
                 continue
             if _batchable(sc, ctrl, var):
-                groups.setdefault(static_key(ctrl), []).append((k, ctrl, var))
+                groups.setdefault(_group(ctrl, var), []).append((k, ctrl, var))
                 continue
             t0 = time.perf_counter()
             try:
@@ -449,11 +466,16 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend
     try:
         ctrls = [members[j][1] for j in idx]
         vars_ = [members[j][2] for j in idx]
+        # with sensor faults, each sample's FaultyPlant start (its noise, bias, seed in the
+        # state) on the first sample's plant (their shared delay)
+        faulty = vars_[0].faults != NO_FAULTS
         res = fly_batch(
-            sc, base, controller_params=batch.stack(c.params for c in ctrls),
+            vars_[0].scenario if faulty else sc, base,
+            controller_params=batch.stack(c.params for c in ctrls),
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
-            initial=batch.stack(v.initial for v in vars_), backend=backend, threads=threads,
+            initial=batch.stack(make_plant(v.scenario)[1] if faulty else v.initial
+                                for v in vars_), backend=backend, threads=threads,
             native_key=None if backend == "xla" else batch_key(sc, base))
         wall = (time.perf_counter() - t0) / B
         if res.fallback and notes is not None:
