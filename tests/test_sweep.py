@@ -388,11 +388,13 @@ def test_native_and_xla_rows_of_a_small_sweep_agree():
 
 def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts():
     """GIVEN a sweep on the MuJoCo manipulator over a force step's size and time, the start
-    and a gain of the controller
-    WHEN one worker call runs three samples (they share one compiled NativeLoop in the worker,
-    the gains an input)
+    and a gain of the controller, and two more samples with sensor noise and a delay
+    WHEN one worker call runs the five samples (those without faults share one compiled
+    NativeLoop in the worker, the gains an input; the noisy ones another, with their
+    FaultyPlant's noise levels and seeds in the state)
     THEN each row equals the metrics of that sample flown on its own plant through rollout
-    (gains as constants: one rounding apart, amplified by the loop), and one loop was built."""
+    (gains as constants: one rounding apart, amplified by the loop), and two loops were
+    built."""
     from psta.controllers.base import build_controller
     from psta.sweep import worker
 
@@ -410,9 +412,12 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
             "controllers.psta.horizontal_reserve": {"dist": "uniform", "low": 0.5,
                                                     "high": 0.9}}})
     vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(3)]
+    vals += [{**vals[0], "faults.position_noise_m": 0.004, "faults.latency_steps": 1},
+             {**vals[0], "faults.attitude_noise_rad": 0.003, "faults.latency_steps": 1,
+              "faults.noise_seed": 4}]
     worker._LOOPS.clear()
-    got = worker.run_samples(spec.plan["scenario"], ["psta"], [0, 1, 2], vals, 3, 5.0)
-    assert len(worker._LOOPS) == 1
+    got = worker.run_samples(spec.plan["scenario"], ["psta"], list(range(5)), vals, 3, 5.0)
+    assert len(worker._LOOPS) == 2
     assert {r["status"] for r in got} == {"ok"}
     _, sc, ctx = worker.scenario_of(spec.plan["scenario"])
     for v, row in zip(vals, got, strict=True):
@@ -423,6 +428,8 @@ def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts(
         for k in ("pos_rmse_m", "pos_max_m", "tv_moment_Nm_per_s", "tilt_max_deg"):
             assert m[k] == pytest.approx(row[k], rel=1e-9, abs=1e-12), k
     assert np.ptp([r["pos_rmse_m"] for r in got]) > 1e-4  # the samples really differ
+    # the noise moves each noisy sample's flight off its clean twin's, each its own way
+    assert len({got[0]["pos_rmse_m"], got[3]["pos_rmse_m"], got[4]["pos_rmse_m"]}) == 3
 
 
 # --- real clusters -------------------------------------------------------------------------

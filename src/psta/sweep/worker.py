@@ -79,6 +79,7 @@ from psta.experiments.variants import Variant, make_variant
 from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.sim import batch
+from psta.sim.faults import FaultyPlant
 from psta.sim.health import classify, tilt_deg
 from psta.sim.runner import NativeLoop
 from psta.sweep.samples import chunk_bounds, draw_sample
@@ -270,14 +271,16 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
     """:func:`rollout_metrics` of a MuJoCo sample through a shared :class:`NativeLoop`.
 
     One loop (plant and compiled program, the controller's params an input)
-    per scenario and controller structure (:func:`static_key`) in this process
-    (8 at most): a sample or a tuning trial changes only its inputs -- the
-    disturbance's arrays, the initial state and the gains.  None when the
-    native loop does not apply (faults, a host-only controller or plant option).
+    per scenario, controller structure (:func:`static_key`) and sensor delay in this
+    process (8 at most): a sample or a tuning trial changes only its inputs -- the
+    disturbance's arrays, the initial state (with sensor faults its
+    :class:`~psta.sim.faults.FaultyState`: noise levels, bias, seed) and the gains.  None
+    when the native loop does not apply (a host-only controller or plant option).
     """
-    if sc.config["plant"] != "manipulator" or not ctrl.jittable or var.faults != NO_FAULTS:
+    if sc.config["plant"] != "manipulator" or not ctrl.jittable:
         return None
-    key = (scenario_key, static_key(ctrl))
+    faulty = var.faults != NO_FAULTS  # the sensors' (the MuJoCo plant has no other faults)
+    key = (scenario_key, static_key(ctrl), var.faults["latency_steps"] if faulty else None)
     if key not in _LOOPS:
         plant, _ = make_plant(var.scenario)
         # no native loop (no compiler, rotor drag): remembered, so that the fallback does not
@@ -290,7 +293,10 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
         return None
     plant, loop = _LOOPS[key]
     data = None if plant.forcing_data is None else var.disturbance
-    return log_metrics(sc, var, loop(plant.initial_state(var.initial), data, ctrl.params))
+    # with sensor faults the sample's own start: its noise levels, bias and seed in the state
+    start = (FaultyPlant(plant.inner, var.faults, var.seed).initial_state(
+        plant.inner.initial_state(var.initial)) if faulty else plant.initial_state(var.initial))
+    return log_metrics(sc, var, loop(start, data, ctrl.params))
 
 
 def log_metrics(sc: Scenario, var: Variant, log) -> dict:
