@@ -53,6 +53,7 @@ worker) lets a new worker process load them instead of compiling again.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import json
 import math
@@ -472,11 +473,13 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend
     try:
         ctrls = [members[j][1] for j in idx]
         vars_ = [members[j][2] for j in idx]
-        # with sensor faults, each sample's FaultyPlant start (its noise, bias, seed in the
-        # state) on the first sample's plant (their shared delay)
+        # with sensor faults: the sweep's scenario (its trajectory, the same program for every
+        # chunk) with the first sample's [faults] (their shared delay), and each sample's
+        # FaultyPlant start (its noise levels, bias and seed in the state) batched
         faulty = vars_[0].faults != NO_FAULTS
         res = fly_batch(
-            vars_[0].scenario if faulty else sc, base,
+            dataclasses.replace(sc, config={**sc.config, "faults": vars_[0].faults})
+            if faulty else sc, base,
             controller_params=batch.stack(c.params for c in ctrls),
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
