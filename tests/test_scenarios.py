@@ -5,7 +5,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from psta.scenarios import disturbances, trajectories
@@ -140,6 +140,7 @@ def test_mujoco_step_must_divide_the_control_period():
     assert info.value.field == "manipulator.timestep_s"
 
 
+@settings(max_examples=30)  # each example runs JAX's eager hover_start twice
 @given(rpy=st.lists(st.floats(-3.2, 3.2), min_size=3, max_size=3),
        p=st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3))
 def test_the_loader_s_initial_state_is_jax_s_hover_start_to_rounding(rpy, p):
