@@ -293,6 +293,12 @@ def test_noisy_and_delayed_samples_are_batched_as_their_rollouts_fly():
     clean, noise = got[1]["pos_rmse_m"], got[3]["pos_rmse_m"]
     assert noise != clean and abs(noise - clean) < clean  # noisy, but the same flight
     assert got[5]["pos_rmse_m"] != got[6]["pos_rmse_m"] != got[2]["pos_rmse_m"]
+    # backend "native" runs them on XLA's batch too (the native loop cannot), the same rows
+    notes: set = set()
+    again = worker.run_samples(spec.plan["scenario"], ["geometric"], [3], [noisy], 3, 5.0,
+                               backend="native", notes=notes)
+    assert again[0]["path"] == "xla" and again[0]["pos_rmse_m"] == got[3]["pos_rmse_m"]
+    assert any("random numbers" in n for n in notes)
 
 
 def test_samples_the_batch_cannot_express_fall_back_to_rollout_transparently():

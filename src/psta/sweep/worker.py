@@ -484,7 +484,10 @@ def _run_group(key, sc, members, pad_to, ids, values, name, limit, rows, backend
             vehicle=batch.stack(v.vehicle for v in vars_),
             disturbance=batch.stack(_pad_gusts([v.disturbance for v in vars_], gust_capacity(sc))),
             initial=batch.stack(make_plant(v.scenario)[1] if faulty else v.initial
-                                for v in vars_), backend=backend, threads=threads,
+                                for v in vars_),
+            # "native" asks for the native loop where it runs: sensor faults run XLA's batch
+            # (the fallback noted), as they ran rollout before they were batched
+            backend="auto" if faulty and backend == "native" else backend, threads=threads,
             native_key=None if backend == "xla" else batch_key(sc, base))
         wall = (time.perf_counter() - t0) / B
         if res.fallback and notes is not None:
