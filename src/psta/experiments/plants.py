@@ -27,7 +27,13 @@ def make_plant(scenario: Scenario) -> tuple[Plant, object]:
     other than :data:`NO_FAULTS` wraps the plant in
     :class:`~psta.sim.faults.FaultyPlant`.
     """
-    plant, x0 = _bare_plant(scenario)
+    return with_faults(*_bare_plant(scenario), scenario)
+
+
+def with_faults(plant: Plant, x0, scenario: Scenario) -> tuple[Plant, object]:
+    """``(plant, initial state)`` of the bare ``plant`` at its state ``x0`` with
+    ``scenario``'s ``[faults]``: a :class:`~psta.sim.faults.FaultyPlant` (the scenario's
+    ``seed``) and its start, or ``plant`` and ``x0`` as they are without faults."""
     faults = scenario.config["faults"]
     if faults == NO_FAULTS:
         return plant, x0

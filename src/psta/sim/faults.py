@@ -51,6 +51,12 @@ class FaultyState(NamedTuple):
     sensors: SensorFaults
 
 
+def sensor_faults_only(faults: dict) -> bool:
+    """Whether a validated ``[faults]`` table holds the sensors' faults only (noise, bias,
+    latency), no rotor loss or payload step (which change the plant in flight)."""
+    return faults["rotor_loss"]["time_s"] is None and faults["payload"]["time_s"] is None
+
+
 def sensor_faults(faults: dict) -> SensorFaults:
     """The :class:`SensorFaults` of a validated ``[faults]`` table (float64 NumPy)."""
     return SensorFaults(
@@ -108,7 +114,7 @@ class FaultyPlant:
         self.sensors = sensor_faults(faults)
         self.seed = int(seed)
         rl, pl = faults["rotor_loss"], faults["payload"]
-        self._varies = rl["time_s"] is not None or pl["time_s"] is not None
+        self._varies = not sensor_faults_only(faults)
         if self._varies:
             p = inner.params
             A = np.asarray(p.allocation).copy()

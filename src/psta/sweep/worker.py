@@ -75,12 +75,12 @@ from psta.experiments.assembly import (
     scenario_controller,
 )
 from psta.experiments.batches import fly_batch
-from psta.experiments.plants import NO_FAULTS, make_plant
+from psta.experiments.plants import NO_FAULTS, make_plant, with_faults
 from psta.experiments.variants import Variant, make_variant
 from psta.scenarios.disturbances import DisturbanceParams
 from psta.scenarios.loader import Scenario, build_scenario
 from psta.sim import batch
-from psta.sim.faults import FaultyPlant
+from psta.sim.faults import FaultyPlant, sensor_faults_only
 from psta.sim.health import classify, tilt_deg
 from psta.sim.runner import NativeLoop
 from psta.sweep.samples import chunk_bounds, draw_sample
@@ -280,8 +280,7 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
     """
     if sc.config["plant"] != "manipulator" or not ctrl.jittable:
         return None
-    faulty = var.faults != NO_FAULTS  # the sensors' (the MuJoCo plant has no other faults)
-    key = (scenario_key, static_key(ctrl), var.faults["latency_steps"] if faulty else None)
+    key = (scenario_key, *_group(ctrl, var))  # (the MuJoCo plant has sensor faults only)
     if key not in _LOOPS:
         plant, _ = make_plant(var.scenario)
         # no native loop (no compiler, rotor drag): remembered, so that the fallback does not
@@ -294,9 +293,9 @@ def native_metrics(scenario_key: str, sc: Scenario, ctrl: ControllerFns,
         return None
     plant, loop = _LOOPS[key]
     data = None if plant.forcing_data is None else var.disturbance
-    # with sensor faults the sample's own start: its noise levels, bias and seed in the state
-    start = (FaultyPlant(plant.inner, var.faults, var.seed).initial_state(
-        plant.inner.initial_state(var.initial)) if faulty else plant.initial_state(var.initial))
+    # the sample's own start (with sensor faults its noise levels, bias and seed in the state)
+    bare = plant.inner if isinstance(plant, FaultyPlant) else plant
+    _, start = with_faults(bare, bare.initial_state(var.initial), var.scenario)
     return log_metrics(sc, var, loop(start, data, ctrl.params))
 
 
@@ -364,13 +363,6 @@ def compiled_per_sample(raw: dict, controllers: list[str], parameters: dict,
     if not sensor_faults_only(sc.config["faults"]):
         return True
     return any(not controller_of(key, sc, ctx, name, gains).jittable for name in controllers)
-
-
-def sensor_faults_only(faults: dict) -> bool:
-    """Whether a validated ``[faults]`` table holds the sensors' faults only (noise, bias,
-    latency; the sweep's ``faults.*`` parameters), which the batch models
-    (:func:`psta.sim.batch.prepare`), and no rotor loss or payload step."""
-    return faults["rotor_loss"]["time_s"] is None and faults["payload"]["time_s"] is None
 
 
 def _batchable(sc: Scenario, ctrl: ControllerFns, var: Variant) -> bool:
