@@ -27,6 +27,7 @@ from psta.controllers.base import build_controller
 from psta.experiments import batches
 from psta.experiments.assembly import controller_context, fly
 from psta.experiments.batches import seeded_disturbances
+from psta.experiments.plants import make_plant
 from psta.geometry import so3
 from psta.scenarios import disturbances
 from psta.scenarios.loader import load_scenario
@@ -126,8 +127,6 @@ def test_sensor_faults_alone_are_the_runner_bitwise_and_batched_one_by_one():
     three samples of it (other noise levels and seeds: their FaultyPlant starts) batched
     THEN alone it is the runner's log bit for bit, and each batched sample its own
     runner's log to rounding (1e-12)."""
-    from psta.experiments.plants import make_plant
-
     sc, _, ctrl = _setup(SHORT + FAULTS)
     res = fly_batch(sc, ctrl, log_every=1)
     log = fly(sc, ctrl)
@@ -145,8 +144,6 @@ def test_sensor_faults_alone_are_the_runner_bitwise_and_batched_one_by_one():
 
 
 def test_faults_the_batch_cannot_model_are_refused_by_name():
-    from psta.experiments.plants import make_plant
-
     sc, _, ctrl = _setup([*SHORT, "faults.payload.time_s=0.5",
                           "faults.payload.mass_fraction=0.1"])
     with pytest.raises(ValueError, match="payload step changes the plant: use rollout"):
