@@ -15,9 +15,11 @@ XLA's unfused program and its semantics give 4294967295.0).
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
-from psta import _cgen
+from psta import _cgen, _native
 from psta._jax import jax, jnp, x32, x64
 
 
@@ -87,6 +89,50 @@ def native_lanes(whole, rows: np.ndarray, precision: str = "float64") -> np.ndar
     carries = np.zeros((rows.shape[0], n))
     batch.run(carries, np.ascontiguousarray(rows, np.float64), 1)
     return carries
+
+
+def native_many(packed, lanes: int = 1, precision: str = "float64") -> list[np.ndarray]:
+    """Each ``(whole, x)`` of ``packed`` (``whole(x) -> (y,)``, ``x`` a row of inputs, or with
+    ``lanes`` > 1 one row per lane) as native code of ``precision``, all in ONE library: each
+    ``whole`` one translated function (:func:`psta._cgen.translate`, the prelude once), built
+    with the flags of :class:`psta._cgen.NativeStep` (scalar) or
+    :class:`psta._cgen.NativeBatch` (vector).  GCC's time grows faster than a function's
+    length and each build starts by parsing the prelude and the C++ headers, so many short
+    functions in one build are the cheapest way to compile a long table of cases."""
+    dtype = np.dtype(precision)
+    prelude = _cgen._prelude(lanes, precision)
+    bodies, sizes = [], []
+    with x64() if precision == "float64" else x32():
+        for i, (whole, x) in enumerate(packed):
+            row = np.asarray(x if lanes == 1 else x[0], dtype)
+            sizes.append(jax.eval_shape(whole, row)[0].shape[0])
+            source = _cgen.translate(whole, [row], f"psta_case{i}", lanes=lanes,
+                                     precision=precision)
+            assert source.startswith(prelude)
+            bodies.append(source[len(prelude):])
+    flags = (list(_cgen.FLAGS) if lanes == 1 else
+             [*_cgen.BATCH_FLAGS, *_cgen.prelude.isa(lanes, precision)[1], "-lmvec"])
+    lib = ctypes.CDLL(str(_native.build_shared("test-cgen-many", prelude + "".join(bodies),
+                                               flags)))
+    results = []
+    for i, ((_, x), n) in enumerate(zip(packed, sizes, strict=True)):
+        fn = getattr(lib, f"psta_case{i}")
+        fn.restype, fn.argtypes = None, [ctypes.c_void_p, ctypes.c_void_p]
+        # vector mode: element-major (element i's lanes side by side), 64-byte aligned
+        x_in = _aligned(np.asarray(x, dtype).T.reshape(-1))
+        y = _aligned(np.zeros(n * lanes, dtype))
+        fn((ctypes.c_void_p * 1)(x_in.ctypes.data), (ctypes.c_void_p * 1)(y.ctypes.data))
+        results.append((y if lanes == 1 else y.reshape(n, lanes).T).astype(np.float64))
+    return results
+
+
+def _aligned(a: np.ndarray) -> np.ndarray:
+    """A 64-byte aligned copy of the vector ``a``."""
+    raw = np.empty(a.size + 64 // a.itemsize, a.dtype)
+    start = (-raw.ctypes.data % 64) // a.itemsize
+    out = raw[start:start + a.size]
+    out[:] = a
+    return out
 
 
 def by_rows(fn, *columns: np.ndarray, row: int, precision: str = "float64") -> np.ndarray:

@@ -9,19 +9,19 @@ THEN the results are equal bit for bit, except the transcendental functions
 (the C library's and XLA's may round differently in the last places).  No
 subnormal numbers: XLA:CPU flushes them to zero, the native code keeps them
 (gradual underflow, IEEE's default), a documented difference.  All
-cases run in one translated function per mode (one build each).
+cases run in one library per mode (one build each, a translated function per case) and
+in one XLA program.
 """
 
 from __future__ import annotations
 
-import functools
 import itertools
 import re
 
 import numpy as np
 import pytest
 
-from cgen_harness import native_lanes, native_scalar, pack, unpack, xla
+from cgen_harness import native_many, pack, unpack, xla
 from psta import _cgen
 from psta._jax import jax, jnp, x64
 
@@ -264,59 +264,38 @@ def _primitives(jaxpr) -> set:
     return names
 
 
-#: result elements per translated function at most: GCC's time grows faster than a
-#: function's length (the vector build of integer products and quotients the steepest), so
-#: several short functions build faster than one long one
-CHUNK_ELEMENTS = 150
-
-
-def _chunks(cases):
-    chunks, size = [[]], 0
-    for case in cases:
-        with x64():
-            n = sum(int(np.prod(r.shape, dtype=int)) for r in
-                    jax.tree_util.tree_leaves(jax.eval_shape(case[2], *case[3])))
-        if size + n > CHUNK_ELEMENTS and chunks[-1]:
-            chunks.append([])
-            size = 0
-        chunks[-1].append(case)
-        size += n
-    return chunks
-
-
-@functools.cache
-def _layout():
-    """``(chunks, where)``: the cases in chunks, and each case's (chunk, place) in them
-    (traced when a native test first needs them, not at collection)."""
-    chunks = _chunks(CASES)
-    return chunks, [(c, i) for c, chunk in enumerate(chunks) for i in range(len(chunk))]
-
-
 @pytest.fixture(scope="module")
 def packed():
-    return [pack([(fn, args) for _, _, fn, args in chunk]) for chunk in _layout()[0]]
+    """``(each, table)``: each case packed into a function of one float64 input, and the
+    whole table packed into one (:func:`pack`), traced when a native test first needs them,
+    not at collection.  The native code runs ``each`` (one translated function per case, all
+    in one library: :func:`native_many`), XLA runs ``table`` (one program)."""
+    return ([pack([(fn, args)]) for _, _, fn, args in CASES],
+            pack([(fn, args) for _, _, fn, args in CASES]))
 
 
 @pytest.fixture(scope="module")
 def scalar_run(packed):
-    return [(native_scalar(whole, x), xla(whole, x)) for whole, x, _ in packed]
+    """Every case's results as scalar native code, and the table's as XLA's program."""
+    each, (whole, x, _) = packed
+    return native_many([(w, xc) for w, xc, _ in each]), xla(whole, x)
 
 
 @pytest.fixture(scope="module")
 def lanes_run(packed):
-    """Every row of inputs rolled by its lane number within each argument (so the lanes
-    differ), as vector code and as XLA's program."""
+    """The same, with every case's row of inputs rolled by the lane number within each
+    argument (so the lanes differ), as vector code and row by row as XLA's program."""
     lanes = _cgen.cpu_lanes()
     if lanes == 1:
         pytest.skip("this CPU has no float64 vectors for the native batch loop")
-    runs = []
-    for chunk, (whole, x, _) in zip(_layout()[0], packed, strict=True):
-        sizes = [np.asarray(a).size for c in chunk for a in c[3]]
-        pieces = np.split(x, np.cumsum(sizes)[:-1])
-        rows = np.stack([np.concatenate([np.roll(p, k) for p in pieces])
-                         for k in range(lanes)])
-        runs.append((native_lanes(whole, rows), np.stack([xla(whole, r) for r in rows])))
-    return runs
+    each, (whole, _, _) = packed
+    rows = []
+    for (_, _, _, args), (_, x, _) in zip(CASES, each, strict=True):
+        pieces = np.split(x, np.cumsum([np.asarray(a).size for a in args])[:-1])
+        rows.append(np.stack([np.concatenate([np.roll(p, k) for p in pieces])
+                              for k in range(lanes)]))
+    got = native_many([(w, r) for (w, _, _), r in zip(each, rows, strict=True)], lanes)
+    return got, np.stack([xla(whole, row) for row in np.concatenate(rows, axis=1)])
 
 
 def _compare(case_id, got, want):
@@ -338,29 +317,27 @@ def test_case_binds_its_primitive(index):
         assert name in _primitives(jax.make_jaxpr(fn)(*args)), case_id
 
 
-@pytest.mark.slow  # one native build per chunk of cases
+@pytest.mark.slow  # one native build of every case
 @pytest.mark.xdist_group("cgen-scalar")  # one worker builds them (make test: --dist loadgroup)
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_scalar_native_equals_xla(index, packed, scalar_run):
     """GIVEN a case WHEN run as scalar native code and by XLA THEN the results agree."""
-    c, i = _layout()[1][index]
-    got, want = scalar_run[c]
-    slices = packed[c][2][i]
-    for g, w in zip(unpack(got, slices), unpack(want, slices), strict=True):
+    got, want = scalar_run[0][index], scalar_run[1]
+    (mine,), table = packed[0][index][2], packed[1][2][index]
+    for g, w in zip(unpack(got, mine), unpack(want, table), strict=True):
         _compare(IDS[index], g, w)
 
 
-@pytest.mark.slow  # one native build per chunk of cases
+@pytest.mark.slow  # one native build of every case
 @pytest.mark.xdist_group("cgen-lanes")  # one worker builds them (make test: --dist loadgroup)
 @pytest.mark.parametrize("index", range(len(CASES)), ids=IDS)
 def test_vector_native_equals_xla(index, packed, lanes_run):
     """GIVEN a case with different inputs in each lane WHEN run as vector native code and by
     XLA row by row THEN every lane agrees."""
-    c, i = _layout()[1][index]
-    got, want = lanes_run[c]
-    slices = packed[c][2][i]
+    got, want = lanes_run[0][index], lanes_run[1]
+    (mine,), table = packed[0][index][2], packed[1][2][index]
     for lane in range(got.shape[0]):
-        for g, w in zip(unpack(got[lane], slices), unpack(want[lane], slices), strict=True):
+        for g, w in zip(unpack(got[lane], mine), unpack(want[lane], table), strict=True):
             _compare(f"{IDS[index]} lane {lane}", g, w)
 
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pytest
 
-from cgen_harness import by_rows, native_lanes
+from cgen_harness import by_rows, native_lanes, native_many
 from psta import _cgen, _cgen_prelude
 from psta._jax import jax, jnp, x64
 
@@ -83,7 +83,7 @@ UNARY = {"neg": lax.neg, "sign": lax.sign, "not": lax.bitwise_not,
          "to_float": lambda a: a.astype(jnp.float32)}
 
 
-@pytest.mark.slow  # a long function of vector integer divisions to compile
+@pytest.mark.slow  # vector integer divisions to compile
 @pytest.mark.parametrize("dtype", [S32, U32], ids=["int32", "uint32"])
 def test_integer_operations_are_xla_s_bit_for_bit(dtype):
     """Wrap-around, division by zero and MIN / -1, shifts by -1, 0, 32 and 33, uint32's
@@ -95,18 +95,19 @@ def test_integer_operations_are_xla_s_bit_for_bit(dtype):
     ops = {**BINARY, **UNARY, **({"abs": lax.abs} if dtype == S32 else {}),
            "to_other": lambda v: v.astype(other)}
 
-    def fn(x):
-        xa, xb = _joined(x, n, dtype), _joined(x[2 * n:], n, dtype)
-        outs = []
-        for name, op in ops.items():
+    def case(name, op):
+        def fn(x):
+            xa, xb = _joined(x, n, dtype), _joined(x[2 * n:], n, dtype)
             r = op(xa, xb) if name in BINARY else op(xa)
-            outs.append(r.astype(jnp.float32) if r.dtype in (jnp.bool_, jnp.float32)
-                        else _split(r))
-        return jnp.concatenate(outs)
+            return (r.astype(jnp.float32) if r.dtype in (jnp.bool_, jnp.float32)
+                    else _split(r)),
+        return fn
 
-    columns = np.concatenate([_halves(a, dtype), _halves(b, dtype)])
-    got, want = _single_lanes(fn, _rows(columns)), _xla(fn, _rows(columns))
-    np.testing.assert_array_equal(got, want)
+    rows = _rows(np.concatenate([_halves(a, dtype), _halves(b, dtype)]))
+    cases = {name: case(name, op) for name, op in ops.items()}
+    got = native_many([(fn, rows) for fn in cases.values()], LANES, "float32")
+    for (name, fn), g in zip(cases.items(), got, strict=True):
+        np.testing.assert_array_equal(g, _xla(lambda x, fn=fn: fn(x)[0], rows), err_msg=name)
 
 
 #: no subnormal results: XLA:CPU flushes them to zero, the native code keeps them
@@ -122,21 +123,32 @@ def test_float_operations_and_conversions_are_xla_s_bit_for_bit():
     a, b = (np.asarray(v) for v in zip(*itertools.product(FLOATS, FLOATS), strict=True))
     n = a.size
     conv = np.asarray(FLOATS + TO_INT)
+    ops = {"add": lambda xa, xb: xa + xb, "sub": lambda xa, xb: xa - xb,
+           "mul": lambda xa, xb: xa * xb, "div": lambda xa, xb: xa / xb,
+           "max": lax.max, "min": lax.min, "max0": lambda xa, _: lax.max(xa, 0.0),
+           "min1": lambda xa, _: lax.min(xa, 1.0), "neg": lambda xa, _: -xa,
+           "abs": lambda xa, _: jnp.abs(xa), "sqrt": lambda xa, _: jnp.sqrt(xa),
+           "floor": lambda xa, _: jnp.floor(xa), "ceil": lambda xa, _: jnp.ceil(xa),
+           "round": lambda xa, _: jnp.round(xa), "sign": lambda xa, _: lax.sign(xa),
+           "isfinite": lambda xa, _: jnp.isfinite(xa).astype(jnp.float32),
+           "div3": lambda xa, _: xa / 3.0, "div10": lambda xa, _: xa / 10.0,
+           "where": lambda xa, xb: jnp.where(xa > xb, xa, xb)}
 
-    def fn(x):
-        xa, xb, xc = x[:n], x[n:2 * n], x[2 * n:]
-        return jnp.concatenate([
-            xa + xb, xa - xb, xa * xb, xa / xb, lax.max(xa, xb), lax.min(xa, xb),
-            lax.max(xa, 0.0), lax.min(xa, 1.0), -xa, jnp.abs(xa), jnp.sqrt(xa), jnp.floor(xa),
-            jnp.ceil(xa), jnp.round(xa), lax.sign(xa), jnp.isfinite(xa).astype(jnp.float32),
-            xa / 3.0, xa / 10.0, jnp.where(xa > xb, xa, xb),
-            _split(xc.astype(jnp.int32)), _split(xc.astype(jnp.uint32))])
+    def case(op):
+        return lambda x: (op(x[:n], x[n:2 * n]),)
 
-    columns = np.concatenate([a, b, conv])
-    got, want = _single_lanes(fn, _rows(columns)), _xla(fn, _rows(columns))
-    np.testing.assert_array_equal(got, want)
-    same = ~np.isnan(want)
-    np.testing.assert_array_equal(np.signbit(got[same]), np.signbit(want[same]))
+    def conversions(x):
+        xc = x[2 * n:]
+        return (jnp.concatenate([_split(xc.astype(jnp.int32)), _split(xc.astype(jnp.uint32))]),)
+
+    rows = _rows(np.concatenate([a, b, conv]))
+    cases = {**{name: case(op) for name, op in ops.items()}, "conversions": conversions}
+    got = native_many([(fn, rows) for fn in cases.values()], LANES, "float32")
+    for (name, fn), g in zip(cases.items(), got, strict=True):
+        want = _xla(lambda x, fn=fn: fn(x)[0], rows)
+        np.testing.assert_array_equal(g, want, err_msg=name)
+        same = ~np.isnan(want)
+        np.testing.assert_array_equal(np.signbit(g[same]), np.signbit(want[same]), err_msg=name)
 
 
 # -- the inline functions --------------------------------------------------------------------
