@@ -105,13 +105,13 @@ def native_many(packed, lanes: int = 1, precision: str = "float64") -> list[np.n
     with x64() if precision == "float64" else x32():
         for i, (whole, x) in enumerate(packed):
             row = np.asarray(x if lanes == 1 else x[0], dtype)
-            sizes.append(jax.eval_shape(whole, row)[0].shape[0])
+            closed = jax.make_jaxpr(whole)(row)  # traced once: its result's size, translated
+            sizes.append(closed.out_avals[0].shape[0])
             source = _cgen.translate(whole, [row], f"psta_case{i}", lanes=lanes,
-                                     precision=precision)
+                                     closed=closed, precision=precision)
             assert source.startswith(prelude)
             bodies.append(source[len(prelude):])
-    flags = (list(_cgen.FLAGS) if lanes == 1 else
-             [*_cgen.BATCH_FLAGS, *_cgen.prelude.isa(lanes, precision)[1], "-lmvec"])
+    flags = list(_cgen.FLAGS if lanes == 1 else _cgen.batch_flags(lanes, precision))
     lib = ctypes.CDLL(str(_native.build_shared("test-cgen-many", prelude + "".join(bodies),
                                                flags)))
     results = []

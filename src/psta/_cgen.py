@@ -1272,6 +1272,14 @@ BATCH_FLAGS = ("-O2", "-fno-trapping-math", *FLAGS[1:])
 SCHEDULE_FLAGS = ("-fschedule-insns", "-fsched-pressure")
 
 
+def batch_flags(lanes: int, precision: str = "float64", schedule: bool = False) -> tuple:
+    """The compiler flags of :class:`NativeBatch`'s library: :data:`BATCH_FLAGS`, with
+    ``schedule`` :data:`SCHEDULE_FLAGS`, and for ``lanes`` > 1 the vector ISA of ``lanes``
+    values of ``precision`` with glibc's vector math."""
+    return (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
+            *((*prelude.isa(lanes, precision)[1], "-lmvec") if lanes > 1 else ()))
+
+
 class NativeBatch:
     """A closed loop's step ``fn(carry, k, params) -> (carry,)`` run natively over a batch.
 
@@ -1306,8 +1314,7 @@ class NativeBatch:
         driver = _VECTOR_DRIVER if self.lanes > 1 else _SCALAR_DRIVER
         driver = (driver.replace("NN", str(n)).replace("MM", str(m))
                   .replace("LANES", str(self.lanes)).replace("CHUNK", str(CHUNK)))
-        flags = (*BATCH_FLAGS, *(SCHEDULE_FLAGS if schedule else ()),
-                 *((*prelude.isa(self.lanes, precision)[1], "-lmvec") if self.lanes > 1 else ()))
+        flags = batch_flags(self.lanes, precision, schedule)
         zeros = [np.zeros(k, precision) for k in (n, 1, m)]
         self.path = _library(fn, zeros, stem, driver, flags, lanes=self.lanes, hoist=True,
                              known=known, precision=precision)
