@@ -103,11 +103,14 @@ def isa(lanes: int, precision: str = "float64") -> tuple:
     return ISA[lanes * PRECISIONS[precision].bytes // 8]
 
 
-_HEADERS = "#include <cfloat>\n#include <climits>\n#include <cmath>\n#include <cstdint>\n"
+#: Every helper is always inlined: left to GCC's inliner, its heuristics weigh each of a
+#: long step's thousands of calls, most of a large library's build time.
+_HEADERS = ("#include <cfloat>\n#include <climits>\n#include <cmath>\n#include <cstdint>\n"
+            "#define P_INLINE inline __attribute__((always_inline))\n")
 #: A value of any type into (and out of) 8-byte slots: the hoisted values of a batch's step.
-_SLOTS = ("template <class T> inline void p_put(double* s, T v) { "
+_SLOTS = ("template <class T> P_INLINE void p_put(double* s, T v) { "
           "__builtin_memcpy(s, &v, sizeof v); }\n"
-          "template <class T> inline T p_get(const double* s) { "
+          "template <class T> P_INLINE T p_get(const double* s) { "
           "T v; __builtin_memcpy(&v, s, sizeof v); return v; }\n")
 
 
@@ -118,26 +121,26 @@ def _scalar_ints() -> str:
         signed = tag != "u32"
         overflow = f"(a == {lo} && b == ({T})-1)" if signed else "false"
         out.append(
-            f"inline {T} i_add_{tag}({T} a, {T} b) {{ return ({T})(({U})a + ({U})b); }}\n"
-            f"inline {T} i_sub_{tag}({T} a, {T} b) {{ return ({T})(({U})a - ({U})b); }}\n"
-            f"inline {T} i_mul_{tag}({T} a, {T} b) {{ return ({T})(({U})a * ({U})b); }}\n"
-            f"inline {T} i_neg_{tag}({T} a) {{ return ({T})(({U})0 - ({U})a); }}\n"
-            f"inline {T} i_abs_{tag}({T} a) {{ return "
+            f"P_INLINE {T} i_add_{tag}({T} a, {T} b) {{ return ({T})(({U})a + ({U})b); }}\n"
+            f"P_INLINE {T} i_sub_{tag}({T} a, {T} b) {{ return ({T})(({U})a - ({U})b); }}\n"
+            f"P_INLINE {T} i_mul_{tag}({T} a, {T} b) {{ return ({T})(({U})a * ({U})b); }}\n"
+            f"P_INLINE {T} i_neg_{tag}({T} a) {{ return ({T})(({U})0 - ({U})a); }}\n"
+            f"P_INLINE {T} i_abs_{tag}({T} a) {{ return "
             + (f"a < 0 ? i_neg_{tag}(a) : a; }}\n" if signed else "a; }\n")
-            + f"inline {T} i_sign_{tag}({T} a) {{ return ({T})((a > 0) - "
+            + f"P_INLINE {T} i_sign_{tag}({T} a) {{ return ({T})((a > 0) - "
             + ("(a < 0)); }\n" if signed else "0); }\n")
-            + f"inline {T} i_max_{tag}({T} a, {T} b) {{ return a > b ? a : b; }}\n"
-            f"inline {T} i_min_{tag}({T} a, {T} b) {{ return a < b ? a : b; }}\n"
-            f"inline {T} i_not_{tag}({T} a) {{ return ({T})~a; }}\n"
-            f"inline {T} i_div_{tag}({T} a, {T} b) {{ return b == 0 ? ({T})-1 : "
+            + f"P_INLINE {T} i_max_{tag}({T} a, {T} b) {{ return a > b ? a : b; }}\n"
+            f"P_INLINE {T} i_min_{tag}({T} a, {T} b) {{ return a < b ? a : b; }}\n"
+            f"P_INLINE {T} i_not_{tag}({T} a) {{ return ({T})~a; }}\n"
+            f"P_INLINE {T} i_div_{tag}({T} a, {T} b) {{ return b == 0 ? ({T})-1 : "
             f"{overflow} ? a : ({T})(a / b); }}\n"
-            f"inline {T} i_rem_{tag}({T} a, {T} b) {{ return b == 0 ? a : "
+            f"P_INLINE {T} i_rem_{tag}({T} a, {T} b) {{ return b == 0 ? a : "
             f"{overflow} ? ({T})0 : ({T})(a % b); }}\n"
-            f"inline {T} i_shl_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? ({T})0 : "
+            f"P_INLINE {T} i_shl_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? ({T})0 : "
             f"({T})(({U})a << ({U})b); }}\n"
-            f"inline {T} i_srl_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? ({T})0 : "
+            f"P_INLINE {T} i_srl_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? ({T})0 : "
             f"({T})(({U})a >> ({U})b); }}\n"
-            f"inline {T} i_sra_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? "
+            f"P_INLINE {T} i_sra_{tag}({T} a, {T} b) {{ return ({U})b >= {bits} ? "
             f"({T})(({S})a < 0 ? -1 : 0) : ({T})(({S})a >> ({U})b); }}\n")
     return "".join(out)
 
@@ -158,37 +161,37 @@ def _scalar_conversions() -> str:
                         f"x >= (double){hi} ? {hi} : ({cd})x")
             else:  # integer to integer (two's complement, modulo) or to double
                 body = f"({cd})x"
-            out.append(f"inline {cd} cvt_{src}_{dst}({cs} x) {{ return {body}; }}\n")
+            out.append(f"P_INLINE {cd} cvt_{src}_{dst}({cs} x) {{ return {body}; }}\n")
     return "".join(out)
 
 
 def scalar_prelude() -> str:
     """The helpers of scalar code (one evaluation per call)."""
     return (_HEADERS + "namespace {\n"
-            + "".join(f"inline double m_{f}(double x) {{ return std::{f}(x); }}\n" for f in MATH1)
-            + "".join(f"inline double m_{f}(double x, double y) {{ return std::{f}(x, y); }}\n"
+            + "".join(f"P_INLINE double m_{f}(double x) {{ return std::{f}(x); }}\n" for f in MATH1)
+            + "".join(f"P_INLINE double m_{f}(double x, double y) {{ return std::{f}(x, y); }}\n"
                       for f in MATH2)
-            + r"""inline bool m_isfinite(double x) { return std::isfinite(x); }
-inline double m_sqrtpow(double x) { return x == -INFINITY ? INFINITY : std::sqrt(x) + 0.0; }
-inline double p_max(double a, double b) {
+            + r"""P_INLINE bool m_isfinite(double x) { return std::isfinite(x); }
+P_INLINE double m_sqrtpow(double x) { return x == -INFINITY ? INFINITY : std::sqrt(x) + 0.0; }
+P_INLINE double p_max(double a, double b) {
   return (a != a || b != b) ? a + b : (a > b || (a == b && !std::signbit(a))) ? a : b; }
-inline double p_min(double a, double b) {
+P_INLINE double p_min(double a, double b) {
   return (a != a || b != b) ? a + b : (a < b || (a == b && std::signbit(a))) ? a : b; }
-inline double p_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
-inline bool b_not(bool x) { return !x; }
-inline bool b_lt(bool a, bool b) { return !a & b; }
-inline bool b_le(bool a, bool b) { return !a | b; }
-inline bool b_gt(bool a, bool b) { return a & !b; }
-inline bool b_ge(bool a, bool b) { return a | !b; }
-template <class T> inline T m_take(const T* table, long long i) { return table[i]; }
+P_INLINE double p_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
+P_INLINE bool b_not(bool x) { return !x; }
+P_INLINE bool b_lt(bool a, bool b) { return !a & b; }
+P_INLINE bool b_le(bool a, bool b) { return !a | b; }
+P_INLINE bool b_gt(bool a, bool b) { return a & !b; }
+P_INLINE bool b_ge(bool a, bool b) { return a | !b; }
+template <class T> P_INLINE T m_take(const T* table, long long i) { return table[i]; }
 """ + _SLOTS
             + _scalar_ints() + _scalar_conversions() + "}  // namespace\n")
 
 
 def _vector_ints() -> str:
-    out = ["inline VI w_s32(VI x) { return ((VI)((VU)x << 32)) >> 32; }\n"
-           "inline VI w_u32(VI x) { return x & bci(0xffffffffLL); }\n"
-           "inline VI w_s64(VI x) { return x; }\n"]
+    out = ["P_INLINE VI w_s32(VI x) { return ((VI)((VU)x << 32)) >> 32; }\n"
+           "P_INLINE VI w_u32(VI x) { return x & bci(0xffffffffLL); }\n"
+           "P_INLINE VI w_s64(VI x) { return x; }\n"]
     for tag, (_, _, bits, _, _) in _INTS.items():
         w = f"w_{tag}"
         mask = "0xffffffffLL" if bits == 32 else "-1LL"
@@ -196,26 +199,27 @@ def _vector_ints() -> str:
         oob = (f"VI oob = (VI)((VU)b >= (VU)bci({bits}LL)); "
                "VU s = (VU)(oob ? bci(0LL) : b);")
         out.append(
-            "".join(f"inline VI i_{op}_{tag}(VI a, VI b) {{ return {w}((VI)((VU)a {c} (VU)b)); }}\n"
+            "".join(f"P_INLINE VI i_{op}_{tag}(VI a, VI b) {{ "
+                    f"return {w}((VI)((VU)a {c} (VU)b)); }}\n"
                     for op, c in (("add", "+"), ("sub", "-"), ("mul", "*")))
-            + f"inline VI i_neg_{tag}(VI a) {{ return {w}((VI)(-(VU)a)); }}\n"
-            f"inline VI i_abs_{tag}(VI a) {{ return a < bci(0LL) ? i_neg_{tag}(a) : a; }}\n"
-            f"inline VI i_sign_{tag}(VI a) {{ return (a > bci(0LL) ? bci(1LL) : bci(0LL)) - "
+            + f"P_INLINE VI i_neg_{tag}(VI a) {{ return {w}((VI)(-(VU)a)); }}\n"
+            f"P_INLINE VI i_abs_{tag}(VI a) {{ return a < bci(0LL) ? i_neg_{tag}(a) : a; }}\n"
+            f"P_INLINE VI i_sign_{tag}(VI a) {{ return (a > bci(0LL) ? bci(1LL) : bci(0LL)) - "
             "(a < bci(0LL) ? bci(1LL) : bci(0LL)); }\n"
-            f"inline VI i_max_{tag}(VI a, VI b) {{ return a > b ? a : b; }}\n"
-            f"inline VI i_min_{tag}(VI a, VI b) {{ return a < b ? a : b; }}\n"
-            f"inline VI i_not_{tag}(VI a) {{ return {w}(~a); }}\n"
-            f"inline VI i_div_{tag}(VI a, VI b) {{ VI zero = b == bci(0LL); VI bad = zero | "
+            f"P_INLINE VI i_max_{tag}(VI a, VI b) {{ return a > b ? a : b; }}\n"
+            f"P_INLINE VI i_min_{tag}(VI a, VI b) {{ return a < b ? a : b; }}\n"
+            f"P_INLINE VI i_not_{tag}(VI a) {{ return {w}(~a); }}\n"
+            f"P_INLINE VI i_div_{tag}(VI a, VI b) {{ VI zero = b == bci(0LL); VI bad = zero | "
             "((a == bci(LLONG_MIN)) & (b == bci(-1LL))); VI q = a / (bad ? bci(1LL) : b); "
             f"return {w}(zero ? bci(-1LL) : (bad ? a : q)); }}\n"
-            f"inline VI i_rem_{tag}(VI a, VI b) {{ VI zero = b == bci(0LL); VI bad = zero | "
+            f"P_INLINE VI i_rem_{tag}(VI a, VI b) {{ VI zero = b == bci(0LL); VI bad = zero | "
             "((a == bci(LLONG_MIN)) & (b == bci(-1LL))); VI r = a % (bad ? bci(1LL) : b); "
             f"return {w}(zero ? a : (bad ? bci(0LL) : r)); }}\n"
-            f"inline VI i_shl_{tag}(VI a, VI b) {{ {oob} "
+            f"P_INLINE VI i_shl_{tag}(VI a, VI b) {{ {oob} "
             f"return oob ? bci(0LL) : {w}((VI)((VU)a << s)); }}\n"
-            f"inline VI i_srl_{tag}(VI a, VI b) {{ {oob} "
+            f"P_INLINE VI i_srl_{tag}(VI a, VI b) {{ {oob} "
             f"return oob ? bci(0LL) : {w}((VI)(((VU)a & (VU)bci({mask})) >> s)); }}\n"
-            f"inline VI i_sra_{tag}(VI a, VI b) {{ {oob} VI sa = {sa}; "
+            f"P_INLINE VI i_sra_{tag}(VI a, VI b) {{ {oob} VI sa = {sa}; "
             f"return {w}(oob ? (sa < bci(0LL) ? bci(-1LL) : bci(0LL)) : (sa >> (VI)s)); }}\n")
     return "".join(out)
 
@@ -253,7 +257,7 @@ def _vector_conversions(precision: str = "float64") -> str:
                         "return __builtin_convertvector(c, VI);")
             else:
                 body = "return x;" if single else f"return w_{dst}(x);"
-            out.append(f"inline {r} cvt_{src}_{dst}({a} x) {{ {body} }}\n")
+            out.append(f"P_INLINE {r} cvt_{src}_{dst}({a} x) {{ {body} }}\n")
     return "".join(out)
 
 
@@ -366,9 +370,9 @@ def _vector_sincos(lanes: int, precision: str = "float64") -> str:
         f"__attribute__((noinline, cold)) VD p_{f}_lanes(VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::{f}(x[k]);\n"
         "  return v;\n}\n" for f in ("sin", "cos"))
-    return ("inline bool p_any(VI m) { return P_ANY(m); }\n" + libm +
+    return ("P_INLINE bool p_any(VI m) { return P_ANY(m); }\n" + libm +
             "struct p_sc { VD s, c; VI q; };\n"
-            "inline __attribute__((always_inline)) p_sc p_sincos(VD x) {\n"
+            "P_INLINE p_sc p_sincos(VD x) {\n"
             f"  const VD shifted = p_fma(x, bcd({_rounded([2 / math.pi], precision)[0].hex()}), "
             f"bcd({shifter}));\n"
             f"  const VD k = shifted - bcd({shifter});\n"
@@ -378,13 +382,13 @@ def _vector_sincos(lanes: int, precision: str = "float64") -> str:
             f"  const VD s = p_fma(r * z, {_horner(S, 'z')}, r);\n"
             f"  const VD c = w + p_fma(z * z, {_horner(C, 'z')}, (bcd(1.0) - w) - hz);\n"
             "  return p_sc{s, c, (VI)shifted};\n}\n"
-            "inline VI p_outside(VD x) {\n"
+            "P_INLINE VI p_outside(VD x) {\n"
             f"  return ~(m_fabs(x) <= bcd({SINCOS_LIMIT.hex()})); }}\n"
-            "inline VD p_quadrant(p_sc t, VI q) {\n"
+            "P_INLINE VD p_quadrant(p_sc t, VI q) {\n"
             "  const VD v = (q & bci(1LL)) != bci(0LL) ? t.c : t.s;\n"
             f"  return (VD)((VI)v ^ ((q & bci(2LL)) << {sign_bit - 1})); }}\n"
             + "".join(
-                f"inline __attribute__((always_inline)) VD m_{f}(VD x) {{\n"
+                f"P_INLINE VD m_{f}(VD x) {{\n"
                 f"  const p_sc t = p_sincos(x); const VD v = {v};\n"
                 "  const VI out = p_outside(x);\n"
                 f"  return __builtin_expect(p_any(out), 0) ? p_{f}_lanes(x, v, out) : v; }}\n"
@@ -476,7 +480,7 @@ def _vector_arcs(lanes: int, precision: str = "float64") -> str:
 
     sign = f"bci(0x{1 << (8 * PRECISIONS[precision].bytes - 1):X}LL)"
     return (
-        "inline VD m_acos(VD x) {\n"
+        "P_INLINE VD m_acos(VD x) {\n"
         "  const VD a = m_fabs(x); const VI big = a > bcd(0.5);\n"
         "  const VD z = big ? bcd(0.5) * (bcd(1.0) - a) : x * x;\n"
         "  const VD s = big ? m_sqrt(z) : a;\n" + a_stmts +
@@ -487,7 +491,7 @@ def _vector_arcs(lanes: int, precision: str = "float64") -> str:
         f"__attribute__((noinline, cold)) VD p_atan2_lanes(VD y, VD x, VD v, VI out) {{\n"
         f"  for (int k = 0; k < {lanes}; ++k) if (out[k]) v[k] = std::atan2(y[k], x[k]);\n"
         "  return v;\n}\n"
-        "inline __attribute__((always_inline)) VD m_atan2(VD y, VD x) {\n"
+        "P_INLINE VD m_atan2(VD y, VD x) {\n"
         "  const VD ay = m_fabs(y), ax = m_fabs(x); const VI swap = ay > ax;\n"
         "  const VD t = (swap ? ax : ay) / (swap ? ay : ax);\n"
         f"  const VI red = t > {c(k['tan_pi_8'])};\n"
@@ -553,23 +557,23 @@ def _single_ints() -> str:
             div = zero + "VI q = (VI)((VU)a / (VU)(zero ? bci(1) : b)); return zero ? bci(-1) : q;"
             rem = zero + "VI r = (VI)((VU)a % (VU)(zero ? bci(1) : b)); return zero ? a : r;"
         out.append(
-            "".join(f"inline VI i_{op}_{tag}(VI a, VI b) {{ return (VI)((VU)a {c} (VU)b); }}\n"
+            "".join(f"P_INLINE VI i_{op}_{tag}(VI a, VI b) {{ return (VI)((VU)a {c} (VU)b); }}\n"
                     for op, c in (("add", "+"), ("sub", "-"), ("mul", "*")))
-            + f"inline VI i_neg_{tag}(VI a) {{ return (VI)(-(VU)a); }}\n"
-            f"inline VI i_abs_{tag}(VI a) {{ return "
+            + f"P_INLINE VI i_neg_{tag}(VI a) {{ return (VI)(-(VU)a); }}\n"
+            f"P_INLINE VI i_abs_{tag}(VI a) {{ return "
             + (f"a < bci(0) ? i_neg_{tag}(a) : a; }}\n" if signed else "a; }\n")
-            + f"inline VI i_sign_{tag}(VI a) {{ return "
+            + f"P_INLINE VI i_sign_{tag}(VI a) {{ return "
             + ("(a > bci(0) ? bci(1) : bci(0)) - (a < bci(0) ? bci(1) : bci(0)); }\n" if signed
                else "a != bci(0) ? bci(1) : bci(0); }\n")
-            + f"inline VI i_max_{tag}(VI a, VI b) {{ return {u}a > {u}b ? a : b; }}\n"
-            f"inline VI i_min_{tag}(VI a, VI b) {{ return {u}a < {u}b ? a : b; }}\n"
-            f"inline VI i_not_{tag}(VI a) {{ return ~a; }}\n"
-            f"inline VI i_div_{tag}(VI a, VI b) {{ {div} }}\n"
-            f"inline VI i_rem_{tag}(VI a, VI b) {{ {rem} }}\n"
-            + "".join(f"inline VI i_{op}_{tag}(VI a, VI b) {{ {oob} "
+            + f"P_INLINE VI i_max_{tag}(VI a, VI b) {{ return {u}a > {u}b ? a : b; }}\n"
+            f"P_INLINE VI i_min_{tag}(VI a, VI b) {{ return {u}a < {u}b ? a : b; }}\n"
+            f"P_INLINE VI i_not_{tag}(VI a) {{ return ~a; }}\n"
+            f"P_INLINE VI i_div_{tag}(VI a, VI b) {{ {div} }}\n"
+            f"P_INLINE VI i_rem_{tag}(VI a, VI b) {{ {rem} }}\n"
+            + "".join(f"P_INLINE VI i_{op}_{tag}(VI a, VI b) {{ {oob} "
                       f"return oob ? bci(0) : (VI)((VU)a {c} s); }}\n"
                       for op, c in (("shl", "<<"), ("srl", ">>")))
-            + f"inline VI i_sra_{tag}(VI a, VI b) {{ {oob} "
+            + f"P_INLINE VI i_sra_{tag}(VI a, VI b) {{ {oob} "
             "return oob ? (a < bci(0) ? bci(-1) : bci(0)) : (a >> (VI)s); }\n")
     return "".join(out)
 
@@ -593,38 +597,38 @@ def vector_prelude(lanes: int, precision: str = "float64") -> str:
             + "".join(f'extern "C" VD _ZGV{letter}N{lanes}v_{m}{f}(VD);\n' for m in VMATH)
             + f'extern "C" VD _ZGV{letter}N{lanes}vv_pow{f}(VD, VD);\n'
             + "namespace {\n"
-            + "".join(f"inline VD m_{m}(VD x) {{ return _ZGV{letter}N{lanes}v_{m}{f}(x); }}\n"
+            + "".join(f"P_INLINE VD m_{m}(VD x) {{ return _ZGV{letter}N{lanes}v_{m}{f}(x); }}\n"
                       for m in VMATH)
-            + "".join(f"inline VD m_{m}(VD x) {{ {loop} r[k] = std::{m}(x[k]); return r; }}\n"
+            + "".join(f"P_INLINE VD m_{m}(VD x) {{ {loop} r[k] = std::{m}(x[k]); return r; }}\n"
                       for m in MATH1 if m not in (*VMATH, *INLINE, "fabs"))
-            + f"inline VD m_pow(VD x, VD y) {{ return _ZGV{letter}N{lanes}vv_pow{f}(x, y); }}\n"
-            + "".join(f"inline VD m_{m}(VD x, VD y) {{ {loop} r[k] = std::{m}(x[k], y[k]); "
+            + f"P_INLINE VD m_pow(VD x, VD y) {{ return _ZGV{letter}N{lanes}vv_pow{f}(x, y); }}\n"
+            + "".join(f"P_INLINE VD m_{m}(VD x, VD y) {{ {loop} r[k] = std::{m}(x[k], y[k]); "
                       "return r; }\n" for m in ("fmod", "nextafter"))
-            + f"inline VD bcd({P.float_t} x) {{ return VD{{{each}}}; }}\n"
-            + "inline VD p_vmin(VD a, VD b) { return P_MIN(a, b); }\n"
-            "inline VD p_vmax(VD a, VD b) { return P_MAX(a, b); }\n"
-            "inline VD p_fma(VD a, VD b, VD c) { return P_FMA(a, b, c); }\n"
-            + f"inline VI bci({P.int_t} x) {{ return VI{{{each}}}; }}\n"
-            + f"inline VD m_take(const {P.float_t}* t, VI i) {{ return VD{{{take}}}; }}\n"
-            + "".join(f"inline VI m_take(const {c}* t, VI i) {{ return VI{{{itake}}}; }}\n"
+            + f"P_INLINE VD bcd({P.float_t} x) {{ return VD{{{each}}}; }}\n"
+            + "P_INLINE VD p_vmin(VD a, VD b) { return P_MIN(a, b); }\n"
+            "P_INLINE VD p_vmax(VD a, VD b) { return P_MAX(a, b); }\n"
+            "P_INLINE VD p_fma(VD a, VD b, VD c) { return P_FMA(a, b, c); }\n"
+            + f"P_INLINE VI bci({P.int_t} x) {{ return VI{{{each}}}; }}\n"
+            + f"P_INLINE VD m_take(const {P.float_t}* t, VI i) {{ return VD{{{take}}}; }}\n"
+            + "".join(f"P_INLINE VI m_take(const {c}* t, VI i) {{ return VI{{{itake}}}; }}\n"
                       for c in ("int32_t", "uint32_t", "long long"))
-            + "inline VI m_take(const bool* t, VI i) {{ return VI{{{}}}; }}\n".format(
+            + "P_INLINE VI m_take(const bool* t, VI i) {{ return VI{{{}}}; }}\n".format(
                 ", ".join(f"-({P.int_t})t[i[{k}]]" for k in range(lanes)))
-            + r"""inline VD bcd(VD x) { return x; }
-inline VI bci(VI x) { return x; }
-inline VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
-inline VI bcb(VI x) { return x; }
-inline VI b_not(VI x) { return ~x; }
-inline VI b_lt(VI a, VI b) { return ~a & b; }
-inline VI b_le(VI a, VI b) { return ~a | b; }
-inline VI b_gt(VI a, VI b) { return a & ~b; }
-inline VI b_ge(VI a, VI b) { return a | ~b; }
-inline VD m_fabs(VD x) { return (VD)((VI)x & bci(MAGNITUDE)); }
-inline VI m_isfinite(VD x) { return m_fabs(x) <= bcd(LARGEST); }
-inline VD m_sqrtpow(VD x) { return x == bcd(-INFINITY) ? bcd(INFINITY) : m_sqrt(x) + bcd(0.0); }
-inline VD p_min(VD a, VD b) { return (VD)((VI)p_vmin(a, b) | (VI)p_vmin(b, a)); }
-inline VD p_max(VD a, VD b) { return -p_min(-a, -b); }
-inline VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
+            + r"""P_INLINE VD bcd(VD x) { return x; }
+P_INLINE VI bci(VI x) { return x; }
+P_INLINE VI bcb(bool x) { return bci(x ? -1LL : 0LL); }
+P_INLINE VI bcb(VI x) { return x; }
+P_INLINE VI b_not(VI x) { return ~x; }
+P_INLINE VI b_lt(VI a, VI b) { return ~a & b; }
+P_INLINE VI b_le(VI a, VI b) { return ~a | b; }
+P_INLINE VI b_gt(VI a, VI b) { return a & ~b; }
+P_INLINE VI b_ge(VI a, VI b) { return a | ~b; }
+P_INLINE VD m_fabs(VD x) { return (VD)((VI)x & bci(MAGNITUDE)); }
+P_INLINE VI m_isfinite(VD x) { return m_fabs(x) <= bcd(LARGEST); }
+P_INLINE VD m_sqrtpow(VD x) { return x == bcd(-INFINITY) ? bcd(INFINITY) : m_sqrt(x) + bcd(0.0); }
+P_INLINE VD p_min(VD a, VD b) { return (VD)((VI)p_vmin(a, b) | (VI)p_vmin(b, a)); }
+P_INLINE VD p_max(VD a, VD b) { return -p_min(-a, -b); }
+P_INLINE VD p_sign(VD a) { return a > 0.0 ? bcd(1.0) : (a < 0.0 ? bcd(-1.0) : a); }
 """.replace("MAGNITUDE", f"0x{(1 << 8 * P.bytes - 1) - 1:x}LL").replace("LARGEST", P.max_t)
             + _SLOTS
             + _vector_sincos(lanes, precision) + _vector_arcs(lanes, precision)
