@@ -349,22 +349,17 @@ def test_samples_compiled_one_by_one_are_told_apart_from_batched_ones(tmp_path):
     assert not in_driver(None, 2, None) and not in_driver("tcp://127.0.0.1:1", None, None)
 
 
-def test_native_and_xla_rows_of_a_small_sweep_agree():
-    """GIVEN four samples of paper-circle at 100 Hz with 10 plant sub-steps (rolled into a
-    C++ loop by the translator) over the true mass and inertia, the disturbance, a gust
-    seed (gust arrays padded per batch), the start and two gains of psta
-    WHEN one worker call runs them on the native batch loop and on XLA's batch program
-    THEN the rows state their paths, the statuses are identical and every metric agrees to
-    1e-8 relative (the native loop's inline sin/cos are within 3 ulp of the C library's,
-    and the closed loop amplifies any rounding difference)."""
+def _small_sweep(controllers: list[str]):
+    """Four samples of paper-circle at 100 Hz with 10 plant sub-steps (rolled into a C++
+    loop by the translator) over the true mass and inertia, the disturbance, a gust seed
+    (gust arrays padded per batch), the start and two gains of psta: ``(spec, values)``;
+    skips without a C++ compiler."""
     import shutil
-
-    from psta.sweep import worker
 
     if shutil.which(os.environ.get("CXX", "g++")) is None:
         pytest.skip("no C++ compiler: the native loop cannot be built")
     spec = parse_sweep_spec({
-        "name": "paths", "scenario": "paper-circle", "controllers": ["psta"], "samples": 4,
+        "name": "paths", "scenario": "paper-circle", "controllers": controllers, "samples": 4,
         "overrides": ["duration_s=1", "metrics_window_s=[0.3, 1]",
                       "initial.position_m=[1, 0, 0.3]"],
         "disturbance": [{"kind": "gusts", "amplitude_N": 3.0, "mean_interval_s": 0.2}],
@@ -376,7 +371,18 @@ def test_native_and_xla_rows_of_a_small_sweep_agree():
             "initial.position_offset_m.y": {"dist": "uniform", "low": -0.3, "high": 0.3},
             "controllers.psta.position.K": {"dist": "uniform", "low": 15.0, "high": 30.0},
             "controllers.psta.attitude.K": {"dist": "choice", "values": [400.0, 600.0]}}})
-    vals = [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(4)]
+    return spec, [samples.draw_sample(spec.parameters, spec.seed, i) for i in range(4)]
+
+
+def test_native_and_xla_rows_of_a_small_sweep_agree():
+    """GIVEN the small sweep (:func:`_small_sweep`)
+    WHEN one worker call runs it on the native batch loop and on XLA's batch program
+    THEN the rows state their paths, the statuses are identical and every metric agrees to
+    1e-8 relative (the native loop's inline sin/cos are within 3 ulp of the C library's,
+    and the closed loop amplifies any rounding difference)."""
+    from psta.sweep import worker
+
+    spec, vals = _small_sweep(["psta"])
     rows = {}
     for backend in ("native", "xla"):
         notes: set = set()
@@ -390,6 +396,24 @@ def test_native_and_xla_rows_of_a_small_sweep_agree():
             assert nat[key] == pytest.approx(xla[key], rel=1e-8, abs=1e-12), key
     assert np.ptp([r["pos_rmse_m"] for r in rows["native"]]) > 1e-3  # the samples differ
     assert cli.BACKEND_CHOICES == batch.BACKENDS  # the CLI's choices, without importing JAX
+
+
+def test_controllers_in_threads_of_their_own_give_the_rows_of_one_thread():
+    """GIVEN the small sweep with two controllers on the native batch loop
+    WHEN a worker call runs it on two threads (each controller's batches in a thread of its
+    own: one library builds while the other is translated) and on one
+    THEN every row is the same but for its wall time, the metrics bit for bit."""
+    from psta.sweep import worker
+
+    spec, vals = _small_sweep(["psta", "geometric"])
+    rows = {t: worker.run_samples(spec.plan["scenario"], ["psta", "geometric"], [0, 1, 2, 3],
+                                  vals, 4, 5.0, backend="native", threads=t) for t in (2, 1)}
+    assert [(r["sample"], r["controller"], r["path"]) for r in rows[2]] == [
+        (i, c, "native") for i in range(4) for c in ("psta", "geometric")]
+    for two, one in zip(rows[2], rows[1], strict=True):
+        assert {k: v for k, v in two.items() if k != "wall_s"} == \
+            {k: v for k, v in one.items() if k != "wall_s"}
+    assert rows[2][0]["pos_rmse_m"] != rows[2][1]["pos_rmse_m"]  # two controllers flew
 
 
 def test_manipulator_samples_share_one_native_loop_and_equal_their_own_rollouts():

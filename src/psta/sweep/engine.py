@@ -296,8 +296,9 @@ def in_driver(scheduler, workers, client, per_sample: bool = False) -> bool:
 
 
 def driver_threads(backend: str) -> int:
-    """Threads of a batch in the driver process (:func:`in_driver`): every CPU for the
-    native loop, one for XLA's program (more gain it nothing)."""
+    """Threads of a chunk in the driver process (:func:`in_driver`): every CPU for the
+    native loop (shared among the controllers, :func:`psta.sweep.worker.run_samples`), one
+    for XLA's program (more gain it nothing)."""
     return 1 if backend == "xla" else int(os.cpu_count() or 1)
 
 

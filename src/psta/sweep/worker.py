@@ -61,6 +61,7 @@ import os
 import socket
 import time
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -402,7 +403,9 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
     notes : set, optional
         Receives why a batch ran XLA's program instead of the native loop.
     threads : int
-        Threads of a batch (:func:`psta.sim.batch.batch_rollout`; the same rows).
+        Threads of the batches (:func:`psta.sim.batch.batch_rollout`; the same rows); with
+        more than one and the native loop, shared among the controllers, each controller's
+        batches in a thread of its own (:func:`_per_controller`).
     """
     key, sc, ctx = scenario_of(raw)
     diverged_error_m = (diverged_error_m, sc.config["tracking_bound_m"],
@@ -414,8 +417,8 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
         except (ValueError, TypeError, KeyError, IndexError, ArithmeticError) as exc:
             variants.append(exc)
     rows: dict = {}
+    groups: dict = {name: {} for name in controllers}  # per controller, its batches
     for name in controllers:
-        groups: dict = {}
         for k, (i, vals, var) in enumerate(zip(ids, values, variants, strict=True)):
             if isinstance(var, BaseException):
                 rows[(k, name)] = _row(i, name, "none", vals, None, diverged_error_m,
@@ -432,7 +435,7 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
                                        _error(exc))
                 continue
             if _batchable(sc, ctrl, var):
-                groups.setdefault(_group(ctrl, var), []).append((k, ctrl, var))
+                groups[name].setdefault(_group(ctrl, var), []).append((k, ctrl, var))
                 continue
             t0 = time.perf_counter()
             try:
@@ -443,10 +446,27 @@ def run_samples(raw: dict, controllers: list[str], ids: list[int], values: list[
             except Exception as exc:
                 rows[(k, name)] = _row(i, name, "rollout", vals, None, diverged_error_m,
                                        _error(exc), wall=time.perf_counter() - t0)
-        for members in groups.values():
+
+    def run(name: str, threads: int) -> None:
+        for members in groups[name].values():
             _run_group(key, sc, members, pad_to, ids, values, name, diverged_error_m, rows,
                        backend, notes, threads)
+
+    _per_controller(run, [name for name in controllers if groups[name]], threads, backend)
     return [rows[(k, name)] for k in range(len(ids)) for name in controllers]
+
+
+def _per_controller(run, names: list[str], threads: int, backend: str) -> None:
+    """``run(name, threads)`` for each controller: one after the other, or -- the native loop
+    on more than one thread -- each controller in a thread of its own with its share of the
+    threads, so that one controller's library builds (the compiler's own process) while the
+    next one is traced and translated; the rows are the same either way."""
+    if backend == "xla" or threads < 2 or len(names) < 2:
+        for name in names:
+            run(name, threads)
+        return
+    with ThreadPoolExecutor(min(len(names), threads)) as pool:
+        list(pool.map(lambda name: run(name, max(1, threads // len(names))), names))
 
 
 def _nested(path: str, value) -> dict:
@@ -514,7 +534,7 @@ def run_chunk(plan: dict, chunk: int, jax_cache: str | None = None,
     backend : {"auto", "native", "xla"}
         Loop of the batched samples (:func:`run_samples`).
     threads : int
-        Threads of each batch (:func:`run_samples`).
+        Threads of the batches (:func:`run_samples`).
 
     Returns
     -------
