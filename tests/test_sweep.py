@@ -386,8 +386,9 @@ def test_native_and_xla_rows_of_a_small_sweep_agree():
     rows = {}
     for backend in ("native", "xla"):
         notes: set = set()
-        rows[backend] = worker.run_samples(spec.plan["scenario"], ["psta"], [0, 1, 2, 3], vals,
-                                           4, 5.0, backend=backend, notes=notes)
+        rows[backend] = worker.run_samples(spec.plan["scenario"], spec.plan["controllers"],
+                                           [0, 1, 2, 3], vals, 4, 5.0, backend=backend,
+                                           notes=notes)
         assert not notes
         assert [r["path"] for r in rows[backend]] == [backend] * 4
     for nat, xla in zip(rows["native"], rows["xla"], strict=True):
@@ -406,7 +407,7 @@ def test_controllers_in_threads_of_their_own_give_the_rows_of_one_thread():
     from psta.sweep import worker
 
     spec, vals = _small_sweep(["psta", "geometric"])
-    rows = {t: worker.run_samples(spec.plan["scenario"], ["psta", "geometric"], [0, 1, 2, 3],
+    rows = {t: worker.run_samples(spec.plan["scenario"], spec.plan["controllers"], [0, 1, 2, 3],
                                   vals, 4, 5.0, backend="native", threads=t) for t in (2, 1)}
     assert [(r["sample"], r["controller"], r["path"]) for r in rows[2]] == [
         (i, c, "native") for i in range(4) for c in ("psta", "geometric")]
