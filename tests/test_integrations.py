@@ -110,3 +110,32 @@ def test_mujoco_model_flies_to_its_set_points():
     hover, circle = e[(e[:, 0] > 3.5) & (e[:, 0] < 5.0), 1].max(), e[e[:, 0] > 10.0, 1].max()
     print(f"hover max {hover * 1e3:.1f} mm, circle max {circle * 1e3:.1f} mm")
     assert hover < 0.01 and circle < 0.05
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_mujoco_state_is_the_centre_of_mass_that_mujoco_computes(seed):
+    """GIVEN the model above with its ballast moved (the CoM off the body origin along every
+    axis) at a random pose and twist, the quaternion not normalised; WHEN the integration
+    reads the state; THEN position, velocity and attitude are MuJoCo's own CoM position
+    (``xipos``), CoM velocity (``mj_objectVelocity``, world frame) and ``xmat``, and the
+    rates the body-frame ``qvel[3:6]``."""
+    mujoco = pytest.importorskip("mujoco")
+    from psta.integrations.mujoco import MujocoVehicle
+
+    model = mujoco.MjModel.from_xml_string(QUAD_XML.replace('pos="0 0 -0.05"',
+                                                             'pos="0.04 -0.03 -0.05"'))
+    data = mujoco.MjData(model)
+    craft = MujocoVehicle(model, "quad", ["m1", "m2", "m3", "m4"])
+    rng = np.random.default_rng(seed)
+    q = rng.normal(size=4)
+    data.qpos[:] = np.r_[rng.normal(size=3), 1.7 * q / np.linalg.norm(q)]
+    data.qvel[:] = rng.normal(size=6) * np.r_[1.0, 1.0, 1.0, 3.0, 3.0, 3.0]
+    s = craft.state(data)
+    data.qpos[3:7] /= np.linalg.norm(data.qpos[3:7])  # MuJoCo's kinematics want a unit one
+    mujoco.mj_forward(model, data)
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, craft.body, vel, 0)
+    np.testing.assert_allclose(s["position"], data.xipos[craft.body], atol=1e-12)
+    np.testing.assert_allclose(s["velocity"], vel[3:], atol=1e-12)
+    np.testing.assert_allclose(s["attitude"], data.xmat[craft.body].reshape(3, 3), atol=1e-12)
+    np.testing.assert_allclose(s["angular_velocity"], data.qvel[3:6], atol=0)

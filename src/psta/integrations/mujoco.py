@@ -28,14 +28,13 @@ from psta._extras import require
 mujoco = require("mujoco", "psta.integrations.mujoco")
 
 
-def _quat_to_R(q) -> np.ndarray:
-    """``R`` (body -> world) of a quaternion ``(w, x, y, z)`` of any non-zero norm
-    (``s = 2 / |q|^2``; Python floats: a call in a control loop is a few µs)."""
-    w, x, y, z = np.asarray(q, dtype=float).tolist()
+def _quat_rows(w: float, x: float, y: float, z: float) -> tuple:
+    """Rows of ``R`` (body -> world) of a quaternion ``(w, x, y, z)`` of any non-zero norm
+    (``s = 2 / |q|^2``), Python floats: a call in a control loop is about a µs."""
     s = 2.0 / (w * w + x * x + y * y + z * z)
-    return np.array([[1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
-                     [s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)],
-                     [s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)]])
+    return ((1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)),
+            (s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)),
+            (s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)))
 
 
 class MujocoVehicle:
@@ -109,31 +108,30 @@ class MujocoVehicle:
 
     def state(self, data) -> dict:
         """CoM position and velocity (world), attitude (body -> world), body rates."""
-        p, v, w = self._motion(data)
-        return {"position": p, "velocity": v,
-                "attitude": _quat_to_R(data.qpos[self.qpos + 3:self.qpos + 7]),
-                "angular_velocity": w}
+        p, v, w, q = self._motion(data)
+        return {"position": np.array(p), "velocity": np.array(v),
+                "attitude": np.array(_quat_rows(*q)), "angular_velocity": np.array(w)}
 
-    def _motion(self, data):
-        """``(p_c, v_c, omega)`` from the free joint (:meth:`state`), with ``r`` the CoM in
-        the body frame (a rotation keeps cross products):
+    def _motion(self, data) -> tuple:
+        """``(p_c, v_c, omega, q)`` from the free joint (:meth:`state`; ``q`` its quaternion
+        ``(w, x, y, z)``), with ``r`` the CoM in the body frame (a rotation keeps cross
+        products):
 
         .. math:: p_c = p + R r, \\quad v_c = v + (R \\omega) \\times (R r)
                   = v + R (\\omega \\times r)
 
-        In Python floats: a call in a control loop costs a few µs, NumPy's small-array
-        calls several times that.
+        In Python floats, which the controller's step takes as they are: a call in
+        a control loop costs a few µs, NumPy's small-array calls several times that.
         """
-        R = _quat_to_R(data.qpos[self.qpos + 3:self.qpos + 7]).tolist()
-        w = data.qvel[self.qvel + 3:self.qvel + 6].tolist()  # body frame
-        r = self._ipos
-        c = (w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0])
-        p = data.qpos[self.qpos:self.qpos + 3].tolist()
-        v = data.qvel[self.qvel:self.qvel + 3].tolist()
-        return (np.array([p[i] + row[0] * r[0] + row[1] * r[1] + row[2] * r[2]
-                          for i, row in enumerate(R)]),
-                np.array([v[i] + row[0] * c[0] + row[1] * c[1] + row[2] * c[2]
-                          for i, row in enumerate(R)]), np.array(w))
+        px, py, pz, *q = data.qpos[self.qpos:self.qpos + 7].tolist()
+        vx, vy, vz, *w = data.qvel[self.qvel:self.qvel + 6].tolist()  # w: body frame
+        (a, b, c), (d, e, f), (g, h, i) = _quat_rows(*q)
+        rx, ry, rz = self._ipos
+        cx, cy, cz = w[1] * rz - w[2] * ry, w[2] * rx - w[0] * rz, w[0] * ry - w[1] * rx
+        return ((px + a * rx + b * ry + c * rz, py + d * rx + e * ry + f * rz,
+                 pz + g * rx + h * ry + i * rz),
+                (vx + a * cx + b * cy + c * cz, vy + d * cx + e * cy + f * cz,
+                 vz + g * cx + h * cy + i * cz), w, q)
 
 
 class MujocoController:
@@ -157,8 +155,7 @@ class MujocoController:
     def step(self, data, ref_position, ref_velocity=0.0, ref_acceleration=0.0, ref_yaw=0.0,
              ref_yaw_rate=0.0):
         craft = self.craft
-        p, v, w = craft._motion(data)
-        q = data.qpos[craft.qpos + 3:craft.qpos + 7]  # (w, x, y, z), as psta takes it
+        p, v, w, q = craft._motion(data)  # q: (w, x, y, z), as psta takes it
         cmd = self.controller.step(p, v, q, w, ref_position, ref_velocity, ref_acceleration,
                                    ref_yaw, ref_yaw_rate, t=float(data.time))
         thrusts = cmd.rotor_speeds_rad_s ** 2  # kf = 1: a rotor's "speed squared" is its thrust
