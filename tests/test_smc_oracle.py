@@ -202,8 +202,10 @@ def test_step_is_jittable_and_deterministic():
     np.testing.assert_array_equal(a, b)
     np.testing.assert_allclose(a, eager, rtol=1e-12, atol=1e-12)
     assert float(st_a.step) == 5.0
-    # the state is a pytree of arrays the scan can carry
-    assert all(isinstance(x, jax.Array) for x in jax.tree_util.tree_leaves(st_e))
+    # the state is a pytree the scan can carry: its structure and every leaf's shape kept
+    leaves = jax.tree_util.tree_leaves
+    assert jax.tree_util.tree_structure(st_e) == jax.tree_util.tree_structure(c.state)
+    assert [np.shape(x) for x in leaves(st_e)] == [np.shape(x) for x in leaves(c.state)]
 
 
 def test_step_sees_only_measurement_and_reference():

@@ -59,6 +59,7 @@ from psta._jax import jax, jnp
 from psta.controllers import control_math as cm
 from psta.controllers import design, motor_lead, predictor
 from psta.controllers.base import ControllerContext, ControllerFns, motor_lead_of, register
+from psta.core.arrays import f64
 from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.laws.psmc import psmc_init, psmc_params, psmc_step
@@ -334,30 +335,29 @@ def _common_params(ctx: ControllerContext, g: dict, pos, att) -> CascadeParams:
     tilt = g["tilt_max_deg"]
     if tilt is None:
         tilt = cm.tilt_limit_deg(float(m.thrust_max) / (mass * float(m.g)), g["tilt_cap_deg"])
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     return CascadeParams(
-        pos=pos, att=att, mass=f(mass), J=m.J, g=m.g,
-        thrust_min=f(max(float(m.thrust_min), floor)), thrust_max=m.thrust_max,
-        moment_max=m.moment_max, rotors=f(m.rotors), mixer_inv=f(m.allocation_inv),
-        rotor_sq_max=f(float(m.rotor_speed_max) ** 2), tan_tilt_max=f(np.tan(np.radians(tilt))),
-        omega_d_max=f(g["omega_d_max_rad_s"]),
-        omega_d_alpha=f(ctx.dt / (omega_d_filter_s(g, ctx.dt) + ctx.dt)),
-        omega_d_source=f({"command": [0.0, 0.0], "reference": [1.0, 0.0],
+        pos=pos, att=att, mass=f64(mass), J=f64(m.J), g=f64(m.g),
+        thrust_min=f64(max(float(m.thrust_min), floor)), thrust_max=f64(m.thrust_max),
+        moment_max=f64(m.moment_max), rotors=f64(m.rotors), mixer_inv=f64(m.allocation_inv),
+        rotor_sq_max=f64(float(m.rotor_speed_max) ** 2), tan_tilt_max=f64(np.tan(np.radians(tilt))),
+        omega_d_max=f64(g["omega_d_max_rad_s"]),
+        omega_d_alpha=f64(ctx.dt / (omega_d_filter_s(g, ctx.dt) + ctx.dt)),
+        omega_d_source=f64({"command": [0.0, 0.0], "reference": [1.0, 0.0],
                           "feedforward": [1.0, 1.0]}[g["omega_d_source"]]),
-        omega_d_analytic=f(1.0 if omega_d_method(g) == "analytic" else 0.0),
-        braking=f([g["braking"]["horizontal"]] * 2
+        omega_d_analytic=f64(1.0 if omega_d_method(g) == "analytic" else 0.0),
+        braking=f64([g["braking"]["horizontal"]] * 2
                   + [g["braking"]["vertical"], g["braking"]["attitude"]]),
-        horizontal_reserve=f(g["horizontal_reserve"]),
-        approach_ratio=f(g["approach_ratio"]),
-        angular_ff=f(1.0 if g["angular_acceleration_ff"] else 0.0),
-        dt=f(ctx.dt),
+        horizontal_reserve=f64(g["horizontal_reserve"]),
+        approach_ratio=f64(g["approach_ratio"]),
+        angular_ff=f64(1.0 if g["angular_acceleration_ff"] else 0.0),
+        dt=f64(ctx.dt),
     )
 
 
 def _build(name: str, law: Law1D, ctx: ControllerContext, gains: dict, pos, att) -> ControllerFns:
     params = _common_params(ctx, gains, pos, att)
-    state = CascadeState(pos=law.init(pos, (3,)), att=law.init(att, (3,)), R_d=jnp.eye(3),
-                         started=jnp.asarray(0.0), w_d=jnp.zeros(3), wdot_d=jnp.zeros(3))
+    state = CascadeState(pos=law.init(pos, (3,)), att=law.init(att, (3,)), R_d=f64(np.eye(3)),
+                         started=f64(0.0), w_d=f64(np.zeros(3)), wdot_d=f64(np.zeros(3)))
     step = functools.partial(cascade_step, law)
     built = ControllerFns(name=name, params=params, state=state, step=step, jittable=True,
                           gains=gains)

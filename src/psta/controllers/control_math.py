@@ -101,9 +101,10 @@ def thrust_floor(hover_N: float, rotors: bool, floor_fraction: float | None = No
     return float(share * hover_N)
 
 
-def lateral_budget(a_top, g, tan_tilt):
-    r"""Horizontal acceleration available while holding altitude, m/s^2 (module docstring)."""
-    return jnp.minimum(jnp.sqrt(jnp.maximum(a_top**2 - g**2, 0.0)), g * tan_tilt)
+def lateral_budget(a_top, g, tan_tilt, xp=jnp):
+    r"""Horizontal acceleration available while holding altitude, m/s^2 (module docstring;
+    ``xp``: the array module, ``numpy`` at design time, :mod:`psta.core.arrays`)."""
+    return xp.minimum(xp.sqrt(xp.maximum(a_top**2 - g**2, 0.0)), g * tan_tilt)
 
 
 def vertical_ceiling(demand_xy, a_top, reserve):

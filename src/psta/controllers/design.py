@@ -242,7 +242,7 @@ def design_point(model, dt: float, latency_s: float = LATENCY_BUDGET_S,
     w_pos = float(min(w_att[0], w_att[1])) / CASCADE_RATIO
     tilt = cm.tilt_limit_deg(tmax / (mass * g), tilt_cap_deg)
     a_top = tmax / mass
-    lateral = float(cm.lateral_budget(a_top, g, np.tan(np.radians(tilt))))
+    lateral = float(cm.lateral_budget(a_top, g, np.tan(np.radians(tilt)), np))
     return DesignPoint(mass=mass, J=J, g=g, thrust_max=tmax, moment_max=mmax,
                        rotors=float(model.rotors) > 0.5, dt=float(dt), delay=tau,
                        omega_att=w_att, omega_pos=w_pos, tilt_deg=tilt, lateral=lateral)

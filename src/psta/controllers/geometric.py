@@ -109,6 +109,7 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
+from psta.core.arrays import f64
 from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
@@ -283,7 +284,6 @@ def geometric_defaults(ctx: ControllerContext) -> dict:
 def make_geometric(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The geometric tracking controller of Lee et al. 2010."""
     m = ctx.model
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     mass = gains["mass_kg"] if gains["mass_kg"] is not None else float(m.mass)
     tmax = design.thrust_authority(m)
     tilt = gains["tilt_max_deg"]
@@ -292,20 +292,21 @@ def make_geometric(ctx: ControllerContext, gains: dict) -> ControllerFns:
     tan_tilt = float(np.tan(np.radians(tilt)))
     floor = cm.thrust_floor(mass * float(m.g), float(m.rotors) > 0.5,
                             gains["thrust_floor_fraction"])
-    side = float(cm.lateral_budget(tmax / mass, float(m.g), tan_tilt))
+    side = float(cm.lateral_budget(tmax / mass, float(m.g), tan_tilt, np))
     params = GeometricParams(
-        k_x=f(gains["position_gain_N_per_m"]), k_v=f(gains["velocity_gain_Ns_per_m"]),
-        k_att=f(gains["attitude_gain_Nm_per_rad"]), k_rate=f(gains["rate_gain_Nms_per_rad"]),
-        mass=f(mass), J=f(m.J), g=f(m.g), thrust_min=f(max(float(m.thrust_min), floor)),
-        thrust_max=f(tmax), moment_max=f(m.moment_max),
-        analytic=f(1.0 if gains["desired_rates"] == "analytic" else 0.0),
-        e_max=f(np.inf if gains["position_error_max_m"] is None else gains["position_error_max_m"]),
-        tan_tilt_max=f(tan_tilt), reserve=f(gains["horizontal_reserve"] * side),
-        braking=f([gains["braking"]["horizontal"]] * 2 + [gains["braking"]["vertical"]]),
-        approach_ratio=f(gains["approach_ratio"]),
-        ff_limit=f(gains["braking"]["attitude"] * np.asarray(m.moment_max, float)),
-        dt=f(ctx.dt),
+        k_x=f64(gains["position_gain_N_per_m"]), k_v=f64(gains["velocity_gain_Ns_per_m"]),
+        k_att=f64(gains["attitude_gain_Nm_per_rad"]), k_rate=f64(gains["rate_gain_Nms_per_rad"]),
+        mass=f64(mass), J=f64(m.J), g=f64(m.g), thrust_min=f64(max(float(m.thrust_min), floor)),
+        thrust_max=f64(tmax), moment_max=f64(m.moment_max),
+        analytic=f64(1.0 if gains["desired_rates"] == "analytic" else 0.0),
+        e_max=f64(np.inf if gains["position_error_max_m"] is None
+                  else gains["position_error_max_m"]),
+        tan_tilt_max=f64(tan_tilt), reserve=f64(gains["horizontal_reserve"] * side),
+        braking=f64([gains["braking"]["horizontal"]] * 2 + [gains["braking"]["vertical"]]),
+        approach_ratio=f64(gains["approach_ratio"]),
+        ff_limit=f64(gains["braking"]["attitude"] * np.asarray(m.moment_max, float)),
+        dt=f64(ctx.dt),
     )
-    state = GeometricState(R_d=jnp.eye(3), w_d=jnp.zeros(3), steps=f(0.0))
+    state = GeometricState(R_d=f64(np.eye(3)), w_d=f64(np.zeros(3)), steps=f64(0.0))
     return ControllerFns(name="geometric", params=params, state=state, step=geometric_step,
                       jittable=True, gains=gains)

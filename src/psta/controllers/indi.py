@@ -63,6 +63,7 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.observer import achievable
+from psta.core.arrays import f64
 from psta.core.errors import ValidationError
 from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
@@ -227,7 +228,6 @@ def indi_defaults(ctx: ControllerContext) -> dict:
 def make_indi(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The INDI controller of the module docstring."""
     m = ctx.model
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     dt, mass, g = float(ctx.dt), float(m.mass), float(m.g)
     w_f = gains["filter_rad_s"]
     if w_f * dt >= np.pi:
@@ -241,15 +241,15 @@ def make_indi(ctx: ControllerContext, gains: dict) -> ControllerFns:
     tau_m = float(m.tau_up) if float(m.rotors) > 0.5 else 0.0
     floor = cm.thrust_floor(mass * g, float(m.rotors) > 0.5)
     params = INDIParams(
-        K_p=f(gains["position_gain_per_s2"]), K_v=f(gains["velocity_gain_per_s"]),
-        K_R=f(gains["attitude_gain_per_s2"]), K_w=f(gains["rate_gain_per_s"]),
-        Ad=f(Ad), Bd=f(Bd), motor=f(1.0 - np.exp(-dt / tau_m) if tau_m > 0.0 else 1.0),
-        mass=f(mass), J=f(m.J), g=f(g), thrust_min=f(max(float(m.thrust_min), floor)),
-        thrust_max=f(tmax), moment_max=f(design.moment_authority(m)),
-        tan_tilt_max=f(np.tan(np.radians(tilt))), model=m)
-    z, z23 = jnp.zeros(3), jnp.zeros((2, 3))
-    hover = Wrench(thrust=f(mass * g), moment=z)
+        K_p=f64(gains["position_gain_per_s2"]), K_v=f64(gains["velocity_gain_per_s"]),
+        K_R=f64(gains["attitude_gain_per_s2"]), K_w=f64(gains["rate_gain_per_s"]),
+        Ad=f64(Ad), Bd=f64(Bd), motor=f64(1.0 - np.exp(-dt / tau_m) if tau_m > 0.0 else 1.0),
+        mass=f64(mass), J=f64(m.J), g=f64(g), thrust_min=f64(max(float(m.thrust_min), floor)),
+        thrust_max=f64(tmax), moment_max=f64(design.moment_authority(m)),
+        tan_tilt_max=f64(np.tan(np.radians(tilt))), model=m)
+    z, z23 = f64(np.zeros(3)), f64(np.zeros((2, 3)))
+    hover = Wrench(thrust=f64(mass * g), moment=z)
     state = INDIState(accel=z23, tau=z23, rate=z23, moment=z23, act=hover, prev=hover,
-                      started=f(0.0))
+                      started=f64(0.0))
     return ControllerFns(name="indi", params=params, state=state, step=indi_step,
                          jittable=True, gains=gains)

@@ -41,9 +41,12 @@ import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from psta._jax import jnp
 from psta.controllers.base import ControllerFns
 from psta.controllers.design import has_motor_lag, residual_motor_lag
+from psta.core.arrays import f64
 from psta.core.types import Wrench
 from psta.schema import Field
 from psta.vehicles.quadrotor import hover_rotor_speed
@@ -105,10 +108,9 @@ def led(ctrl: ControllerFns, model, dt: float) -> ControllerFns:
     """
     if not (ctrl.gains.get("motor_lead") and has_motor_lag(model)):
         return ctrl
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    params = LeadParams(inner=ctrl.params, A=f(model.allocation), A_inv=f(model.allocation_inv),
-                        speed_max=f(model.rotor_speed_max), tau_up=f(model.tau_up),
-                        tau_down=f(model.tau_down), tau_r=f(residual_motor_lag(model)),
-                        dt=f(dt))
-    state = LeadState(inner=ctrl.state, speed=f(hover_rotor_speed(model)))
+    params = LeadParams(inner=ctrl.params, A=f64(model.allocation), A_inv=f64(model.allocation_inv),
+                        speed_max=f64(model.rotor_speed_max), tau_up=f64(model.tau_up),
+                        tau_down=f64(model.tau_down), tau_r=f64(residual_motor_lag(model)),
+                        dt=f64(dt))
+    state = LeadState(inner=ctrl.state, speed=f64(hover_rotor_speed(model, np)))
     return ctrl._replace(params=params, state=state, step=functools.partial(lead_step, ctrl.step))

@@ -37,6 +37,7 @@ from psta._jax import jnp
 from psta.controllers import design, motor_lead, predictor
 from psta.controllers.base import ControllerContext, ControllerFns, motor_lead_of, register
 from psta.controllers.cascade import PSTA_SCHEMA, _psta_defaults, make_psta
+from psta.core.arrays import f64
 from psta.core.errors import ValidationError
 from psta.core.types import Measurement, Reference, Wrench
 from psta.schema import Field
@@ -193,13 +194,12 @@ def make_psta_obs(ctx: ControllerContext, gains: dict) -> ControllerFns:
     inner = make_psta(ctx, {**{k: v for k, v in gains.items() if k != "observer"},
                             "latency_compensation": False, "motor_lead": False})
     c = inner.params
-    z = jnp.zeros(3)
+    z = f64(np.zeros(3))
     state = ObserverState(cascade=inner.state, f_hat=z, M_hat=z, sum_f=z, sum_m=z, p0=z, q0=z,
-                          prev=Wrench(thrust=c.mass * c.g, moment=z), R_prev=jnp.eye(3),
-                          w_prev=z, started=jnp.asarray(0.0))
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    params = ObserverParams(cascade=c, K_f=f(obs["force_gain_per_s"]),
-                            K_M=f(obs["moment_gain_per_s"]), model=ctx.model)
+                          prev=Wrench(thrust=f64(c.mass * c.g), moment=z),
+                          R_prev=f64(np.eye(3)), w_prev=z, started=f64(0.0))
+    params = ObserverParams(cascade=c, K_f=f64(obs["force_gain_per_s"]),
+                            K_M=f64(obs["moment_gain_per_s"]), model=ctx.model)
     if gains["latency_compensation"]:
         pp, ps = predictor.predictor_init(
             ctx.model._replace(mass=c.mass), ctx.dt,

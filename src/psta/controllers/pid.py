@@ -144,6 +144,7 @@ from psta.controllers import control_math as cm
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
 from psta.controllers.control_math import desired_attitude
+from psta.core.arrays import f64
 from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
@@ -238,8 +239,8 @@ def attitude_rate_setpoint(p: PIDParams, R, R_d, yaw_rate):
     R_w = R_r @ _rot_z(p.yaw_weight * alpha)
     q = so3.to_quaternion(R.T @ R_w)
     w = p.yaw_weight
-    gain = p.att_p.at[2].set(jnp.where(w > 1e-4, p.att_p[2] / jnp.where(w > 1e-4, w, 1.0),
-                                       p.att_p[2]))
+    gain = jnp.asarray(p.att_p).at[2].set(  # a NumPy gain outside jit (psta.core.arrays)
+        jnp.where(w > 1e-4, p.att_p[2] / jnp.where(w > 1e-4, w, 1.0), p.att_p[2]))
     w_sp = gain * 2.0 * q[1:] + R.T @ E3 * yaw_rate
     return jnp.clip(w_sp, -p.rate_max, p.rate_max)
 
@@ -483,27 +484,26 @@ def make_pid(ctx: ControllerContext, gains: dict) -> ControllerFns:
     """The cascaded PID of the module docstring."""
     g = resolve_preset(ctx, gains)
     m = ctx.model
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    b = lambda x: f(1.0 if x else 0.0)  # noqa: E731
+    b = lambda x: f64(1.0 if x else 0.0)  # noqa: E731
     mass = g["mass_kg"] if g["mass_kg"] is not None else float(m.mass)
     tmax = design.thrust_authority(m)
     tmin = max(float(m.thrust_min), max(g["thrust_min_fraction"], 1e-3) * tmax)
     params = PIDParams(
-        pos_p=f(g["position_p_per_s"]), vel_max=f(g["velocity_max_m_s"]),
-        vel_p=f(g["velocity_p_per_s"]), vel_i=f(g["velocity_i_per_s2"]),
-        vel_d=f(g["velocity_d"]), vel_int_max=f(g["velocity_integral_max_m_s2"]),
+        pos_p=f64(g["position_p_per_s"]), vel_max=f64(g["velocity_max_m_s"]),
+        vel_p=f64(g["velocity_p_per_s"]), vel_i=f64(g["velocity_i_per_s2"]),
+        vel_d=f64(g["velocity_d"]), vel_int_max=f64(g["velocity_integral_max_m_s2"]),
         acc_ff=b(g["acceleration_feedforward"]),
-        tan_tilt_max=f(np.tan(np.radians(g["tilt_max_deg"]))),
+        tan_tilt_max=f64(np.tan(np.radians(g["tilt_max_deg"]))),
         decouple=b(g["decouple_tilt"]), tilt_comp=b(g["tilt_compensation"]),
-        mass=f(mass), g=f(m.g), thrust_min=f(tmin), thrust_max=f(tmax),
-        xy_margin=f(g["horizontal_margin_fraction"] * tmax),
-        att_p=f(g["attitude_p_per_s"]), yaw_weight=f(g["yaw_weight"]),
-        rate_max=f(np.radians(g["rate_max_deg_s"])), rate_p=f(g["rate_p_per_s"]),
-        rate_i=f(g["rate_i_per_s2"]), rate_d=f(g["rate_d"]),
-        rate_int_max=f(g["rate_integral_max_rad_s2"]), J=f(m.J),
-        moment_max=f(g["moment_max_Nm"]), anti_windup=b(g["anti_windup"]), dt=f(ctx.dt),
+        mass=f64(mass), g=f64(m.g), thrust_min=f64(tmin), thrust_max=f64(tmax),
+        xy_margin=f64(g["horizontal_margin_fraction"] * tmax),
+        att_p=f64(g["attitude_p_per_s"]), yaw_weight=f64(g["yaw_weight"]),
+        rate_max=f64(np.radians(g["rate_max_deg_s"])), rate_p=f64(g["rate_p_per_s"]),
+        rate_i=f64(g["rate_i_per_s2"]), rate_d=f64(g["rate_d"]),
+        rate_int_max=f64(g["rate_integral_max_rad_s2"]), J=f64(m.J),
+        moment_max=f64(g["moment_max_Nm"]), anti_windup=b(g["anti_windup"]), dt=f64(ctx.dt),
     )
-    state = PIDState(vel_int=jnp.zeros(3), rate_int=jnp.zeros(3), v_prev=jnp.zeros(3),
-                     w_prev=jnp.zeros(3), started=f(0.0))
+    z = f64(np.zeros(3))
+    state = PIDState(vel_int=z, rate_int=z, v_prev=z, w_prev=z, started=f64(0.0))
     return ControllerFns(name="pid", params=params, state=state, step=pid_step, jittable=True,
                       gains=g)

@@ -55,9 +55,12 @@ import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from psta._jax import jax, jnp
 from psta.controllers.base import ControllerFns
 from psta.controllers.design import delay_steps
+from psta.core.arrays import f64
 from psta.core.types import Measurement, Wrench
 from psta.schema import Field, SchemaError
 from psta.vehicles.quadrotor import QuadParams, QuadState, hover_rotor_speed, quad_step
@@ -112,14 +115,14 @@ def predictor_init(model: QuadParams, dt: float, n: int, error_time_s: float = 0
     if not error_time_s > 0.5 * dt:
         raise SchemaError("controller gains", "model_error_time_s", error_time_s,
                           f"> dt / 2 = {0.5 * dt:g} s (stability of the estimate)")
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    hover = Wrench(thrust=f(model.mass * model.g), moment=jnp.zeros(3))
-    cmds = Wrench(thrust=jnp.full((n,), hover.thrust), moment=jnp.zeros((n, 3)))
-    z = jnp.zeros(3)
-    prev = QuadState(p=z, v=z, R=jnp.eye(3), w=z, rotor_speed=f(hover_rotor_speed(model)))
-    return (PredictorParams(model=model, dt=f(dt), error_rate=f(1.0 / error_time_s)),
+    hover = Wrench(thrust=f64(model.mass * model.g), moment=f64(np.zeros(3)))
+    cmds = Wrench(thrust=f64(np.full((n,), hover.thrust)), moment=f64(np.zeros((n, 3))))
+    z = f64(np.zeros(3))
+    prev = QuadState(p=z, v=z, R=f64(np.eye(3)), w=z,
+                     rotor_speed=f64(hover_rotor_speed(model, np)))
+    return (PredictorParams(model=model, dt=f64(dt), error_rate=f64(1.0 / error_time_s)),
             PredictorState(cmds=cmds, prev=prev, last=hover, f_hat=z, M_hat=z,
-                           started=f(0.0)))
+                           started=f64(0.0)))
 
 
 def _period(params: PredictorParams, x: QuadState, cmd: Wrench, f_ext, m_ext) -> QuadState:

@@ -42,6 +42,7 @@ from psta.controllers.indi import (
     specific_force,
 )
 from psta.controllers.observer import OBS_SCHEMA, achievable
+from psta.core.arrays import f64
 from psta.core.errors import ValidationError
 from psta.core.types import Measurement, Reference, Wrench
 from psta.schema import Field
@@ -131,14 +132,13 @@ def make_psta_indi(ctx: ControllerContext, gains: dict) -> ControllerFns:
     c, m = inner.params, ctx.model
     Ad, Bd = lowpass(est["filter_rad_s"], est["filter_damping"], dt)
     tau_m = float(m.tau_up) if float(m.rotors) > 0.5 else 0.0
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    params = AccelEstimatorParams(cascade=c, Ad=f(Ad), Bd=f(Bd),
-                                  motor=f(1.0 - np.exp(-dt / tau_m) if tau_m > 0.0 else 1.0),
+    params = AccelEstimatorParams(cascade=c, Ad=f64(Ad), Bd=f64(Bd),
+                                  motor=f64(1.0 - np.exp(-dt / tau_m) if tau_m > 0.0 else 1.0),
                                   model=m)
-    z23 = jnp.zeros((2, 3))
-    hover = Wrench(thrust=c.mass * c.g, moment=jnp.zeros(3))
+    z23 = f64(np.zeros((2, 3)))
+    hover = Wrench(thrust=f64(c.mass * c.g), moment=f64(np.zeros(3)))
     state = AccelEstimatorState(cascade=inner.state, force=z23, rate=z23, moment=z23, act=hover,
-                                prev=hover, started=f(0.0))
+                                prev=hover, started=f64(0.0))
     return ControllerFns(name="psta-indi", params=params, state=state,
                          step=functools.partial(psta_indi_step, inner.step), jittable=True,
                          gains={**inner.gains, "estimator": est})

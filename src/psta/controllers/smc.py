@@ -99,6 +99,7 @@ import numpy as np
 from psta._jax import jnp
 from psta.controllers import design
 from psta.controllers.base import ControllerContext, ControllerFns, register
+from psta.core.arrays import f64
 from psta.core.types import Measurement, Reference, Wrench
 from psta.geometry import so3
 from psta.schema import Field
@@ -123,7 +124,7 @@ class DirtyState(NamedTuple):
 
 def dirty_init(n: int) -> DirtyState:
     """A filter over ``n`` channels that has seen nothing."""
-    return DirtyState(x_prev=jnp.zeros(n), rate=jnp.zeros(n), calls=jnp.asarray(0.0))
+    return DirtyState(x_prev=f64(np.zeros(n)), rate=f64(np.zeros(n)), calls=f64(0.0))
 
 
 def dirty_update(state: DirtyState, x, tau, dt, warmup, gate=True):
@@ -233,7 +234,7 @@ class SMCState(NamedTuple):
 
 def smc_init() -> SMCState:
     """State before the first step (``u_1^- = 0``: the outer loop is off)."""
-    z = jnp.asarray(0.0)
+    z = f64(0.0)
     return SMCState(inner_d1=dirty_init(4), inner_d2=dirty_init(4), outer_d1=dirty_init(2),
                     outer_d2=dirty_init(2), u1_prev=z, psi_prev=z, step=z)
 
@@ -345,13 +346,13 @@ def _smc_defaults(ctx: ControllerContext) -> dict:
 
 def smc_params(ctx: ControllerContext, gains: dict) -> SMCParams:
     """:class:`SMCParams` from validated gains (:data:`SMC_SCHEMA`)."""
-    f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     i, o = gains["inner"], gains["outer"]
     return SMCParams(
-        mass=f(gains["mass_kg"]), J=f(np.diag(gains["inertia_kgm2"])), g=f(gains["gravity_m_s2"]),
-        K1=f(i["K1"]), beta1=f(i["beta"]), phi1=f(i["boundary"]), tau1=f(i["tau_s"]),
-        K2=f(o["K2"]), beta2=f(o["beta"]), phi2=f(o["boundary"]), tau2=f(o["tau_s"]),
-        dt=f(ctx.dt),
+        mass=f64(gains["mass_kg"]), J=f64(np.diag(gains["inertia_kgm2"])),
+        g=f64(gains["gravity_m_s2"]),
+        K1=f64(i["K1"]), beta1=f64(i["beta"]), phi1=f64(i["boundary"]), tau1=f64(i["tau_s"]),
+        K2=f64(o["K2"]), beta2=f64(o["beta"]), phi2=f64(o["boundary"]), tau2=f64(o["tau_s"]),
+        dt=f64(ctx.dt),
     )
 
 

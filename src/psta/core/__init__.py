@@ -6,7 +6,9 @@
 * :mod:`psta.core.constants`: the numbers several layers default to;
 * :mod:`psta.core.types`: the records plants, controllers, trajectories and the
   engine exchange (``Wrench``, ``Measurement``, ``Reference``; JAX arrays, so
-  imported from there, not here).
+  imported from there, not here);
+* :mod:`psta.core.arrays`: the numbers of a record being built (``f64``: read-only
+  NumPy arrays, no XLA program compiled to build them).
 
 It imports no layer (``tests/test_layers.py``), and this package itself no JAX.
 """

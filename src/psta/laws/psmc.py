@@ -35,7 +35,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from psta._jax import jnp
+from psta.core.arrays import f64
 from psta.laws.saturation import guard, project
 from psta.laws.validation import check
 
@@ -62,18 +65,18 @@ class PSMCState(NamedTuple):
 def psmc_params(K, B, H, F, h, L=0.0) -> PSMCParams:
     """Validate and pack PSMC gains; raises ``ValueError`` naming a bad one."""
     return PSMCParams(
-        K=jnp.asarray(check("PSMC", "K", K, low=0.0, strict=False)),
-        B=jnp.asarray(check("PSMC", "B", B, low=0.0, strict=True)),
-        H=jnp.asarray(check("PSMC", "H", H, low=0.0, strict=False)),
-        F=jnp.asarray(check("PSMC", "F", F, low=0.0, strict=True)),
-        h=jnp.asarray(check("PSMC", "h", h, low=0.0, strict=True)),
-        L=jnp.asarray(check("PSMC", "L", L, low=0.0, strict=False)),
+        K=f64(check("PSMC", "K", K, low=0.0, strict=False)),
+        B=f64(check("PSMC", "B", B, low=0.0, strict=True)),
+        H=f64(check("PSMC", "H", H, low=0.0, strict=False)),
+        F=f64(check("PSMC", "F", F, low=0.0, strict=True)),
+        h=f64(check("PSMC", "h", h, low=0.0, strict=True)),
+        L=f64(check("PSMC", "L", L, low=0.0, strict=False)),
     )
 
 
 def psmc_init(params: PSMCParams, shape=()) -> PSMCState:
     """Zero proxy state for ``shape`` channels."""
-    z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(params.K), tuple(shape)))
+    z = f64(np.zeros(np.broadcast_shapes(np.shape(params.K), tuple(shape))))
     return PSMCState(a1=z, a2=z, u=z)
 
 

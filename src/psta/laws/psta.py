@@ -64,7 +64,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from psta._jax import jnp
+from psta.core.arrays import f64
 from psta.laws.inclusion import TINY, solve_sta_inclusion, spow
 from psta.laws.saturation import conditioned_integrator, guard, project
 from psta.laws.validation import check, check_choice
@@ -103,20 +106,20 @@ class PSTAState(NamedTuple):
 def psta_params(K, B, H, F1, F2, F, h, L=0.0) -> PSTAParams:
     """Validate and pack PSTA gains; raises ``ValueError`` naming a bad one."""
     return PSTAParams(
-        K=jnp.asarray(check("PSTA", "K", K, low=0.0, strict=False)),
-        B=jnp.asarray(check("PSTA", "B", B, low=0.0, strict=True)),
-        H=jnp.asarray(check("PSTA", "H", H, low=0.0, strict=False)),
-        F1=jnp.asarray(check("PSTA", "F1", F1, low=0.0, strict=False)),
-        F2=jnp.asarray(check("PSTA", "F2", F2, low=0.0, strict=False)),
-        F=jnp.asarray(check("PSTA", "F", F, low=0.0, strict=True)),
-        h=jnp.asarray(check("PSTA", "h", h, low=0.0, strict=True)),
-        L=jnp.asarray(check("PSTA", "L", L, low=0.0, strict=False)),
+        K=f64(check("PSTA", "K", K, low=0.0, strict=False)),
+        B=f64(check("PSTA", "B", B, low=0.0, strict=True)),
+        H=f64(check("PSTA", "H", H, low=0.0, strict=False)),
+        F1=f64(check("PSTA", "F1", F1, low=0.0, strict=False)),
+        F2=f64(check("PSTA", "F2", F2, low=0.0, strict=False)),
+        F=f64(check("PSTA", "F", F, low=0.0, strict=True)),
+        h=f64(check("PSTA", "h", h, low=0.0, strict=True)),
+        L=f64(check("PSTA", "L", L, low=0.0, strict=False)),
     )
 
 
 def psta_init(params: PSTAParams, shape=()) -> PSTAState:
     """Zero proxy state (proxy on the plant, integrator empty) for ``shape`` channels."""
-    z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(params.K), tuple(shape)))
+    z = f64(np.zeros(np.broadcast_shapes(np.shape(params.K), tuple(shape))))
     return PSTAState(a=z, v=z, u=z, a1=z)
 
 

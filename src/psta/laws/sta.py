@@ -32,7 +32,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from psta._jax import jnp
+from psta.core.arrays import f64
 from psta.laws.inclusion import solve_sta_inclusion, spow
 from psta.laws.saturation import conditioned_integrator, guard, project
 from psta.laws.validation import check, check_choice
@@ -60,17 +63,17 @@ class STAState(NamedTuple):
 def sta_params(k1, k2, h, F=None, b=1.0) -> STAParams:
     """Validate and pack STA gains; ``F=None`` means no saturation."""
     return STAParams(
-        k1=jnp.asarray(check("STA", "k1", k1, low=0.0, strict=False)),
-        k2=jnp.asarray(check("STA", "k2", k2, low=0.0, strict=False)),
-        h=jnp.asarray(check("STA", "h", h, low=0.0, strict=True)),
-        F=jnp.asarray(jnp.inf if F is None else check("STA", "F", F, low=0.0, strict=True)),
-        b=jnp.asarray(check("STA", "b", b, low=0.0, strict=True)),
+        k1=f64(check("STA", "k1", k1, low=0.0, strict=False)),
+        k2=f64(check("STA", "k2", k2, low=0.0, strict=False)),
+        h=f64(check("STA", "h", h, low=0.0, strict=True)),
+        F=f64(np.inf if F is None else check("STA", "F", F, low=0.0, strict=True)),
+        b=f64(check("STA", "b", b, low=0.0, strict=True)),
     )
 
 
 def sta_init(params: STAParams, shape=()) -> STAState:
     """Zero integrator for ``shape`` channels."""
-    z = jnp.zeros(jnp.broadcast_shapes(jnp.shape(params.k1), tuple(shape)))
+    z = f64(np.zeros(np.broadcast_shapes(np.shape(params.k1), tuple(shape))))
     return STAState(v=z, u=z)
 
 

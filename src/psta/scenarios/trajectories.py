@@ -38,6 +38,7 @@ from collections.abc import Callable
 import numpy as np
 
 from psta._jax import jnp
+from psta.core.arrays import f64
 from psta.core.types import Reference
 from psta.scenarios.minimum_snap import minimum_snap_pp
 from psta.scenarios.piecewise import PiecewisePoly, piecewise_evaluator, spline_pp
@@ -53,14 +54,14 @@ def _ref(p, v, a, j, yaw, yaw_rate=0.0) -> Reference:
 
 def hover(point, yaw=0.0) -> Trajectory:
     """Constant position and yaw."""
-    pt = jnp.asarray(point, dtype=jnp.float64)
-    z = jnp.zeros(3)
+    pt = f64(point)
+    z = f64(np.zeros(3))
     return lambda t: _ref(pt + 0.0 * t, z, z, z, yaw + 0.0 * t)
 
 
 def harmonic(center, A, B, frequency_hz, yaw=0.0) -> Trajectory:
     """``p = c + A cos(w t) + B sin(w t)``: the circle and the ellipse."""
-    c, A, B = (jnp.asarray(x, dtype=jnp.float64) for x in (center, A, B))
+    c, A, B = (f64(x) for x in (center, A, B))
     w = 2.0 * np.pi * frequency_hz
 
     def ref(t):
@@ -78,7 +79,7 @@ def circle(center, radius, frequency_hz, yaw=0.0) -> Trajectory:
 
 def lemniscate(center, a, frequency_hz, yaw=0.0) -> Trajectory:
     """Lemniscate of Gerono ``(a sin wt, a sin wt cos wt) = (a sin wt, a/2 sin 2wt)``."""
-    c = jnp.asarray(center, dtype=jnp.float64)
+    c = f64(center)
     w = 2.0 * np.pi * frequency_hz
 
     def ref(t):
@@ -98,7 +99,7 @@ def lemniscate(center, a, frequency_hz, yaw=0.0) -> Trajectory:
 
 def waypoints(points, durations, yaw=0.0) -> Trajectory:
     """Rest-to-rest minimum-jerk segments ``s(u) = 10u^3 - 15u^4 + 6u^5``."""
-    P = jnp.asarray(points, dtype=jnp.float64)
+    P = jnp.asarray(points, dtype=jnp.float64)  # indexed by a traced segment below
     D = jnp.asarray(durations, dtype=jnp.float64)
     T = jnp.concatenate([jnp.zeros(1), jnp.cumsum(D)])
 
@@ -129,7 +130,7 @@ def helix(center, radius, frequency_hz, climb_rate_m_s, yaw=0.0) -> Trajectory:
     ``a = -r w^2 (cos wt, sin wt, 0)``, ``j = r w^3 (sin wt, -cos wt, 0)``;
     ``zdot < 0`` descends.  Analytic, C-infinity.
     """
-    c = jnp.asarray(center, dtype=jnp.float64)
+    c = f64(center)
     w = 2.0 * np.pi * frequency_hz
 
     def ref(t):

@@ -700,7 +700,9 @@ def _single(tree):
     def leaf(x):
         if isinstance(x, jax.ShapeDtypeStruct):
             return jax.ShapeDtypeStruct(x.shape, jax.dtypes.canonicalize_dtype(x.dtype))
-        return jnp.asarray(np.asarray(x))  # from the host: a float64 JAX array would stay
+        # a new host copy: a float64 JAX array would stay float64, and so, with JAX 0.10, does
+        # a read-only NumPy array (psta.core.arrays) once a program has taken it under x64
+        return jnp.asarray(np.array(x))
 
     return jax.tree_util.tree_map(leaf, tree)
 

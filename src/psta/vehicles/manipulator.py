@@ -307,7 +307,7 @@ class ManipulatorPlant:
         qpos[self.arm_qpos_adr] = self.home
         qvel = np.zeros(self.model.nv)
         qvel[0:3], qvel[3:6] = np.asarray(v, dtype=float), np.asarray(w, dtype=float)
-        speed = (np.asarray(hover_rotor_speed(self.params)) if rotor_speed is None
+        speed = (hover_rotor_speed(self.params, np) if rotor_speed is None
                  else np.asarray(rotor_speed, dtype=float).reshape(4))
         return ManipulatorState(t=np.asarray(float(t)), qpos=qpos, qvel=qvel,
                                 act=np.zeros(self.model.na), rotor_speed=speed,

@@ -272,8 +272,11 @@ def measure(state: QuadState) -> Measurement:
 
 def hover_rotor_speed(params: QuadParams, xp=jnp):
     """Rotor speeds that produce ``m g`` with zero moment (rad/s; ``xp``: the array module)."""
-    vec = xp.concatenate([xp.atleast_1d(params.mass * params.g), xp.zeros(3)])
-    return rotor_speed_command(params.allocation_inv, vec, params.rotor_speed_max, xp)
+    mass, g, A_inv, speed_max = (xp.asarray(x) for x in (params.mass, params.g,
+                                                         params.allocation_inv,
+                                                         params.rotor_speed_max))
+    vec = xp.concatenate([xp.atleast_1d(mass * g), xp.zeros(3)])
+    return rotor_speed_command(A_inv, vec, speed_max, xp)
 
 
 def as_numpy(params: QuadParams) -> dict:
