@@ -148,7 +148,7 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
             ticks.append(name + ("\n(" + ", ".join(extra) + ")" if extra else ""))
         shown = [d for d in ok + bad if d.size]
         if not shown:
-            ax.set_title(f"{label} (no finite values)")
+            ax.set_title(f"{label} (no finite values)", y=1.0)
             continue
         pos = np.arange(1, len(controllers) + 1)
         filled = [(p, d) for p, d in zip(pos, ok, strict=True) if d.size]
@@ -170,7 +170,7 @@ def figure(table, controllers: list[str], path, title: str = "") -> None:
         log = _log_scale(ok, bad)
         if log:
             plain_log_y(ax)
-        ax.set_title(f"{label} [{unit}]" + (" (log scale)" if log else ""), fontsize=10)
+        ax.set_title(f"{label} [{unit}]" + (" (log scale)" if log else ""), fontsize=10, y=1.0)
         ax.grid(alpha=0.3)
     fig.legend(handles=[Line2D([], [], color="0.3", marker=".", ls="", label="ok rollouts"),
                         Line2D([], [], color="tab:red", marker="x", ls="",
