@@ -40,7 +40,7 @@ import numpy as np
 from psta._jax import jnp
 from psta.core.arrays import f64
 from psta.laws.saturation import guard, project
-from psta.laws.validation import check
+from psta.laws.validation import checked
 
 
 class PSMCParams(NamedTuple):
@@ -64,14 +64,8 @@ class PSMCState(NamedTuple):
 
 def psmc_params(K, B, H, F, h, L=0.0) -> PSMCParams:
     """Validate and pack PSMC gains; raises ``ValueError`` naming a bad one."""
-    return PSMCParams(
-        K=f64(check("PSMC", "K", K, low=0.0, strict=False)),
-        B=f64(check("PSMC", "B", B, low=0.0, strict=True)),
-        H=f64(check("PSMC", "H", H, low=0.0, strict=False)),
-        F=f64(check("PSMC", "F", F, low=0.0, strict=True)),
-        h=f64(check("PSMC", "h", h, low=0.0, strict=True)),
-        L=f64(check("PSMC", "L", L, low=0.0, strict=False)),
-    )
+    return PSMCParams(**checked("PSMC", dict(K=K, B=B, H=H, F=F, h=h, L=L),
+                                positive=("B", "F", "h")))
 
 
 def psmc_init(params: PSMCParams, shape=()) -> PSMCState:

@@ -70,7 +70,7 @@ from psta._jax import jnp
 from psta.core.arrays import f64
 from psta.laws.inclusion import TINY, solve_sta_inclusion, spow
 from psta.laws.saturation import conditioned_integrator, guard, project
-from psta.laws.validation import check, check_choice
+from psta.laws.validation import check_choice, checked
 
 SCHEMES = ("implicit", "printed", "explicit")
 SATURATED_PROXY = ("coupled", "kept")
@@ -105,16 +105,8 @@ class PSTAState(NamedTuple):
 
 def psta_params(K, B, H, F1, F2, F, h, L=0.0) -> PSTAParams:
     """Validate and pack PSTA gains; raises ``ValueError`` naming a bad one."""
-    return PSTAParams(
-        K=f64(check("PSTA", "K", K, low=0.0, strict=False)),
-        B=f64(check("PSTA", "B", B, low=0.0, strict=True)),
-        H=f64(check("PSTA", "H", H, low=0.0, strict=False)),
-        F1=f64(check("PSTA", "F1", F1, low=0.0, strict=False)),
-        F2=f64(check("PSTA", "F2", F2, low=0.0, strict=False)),
-        F=f64(check("PSTA", "F", F, low=0.0, strict=True)),
-        h=f64(check("PSTA", "h", h, low=0.0, strict=True)),
-        L=f64(check("PSTA", "L", L, low=0.0, strict=False)),
-    )
+    return PSTAParams(**checked("PSTA", dict(K=K, B=B, H=H, F1=F1, F2=F2, F=F, h=h, L=L),
+                                positive=("B", "F", "h")))
 
 
 def psta_init(params: PSTAParams, shape=()) -> PSTAState:

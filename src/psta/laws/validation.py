@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from psta.core.arrays import f64
 from psta.core.errors import ValidationError, closest
 
 
@@ -46,6 +47,13 @@ def check(law: str, name: str, value, *, low: float, strict: bool, allow_inf: bo
     if np.any(bad):
         raise ValidationError(law, name, value, allowed)
     return arr
+
+
+def checked(law: str, values: dict, positive: tuple[str, ...]) -> dict:
+    """``values`` (``{name: value}``, each ``>= 0``, those in ``positive`` ``> 0``), each
+    checked by :func:`check` and returned read-only (:func:`psta.core.arrays.f64`)."""
+    return {name: f64(check(law, name, value, low=0.0, strict=name in positive))
+            for name, value in values.items()}
 
 
 def check_choice(law: str, name: str, value: str, choices: tuple[str, ...]) -> str:
