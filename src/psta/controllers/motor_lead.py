@@ -79,10 +79,11 @@ class LeadState(NamedTuple):
     speed: jnp.ndarray  #: (n,) modelled rotor speeds, rad/s
 
 
-def alphas(params: LeadParams) -> tuple:
-    """``(a_up, a_down, a_r)``: ``1 - exp(-T_s / tau)`` of each time constant."""
-    return tuple(-jnp.expm1(-params.dt / tau) for tau in (params.tau_up, params.tau_down,
-                                                         params.tau_r))
+def alphas(params: LeadParams, xp=jnp) -> tuple:
+    """``(a_up, a_down, a_r)``: ``1 - exp(-T_s / tau)`` of each time constant (``xp``: the
+    array module, ``numpy`` on the host, :mod:`psta.core.arrays`)."""
+    return tuple(-xp.expm1(-params.dt / tau) for tau in (params.tau_up, params.tau_down,
+                                                        params.tau_r))
 
 
 def lead_step(inner_step: Callable, params: LeadParams, state: LeadState, meas, ref):

@@ -88,7 +88,7 @@ def c_params(ctrl: ControllerFns, ctx: ControllerContext) -> Params:
         out.K_f, out.K_M = f(own.K_f), f(own.K_M)
     if lead is not None:  # psta.controllers.motor_lead
         out.motor_lead = 1
-        a_up, a_down, a_r = motor_lead.alphas(lead)
+        a_up, a_down, a_r = motor_lead.alphas(lead, np)
         out.motor_alpha_up, out.motor_alpha_down, out.motor_alpha_lead = f(a_up), f(a_down), f(a_r)
         out.rotor_speed_max = f(lead.speed_max)
         _fill(out.rotor_speed_hover, ctrl.state.speed)
